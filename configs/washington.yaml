@@ -1,0 +1,20 @@
+# The real RGB-D Object dataset (Lai et al., ICRA 2011). Give its root on the command line:
+#   python train.py --config configs/washington.yaml data.root=/path/to/rgbd-dataset
+# Same protocol as the paper: train on videos 1 and 4, test on video 2, every 5th frame
+# (the frames that carry pose.txt; frame_step counts annotated frames).
+methods: [dhog, gsgb, mkr, mkl-f, mkl-m, mkl-learned]
+device: auto
+seed: 0
+data:
+  root: null
+  root_required: true
+  cache_dir: data_cache
+  train_videos: [1, 4]
+  test_videos: [2]
+  frame_step: 1
+  skip_bad: true
+  crop_size: 128
+embedding:
+  gb_dim: 100
+  dhog_dim: 75
+  solver: auto

@@ -1,0 +1,106 @@
+"""Command-line entry points: ``train.py`` / ``rgbdpose-train`` and ``eval.py`` / ``rgbdpose-eval``.
+
+Errors a user can fix (a config typo, a missing data root, a damaged file, too few images)
+print one readable line and exit with status 2; ``--debug`` shows the traceback instead.
+An out-of-memory error exits with status 3 and a hint of which setting to lower.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+from pathlib import Path
+
+__all__ = ["train_main", "eval_main"]
+
+DEFAULT_CONFIG = Path(__file__).resolve().parent.parent / "configs" / "default.yaml"
+
+EXIT_USER_ERROR = 2
+EXIT_OOM = 3
+
+OOM_HINT = (
+    "out of memory: lower features.batch_size, embedding.n_neighbors or embedding.gb_dim, "
+    "or run fewer categories per process (data.categories=[...] or torchrun)"
+)
+
+
+def _parser(prog: str, description: str, eval_mode: bool) -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog=prog, description=description)
+    if eval_mode:
+        p.add_argument("--run", required=True, help="a finished run folder (holds config.yaml and models/)")
+        p.add_argument("--config", default=None, help="config file (default: the run's config.yaml)")
+    else:
+        p.add_argument("--config", default=None, help=f"YAML config (default: {DEFAULT_CONFIG.name})")
+    p.add_argument("--debug", action="store_true", help="show Python tracebacks on errors")
+    p.add_argument("overrides", nargs="*", help="dotted key=value overrides, e.g. methods=[mkl-f] seed=1")
+    return p
+
+
+def _default_config_path() -> Path | None:
+    for cand in (Path("configs/default.yaml"), DEFAULT_CONFIG):
+        if cand.is_file():
+            return cand
+    return None
+
+
+def _run(fn, debug: bool) -> int:
+    from rgbdpose.config import ConfigError
+
+    try:
+        fn()
+        return 0
+    except KeyboardInterrupt:
+        print("interrupted: finished stages are cached; run the same command again to resume", file=sys.stderr)
+        return 130
+    except Exception as e:  # noqa: BLE001 - the one place that turns errors into messages
+        if debug:
+            raise
+        import torch
+
+        if isinstance(e, torch.OutOfMemoryError) or "out of memory" in str(e).lower():
+            print(f"error: {OOM_HINT}", file=sys.stderr)
+            return EXIT_OOM
+        from rgbdpose.data import DatasetError
+        from rgbdpose.experiment import ExperimentError
+
+        if isinstance(e, (ConfigError, DatasetError, ExperimentError, ValueError, FileNotFoundError)):
+            print(f"error: {e}", file=sys.stderr)
+            print("(run with --debug for the traceback)", file=sys.stderr)
+            return EXIT_USER_ERROR
+        print(f"error: unexpected {type(e).__name__}: {e}", file=sys.stderr)
+        print("(run with --debug for the traceback)", file=sys.stderr)
+        return 1
+
+
+def train_main(argv: list[str] | None = None) -> int:
+    args = _parser("train.py", "Fit and evaluate pose regressors (the paper's Table 1).", False).parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+
+    def go():
+        from rgbdpose.config import load_config
+        from rgbdpose.experiment import run_training
+
+        path = args.config if args.config is not None else _default_config_path()
+        cfg = load_config(path, args.overrides)
+        run_training(cfg)
+
+    return _run(go, args.debug)
+
+
+def eval_main(argv: list[str] | None = None) -> int:
+    args = _parser("eval.py", "Re-evaluate a finished run from its saved models.", True).parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(message)s")
+
+    def go():
+        from rgbdpose.config import ConfigError, load_config
+        from rgbdpose.experiment import run_evaluation
+
+        run = Path(args.run)
+        path = Path(args.config) if args.config else run / "config.yaml"
+        if not path.is_file():
+            raise ConfigError(f"{path} not found: --run must name a finished run folder")
+        cfg = load_config(path, args.overrides)
+        run_evaluation(run, cfg)
+
+    return _run(go, args.debug)

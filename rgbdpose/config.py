@@ -1,0 +1,269 @@
+"""The experiment configuration: schema, YAML loading, dotted overrides and validation.
+
+The schema is a tree of dataclasses turned into an OmegaConf structured config, so an
+unknown key or a value of the wrong type is rejected before any work starts, with the key
+named. ``configs/default.yaml`` (the embedded turntable set) and ``configs/washington.yaml``
+(the real RGB-D Object dataset) override the defaults below; ``key=value`` arguments on the
+command line override the file.
+
+Every choice the paper leaves open (METHOD.md marks them [recon]) is a named setting here.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, List, Optional
+
+from omegaconf import DictConfig, OmegaConf
+from omegaconf.errors import OmegaConfBaseException
+
+__all__ = [
+    "METHODS",
+    "ConfigError",
+    "Config",
+    "load_config",
+    "to_yaml",
+]
+
+#: Method names accepted by ``methods=[...]``, mapped to their ``metrics.json`` keys.
+METHODS = {
+    "dhog": "dHOG",
+    "gsgb": "gsGB",
+    "mkr": "MKR",
+    "mkl-f": "MKL-F",
+    "mkl-m": "MKL-M",
+    "mkl-learned": "MKL-learned",
+    "mkl-avg": "MKL-avg",
+    "mkl-ca": "MKL-CA",
+    "nn-pose": "NN-pose",
+    "nn-pose-dhog": "NN-pose-dHOG",
+    "nn-pose-gb": "NN-pose-GB",
+    "cnn-rgbd": "CNN-RGBD",
+}
+
+#: Methods that the default run fits (the paper's Table 1 plus the learned weights).
+DEFAULT_METHODS = ["dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned"]
+
+
+class ConfigError(ValueError):
+    """A configuration value is missing, unknown or of the wrong type."""
+
+
+@dataclass
+class TurntableConfig:
+    """Settings of the embedded rendered turntable set (used when ``data.root`` is null)."""
+
+    instances_per_category: int = 3
+    views_per_video: int = 50
+    seed: int = 0
+    categories: Optional[List[str]] = None
+
+
+@dataclass
+class DataConfig:
+    #: Root of an RGB-D Object dataset (``rgbd-dataset/``); null = render the embedded set.
+    root: Optional[str] = None
+    #: Set by configs for real data: a null root is then an error, not the embedded set.
+    root_required: bool = False
+    #: Where rendered data, features and embeddings are cached.
+    cache_dir: str = "data_cache"
+    categories: Optional[List[str]] = None
+    #: The protocol: train on the 30° and 60° elevations (videos 1 and 4), test on 45° (2).
+    train_videos: List[int] = field(default_factory=lambda: [1, 4])
+    test_videos: List[int] = field(default_factory=lambda: [2])
+    #: Keep every n-th annotated frame (the real set is annotated on every 5th frame).
+    frame_step: int = 1
+    #: Skip damaged frames with a warning instead of stopping.
+    skip_bad: bool = False
+    #: Crops are letterboxed to crop_size × crop_size before feature extraction.
+    crop_size: int = 128
+    #: Fit one model per category (the paper) or per instance.
+    model_level: str = "category"
+    turntable: TurntableConfig = field(default_factory=TurntableConfig)
+
+
+@dataclass
+class FeatureConfig:
+    n_keypoints: int = 45
+    min_distance: int = 5
+    gb_alpha: float = 0.5
+    gb_beta: float = 1.0
+    #: Crop size at which Berg's radii (0, 4, 8, 16, 32, 50) px apply; scaled for crop_size.
+    gb_reference_size: int = 160
+    dhog_cells: int = 9
+    dhog_orientations: int = 9
+    dhog_block_norm: str = "L2-Hys"
+    batch_size: int = 64
+
+
+@dataclass
+class EmbeddingConfig:
+    gb_dim: int = 100
+    dhog_dim: int = 75
+    #: Spatial affinity bandwidth, in crop-normalised coordinates ([0, 1]).
+    sigma_x: float = 0.1
+    #: Feature affinity bandwidth: a number, or "median" (median kNN distance).
+    sigma_f: Any = "median"
+    n_neighbors: int = 10
+    #: Weight of the intra-image spatial affinity against the inter-image feature affinity.
+    alpha: float = 1.0
+    #: Weight between-image affinities by the pose-manifold kernel (the paper's prior).
+    pose_prior: bool = True
+    sigma_theta: float = 30.0
+    #: auto | eigh | lobpcg | eigsh
+    solver: str = "auto"
+    dhog_sigma: Any = "median"
+
+
+@dataclass
+class KernelConfig:
+    #: cosine: K_ij / sqrt(K_ii K_jj) for both kernels before combining; none: raw values.
+    normalize: str = "cosine"
+    #: Bandwidths are the median heuristic times these factors.
+    rgb_bandwidth_scale: float = 1.0
+    depth_bandwidth_scale: float = 1.0
+
+
+@dataclass
+class LearnedConfig:
+    steps: int = 300
+    lr: float = 0.05
+    learn_alpha: bool = False
+
+
+@dataclass
+class RegressionConfig:
+    #: Ridge penalty λ of every kernel ridge fit.
+    alpha: float = 0.01
+    #: Held-out scheme of MKL-M and learned weights: cross-elevation | loo | kfold.
+    heldout: str = "cross-elevation"
+    cv: int = 5
+    learned: LearnedConfig = field(default_factory=LearnedConfig)
+
+
+@dataclass
+class CNNConfig:
+    steps: int = 400
+    batch_size: int = 32
+    lr: Optional[float] = None
+    lr_grid: List[float] = field(default_factory=lambda: [3e-3, 1e-3, 3e-4])
+    input_size: int = 64
+
+
+@dataclass
+class ReportConfig:
+    figures: bool = True
+    tensorboard: bool = True
+    n_arrow_samples: int = 8
+    #: Points on the η_rgb grid of the kernel-weight sweep figure (0 = no sweep).
+    weight_sweep_points: int = 11
+    projector: bool = True
+
+
+@dataclass
+class Config:
+    methods: List[str] = field(default_factory=lambda: list(DEFAULT_METHODS))
+    #: Run folder; null = runs/<timestamp>.
+    out: Optional[str] = None
+    #: auto | cpu | cuda
+    device: str = "auto"
+    seed: int = 0
+    deterministic: bool = False
+    progress: bool = True
+    data: DataConfig = field(default_factory=DataConfig)
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    embedding: EmbeddingConfig = field(default_factory=EmbeddingConfig)
+    kernels: KernelConfig = field(default_factory=KernelConfig)
+    regression: RegressionConfig = field(default_factory=RegressionConfig)
+    cnn: CNNConfig = field(default_factory=CNNConfig)
+    report: ReportConfig = field(default_factory=ReportConfig)
+
+
+_CHOICES = {
+    "device": ("auto", "cpu", "cuda"),
+    "data.model_level": ("category", "instance"),
+    "embedding.solver": ("auto", "eigh", "lobpcg", "eigsh"),
+    "kernels.normalize": ("cosine", "none"),
+    "regression.heldout": ("cross-elevation", "loo", "kfold"),
+    "features.dhog_block_norm": ("L1", "L1-sqrt", "L2", "L2-Hys"),
+}
+
+
+def _validate(cfg: DictConfig) -> None:
+    if cfg.data.root_required and cfg.data.root is None:
+        raise ConfigError(
+            "data.root is required by this config (the path of the RGB-D Object dataset's "
+            "rgbd-dataset/ folder): add data.root=/path/to/rgbd-dataset"
+        )
+    for key, choices in _CHOICES.items():
+        value = OmegaConf.select(cfg, key)
+        if value not in choices:
+            raise ConfigError(f"{key}={value!r} is not one of {', '.join(choices)}")
+    methods = list(cfg.methods)
+    if not methods:
+        raise ConfigError("methods is empty: name at least one of " + ", ".join(METHODS))
+    for m in methods:
+        if m not in METHODS:
+            raise ConfigError(f"unknown method {m!r} in methods; choose from {', '.join(METHODS)}")
+    for key in ("embedding.sigma_f", "embedding.dhog_sigma"):
+        v = OmegaConf.select(cfg, key)
+        if not (v == "median" or (isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0)):
+            raise ConfigError(f"{key} must be 'median' or a positive number, got {v!r}")
+    positive = [
+        "data.crop_size", "features.n_keypoints", "features.batch_size", "embedding.gb_dim",
+        "embedding.dhog_dim", "embedding.n_neighbors", "embedding.sigma_x", "embedding.sigma_theta",
+        "regression.alpha", "regression.learned.steps", "regression.learned.lr", "data.frame_step",
+        "features.dhog_cells", "features.dhog_orientations",
+    ]
+    for key in positive:
+        v = OmegaConf.select(cfg, key)
+        if not v > 0:
+            raise ConfigError(f"{key} must be > 0, got {v!r}")
+    if set(cfg.data.train_videos) & set(cfg.data.test_videos):
+        raise ConfigError(
+            f"data.train_videos {list(cfg.data.train_videos)} and data.test_videos "
+            f"{list(cfg.data.test_videos)} overlap"
+        )
+
+
+def load_config(path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> DictConfig:
+    """Load the schema defaults, then the YAML file, then ``key=value`` overrides.
+
+    Args:
+        path: a YAML config file, or None for the schema defaults.
+        overrides: dotted ``key=value`` strings, e.g. ``["methods=[mkl-f]", "seed=1"]``.
+
+    Returns:
+        A validated, read-only ``DictConfig``.
+
+    Raises:
+        ConfigError: a missing file, an unknown key, a wrong type or a bad value, named.
+    """
+    schema = OmegaConf.structured(Config)
+    try:
+        cfg = schema
+        if path is not None:
+            p = Path(path)
+            if not p.is_file():
+                raise ConfigError(f"config file {p} does not exist")
+            cfg = OmegaConf.merge(cfg, OmegaConf.load(p))
+        for item in overrides or []:
+            if "=" not in item:
+                raise ConfigError(f"override {item!r} is not of the form key=value")
+        if overrides:
+            cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
+    except OmegaConfBaseException as e:
+        msg = str(e).splitlines()[0]
+        key = getattr(e, "full_key", None)
+        where = f" (key {key})" if key else ""
+        src = f" in {path}" if path is not None else ""
+        raise ConfigError(f"bad config{src}{where}: {msg}") from None
+    _validate(cfg)
+    OmegaConf.set_readonly(cfg, True)
+    return cfg
+
+
+def to_yaml(cfg: DictConfig) -> str:
+    return OmegaConf.to_yaml(cfg, resolve=True)

@@ -1,0 +1,51 @@
+import pytest
+
+from rgbdpose.config import ConfigError, load_config
+
+
+def test_defaults_and_overrides(tmp_path):
+    cfg = load_config(None, ["methods=[mkl-f,mkl-learned]", "seed=3", "data.skip_bad=true", "regression.alpha=0.5"])
+    assert list(cfg.methods) == ["mkl-f", "mkl-learned"]
+    assert cfg.seed == 3 and cfg.data.skip_bad is True and cfg.regression.alpha == 0.5
+    assert cfg.embedding.gb_dim == 100 and cfg.embedding.dhog_dim == 75  # the paper's dimensions
+
+
+def test_yaml_file_then_override(tmp_path):
+    p = tmp_path / "c.yaml"
+    p.write_text("seed: 5\nembedding:\n  gb_dim: 20\n")
+    cfg = load_config(p, ["embedding.gb_dim=30"])
+    assert cfg.seed == 5 and cfg.embedding.gb_dim == 30
+
+
+@pytest.mark.parametrize(
+    "override, words",
+    [
+        ("embeding.gb_dim=3", "embeding"),  # typo in a key
+        ("seed=abc", "seed"),  # wrong type
+        ("methods=[mkl-x]", "mkl-x"),  # unknown method
+        ("device=tpu", "device"),
+        ("embedding.sigma_f=-1", "sigma_f"),
+        ("regression.alpha=0", "regression.alpha"),
+        ("data.test_videos=[1]", "overlap"),
+        ("seed", "key=value"),
+    ],
+)
+def test_bad_values_are_named(override, words):
+    with pytest.raises(ConfigError, match=words):
+        load_config(None, [override])
+
+
+def test_missing_file_and_required_root(tmp_path):
+    with pytest.raises(ConfigError, match="does not exist"):
+        load_config(tmp_path / "nope.yaml")
+    p = tmp_path / "w.yaml"
+    p.write_text("data:\n  root: null\n  root_required: true\n")
+    with pytest.raises(ConfigError, match="data.root"):
+        load_config(p)
+    assert load_config(p, ["data.root=/x"]).data.root == "/x"
+
+
+def test_config_is_read_only():
+    cfg = load_config(None)
+    with pytest.raises(Exception):
+        cfg.seed = 4
