@@ -18,6 +18,7 @@ writes into the run folder:
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import logging
@@ -38,6 +39,7 @@ from tqdm.auto import tqdm
 from rgbdpose.atomic import torch_save, write_json, write_text
 from rgbdpose.cache import StageCache
 from rgbdpose.config import METHODS, ConfigError, to_yaml
+from rgbdpose.distributed import DistContext, assign_groups
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, collate, ensure_turntable, load_symmetry
 from rgbdpose.metrics import summarize
 from rgbdpose.pipeline import (
@@ -62,6 +64,31 @@ CHECKPOINT_VERSION = 1
 
 class ExperimentError(RuntimeError):
     """A run cannot go on; the message says which stage, category or file, and why."""
+
+
+@dataclass
+class Labels:
+    """What the reports need of a test split: labels only, no descriptors."""
+
+    poses: torch.Tensor
+    videos: torch.Tensor
+    categories: list
+    instances: list
+    paths: list
+
+    @classmethod
+    def of(cls, fs: FeatureSet) -> "Labels":
+        return cls(fs.poses.cpu(), fs.videos.cpu(), list(fs.categories), list(fs.instances), list(fs.paths))
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+
+def group_seed(seed: int, group: str) -> int:
+    """A per-group seed, so that a group's result does not depend on which process or in
+    which order it is fitted (single-process and torchrun runs give the same numbers)."""
+    h = int.from_bytes(hashlib.sha256(f"{seed}:{group}".encode()).digest()[:4], "little")
+    return h % (2**31 - 1)
 
 
 # --------------------------------------------------------------------------------------
@@ -252,6 +279,7 @@ def fit_group(
     timer: Timer,
 ) -> dict:
     """Fit every requested kernel method of one group and predict its test images."""
+    torch.manual_seed(group_seed(cfg.seed, group))
     kernel_methods = [m for m in cfg.methods if m in KERNEL_METHODS]
     out = {"group": group, "predictions": {}, "weights": {}, "histories": {}, "models": {}, "sweep": None}
     if not kernel_methods:
@@ -324,22 +352,34 @@ def _default_out() -> Path:
 
 
 def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
-    """Fit and evaluate every requested method; returns the run folder."""
+    """Fit and evaluate every requested method; returns the run folder.
+
+    Under ``torchrun`` each process fits its share of the groups and rank 0 writes the
+    results (see :mod:`rgbdpose.distributed`).
+    """
     t_start = time.perf_counter()
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     if cfg.deterministic:
         torch.use_deterministic_algorithms(True, warn_only=True)
-    device = resolve_device(cfg.device)
+    ctx = DistContext.from_env(resolve_device(cfg.device))
+    device = ctx.device_for(resolve_device(cfg.device))
+    if not ctx.is_main:
+        echo = lambda *_: None  # noqa: E731 - only rank 0 talks
     run_dir = Path(cfg.out) if cfg.out is not None else _default_out()
-    run_dir.mkdir(parents=True, exist_ok=True)
+    run_dir = Path(ctx.broadcast(str(run_dir)))
     commit = git_commit()
-    echo(f"rgbdpose run {run_dir} (commit {commit}, device {device})")
-    echo(to_yaml(cfg))
-    write_text(run_dir / "config.yaml", to_yaml(cfg))
     timer = Timer()
-
-    root = resolve_data_root(cfg, timer, cfg.progress)
+    progress = cfg.progress and ctx.is_main
+    if ctx.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        echo(f"rgbdpose run {run_dir} (commit {commit}, device {device}, {ctx.world_size} process(es))")
+        echo(to_yaml(cfg))
+        write_text(run_dir / "config.yaml", to_yaml(cfg))
+        root = resolve_data_root(cfg, timer, progress)
+    ctx.barrier()
+    if not ctx.is_main:
+        root = resolve_data_root(cfg, timer, False)  # rendered by rank 0: a cache hit
     train_ds, test_ds = _open_datasets(cfg, root)
     symmetry = load_symmetry(root)
     groups = split_groups(train_ds, test_ds, cfg.data.model_level)
@@ -349,11 +389,12 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
         f"data: {root} - {len(train_ds)} training images (videos {list(cfg.data.train_videos)}), "
         f"{len(test_ds)} test images (videos {list(cfg.data.test_videos)}), {len(groups)} {cfg.data.model_level} groups"
     )
+    mine = assign_groups({g: len(v[0]) for g, v in groups.items()}, ctx.world_size)[ctx.rank]
     feat_cache = StageCache(cfg.data.cache_dir, "features", FEATURES_VERSION)
     embed_cache = StageCache(cfg.data.cache_dir, "embeddings", EMBEDDING_VERSION)
     results = []
     reused = {"features": 0, "embeddings": 0}
-    for group in tqdm(groups, desc="categories", disable=not cfg.progress):
+    for group in tqdm(mine, desc="categories", disable=not progress):
         tr_idx, te_idx = groups[group]
         with timer("features"):
             train, r1 = load_features(train_ds, tr_idx, f"{group}-train", cfg, feat_cache, device)
@@ -365,7 +406,7 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
         fkey = feat_cache.path(f"{group}-train", _describe_split(train_ds, tr_idx))
         res = fit_group(group, train, test, cfg, embed_cache, str(fkey), timer)
         reused["embeddings"] += int(res.get("embedding_reused", False))
-        res["test"] = test
+        res["test"] = Labels.of(test)
         res["train_n"] = len(train)
         res["train_paths"] = train.paths
         if res["models"]:
@@ -378,14 +419,33 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
                     "methods": res["models"],
                 },
             )
+        res.pop("embedding_state", None)
+        res.pop("models", None)
         results.append(res)
+    gathered = ctx.gather({"results": results, "timing": dict(timer.seconds), "reused": reused})
+    if not ctx.is_main:
+        ctx.close()
+        return run_dir
+    results = sorted((r for part in gathered for r in part["results"]), key=lambda r: r["group"])
+    stage_s = defaultdict(float)
+    reused = {k: sum(part["reused"][k] for part in gathered) for k in reused}
+    for part in gathered:  # stage times are summed over processes (CPU-seconds of work)
+        for k, v in part["timing"].items():
+            stage_s[k] += v
     echo(f"cache: reused {reused['features']} feature sets and {reused['embeddings']} embeddings")
-    timing = {k: round(v, 3) for k, v in timer.seconds.items()}
+    timing = {k: round(v, 3) for k, v in stage_s.items()}
     timing["total"] = round(time.perf_counter() - t_start, 3)
     metrics = assemble_metrics(results, cfg, symmetry, len(train_ds), len(test_ds), timing)
-    metrics["run"] = {"commit": commit, "device": str(device), "machine": platform.machine(), "date": time.strftime("%Y-%m-%d")}
+    metrics["run"] = {
+        "commit": commit,
+        "device": str(device),
+        "processes": ctx.world_size,
+        "machine": platform.machine(),
+        "date": time.strftime("%Y-%m-%d"),
+    }
     write_results(run_dir, results, metrics, symmetry)
     write_reports(run_dir, results, metrics, cfg, train_ds, test_ds, echo)
+    ctx.close()
     return run_dir
 
 
@@ -589,7 +649,7 @@ def run_evaluation(run_dir: Path, cfg: DictConfig, echo: Callable[[str], None] =
         with timer("features"):
             test, _ = load_features(test_ds, by_group[group], f"{group}-test", cfg, feat_cache, device)
         embedding = CategoryEmbedding.from_state(ckpt["embedding"])
-        res = {"group": group, "predictions": {}, "weights": {}, "histories": {}, "test": test, "sweep": None}
+        res = {"group": group, "predictions": {}, "weights": {}, "histories": {}, "test": Labels.of(test), "sweep": None}
         for m, state in ckpt["methods"].items():
             if m not in cfg.methods:
                 continue

@@ -43,6 +43,7 @@ from rgbdpose.kernels import (
     set_kernel_diag,
 )
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, angles_to_targets, targets_to_angles
+from rgbdpose.regression.nearest import NearestPose
 
 __all__ = [
     "FeatureSettings",
@@ -55,7 +56,19 @@ __all__ = [
 ]
 
 #: The kernel-regression methods this module fits, and the modality of each.
-KERNEL_METHODS = ("dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned", "mkl-avg", "mkl-ca")
+KERNEL_METHODS = (
+    "dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned", "mkl-avg", "mkl-ca",
+    "nn-pose", "nn-pose-dhog", "nn-pose-gb",
+)
+
+#: Fixed (rgb, depth) kernel weights of the single-kernel and nearest-pose methods.
+_FIXED_WEIGHTS = {
+    "dhog": (0.0, 1.0),
+    "gsgb": (1.0, 0.0),
+    "nn-pose-dhog": (0.0, 1.0),
+    "nn-pose-gb": (1.0, 0.0),
+    "nn-pose": (0.5, 0.5),
+}
 
 GB_RADII = (0, 4, 8, 16, 32, 50)
 GB_POINTS = (1, 8, 8, 10, 12, 12)
@@ -315,7 +328,10 @@ class PoseRegressor:
             kernel only), ``"mkr"`` (joint [K | G] ridge, paper eq. 3), ``"mkl-f"``,
             ``"mkl-m"`` (kernel weights from the F- and M-measure, paper eq. 4),
             ``"mkl-learned"`` (weights learned by gradient descent on a held-out loss),
-            ``"mkl-avg"`` (equal weights), ``"mkl-ca"`` (centred alignment).
+            ``"mkl-avg"`` (equal weights), ``"mkl-ca"`` (centred alignment), and the
+            nearest-pose baselines ``"nn-pose"`` (K + G), ``"nn-pose-gb"`` (K), ``"nn-pose-dhog"``
+            (G): the pose of the most similar training image (see
+            :class:`rgbdpose.regression.nearest.NearestPose`).
         alpha: ridge penalty λ.
         normalize: ``"cosine"`` normalises both kernels to unit diagonal; ``"none"`` keeps
             the raw values.
@@ -435,10 +451,8 @@ class PoseRegressor:
         K, G = self._train_kernels()
         self.history_ = None
         m = self.method
-        if m == "dhog":
-            self.weights_ = torch.tensor([0.0, 1.0], dtype=torch.float64)
-        elif m == "gsgb":
-            self.weights_ = torch.tensor([1.0, 0.0], dtype=torch.float64)
+        if m in _FIXED_WEIGHTS:
+            self.weights_ = torch.tensor(_FIXED_WEIGHTS[m], dtype=torch.float64)
         elif m == "mkr":
             self.weights_ = None
         else:
@@ -471,6 +485,8 @@ class PoseRegressor:
         alpha = getattr(self, "alpha_", self.alpha)
         if m == "mkr":
             self.regressor_ = MultiKernelRidge(alpha=alpha).fit([K, G], V)
+        elif m.startswith("nn-pose"):
+            self.regressor_ = NearestPose().fit(combine_kernels([K, G], self.weights_.to(K.device)), V)
         else:
             Kc = combine_kernels([K, G], self.weights_.to(K.device))
             self.regressor_ = KernelRidge(alpha=alpha).fit(Kc, V)
@@ -536,7 +552,12 @@ class PoseRegressor:
         if state.get("alpha_fitted") is not None:
             obj.alpha_ = state["alpha_fitted"]
         obj.history_ = state.get("history")
-        reg_cls = MultiKernelRidge if obj.method == "mkr" else KernelRidge
+        if obj.method == "mkr":
+            reg_cls = MultiKernelRidge
+        elif obj.method.startswith("nn-pose"):
+            reg_cls = NearestPose
+        else:
+            reg_cls = KernelRidge
         obj.regressor_ = reg_cls.from_state(state["regressor"])
         return obj
 

@@ -1,0 +1,106 @@
+"""Splitting categories across processes with PyTorch's own distributed runtime.
+
+``torchrun --nproc_per_node=N train.py ...`` (or multi-node through torchrun's usual
+rendezvous flags) starts N copies of the run. Each process fits a disjoint share of the
+categories; rank 0 gathers the per-category results and writes the single ``metrics.json``
+and TensorBoard run. Every group is seeded from (seed, group name) alone, so the numbers do
+not depend on the number of processes.
+
+The backend is gloo on CPU and nccl on CUDA (each process then uses ``cuda:LOCAL_RANK``).
+On CPU each process is given ``cores // local_world_size`` intra-op threads, so that N
+processes do not oversubscribe the machine.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import torch
+import torch.distributed as dist
+
+__all__ = ["DistContext", "assign_groups"]
+
+
+@dataclass
+class DistContext:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+    initialized: bool = False
+
+    @property
+    def is_main(self) -> bool:
+        return self.rank == 0
+
+    @classmethod
+    def from_env(cls, device: torch.device) -> "DistContext":
+        """Join the process group if torchrun started this process, else a 1-process context."""
+        world = int(os.environ.get("WORLD_SIZE", "1"))
+        if world <= 1:
+            return cls()
+        rank = int(os.environ["RANK"])
+        local_rank = int(os.environ.get("LOCAL_RANK", "0"))
+        local_world = int(os.environ.get("LOCAL_WORLD_SIZE", str(world)))
+        if device.type == "cuda":
+            torch.cuda.set_device(local_rank)
+            backend = "nccl"
+        else:
+            backend = "gloo"
+            torch.set_num_threads(max(1, (os.cpu_count() or 1) // local_world))
+        if not dist.is_initialized():
+            dist.init_process_group(backend=backend)
+        return cls(rank=rank, world_size=world, local_rank=local_rank, initialized=True)
+
+    def device_for(self, device: torch.device) -> torch.device:
+        if device.type == "cuda" and self.initialized:
+            return torch.device("cuda", self.local_rank)
+        return device
+
+    def barrier(self) -> None:
+        if self.initialized:
+            dist.barrier()
+
+    def gather(self, obj):
+        """Rank 0 gets the list of every rank's ``obj`` (in rank order); others get None."""
+        if not self.initialized:
+            return [obj]
+        out = [None] * self.world_size if self.is_main else None
+        dist.gather_object(obj, out, dst=0)
+        return out
+
+    def broadcast(self, obj):
+        if not self.initialized:
+            return obj
+        box = [obj]
+        dist.broadcast_object_list(box, src=0)
+        return box[0]
+
+    def close(self) -> None:
+        if self.initialized and dist.is_initialized():
+            dist.destroy_process_group()
+
+
+def assign_groups(sizes: dict[str, int], world_size: int) -> list[list[str]]:
+    """Deterministic balanced split: largest groups first, each to the least-loaded rank.
+
+    Args:
+        sizes: group name -> cost (e.g. its number of training images).
+        world_size: the number of processes.
+
+    Returns:
+        One sorted list of group names per rank.
+
+    Example:
+        >>> assign_groups({"a": 5, "b": 3, "c": 2}, 2)
+        [['a'], ['b', 'c']]
+    """
+    if world_size < 1:
+        raise ValueError(f"world_size must be >= 1, got {world_size}")
+    loads = [0] * world_size
+    shares: list[list[str]] = [[] for _ in range(world_size)]
+    for name in sorted(sizes, key=lambda g: (-sizes[g], g)):
+        r = min(range(world_size), key=lambda i: (loads[i], i))
+        shares[r].append(name)
+        loads[r] += sizes[name]
+    return [sorted(s) for s in shares]
