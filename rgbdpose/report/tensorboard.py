@@ -1,0 +1,303 @@
+"""A thin TensorBoard logger for runs: metrics, learning curves, figures, hparams, projector.
+
+Tags written (``<m>`` is a method key such as ``MKL-F``):
+
+- ``metrics/<m>/median``, ``metrics/<m>/mean``, ``metrics/<m>/std`` and, when present,
+  ``metrics/<m>/symmetry_aware_median`` and ``.../symmetry_aware_mean``; with
+  ``per_category=True`` also ``per_category/<m>/<cat>`` (the per-category mean).
+- ``metrics/table`` (text): the Markdown results table.
+- ``<tag>/loss`` and ``<tag>/eta_<kernel>`` per step, from a learned-MKL history.
+- any image tag given to :meth:`TensorBoardLogger.log_figure`.
+- the hparams plugin session (hyperparameters and ``hparam/...`` metrics), in this same run.
+- the embedding projector: ``projector_config.pbtxt`` and, per embedding,
+  ``<step:05d>/<tag>/{tensors.tsv, metadata.tsv, sprite.png}``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+import torch
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from PIL import Image
+from torch.utils.tensorboard import SummaryWriter
+from torch.utils.tensorboard.summary import hparams as _hparams_summary
+
+from .figures import _history_arrays, _kernel_names
+from .table import format_markdown_table, load_metrics
+
+__all__ = ["TensorBoardLogger", "flatten_metrics"]
+
+
+def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "metrics") -> dict[str, float]:
+    """``metrics.json`` dict -> flat ``{"<prefix>/<method>/<stat>": value}`` of finite floats."""
+    metrics = load_metrics(metrics)
+    flat: dict[str, float] = {}
+    for m, s in metrics["methods"].items():
+        pairs = [("median", s["median"]), ("mean", s["mean"]), ("std", s["std_over_categories"])]
+        sym = s.get("symmetry_aware") or {}
+        pairs += [(f"symmetry_aware_{k}", sym[k]) for k in ("median", "mean") if k in sym]
+        for stat, v in pairs:
+            if v is not None and math.isfinite(float(v)):
+                flat[f"{prefix}/{m}/{stat}"] = float(v)
+    return flat
+
+
+def _hparam_value(v: Any) -> int | float | str | bool:
+    # The hparams plugin takes only bool, number and string values.
+    if isinstance(v, (bool, int, float, str)):
+        return v
+    if isinstance(v, torch.Tensor) and v.numel() == 1:
+        return v.item()
+    return str(v)
+
+
+class TensorBoardLogger:
+    """Writes one run's TensorBoard events into ``log_dir``; use as a context manager.
+
+    Args:
+        log_dir: the events folder (created if missing), e.g. ``<run>/tb``.
+        flush_secs: how often the writer flushes on its own.
+
+    Example:
+        >>> import tempfile
+        >>> m = {"methods": {"MKR": {"median": 85.0, "mean": 74.5, "std_over_categories": 13.0}}}
+        >>> with TensorBoardLogger(tempfile.mkdtemp()) as tb:
+        ...     flat = tb.log_metrics(m)
+        >>> flat["metrics/MKR/median"]
+        85.0
+    """
+
+    def __init__(self, log_dir: str | os.PathLike, *, flush_secs: int = 30) -> None:
+        if not isinstance(log_dir, (str, os.PathLike)):
+            raise TypeError(f"expected log_dir as a str or path, got {type(log_dir).__name__}")
+        self.log_dir = os.fspath(log_dir)
+        os.makedirs(self.log_dir, exist_ok=True)
+        self.writer = SummaryWriter(log_dir=self.log_dir, flush_secs=flush_secs)
+
+    # -- context manager -----------------------------------------------------------------------
+    def __enter__(self) -> TensorBoardLogger:
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        self.close()
+
+    def flush(self) -> None:
+        """Write pending events to disk."""
+        self.writer.flush()
+
+    def close(self) -> None:
+        """Flush and close the writer; safe to call twice."""
+        self.writer.close()
+
+    # -- scalars -------------------------------------------------------------------------------
+    def log_metrics(
+        self,
+        metrics: Mapping[str, Any] | str | os.PathLike,
+        step: int = 0,
+        *,
+        per_category: bool = False,
+        table: bool = True,
+    ) -> dict[str, float]:
+        """Log each method's summary as scalars ``metrics/<method>/median|mean|std``.
+
+        Args:
+            metrics: the ``metrics.json`` dict or its path.
+            step: global step.
+            per_category: also log ``per_category/<method>/<cat>`` (per-category mean).
+            table: also log the Markdown table as text under ``metrics/table``.
+
+        Returns:
+            The flat dict of scalars written.
+        """
+        metrics = load_metrics(metrics)
+        flat = flatten_metrics(metrics)
+        for tag, v in flat.items():
+            self.writer.add_scalar(tag, v, step)
+        if per_category:
+            for m, s in metrics["methods"].items():
+                for cat, c in (s.get("per_category") or {}).items():
+                    if c.get("mean") is not None:
+                        self.writer.add_scalar(f"per_category/{m}/{cat}", float(c["mean"]), step)
+        if table:
+            self.writer.add_text("metrics/table", format_markdown_table(metrics), step)
+        return flat
+
+    def log_learning(
+        self,
+        history: Mapping[str, Any],
+        tag: str = "mkl_learned",
+        *,
+        kernel_names: Sequence[str] = ("rgb", "depth"),
+    ) -> None:
+        """Log a learned-MKL history: ``<tag>/loss`` and ``<tag>/eta_<kernel>`` at each step.
+
+        Args:
+            history: ``{"loss": [L], "weights": [[K], ...]}`` (either may be missing).
+            tag: prefix, e.g. ``"mkl_learned/mug"``.
+            kernel_names: names for the K weights (``eta_0``, ``eta_1``... when K differs).
+        """
+        if not isinstance(tag, str) or not tag:
+            raise ValueError(f"expected a non-empty str tag, got {tag!r}")
+        loss, weights = _history_arrays(history)
+        if loss is not None:
+            for s, v in enumerate(loss):
+                self.writer.add_scalar(f"{tag}/loss", float(v), s)
+        if weights is not None:
+            names = _kernel_names(weights.shape[1], kernel_names)
+            for s, row in enumerate(weights):
+                for nm, v in zip(names, row):
+                    self.writer.add_scalar(f"{tag}/eta_{nm}", float(v), s)
+
+    # -- images --------------------------------------------------------------------------------
+    def log_figure(
+        self, tag: str, path_or_figure: str | os.PathLike | Figure, step: int = 0
+    ) -> None:
+        """Log an image from a PNG (or any PIL-readable) file, or render a matplotlib figure.
+
+        Args:
+            tag: image tag, e.g. ``"figures/per_category"``.
+            path_or_figure: a file path or a :class:`matplotlib.figure.Figure` (not closed).
+            step: global step.
+        """
+        if isinstance(path_or_figure, Figure):
+            canvas = path_or_figure.canvas
+            if not isinstance(canvas, FigureCanvasAgg):
+                canvas = FigureCanvasAgg(path_or_figure)
+            canvas.draw()
+            arr = np.asarray(canvas.buffer_rgba())[..., :3].copy()
+        elif isinstance(path_or_figure, (str, os.PathLike)):
+            if not os.path.isfile(path_or_figure):
+                raise ValueError(f"expected an existing image file, got {os.fspath(path_or_figure)!r}")
+            with Image.open(path_or_figure) as im:
+                arr = np.asarray(im.convert("RGB"))
+        else:
+            raise TypeError(
+                "expected path_or_figure as a path or a matplotlib Figure, "
+                f"got {type(path_or_figure).__name__}"
+            )
+        self.writer.add_image(tag, arr, step, dataformats="HWC")
+
+    # -- hparams -------------------------------------------------------------------------------
+    def log_hparams(
+        self, hparams: Mapping[str, Any], metrics: Mapping[str, Any], step: int = 0
+    ) -> dict[str, float]:
+        """Log one hparams-plugin session (a row of the ablation table) into this run.
+
+        Unlike ``SummaryWriter.add_hparams`` this writes into the logger's own folder (no
+        sub-run), so every run folder is one row when TensorBoard is pointed at ``runs/``.
+
+        Args:
+            hparams: name -> value; values other than bool/number/str are logged as ``str(v)``.
+            metrics: a flat ``{name: number}``, or a ``metrics.json`` dict (with ``"methods"``),
+                which is flattened to ``hparam/<method>/median|mean|std``.
+            step: global step.
+
+        Returns:
+            The flat metric dict written.
+        """
+        if not isinstance(hparams, Mapping) or not hparams:
+            raise TypeError(f"expected hparams as a non-empty dict, got {hparams!r}")
+        if not isinstance(metrics, Mapping):
+            raise TypeError(f"expected metrics as a dict, got {type(metrics).__name__}")
+        if "methods" in metrics:
+            flat = flatten_metrics(metrics, prefix="hparam")
+        else:
+            flat = {}
+            for k, v in metrics.items():
+                if isinstance(v, bool) or not isinstance(v, (int, float)):
+                    raise TypeError(f"expected metric {k!r} as a number, got {type(v).__name__}")
+                flat[str(k)] = float(v)
+        if not flat:
+            raise ValueError("expected at least one finite metric for the hparams table, got none")
+        hp = {str(k): _hparam_value(v) for k, v in hparams.items()}
+        exp, ssi, sei = _hparams_summary(hp, flat)
+        fw = self.writer._get_file_writer()
+        for summ in (exp, ssi, sei):
+            fw.add_summary(summ, step)
+        for k, v in flat.items():
+            self.writer.add_scalar(k, v, step)
+        return flat
+
+    # -- projector -----------------------------------------------------------------------------
+    def log_embedding(
+        self,
+        coords: Any,
+        labels: Sequence[Any] | None = None,
+        thumbnails: Any = None,
+        tag: str = "embedding",
+        *,
+        metadata_header: Sequence[str] | None = None,
+        step: int = 0,
+        max_thumbnail: int = 48,
+    ) -> None:
+        """Log points for the embedding projector, with labels and image thumbnails.
+
+        Args:
+            coords: ``(N, d)`` coordinates (e.g. the Laplacian eigenmap coordinates).
+            labels: ``N`` labels (one column), or ``N`` rows with ``metadata_header``.
+            thumbnails: ``(N, 3, h, w)`` or ``(N, 1, h, w)`` images in [0, 1]; resized so the
+                longer side is at most ``max_thumbnail`` px (the sprite must stay under 8192 px).
+            tag: embedding name.
+            metadata_header: column names when ``labels`` holds rows.
+            step: global step (names the subfolder; use a new step or tag per call).
+            max_thumbnail: longest thumbnail side in pixels.
+        """
+        mat = torch.as_tensor(
+            coords.detach().cpu() if isinstance(coords, torch.Tensor) else np.asarray(coords)
+        ).double()
+        if mat.ndim != 2 or mat.shape[0] == 0:
+            raise ValueError(f"expected coords of shape (N, d), got {tuple(mat.shape)}")
+        n = mat.shape[0]
+        if labels is not None:
+            labels = list(labels)
+            if len(labels) != n:
+                raise ValueError(f"expected {n} labels (one per point), got {len(labels)}")
+            if metadata_header is not None:
+                metadata_header = [str(h) for h in metadata_header]
+                bad = [r for r in labels if not isinstance(r, Sequence) or isinstance(r, str)
+                       or len(r) != len(metadata_header)]
+                if bad:
+                    raise ValueError(
+                        f"expected label rows of {len(metadata_header)} fields to match "
+                        f"metadata_header, got e.g. {bad[0]!r}"
+                    )
+                labels = [[str(x) for x in r] for r in labels]
+            else:
+                labels = [str(x) for x in labels]
+        label_img = None
+        if thumbnails is not None:
+            t = thumbnails.detach().cpu() if isinstance(thumbnails, torch.Tensor) else torch.as_tensor(np.asarray(thumbnails))
+            if t.ndim != 4 or t.shape[0] != n or t.shape[1] not in (1, 3):
+                raise ValueError(
+                    f"expected thumbnails of shape ({n}, 3, h, w), got {tuple(t.shape)}"
+                )
+            t = t.float() / 255.0 if t.dtype == torch.uint8 else t.float()
+            if t.shape[1] == 1:
+                t = t.expand(-1, 3, -1, -1)
+            # The projector cuts the sprite into square cells (and torch's sprite maker
+            # assumes square images), so pad to a square, centred, then shrink.
+            h, w = t.shape[2], t.shape[3]
+            side = max(h, w)
+            if h != w:
+                top, left = (side - h) // 2, (side - w) // 2
+                t = torch.nn.functional.pad(t, (left, side - w - left, top, side - h - top))
+            if side > max_thumbnail:
+                t = torch.nn.functional.interpolate(t, size=(max_thumbnail, max_thumbnail), mode="area")
+                side = max_thumbnail
+            cells = math.ceil(math.sqrt(n))
+            if cells * side > 8192:
+                raise ValueError(
+                    f"expected a sprite under 8192 px a side, got {cells} x {side} px;"
+                    " lower max_thumbnail or log fewer points"
+                )
+            label_img = t.clamp(0, 1)
+        self.writer.add_embedding(
+            mat, metadata=labels, label_img=label_img, global_step=step, tag=tag,
+            metadata_header=metadata_header,
+        )
