@@ -1,0 +1,280 @@
+"""Tests for rgbdpose.kernels.weighting: F / M measures, centred alignment, learned weights."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+import rgbdpose.kernels.weighting as wmod
+from rgbdpose.kernels.weighting import (
+    WEIGHTINGS,
+    LearnedWeights,
+    WeightedKernelSum,
+    average_weights,
+    centered_alignment_weights,
+    combine_kernels,
+    f_measure_weights,
+    get_weighting,
+    learned_weights,
+    m_measure_weights,
+)
+from rgbdpose.regression import KernelRidge, angles_to_targets
+
+D = torch.float64
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _single_thread():
+    # The matrices here are tiny (n <= 72); on a loaded 2-core machine intra-op threads only
+    # spin against each other (300 Adam steps went from 0.4 s to 5 s), so run single-threaded
+    # and restore the caller's setting afterwards.
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _three_by_three():
+    """Poses 0°, 90°, 180°: V = [[1,0],[0,1],[-1,0]], and kernels I, 11ᵀ, VVᵀ."""
+    V = torch.tensor([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]], dtype=D)
+    Y = V @ V.T  # [[1,0,-1],[0,1,0],[-1,0,1]]
+    return V, [torch.eye(3, dtype=D), torch.ones(3, 3, dtype=D), Y.clone()]
+
+
+def _rbf(A, B, s):
+    return torch.exp(-torch.cdist(A, B) ** 2 / (2 * s * s))
+
+
+# ------------------------------------------------------------------ closed-form weights
+
+
+def test_f_measure_hand_computed_3x3():
+    V, ks = _three_by_three()
+    # by hand: ‖VVᵀ‖_F = √5; ⟨I,VVᵀ⟩ = 3, ‖I‖ = √3; ⟨11ᵀ,VVᵀ⟩ = 1, ‖11ᵀ‖ = 3; A(VVᵀ,VVᵀ) = 1
+    a = np.array([3 / (math.sqrt(3) * math.sqrt(5)), 1 / (3 * math.sqrt(5)), 1.0])
+    np.testing.assert_allclose(f_measure_weights(ks, V).numpy(), a / a.sum(), rtol=1e-12)
+
+
+def test_m_measure_hand_computed_3x3():
+    V, ks = _three_by_three()
+    # leave-one-out MSE (mean over samples of ‖v − v̂‖²) with λ = 1, worked out by hand:
+    #   I:    every held-out prediction is 0                        -> M = 1
+    #   11ᵀ:  prediction = (sum of the other two targets) / (2 + λ) -> M = (17/9 + 1 + 17/9)/3 = 43/27
+    #   VVᵀ:  predictions (1/2, 0), 0, (−1/2, 0)                    -> M = (1/4 + 1 + 1/4)/3 = 1/2
+    M = np.array([1.0, 43 / 27, 0.5])
+    eta = (M.sum() - M) / ((3 - 1) * M.sum())
+    np.testing.assert_allclose(eta, [113 / 334, 81 / 334, 140 / 334], rtol=1e-12)
+    for kw in ({"cv": 3}, {"cv": "loo"}, {"groups": [1, 2, 4]}):
+        w, mse = m_measure_weights(ks, V, alpha=1.0, return_mse=True, **kw)
+        np.testing.assert_allclose(mse.numpy(), M, rtol=1e-12, err_msg=str(kw))
+        np.testing.assert_allclose(w.numpy(), eta, rtol=1e-12, err_msg=str(kw))
+
+
+def _np_heldout_mse(K, V, lam, groups):
+    n = K.shape[0]
+    err = np.zeros(n)
+    for lab in np.unique(groups):
+        te = np.nonzero(groups == lab)[0]
+        tr = np.nonzero(groups != lab)[0]
+        B = np.linalg.solve(K[np.ix_(tr, tr)] + lam * np.eye(len(tr)), V[tr])
+        err[te] = ((V[te] - K[np.ix_(te, tr)] @ B) ** 2).sum(1)
+    return err.mean()
+
+
+def test_m_measure_grouped_and_kfold_match_numpy_refits():
+    g = torch.Generator().manual_seed(0)
+    V = angles_to_targets(torch.rand(24, generator=g, dtype=D) * 360)
+    feats = [V + s * torch.randn(24, 2, generator=g, dtype=D) for s in (0.1, 0.5, 2.0)]
+    ks = [_rbf(X, X, 1.0) for X in feats]
+    groups = np.array([1, 4] * 12)
+    w, mse = m_measure_weights(ks, V, alpha=0.1, groups=torch.tensor(groups), return_mse=True)
+    ref = np.array([_np_heldout_mse(k.numpy(), V.numpy(), 0.1, groups) for k in ks])
+    np.testing.assert_allclose(mse.numpy(), ref, rtol=1e-10)
+    np.testing.assert_allclose(w.numpy(), (ref.sum() - ref) / (2 * ref.sum()), rtol=1e-10)
+    # K-fold: a seeded split, so reproducible per seed, and every fold is used once
+    w5a = m_measure_weights(ks, V, alpha=0.1, cv=5, seed=3)
+    w5b = m_measure_weights(ks, V, alpha=0.1, cv=5, seed=3)
+    assert torch.equal(w5a, w5b)
+    folds = wmod._kfold_groups(24, 5, seed=3).numpy()
+    assert sorted(np.bincount(folds).tolist()) == [4, 5, 5, 5, 5]
+    ref5 = np.array([_np_heldout_mse(k.numpy(), V.numpy(), 0.1, folds) for k in ks])
+    np.testing.assert_allclose(w5a.numpy(), (ref5.sum() - ref5) / (2 * ref5.sum()), rtol=1e-10)
+
+
+def test_centered_alignment_matches_numpy_and_clips_negatives():
+    V, ks = _three_by_three()
+    g = torch.Generator().manual_seed(1)
+    X = torch.randn(3, 2, generator=g, dtype=D)
+    ks = [ks[0], X @ X.T, -(V @ V.T)]  # the last is anti-aligned: centred alignment −1
+    H = np.eye(3) - np.ones((3, 3)) / 3
+    Yc = H @ (V.numpy() @ V.numpy().T) @ H
+
+    def calign(K):
+        Kc = H @ K @ H
+        return (Kc * Yc).sum() / (np.linalg.norm(Kc) * np.linalg.norm(Yc))
+
+    a = np.array([calign(k.numpy()) for k in ks])
+    assert a[2] == pytest.approx(-1.0)
+    expect = np.clip(a, 0, None) / np.clip(a, 0, None).sum()
+    w = centered_alignment_weights(ks, V)
+    np.testing.assert_allclose(w.numpy(), expect, rtol=1e-10, atol=1e-15)
+    assert w[2] == 0.0
+
+
+def test_all_nonpositive_alignment_gives_uniform_with_warning():
+    V, _ = _three_by_three()
+    anti = -(V @ V.T)
+    with pytest.warns(RuntimeWarning, match="uniform"):
+        w = centered_alignment_weights([anti, 2 * anti], V)
+    np.testing.assert_allclose(w.numpy(), [0.5, 0.5])
+
+
+def test_average_and_combine_and_module():
+    V, ks = _three_by_three()
+    np.testing.assert_allclose(average_weights(ks).numpy(), [1 / 3] * 3)
+    eta = torch.tensor([0.2, 0.3, 0.5], dtype=D)
+    np.testing.assert_allclose(
+        combine_kernels(ks, eta).numpy(), sum(e * k.numpy() for e, k in zip(eta.tolist(), ks)), rtol=1e-14
+    )
+    # rectangular test-train kernels combine too
+    rect = [k[:2] for k in ks]
+    assert combine_kernels(rect, eta).shape == (2, 3)
+    m = WeightedKernelSum(3, init_weights=eta).double()
+    np.testing.assert_allclose(m.weights.detach().numpy(), eta.numpy(), rtol=1e-6)
+    assert torch.allclose(m(ks), combine_kernels(ks, m.weights))
+    m(ks).sum().backward()
+    assert m.raw_weights.grad is not None and torch.isfinite(m.raw_weights.grad).all()
+    np.testing.assert_allclose(WeightedKernelSum(4).weights.detach().numpy(), [0.25] * 4)
+
+
+def test_shape_errors():
+    V, ks = _three_by_three()
+    bad = ks[:2] + [torch.eye(4, dtype=D)]
+    for fn in (f_measure_weights, centered_alignment_weights, m_measure_weights, learned_weights):
+        with pytest.raises(ValueError, match="share the shape"):
+            fn(bad, V)
+    with pytest.raises(ValueError, match=r"expected targets of shape \(3, 2\)"):
+        f_measure_weights(ks, V[:2])
+    with pytest.raises(ValueError, match=r"expected weights of shape \(3,\)"):
+        combine_kernels(ks, torch.ones(2, dtype=D))
+    with pytest.raises(TypeError, match="non-empty list"):
+        average_weights([])
+    with pytest.raises(ValueError, match="cv"):
+        m_measure_weights(ks, V, cv=7)
+    with pytest.raises(ValueError, match="needs groups"):
+        learned_weights(ks, V, objective="group")
+
+
+# ------------------------------------------------------------------ learned weights
+
+
+def _noise_problem():
+    """One informative kernel (RBF on noisy pose features) and one pure-noise kernel.
+
+    Two interleaved "elevations" of 36 poses each as groups, and a separate test set.
+    """
+    g = torch.Generator().manual_seed(0)
+    th = torch.cat([torch.arange(36, dtype=D) * 10.0, torch.arange(36, dtype=D) * 10.0 + 5.0])
+    groups = torch.cat([torch.ones(36), 4 * torch.ones(36)]).long()
+    th_te = torch.rand(36, generator=g, dtype=D) * 360
+    Xi = angles_to_targets(th) + 0.1 * torch.randn(72, 2, generator=g, dtype=D)
+    Xi_te = angles_to_targets(th_te) + 0.1 * torch.randn(36, 2, generator=g, dtype=D)
+    Zn = torch.randn(72, 2, generator=g, dtype=D)
+    Zn_te = torch.randn(36, 2, generator=g, dtype=D)
+    train = [_rbf(Xi, Xi, 0.5), _rbf(Zn, Zn, 0.5)]
+    test = [_rbf(Xi_te, Xi, 0.5), _rbf(Zn_te, Zn, 0.5)]
+    return train, test, angles_to_targets(th), th_te, groups
+
+
+def _mean_angular_error(Ktr, Kte, V, th_te, alpha=1e-2):
+    pred = KernelRidge(alpha=alpha).fit(Ktr, V).predict_angles(Kte)
+    d = (pred - th_te).abs() % 360
+    return torch.minimum(d, 360 - d).mean().item()
+
+
+@pytest.mark.parametrize("objective", ["group", "loo"])
+def test_learned_weights_ignore_noise_kernel(objective):
+    train, test, V, th_te, groups = _noise_problem()
+    res = learned_weights(train, V, groups=groups if objective == "group" else None, objective=objective)
+    assert isinstance(res, LearnedWeights)
+    assert res.weights.sum().item() == pytest.approx(1.0)
+    assert res.weights[1].item() < 0.05, res.weights
+    assert res.history["loss"][-1] < res.history["loss"][0]
+    err_learned = _mean_angular_error(combine_kernels(train, res.weights), combine_kernels(test, res.weights), V, th_te)
+    err_single = min(_mean_angular_error(train[i], test[i], V, th_te) for i in range(2))
+    assert err_learned <= err_single + 1e-6, (err_learned, err_single)
+
+
+def test_learned_weights_deterministic_and_history():
+    train, _, V, _, groups = _noise_problem()
+    a = learned_weights(train, V, groups=groups, steps=40, seed=7, init="random")
+    b = learned_weights(train, V, groups=groups, steps=40, seed=7, init="random")
+    c = learned_weights(train, V, groups=groups, steps=40, seed=8, init="random")
+    assert torch.equal(a.weights, b.weights)
+    assert a.history == b.history
+    assert a.history["weights"][0] != c.history["weights"][0]
+    assert len(a.history["loss"]) == len(a.history["weights"]) == len(a.history["alpha"]) == 41
+    np.testing.assert_allclose(a.history["weights"][-1], a.weights.tolist())
+    assert a.alpha == 1e-2 and set(a.history["alpha"]) == {1e-2}
+
+
+def test_learned_alpha_is_positive_and_moves():
+    train, _, V, _, groups = _noise_problem()
+    res = learned_weights(train, V, groups=groups, steps=60, learn_alpha=True, alpha=1.0, lr=0.1)
+    assert res.history["alpha"][0] == pytest.approx(1.0)
+    assert all(a > 0 for a in res.history["alpha"])
+    assert res.alpha < 0.9  # λ = 1 oversmooths this easy problem; the objective lowers it
+    assert res.history["loss"][-1] < res.history["loss"][0]
+
+
+def test_learned_init_from_closed_form():
+    train, _, V, _, groups = _noise_problem()
+    res = learned_weights(train, V, groups=groups, steps=0, init="f-measure")
+    np.testing.assert_allclose(res.weights.numpy(), f_measure_weights(train, V).numpy(), rtol=1e-5)
+
+
+def test_divergence_lowers_lr_then_raises(monkeypatch):
+    train, _, V, _, _ = _noise_problem()
+    real = wmod.loo_residuals
+    calls = {"n": 0}
+
+    def flaky(K, V_, a):  # one non-finite loss at the 4th evaluation
+        calls["n"] += 1
+        out = real(K, V_, a)
+        return out * float("nan") if calls["n"] == 4 else out
+
+    monkeypatch.setattr(wmod, "loo_residuals", flaky)
+    res = learned_weights(train, V, steps=10, lr=0.05)
+    assert res.history["lr"][:3] == [0.05] * 3 and res.history["lr"][-1] == pytest.approx(0.005)
+    assert all(math.isfinite(x) for x in res.history["loss"])
+
+    def broken(K, V_, a):  # non-finite from the 2nd evaluation on
+        calls["n"] += 1
+        out = real(K, V_, a)
+        return out * float("nan") if calls["n"] > 1 else out
+
+    calls["n"] = 0
+    monkeypatch.setattr(wmod, "loo_residuals", broken)
+    with pytest.raises(FloatingPointError, match="diverged"):
+        learned_weights(train, V, steps=10, max_lr_drops=2)
+
+
+# ------------------------------------------------------------------ registry
+
+
+def test_registry():
+    assert set(WEIGHTINGS) == {"average", "f-measure", "m-measure", "centered-alignment", "learned"}
+    V, ks = _three_by_three()
+    shared = {"alpha": 1.0, "groups": [1, 2, 4], "seed": 0}
+    np.testing.assert_allclose(get_weighting("f-measure")(ks, V, **shared).numpy(), f_measure_weights(ks, V).numpy())
+    np.testing.assert_allclose(
+        get_weighting("m-measure")(ks, V, **shared).numpy(), [113 / 334, 81 / 334, 140 / 334], rtol=1e-12
+    )
+    np.testing.assert_allclose(get_weighting("average")(ks, None, **shared).numpy(), [1 / 3] * 3)
+    lw = get_weighting("learned")(ks, V, steps=5, **shared)
+    assert torch.equal(lw, learned_weights(ks, V, steps=5, **shared).weights)
+    with pytest.raises(ValueError, match="expected a weighting in"):
+        get_weighting("nope")
+    with pytest.raises(TypeError, match="unexpected keywords"):
+        get_weighting("f-measure")(ks, V, bandwidth=3)
