@@ -42,8 +42,7 @@ from rgbdpose.kernels import (
     set_kernel,
     set_kernel_diag,
 )
-from rgbdpose.regression import KernelRidge, MultiKernelRidge, angles_to_targets, targets_to_angles
-from rgbdpose.regression.nearest import NearestPose
+from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
 
 __all__ = [
     "FeatureSettings",

@@ -5,6 +5,7 @@ This package never imports :mod:`rgbdpose.kernels` (imports point down the archi
 """
 
 from .circular import angles_to_targets, targets_to_angles
+from .nearest import NearestPose
 from .ridge import (
     KernelRidge,
     MultiKernelRidge,
@@ -23,4 +24,5 @@ __all__ = [
     "KernelRidge",
     "MultiKernelRidge",
     "RidgeSolveWarning",
+    "NearestPose",
 ]
