@@ -1,0 +1,651 @@
+"""CNN-RGBD: a small convolutional pose regressor trained from scratch (issue 9).
+
+A modern stand-in baseline for the kernel methods: a plain-torch conv net that maps an
+RGB-D crop to the unit-circle target ``V = (cos θ, sin θ)`` (architecture.md conventions).
+No pretrained weights are used (none can be downloaded); every weight is learned from the
+training videos of the split.
+
+Input layout made by :func:`prepare_rgbd` (``RGBD_CHANNELS``)::
+
+    0, 1, 2  R, G, B in [0, 1]
+    3        depth, (d − median object depth) / depth_scale, clipped, 0 at holes
+    4        hole plane: 1 where depth is missing, else 0
+    5        object mask plane (only with ``with_mask=True``, the default)
+
+Training (:func:`train_cnn`): Adam, linear warm-up then cosine decay, loss ``1 − cos(Δθ)``
+on the normalised output, and augmentation that leaves the yaw unchanged.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from ..metrics import pose_accuracy
+
+__all__ = [
+    "RGBD_CHANNELS",
+    "prepare_rgbd",
+    "PoseCNN",
+    "train_cnn",
+    "predict_cnn",
+    "lr_sweep",
+    "to_state",
+    "from_state",
+]
+
+#: Channel names of :func:`prepare_rgbd`'s output, in order (with the mask plane).
+RGBD_CHANNELS: tuple[str, ...] = ("r", "g", "b", "depth", "hole", "mask")
+_DEPTH, _HOLE = 3, 4
+_STATE_FORMAT = "rgbdpose.PoseCNN/1"
+
+
+# ---------------------------------------------------------------------------------------
+# Input preparation
+# ---------------------------------------------------------------------------------------
+
+
+def _check_image(name: str, t, channels: int) -> None:
+    if not isinstance(t, torch.Tensor):
+        raise TypeError(f"expected {name} to be a torch.Tensor, got {type(t).__name__}")
+    if t.ndim != 4 or t.shape[1] != channels:
+        raise ValueError(f"expected {name} of shape (B, {channels}, H, W), got {tuple(t.shape)}")
+
+
+def _pad_to_square(t: torch.Tensor, value: float) -> torch.Tensor:
+    h, w = t.shape[-2:]
+    s = max(h, w)
+    top, left = (s - h) // 2, (s - w) // 2
+    return F.pad(t, (left, s - w - left, top, s - h - top), value=value)
+
+
+def prepare_rgbd(
+    rgb: torch.Tensor,
+    depth: torch.Tensor,
+    mask: torch.Tensor | None,
+    size: int = 64,
+    *,
+    depth_scale: float = 0.1,
+    depth_clip: float = 5.0,
+    with_mask: bool = True,
+    keep_aspect: bool = True,
+) -> torch.Tensor:
+    """Turn RGB-D crops into the CNN's fixed-size "4-channel RGB-D plus hole/mask planes".
+
+    Depth is normalised per image: the median valid depth of the object (``mask & valid``;
+    the whole valid region if the mask has no valid depth) is subtracted and the result is
+    divided by ``depth_scale`` metres, so the network sees shape, not distance to the camera.
+    The result is clipped to ±``depth_clip`` (far background would otherwise dominate) and
+    holes are 0, with the hole plane saying where they are. An image with no valid depth at
+    all gives a zero depth plane and an all-one hole plane, never NaN.
+
+    Resizing: crops are first padded to a square (``keep_aspect``; padding counts as
+    missing depth and background), then resized with antialiased bilinear filtering. Depth
+    is resized as ``resize(d · valid) / resize(valid)`` so holes never blend into depth;
+    a resized pixel is a hole where less than half of its footprint had depth.
+
+    Args:
+        rgb: (B, 3, H, W) float in [0, 1].
+        depth: (B, 1, H, W) metres, 0 = missing.
+        mask: (B, 1, H, W) bool object mask, or None (then the whole valid region is used
+            for the median and the mask plane is all ones).
+        size: output side in pixels.
+        depth_scale: metres per unit of the normalised depth plane.
+        depth_clip: clip of the normalised depth, in units of ``depth_scale``.
+        with_mask: append the mask plane (6 channels); False gives 5 channels.
+        keep_aspect: pad to a square before resizing instead of stretching.
+
+    Returns:
+        (B, 6, size, size) float32 (or (B, 5, size, size) without the mask plane), on the
+        input's device, channels as in ``RGBD_CHANNELS``.
+
+    Example:
+        >>> rgb = torch.rand(2, 3, 40, 30); depth = torch.full((2, 1, 40, 30), 0.8)
+        >>> prepare_rgbd(rgb, depth, depth > 0, size=32).shape
+        torch.Size([2, 6, 32, 32])
+    """
+    _check_image("rgb", rgb, 3)
+    _check_image("depth", depth, 1)
+    b, _, h, w = rgb.shape
+    if depth.shape[0] != b or depth.shape[-2:] != rgb.shape[-2:]:
+        raise ValueError(f"expected depth of shape ({b}, 1, {h}, {w}), got {tuple(depth.shape)}")
+    if mask is None:
+        mask = torch.ones_like(depth, dtype=torch.bool)
+    _check_image("mask", mask, 1)
+    if mask.shape != depth.shape:
+        raise ValueError(f"expected mask of shape {tuple(depth.shape)}, got {tuple(mask.shape)}")
+    if mask.dtype != torch.bool:
+        raise TypeError(f"expected a bool mask, got dtype {mask.dtype}")
+    if not isinstance(size, int) or size < 8:
+        raise ValueError(f"expected size to be an int >= 8, got {size!r}")
+    if not depth_scale > 0:
+        raise ValueError(f"expected depth_scale > 0, got {depth_scale}")
+
+    rgb = rgb.float()
+    d = torch.nan_to_num(depth.float(), nan=0.0, posinf=0.0, neginf=0.0)
+    valid = d > 0
+    d = torch.where(valid, d, torch.zeros_like(d))
+
+    # Per-image median of the object's valid depth; fall back to all valid pixels.
+    flat_d = d.reshape(b, -1)
+    obj = (valid & mask).reshape(b, -1)
+    anyv = valid.reshape(b, -1)
+    use = torch.where(obj.any(dim=1, keepdim=True), obj, anyv)
+    med = torch.zeros(b, dtype=d.dtype, device=d.device)
+    for i in range(b):  # a masked median has no batched torch op; B is small
+        if use[i].any():
+            med[i] = flat_d[i][use[i]].median()
+    dn = torch.where(valid, (d - med.view(b, 1, 1, 1)) / depth_scale, torch.zeros_like(d))
+    vf = valid.float()
+    mf = mask.float()
+
+    if keep_aspect and h != w:
+        rgb, dn, vf, mf = (_pad_to_square(t, 0.0) for t in (rgb, dn, vf, mf))
+
+    def resize(t: torch.Tensor) -> torch.Tensor:
+        if t.shape[-2:] == (size, size):
+            return t
+        return F.interpolate(t, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+
+    rgb_r = resize(rgb).clamp(0.0, 1.0)
+    num, den = resize(dn * vf), resize(vf)
+    has_depth = den >= 0.5
+    # den >= 0.5 wherever has_depth, so the division is safe there.
+    d_r = torch.where(has_depth, num / den.clamp_min(0.5), torch.zeros_like(num)).clamp(-depth_clip, depth_clip)
+    planes = [rgb_r, d_r, (~has_depth).float()]
+    if with_mask:
+        planes.append((resize(mf) >= 0.5).float())
+    return torch.cat(planes, dim=1).contiguous()
+
+
+# ---------------------------------------------------------------------------------------
+# Network
+# ---------------------------------------------------------------------------------------
+
+
+def _block(cin: int, cout: int, stride: int) -> nn.Sequential:
+    return nn.Sequential(
+        nn.Conv2d(cin, cout, 3, stride=stride, padding=1, bias=False),
+        nn.BatchNorm2d(cout),
+        nn.ReLU(inplace=True),
+    )
+
+
+class PoseCNN(nn.Module):
+    """Small conv net: RGB-D crop -> unit vector ``(cos θ, sin θ)``.
+
+    Four conv-BN-ReLU blocks with stride 2 (widths w, 2w, 4w, 4w), global average pooling,
+    and a two-layer MLP head. With ``n_categories > 0`` a learned category embedding is
+    concatenated to the pooled features before the head, so one network serves all
+    categories; with 0 the network is meant for one category.
+
+    Args:
+        in_channels: input planes (6 for :func:`prepare_rgbd`'s default output).
+        width: channels of the first block.
+        n_categories: number of categories for the embedding, 0 = none.
+        embed_dim: size of the category embedding.
+        head_dim: hidden units of the head.
+
+    Shape:
+        x: (B, in_channels, H, W), categories: (B,) int64 when n_categories > 0.
+        Output: (B, 2) unit vectors.
+
+    Example:
+        >>> PoseCNN(6, width=8)(torch.rand(3, 6, 32, 32)).shape
+        torch.Size([3, 2])
+    """
+
+    def __init__(
+        self,
+        in_channels: int = len(RGBD_CHANNELS),
+        width: int = 32,
+        n_categories: int = 0,
+        embed_dim: int = 16,
+        head_dim: int = 64,
+    ) -> None:
+        super().__init__()
+        for name, v, lo in (("in_channels", in_channels, 1), ("width", width, 1), ("n_categories", n_categories, 0),
+                            ("embed_dim", embed_dim, 1), ("head_dim", head_dim, 1)):
+            if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+                raise ValueError(f"expected {name} to be an int >= {lo}, got {v!r}")
+        self.in_channels = in_channels
+        self.width = width
+        self.n_categories = n_categories
+        self.embed_dim = embed_dim
+        self.head_dim = head_dim
+        w = width
+        self.features = nn.Sequential(
+            _block(in_channels, w, 2),
+            _block(w, 2 * w, 2),
+            _block(2 * w, 4 * w, 2),
+            _block(4 * w, 4 * w, 2),
+        )
+        feat = 4 * w
+        self.embedding = nn.Embedding(n_categories, embed_dim) if n_categories > 0 else None
+        if self.embedding is not None:
+            feat += embed_dim
+        self.head = nn.Sequential(nn.Linear(feat, head_dim), nn.ReLU(inplace=True), nn.Linear(head_dim, 2))
+
+    def config(self) -> dict:
+        """The constructor arguments, as plain types."""
+        return dict(in_channels=self.in_channels, width=self.width, n_categories=self.n_categories,
+                    embed_dim=self.embed_dim, head_dim=self.head_dim)
+
+    def raw(self, x: torch.Tensor, categories: torch.Tensor | None = None) -> torch.Tensor:
+        """The unnormalised (B, 2) output of the head."""
+        if x.ndim != 4 or x.shape[1] != self.in_channels:
+            raise ValueError(f"expected x of shape (B, {self.in_channels}, H, W), got {tuple(x.shape)}")
+        z = self.features(x).mean(dim=(2, 3))
+        if self.embedding is not None:
+            if categories is None:
+                raise ValueError(f"this PoseCNN has a category embedding (n_categories={self.n_categories}); "
+                                 "pass categories of shape (B,)")
+            if categories.shape != (x.shape[0],):
+                raise ValueError(f"expected categories of shape ({x.shape[0]},), got {tuple(categories.shape)}")
+            z = torch.cat([z, self.embedding(categories.long())], dim=1)
+        elif categories is not None:
+            raise ValueError("this PoseCNN has no category embedding (n_categories=0); got categories")
+        return self.head(z)
+
+    def forward(self, x: torch.Tensor, categories: torch.Tensor | None = None) -> torch.Tensor:
+        v = self.raw(x, categories)
+        # eps keeps the normalisation differentiable at a zero output.
+        return v / v.norm(dim=1, keepdim=True).clamp_min(1e-6)
+
+
+# ---------------------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------------------
+
+
+def _as_poses(poses, n: int, name: str = "poses_deg") -> np.ndarray:
+    p = np.asarray(poses.detach().cpu() if isinstance(poses, torch.Tensor) else poses, dtype=np.float64)
+    if p.shape != (n,):
+        raise ValueError(f"expected {name} of shape ({n},) to match x, got {p.shape}")
+    if not np.isfinite(p).all():
+        raise ValueError(f"{name} has non-finite values")
+    return p
+
+
+def _check_x(x, name: str = "x") -> None:
+    if not isinstance(x, torch.Tensor):
+        raise TypeError(f"expected {name} to be a torch.Tensor, got {type(x).__name__}")
+    if x.ndim != 4:
+        raise ValueError(f"expected {name} of shape (N, C, H, W), got {tuple(x.shape)}")
+    if x.shape[0] == 0:
+        raise ValueError(f"{name} is empty")
+
+
+def _as_categories(categories, n: int, n_categories: int | None = None) -> torch.Tensor | None:
+    if categories is None:
+        return None
+    c = torch.as_tensor(np.asarray(categories.cpu() if isinstance(categories, torch.Tensor) else categories))
+    if c.shape != (n,) or c.dtype.is_floating_point or c.dtype == torch.bool:
+        raise ValueError(f"expected categories as ({n},) ints, got shape {tuple(c.shape)} dtype {c.dtype}")
+    c = c.long()
+    if (c < 0).any() or (n_categories is not None and (c >= n_categories).any()):
+        raise ValueError(f"category ids must lie in [0, {n_categories}), got range [{int(c.min())}, {int(c.max())}]")
+    return c
+
+
+def _augment(x: torch.Tensor, gen: torch.Generator, max_shift: int = 4) -> torch.Tensor:
+    """Yaw-preserving augmentation of a batch (random draws on the CPU generator).
+
+    No horizontal flips: a mirror image of a turntable view shows the yaw −θ, not θ.
+    No in-plane rotations: rolling the camera changes the apparent yaw of the object.
+    Translations, photometric jitter and depth noise / holes leave the yaw as it was.
+    """
+    b, c, h, w = x.shape
+    dev = x.device
+
+    def rand(*shape):
+        return torch.rand(*shape, generator=gen).to(dev)
+
+    # Random shifts of up to max_shift px: replicate-pad, then a per-sample crop.
+    if max_shift > 0:
+        s = max_shift
+        xp = F.pad(x, (s, s, s, s), mode="replicate")
+        dy = torch.randint(0, 2 * s + 1, (b,), generator=gen).to(dev)
+        dx = torch.randint(0, 2 * s + 1, (b,), generator=gen).to(dev)
+        rows = (torch.arange(h, device=dev)[None] + dy[:, None])  # (B, H)
+        cols = (torch.arange(w, device=dev)[None] + dx[:, None])  # (B, W)
+        xp = xp.gather(2, rows[:, None, :, None].expand(b, c, h, w + 2 * s))
+        x = xp.gather(3, cols[:, None, None, :].expand(b, c, h, w))
+    else:
+        x = x.clone()
+
+    if c in (5, 6):  # the prepare_rgbd layout: photometric and depth augmentation
+        rgb = x[:, :3]
+        mean = rgb.mean(dim=(1, 2, 3), keepdim=True)
+        contrast = 0.8 + 0.4 * rand(b, 1, 1, 1)
+        bright = 0.2 * rand(b, 1, 1, 1) - 0.1
+        x[:, :3] = ((rgb - mean) * contrast + mean + bright).clamp(0.0, 1.0)
+
+        hole = x[:, _HOLE : _HOLE + 1] > 0.5
+        # Depth noise of ~0.1 units (1 cm at the default depth_scale), only where depth exists.
+        noise = 0.1 * torch.randn(b, 1, h, w, generator=gen).to(dev)
+        dep = torch.where(hole, x[:, _DEPTH : _DEPTH + 1], x[:, _DEPTH : _DEPTH + 1] + noise)
+        # Random erasing of depth (extra holes): one rectangle in half the images.
+        erase = rand(b) < 0.5
+        eh = (rand(b) * (h // 2 - 3) + 4).long()
+        ew = (rand(b) * (w // 2 - 3) + 4).long()
+        ey = (rand(b) * (h - eh).float()).long()
+        ex = (rand(b) * (w - ew).float()).long()
+        yy = torch.arange(h, device=dev)[None, :, None]
+        xx = torch.arange(w, device=dev)[None, None, :]
+        box = ((yy >= ey[:, None, None]) & (yy < (ey + eh)[:, None, None])
+               & (xx >= ex[:, None, None]) & (xx < (ex + ew)[:, None, None]) & erase[:, None, None])[:, None]
+        hole = hole | box
+        x[:, _DEPTH : _DEPTH + 1] = torch.where(hole, torch.zeros_like(dep), dep)
+        x[:, _HOLE : _HOLE + 1] = hole.float()
+    return x
+
+
+def _resolve_device(device) -> torch.device:
+    dev = torch.device(device)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError("device='cuda' was asked for, but torch.cuda.is_available() is False")
+    return dev
+
+
+def train_cnn(
+    x: torch.Tensor,
+    poses_deg,
+    *,
+    categories=None,
+    n_categories: int | None = None,
+    steps: int = 300,
+    batch_size: int = 32,
+    lr: float = 1e-3,
+    weight_decay: float = 1e-4,
+    width: int = 16,
+    warmup: float = 0.05,
+    seed: int = 0,
+    device="cpu",
+    augment: bool = True,
+    max_shift: int = 4,
+    progress: bool = False,
+    val=None,
+    eval_every: int = 0,
+    callback=None,
+    num_threads: int | None = None,
+):
+    """Train a :class:`PoseCNN` from scratch on pose-labelled crops.
+
+    Adam with L2 ``weight_decay`` (torch's coupled form), a linear warm-up over the first
+    ``warmup`` fraction of the steps then cosine decay to 0, batches drawn with replacement
+    across epochs (a seeded permutation per epoch), and the loss ``1 − cos(θ̂ − θ)``, i.e.
+    ``1 − v̂·v`` with ``v̂`` the normalised output. With ``augment``, batches get random
+    shifts, RGB brightness/contrast jitter, depth noise and extra depth holes (see
+    ``_augment``); never flips or in-plane rotations, which would change the yaw.
+
+    Deterministic on CPU for a given seed: all randomness (initialisation, batch order,
+    augmentation) comes from ``seed``; the global RNG state is restored afterwards.
+
+    Args:
+        x: (N, C, H, W) float crops, e.g. from :func:`prepare_rgbd`.
+        poses_deg: (N,) yaw in degrees.
+        categories: (N,) int category ids, or None for a per-category network. Given, the
+            network gets a category embedding of ``n_categories`` (default ``max + 1``).
+        steps, batch_size, lr, weight_decay: optimisation budget and settings.
+        width: first-block width of the network.
+        warmup: fraction of steps of linear LR warm-up.
+        seed: seed of everything random.
+        device: "cpu", "cuda" or a torch.device.
+        augment, max_shift: augmentation switch and the largest shift in pixels.
+        progress: show a tqdm bar.
+        val: optional ``(x_val, poses_val)`` or ``(x_val, poses_val, categories_val)``,
+            scored every ``eval_every`` steps (0 = only at the end).
+        callback: optional ``callback(step, loss, lr)`` per step (e.g. TensorBoard).
+        num_threads: CPU threads for this call only (restored afterwards); None = leave
+            torch's setting. On a busy 2-core machine 1 thread can be several times faster
+            than 2 (threads spin-wait on each other).
+
+    Returns:
+        ``(model, history)``: the model in eval mode on ``device``; history has ``loss``
+        (per step), ``lr`` (per step), ``val_step`` and ``val_accuracy`` (mean percent).
+    """
+    _check_x(x)
+    n = x.shape[0]
+    p = _as_poses(poses_deg, n)
+    for name, v, lo in (("steps", steps, 1), ("batch_size", batch_size, 1), ("eval_every", eval_every, 0)):
+        if not isinstance(v, int) or isinstance(v, bool) or v < lo:
+            raise ValueError(f"expected {name} to be an int >= {lo}, got {v!r}")
+    if not lr > 0:
+        raise ValueError(f"expected lr > 0, got {lr}")
+    if not 0.0 <= warmup < 1.0:
+        raise ValueError(f"expected warmup in [0, 1), got {warmup}")
+    cats = _as_categories(categories, n, n_categories)
+    if cats is None and n_categories:
+        raise ValueError(f"n_categories={n_categories} needs categories of shape ({n},); got categories=None")
+    if cats is not None and n_categories is None:
+        n_categories = int(cats.max()) + 1
+    val_c = val_p = None
+    if val is not None:
+        if not isinstance(val, (tuple, list)) or len(val) not in (2, 3):
+            raise ValueError("expected val as (x_val, poses_val) or (x_val, poses_val, categories_val)")
+        _check_x(val[0], "x_val")
+        if val[0].shape[1:] != x.shape[1:]:
+            want = ", ".join(map(str, x.shape[1:]))
+            raise ValueError(f"expected x_val of shape (M, {want}), got {tuple(val[0].shape)}")
+        val_p = _as_poses(val[1], val[0].shape[0], "poses_val")
+        val_c = val[2] if len(val) == 3 else None
+        if (val_c is None) != (cats is None):
+            raise ValueError("val must carry categories exactly when the training data does")
+
+    dev = _resolve_device(device)
+    rng_devices = [dev.index if dev.index is not None else torch.cuda.current_device()] if dev.type == "cuda" else []
+    xs = x.detach().float().to(dev)
+    th = torch.from_numpy(np.deg2rad(p)).float()
+    target = torch.stack([th.cos(), th.sin()], dim=1).to(dev)
+    cats_d = cats.to(dev) if cats is not None else None
+
+    if num_threads is not None and (not isinstance(num_threads, int) or num_threads < 1):
+        raise ValueError(f"expected num_threads to be None or an int >= 1, got {num_threads!r}")
+    old_threads = torch.get_num_threads()
+    if num_threads is not None:
+        torch.set_num_threads(num_threads)
+    try:
+        return _train_loop(xs, target, cats_d, p, n, dev, rng_devices, val, val_c, val_p,
+                           steps=steps, batch_size=batch_size, lr=lr, weight_decay=weight_decay, width=width,
+                           warmup=warmup, seed=seed, augment=augment, max_shift=max_shift, progress=progress,
+                           eval_every=eval_every, callback=callback, n_categories=n_categories)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+def _train_loop(xs, target, cats_d, p, n, dev, rng_devices, val, val_c, val_p, *, steps, batch_size, lr,
+                weight_decay, width, warmup, seed, augment, max_shift, progress, eval_every, callback, n_categories):
+    history: dict = {"loss": [], "lr": [], "val_step": [], "val_accuracy": []}
+    with torch.random.fork_rng(devices=rng_devices):
+        torch.manual_seed(seed)
+        gen = torch.Generator().manual_seed(seed + 1)
+        model = PoseCNN(xs.shape[1], width=width, n_categories=n_categories or 0).to(dev)
+        opt = torch.optim.Adam(model.parameters(), lr=lr, weight_decay=weight_decay)
+        n_warm = int(round(warmup * steps))
+
+        def lr_factor(step: int) -> float:
+            if step < n_warm:
+                return (step + 1) / n_warm
+            t = (step - n_warm) / max(steps - n_warm, 1)
+            return 0.5 * (1.0 + math.cos(math.pi * t))
+
+        sched = torch.optim.lr_scheduler.LambdaLR(opt, lr_factor)
+        bs = min(batch_size, n)
+        order = torch.randperm(n, generator=gen)
+        pos = 0
+        it = range(steps)
+        if progress:
+            from tqdm.auto import tqdm
+
+            it = tqdm(it, desc="cnn", leave=False)
+        for step in it:
+            model.train()
+            if pos + bs > n:
+                order, pos = torch.randperm(n, generator=gen), 0
+            idx = order[pos : pos + bs].to(dev)
+            pos += bs
+            xb = xs[idx]
+            if augment:
+                xb = _augment(xb, gen, max_shift)
+            out = model(xb, cats_d[idx] if cats_d is not None else None)
+            loss = (1.0 - (out * target[idx]).sum(dim=1)).mean()
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"train_cnn: non-finite loss {loss.item()} at step {step} (lr={lr}); "
+                                         "lower the learning rate")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            cur_lr = opt.param_groups[0]["lr"]
+            sched.step()
+            history["loss"].append(float(loss.detach()))
+            history["lr"].append(cur_lr)
+            if callback is not None:
+                callback(step, history["loss"][-1], cur_lr)
+            last = step == steps - 1
+            if val is not None and (last or (eval_every and (step + 1) % eval_every == 0)):
+                pred = predict_cnn(model, val[0], categories=val_c, device=dev)
+                history["val_step"].append(step + 1)
+                history["val_accuracy"].append(float(pose_accuracy(pred, val_p).mean()))
+    model.eval()
+    return model, history
+
+
+@torch.no_grad()
+def predict_cnn(model: PoseCNN, x: torch.Tensor, batch_size: int = 128, device=None, *, categories=None) -> np.ndarray:
+    """Predicted yaw in degrees.
+
+    Args:
+        model: a trained :class:`PoseCNN` (put in eval mode here).
+        x: (N, C, H, W) crops.
+        batch_size: images per forward pass.
+        device: where to run (the model is moved there); None = the model's device.
+        categories: (N,) int ids, required when the model has a category embedding.
+
+    Returns:
+        (N,) float64 numpy array in [0, 360).
+    """
+    if not isinstance(model, PoseCNN):
+        raise TypeError(f"expected a PoseCNN, got {type(model).__name__}")
+    _check_x(x)
+    if x.shape[1] != model.in_channels:
+        raise ValueError(f"expected x of shape (N, {model.in_channels}, H, W), got {tuple(x.shape)}")
+    if not isinstance(batch_size, int) or batch_size < 1:
+        raise ValueError(f"expected batch_size to be an int >= 1, got {batch_size!r}")
+    cats = _as_categories(categories, x.shape[0], model.n_categories or None)
+    dev = next(model.parameters()).device if device is None else _resolve_device(device)
+    model = model.to(dev)
+    was_training = model.training
+    model.eval()
+    outs = []
+    for i in range(0, x.shape[0], batch_size):
+        xb = x[i : i + batch_size].float().to(dev)
+        cb = cats[i : i + batch_size].to(dev) if cats is not None else None
+        outs.append(model.raw(xb, cb).double().cpu())
+    model.train(was_training)
+    v = torch.cat(outs).numpy()
+    deg = np.mod(np.rad2deg(np.arctan2(v[:, 1], v[:, 0])), 360.0)
+    return np.where(deg >= 360.0, 0.0, deg)  # mod can round a tiny negative up to 360
+
+
+def lr_sweep(
+    x: torch.Tensor,
+    poses_deg,
+    groups,
+    lr_grid: Sequence[float] = (3e-3, 1e-3, 3e-4),
+    steps: int = 300,
+    seed: int = 0,
+    *,
+    categories=None,
+    **train_kwargs,
+):
+    """Pick the learning rate on held-out training groups, never on test data.
+
+    Leave-one-group-out over ``groups`` (e.g. the training video ids): for every group g,
+    train on all other groups and score the mean pose accuracy on g. With training videos
+    1 and 4 this is the cross-elevation scheme of the kernel methods: train on 1 → score on
+    4 and train on 4 → score on 1. A learning rate's score is the mean over folds; every
+    lr uses the same seed and folds, and ties go to the earlier entry of ``lr_grid``.
+
+    Args:
+        x: (N, C, H, W) training crops only.
+        poses_deg: (N,) yaw in degrees.
+        groups: (N,) int group id of each crop; at least two distinct groups.
+        lr_grid: learning rates to try.
+        steps, seed: passed to :func:`train_cnn` for every fold.
+        categories: (N,) ints, or None (per-category network).
+        **train_kwargs: more :func:`train_cnn` options (batch_size, width, device, ...).
+
+    Returns:
+        ``(best_lr, scores)`` with ``scores = {lr: mean held-out accuracy in percent}``.
+    """
+    _check_x(x)
+    n = x.shape[0]
+    p = _as_poses(poses_deg, n)
+    g = np.asarray(groups.cpu() if isinstance(groups, torch.Tensor) else groups)
+    if g.shape != (n,):
+        raise ValueError(f"expected groups of shape ({n},) to match x, got {g.shape}")
+    uniq = np.unique(g)
+    if uniq.size < 2:
+        raise ValueError(f"lr_sweep needs at least two groups to hold one out, got {uniq.tolist()}")
+    lrs = [float(v) for v in lr_grid]
+    if not lrs or any(not v > 0 for v in lrs):
+        raise ValueError(f"expected a non-empty lr_grid of positive numbers, got {list(lr_grid)}")
+    if "val" in train_kwargs:
+        raise ValueError("lr_sweep makes its own validation folds; do not pass val")
+    cats = _as_categories(categories, n)
+    if cats is not None:
+        train_kwargs.setdefault("n_categories", int(cats.max()) + 1)
+
+    scores: dict[float, float] = {}
+    for lr in lrs:
+        fold_acc = []
+        for held in uniq:
+            tr = np.flatnonzero(g != held)
+            va = np.flatnonzero(g == held)
+            model, _ = train_cnn(
+                x[torch.from_numpy(tr)], p[tr], categories=None if cats is None else cats[tr],
+                steps=steps, lr=lr, seed=seed, **train_kwargs,
+            )
+            pred = predict_cnn(model, x[torch.from_numpy(va)], categories=None if cats is None else cats[va])
+            fold_acc.append(float(pose_accuracy(pred, p[va]).mean()))
+        scores[lr] = float(np.mean(fold_acc))
+    best = max(lrs, key=lambda v: (scores[v], -lrs.index(v)))
+    return best, scores
+
+
+# ---------------------------------------------------------------------------------------
+# Checkpoints
+# ---------------------------------------------------------------------------------------
+
+
+def to_state(model: PoseCNN, meta: dict | None = None) -> dict:
+    """A plain-typed checkpoint (config + CPU state_dict), loadable with ``weights_only=True``.
+
+    Args:
+        model: the network.
+        meta: optional plain-typed extras (e.g. prepare_rgbd settings, the chosen lr).
+    """
+    if not isinstance(model, PoseCNN):
+        raise TypeError(f"expected a PoseCNN, got {type(model).__name__}")
+    return {
+        "format": _STATE_FORMAT,
+        "config": model.config(),
+        "state_dict": {k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+        "meta": dict(meta or {}),
+    }
+
+
+def from_state(state: dict, device="cpu") -> PoseCNN:
+    """Rebuild a :class:`PoseCNN` from :func:`to_state`'s dict (strict load, eval mode)."""
+    if not isinstance(state, dict) or state.get("format") != _STATE_FORMAT:
+        got = state.get("format") if isinstance(state, dict) else type(state).__name__
+        raise ValueError(f"expected a {_STATE_FORMAT} state dict, got {got!r}")
+    model = PoseCNN(**state["config"])
+    model.load_state_dict(state["state_dict"], strict=True)
+    return model.to(_resolve_device(device)).eval()

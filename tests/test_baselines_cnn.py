@@ -1,0 +1,310 @@
+"""Tests of the CNN-RGBD baseline (rgbdpose.baselines.cnn)."""
+
+import io
+import math
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from rgbdpose.baselines import cnn as cnn_mod
+from rgbdpose.baselines import PoseCNN, from_state, lr_sweep, predict_cnn, prepare_rgbd, to_state, train_cnn
+from rgbdpose.metrics import angular_error
+
+
+def _rotate(img: torch.Tensor, deg: torch.Tensor) -> torch.Tensor:
+    """Rotate (1, C, H, W) by each angle in deg (N,) about the centre, bilinear (grid_sample)."""
+    th = torch.deg2rad(deg.double()).float()
+    c, s = th.cos(), th.sin()
+    z = torch.zeros_like(c)
+    # The affine grid maps output to input coordinates, so this is a rotation by θ.
+    A = torch.stack([torch.stack([c, -s, z], 1), torch.stack([s, c, z], 1)], 1)
+    grid = F.affine_grid(A, (deg.shape[0], *img.shape[1:]), align_corners=False)
+    return F.grid_sample(img.expand(deg.shape[0], -1, -1, -1), grid, align_corners=False, padding_mode="zeros")
+
+
+def _toy(n: int, seed: int, size: int = 32):
+    """Rotated copies of one random texture, as prepare_rgbd input; target = the rotation angle."""
+    g = torch.Generator().manual_seed(1234)  # the texture is the same for every split
+    low = torch.rand(1, 3, 6, 6, generator=g)
+    tex = F.interpolate(low, size=(size, size), mode="bicubic", align_corners=False).clamp(0, 1)
+    bump = F.interpolate(torch.rand(1, 1, 5, 5, generator=g), size=(size, size), mode="bicubic", align_corners=False)
+    gp = torch.Generator().manual_seed(seed)
+    deg = torch.rand(n, generator=gp) * 360.0
+    yy, xx = torch.meshgrid(torch.linspace(-1, 1, size), torch.linspace(-1, 1, size), indexing="ij")
+    disk = (xx**2 + yy**2 <= 0.95**2)[None, None]
+    rgb = _rotate(tex, deg) * disk
+    depth = (0.8 + 0.05 * _rotate(bump, deg)) * disk
+    mask = disk.expand(n, 1, size, size)
+    return prepare_rgbd(rgb, depth, mask, size=size), deg.double().numpy()
+
+
+# ----------------------------------------------------------------------------- prepare_rgbd
+
+
+def test_prepare_shapes_channels_and_depth_normalisation():
+    b, h = 2, 40
+    rgb = torch.rand(b, 3, h, h)
+    depth = torch.full((b, 1, h, h), 0.9)
+    mask = torch.zeros(b, 1, h, h, dtype=torch.bool)
+    mask[:, :, 10:30, 5:25] = True
+    depth[:, :, 10:30, 5:25] = 0.7  # the object, nearer than the background
+    depth[1, :, 10:25, 5:25] = 0.75  # image 1: 3/4 of the object at 0.75, so its median is 0.75
+    depth[:, :, :3] = 0.0  # a band of holes at the top
+    out = prepare_rgbd(rgb, depth, mask, size=h)
+    assert out.shape == (b, 6, h, h) and out.dtype == torch.float32
+    # Same size, no resampling: the planes are exact.
+    torch.testing.assert_close(out[:, :3], rgb)
+    for i in range(b):
+        med = float(np.median(depth[i, 0][mask[i, 0]].numpy()))  # numpy reference
+        ref = np.where(depth[i, 0] > 0, (depth[i, 0].numpy() - med) / 0.1, 0.0)
+        np.testing.assert_allclose(out[i, 3].numpy(), ref, atol=1e-5)
+    assert float(np.median(depth[1, 0][mask[1, 0]].numpy())) == pytest.approx(0.75)
+    assert torch.equal(out[:, 4], (depth[:, 0] == 0).float())
+    assert torch.equal(out[:, 5], mask[:, 0].float())
+    # Far background is clipped at depth_clip units.
+    far = prepare_rgbd(rgb, torch.where(mask, depth, torch.full_like(depth, 5.0)), mask, size=h)
+    assert far[0, 3, 35, 2].item() == pytest.approx(5.0)
+
+
+def test_prepare_resize_keeps_holes_out_of_depth():
+    torch.manual_seed(0)
+    rgb = torch.rand(1, 3, 64, 48)
+    depth = torch.full((1, 1, 64, 48), 1.0)
+    depth[..., ::2, :] = 0.0  # every other row missing: a naive resize would blend in zeros
+    out = prepare_rgbd(rgb, depth, None, size=32, with_mask=False)
+    assert out.shape == (1, 5, 32, 32)
+    d, hole = out[0, 3], out[0, 4]
+    # Wherever depth is marked valid it must equal the true normalised depth (0): no blending.
+    assert torch.allclose(d[hole == 0], torch.zeros(()), atol=1e-5)
+    assert (hole == 0).any()
+    # Aspect padding: the 8 padded columns each side (at 64->32 scale: 4) are holes and background.
+    assert torch.equal(out[0, 4, :, :3], torch.ones(32, 3))
+    assert torch.equal(out[0, :3, :, :3], torch.zeros(3, 32, 3))
+
+
+def test_prepare_all_missing_depth_gives_no_nan():
+    rgb = torch.rand(3, 3, 20, 20)
+    depth = torch.zeros(3, 1, 20, 20)
+    depth[1] = float("nan")  # NaN depth counts as missing too
+    mask = torch.ones(3, 1, 20, 20, dtype=torch.bool)
+    out = prepare_rgbd(rgb, depth, mask, size=16)
+    assert torch.isfinite(out).all()
+    assert torch.equal(out[:, 3], torch.zeros(3, 16, 16))
+    assert torch.equal(out[:, 4], torch.ones(3, 16, 16))
+
+
+def test_prepare_mask_without_valid_depth_falls_back_to_valid_region():
+    depth = torch.full((1, 1, 8, 8), 2.0)
+    depth[..., :4, :] = 1.0
+    mask = torch.zeros(1, 1, 8, 8, dtype=torch.bool)
+    mask[..., 0, 0] = True
+    depth[..., 0, 0] = 0.0  # the only mask pixel is a hole
+    out = prepare_rgbd(torch.rand(1, 3, 8, 8), depth, mask, size=8)
+    med = float(torch.median(depth[depth > 0]))
+    torch.testing.assert_close(out[0, 3, 7, 7], torch.tensor((2.0 - med) / 0.1))
+
+
+@pytest.mark.parametrize(
+    "args, exc, msg",
+    [
+        ((torch.rand(2, 4, 8, 8), torch.ones(2, 1, 8, 8), None), ValueError, r"rgb of shape \(B, 3, H, W\)"),
+        ((torch.rand(2, 3, 8, 8), torch.ones(2, 2, 8, 8), None), ValueError, r"depth of shape \(B, 1, H, W\)"),
+        ((torch.rand(2, 3, 8, 8), torch.ones(1, 1, 8, 8), None), ValueError, r"expected depth of shape \(2, 1, 8, 8\)"),
+        ((torch.rand(2, 3, 8, 8), torch.ones(2, 1, 8, 8), torch.ones(2, 1, 8, 8)), TypeError, "bool mask"),
+        ((np.zeros((2, 3, 8, 8)), torch.ones(2, 1, 8, 8), None), TypeError, "torch.Tensor"),
+    ],
+)
+def test_prepare_bad_input(args, exc, msg):
+    with pytest.raises(exc, match=msg):
+        prepare_rgbd(*args, size=8)
+
+
+# ----------------------------------------------------------------------------- PoseCNN
+
+
+def test_posecnn_shapes_unit_norm_and_embedding():
+    torch.manual_seed(0)
+    m = PoseCNN(6, width=8).eval()
+    out = m(torch.rand(4, 6, 32, 32))
+    assert out.shape == (4, 2)
+    torch.testing.assert_close(out.norm(dim=1), torch.ones(4))
+    me = PoseCNN(6, width=8, n_categories=3).eval()
+    x = torch.rand(2, 6, 32, 32)
+    # The embedding changes the output: category 0 and 2 differ on the same image.
+    a, b = me(x, torch.tensor([0, 0])), me(x, torch.tensor([2, 2]))
+    assert not torch.allclose(a, b)
+    with pytest.raises(ValueError, match="pass categories"):
+        me(x)
+    with pytest.raises(ValueError, match="no category embedding"):
+        m(x, torch.tensor([0, 1]))
+    with pytest.raises(ValueError, match=r"expected x of shape \(B, 6, H, W\), got \(2, 5, 32, 32\)"):
+        m(torch.rand(2, 5, 32, 32))
+    with pytest.raises(ValueError, match="width"):
+        PoseCNN(6, width=0)
+
+
+# ----------------------------------------------------------------------------- training
+
+
+def test_cnn_learns_rotated_texture_well_below_chance():
+    x, deg = _toy(192, seed=0)
+    xt, degt = _toy(64, seed=1)  # unseen angles
+    model, hist = train_cnn(x, deg, steps=300, batch_size=32, lr=3e-3, width=16, seed=0,
+                            max_shift=2, val=(xt, degt), eval_every=100, num_threads=1)
+    err = angular_error(predict_cnn(model, xt), degt)
+    assert err.mean() < 30.0, f"mean angular error {err.mean():.1f} deg (chance = 90)"
+    assert np.mean(hist["loss"][-20:]) < np.mean(hist["loss"][:20])
+    assert hist["val_step"] == [100, 200, 300] and len(hist["val_accuracy"]) == 3
+    # The final logged val accuracy is the same number pose_accuracy gives on the predictions.
+    assert hist["val_accuracy"][-1] == pytest.approx(100 * (1 - err.mean() / 180), abs=1e-6)
+    # Cosine schedule after warm-up: peak lr then decays towards 0.
+    assert max(hist["lr"]) == pytest.approx(3e-3) and hist["lr"][-1] < 1e-4
+
+
+def test_train_is_deterministic_for_a_seed_and_leaves_global_rng_alone():
+    x, deg = _toy(48, seed=0, size=24)
+    torch.manual_seed(7)
+    before = torch.get_rng_state()
+    threads = torch.get_num_threads()
+    kw = dict(steps=15, batch_size=16, width=8, num_threads=1)
+    m1, h1 = train_cnn(x, deg, seed=3, **kw)
+    assert torch.equal(torch.get_rng_state(), before)
+    assert torch.get_num_threads() == threads
+    m2, h2 = train_cnn(x, deg, seed=3, **kw)
+    m3, _ = train_cnn(x, deg, seed=4, **kw)
+    p1, p2, p3 = predict_cnn(m1, x), predict_cnn(m2, x), predict_cnn(m3, x)
+    assert h1["loss"] == h2["loss"]
+    np.testing.assert_array_equal(p1, p2)
+    assert not np.array_equal(p1, p3)
+
+
+def test_augment_preserves_shape_and_plane_semantics():
+    x, _ = _toy(16, seed=0, size=24)
+    g = torch.Generator().manual_seed(0)
+    y = cnn_mod._augment(x, g, max_shift=3)
+    assert y.shape == x.shape
+    assert ((y[:, :3] >= 0) & (y[:, :3] <= 1)).all()
+    hole = y[:, 4]
+    assert set(hole.unique().tolist()) <= {0.0, 1.0}
+    assert torch.equal(y[:, 3][hole == 1], torch.zeros(int(hole.sum())))  # holes carry no depth
+    assert (hole.sum() > x[:, 4].sum())  # random erasing added holes
+    assert torch.equal(y[:, 5].unique(), x[:, 5].unique())  # the mask stays binary
+    # Without shifts the mask plane is untouched (only RGB and depth get jitter).
+    y0 = cnn_mod._augment(x, torch.Generator().manual_seed(0), max_shift=0)
+    assert torch.equal(y0[:, 5], x[:, 5])
+    assert not torch.equal(y0[:, :3], x[:, :3])
+
+
+def test_predict_range_and_known_answer():
+    torch.manual_seed(0)
+    m = PoseCNN(6, width=8).eval()
+    # Force the head's output to a known vector: zero weights, bias (cos, sin) of 135 deg.
+    last = m.head[-1]
+    with torch.no_grad():
+        last.weight.zero_()
+        last.bias.copy_(torch.tensor([math.cos(math.radians(135.0)), math.sin(math.radians(135.0))]))
+    p = predict_cnn(m, torch.rand(5, 6, 16, 16), batch_size=2)
+    assert p.shape == (5,) and p.dtype == np.float64
+    np.testing.assert_allclose(p, 135.0, atol=1e-4)
+    with torch.no_grad():
+        last.bias.copy_(torch.tensor([1.0, -1e-9]))
+    p = predict_cnn(m, torch.rand(3, 6, 16, 16))
+    assert ((p >= 0) & (p < 360)).all()
+
+
+def test_bad_training_input():
+    x = torch.rand(10, 6, 16, 16)
+    with pytest.raises(ValueError, match=r"poses_deg of shape \(10,\)"):
+        train_cnn(x, np.zeros(9), steps=1)
+    with pytest.raises(ValueError, match=r"\(N, C, H, W\)"):
+        train_cnn(torch.rand(10, 16, 16), np.zeros(10), steps=1)
+    with pytest.raises(ValueError, match="categories"):
+        train_cnn(x, np.zeros(10), categories=np.zeros(4, dtype=int), steps=1)
+    with pytest.raises(ValueError, match="lr > 0"):
+        train_cnn(x, np.zeros(10), lr=0.0, steps=1)
+    with pytest.raises(ValueError, match=r"x_val of shape \(M, 6, 16, 16\)"):
+        train_cnn(x, np.zeros(10), steps=1, val=(torch.rand(3, 5, 16, 16), np.zeros(3)))
+    m = PoseCNN(6, width=8)
+    with pytest.raises(ValueError, match=r"expected x of shape \(N, 6, H, W\), got \(2, 5, 16, 16\)"):
+        predict_cnn(m, torch.rand(2, 5, 16, 16))
+    with pytest.raises(TypeError, match="PoseCNN"):
+        predict_cnn(torch.nn.Linear(2, 2), x)
+
+
+def test_category_embedding_training_runs_per_category_ids():
+    x, deg = _toy(40, seed=0, size=24)
+    cats = np.arange(40) % 2
+    m, _ = train_cnn(x, deg, categories=cats, steps=5, batch_size=8, width=8, num_threads=1)
+    assert m.n_categories == 2
+    with pytest.raises(ValueError, match="pass categories"):
+        predict_cnn(m, x)
+    assert predict_cnn(m, x, categories=cats).shape == (40,)
+
+
+# ----------------------------------------------------------------------------- state
+
+
+def test_state_round_trip_identical_predictions():
+    x, deg = _toy(32, seed=0, size=24)
+    m, _ = train_cnn(x, deg, steps=5, batch_size=8, width=8, num_threads=1)
+    buf = io.BytesIO()
+    torch.save(to_state(m, meta={"size": 24, "lr": 1e-3}), buf)
+    buf.seek(0)
+    state = torch.load(buf, weights_only=True)
+    m2 = from_state(state)
+    assert state["meta"] == {"size": 24, "lr": 1e-3}
+    np.testing.assert_array_equal(predict_cnn(m, x), predict_cnn(m2, x))
+    bad = dict(state)
+    bad["state_dict"] = {k: v for k, v in state["state_dict"].items() if "head" not in k}
+    with pytest.raises(RuntimeError, match="Missing key"):
+        from_state(bad)
+    with pytest.raises(ValueError, match="PoseCNN/1"):
+        from_state({"config": {}})
+
+
+# ----------------------------------------------------------------------------- lr sweep
+
+
+def test_lr_sweep_holds_groups_out(monkeypatch):
+    x, deg = _toy(40, seed=0, size=24)
+    groups = np.where(np.arange(40) < 24, 1, 4)  # two "training videos" of unequal size
+    x[:, 0, 0, 0] = torch.from_numpy(groups).float()  # tag each crop with its group
+    seen = []
+    real = cnn_mod.train_cnn
+
+    def spy(xtr, ptr, **kw):
+        seen.append((sorted(set(xtr[:, 0, 0, 0].tolist())), xtr.shape[0], kw["lr"]))
+        return real(xtr, ptr, **kw)
+
+    monkeypatch.setattr(cnn_mod, "train_cnn", spy)
+    best, scores = lr_sweep(x, deg, groups, lr_grid=(1e-2, 1e-3), steps=3, batch_size=8, width=8, augment=False,
+                           num_threads=1)
+    # Each lr trains once per held-out group, on the other group only.
+    assert seen == [([4.0], 16, 1e-2), ([1.0], 24, 1e-2), ([4.0], 16, 1e-3), ([1.0], 24, 1e-3)]
+    assert set(scores) == {1e-2, 1e-3} and best in scores
+    assert best == max(scores, key=scores.get)
+    assert all(0.0 <= s <= 100.0 for s in scores.values())
+
+
+def test_lr_sweep_bad_input():
+    x = torch.rand(6, 6, 16, 16)
+    with pytest.raises(ValueError, match="at least two groups"):
+        lr_sweep(x, np.zeros(6), np.ones(6, dtype=int), steps=1)
+    with pytest.raises(ValueError, match=r"groups of shape \(6,\)"):
+        lr_sweep(x, np.zeros(6), np.ones(5, dtype=int), steps=1)
+    with pytest.raises(ValueError, match="lr_grid"):
+        lr_sweep(x, np.zeros(6), np.array([0, 0, 0, 1, 1, 1]), lr_grid=(), steps=1)
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_train_and_predict():
+    x, deg = _toy(32, seed=0, size=24)
+    m, _ = train_cnn(x, deg, steps=5, batch_size=8, width=8, device="cuda")
+    assert next(m.parameters()).is_cuda
+    p = predict_cnn(m, x.cuda())
+    assert p.shape == (32,) and ((p >= 0) & (p < 360)).all()
+    # The checkpoint moves to CPU and predicts the same to float tolerance.
+    np.testing.assert_allclose(predict_cnn(from_state(to_state(m)), x), p, atol=1e-3)
