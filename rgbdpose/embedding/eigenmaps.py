@@ -1,0 +1,306 @@
+"""Laplacian eigenmaps: the generalized eigenproblem ``L y = lambda D y``.
+
+The affinity ``A`` (symmetric, non-negative) defines the degree ``D = diag(A 1)`` and the
+graph Laplacian ``L = D - A``. Laplacian eigenmaps (Belkin & Niyogi, 2003) minimise
+``tr(Y^T L Y)`` subject to ``Y^T D Y = I``; the minimisers are the generalized eigenvectors
+of ``L y = lambda D y`` with the smallest eigenvalues. With ``v = D^{1/2} y`` this is the
+ordinary symmetric problem ``(I - D^{-1/2} A D^{-1/2}) v = lambda v`` (METHOD.md section 3),
+which is what every solver here works on. The eigenvector of ``lambda = 0`` is constant on a
+connected graph (``y = 1 / sqrt(sum D)``) and is dropped.
+
+This is the problem ``sklearn.manifold.spectral_embedding(A, norm_laplacian=True,
+drop_first=True)`` solves; the result agrees with it up to column sign (the tests check).
+
+Solvers:
+
+* ``"eigh"``: dense ``torch.linalg.eigh`` in float64 on the input's device. Differentiable.
+  Cost O(N^3) time and O(N^2) memory, so only for N up to a few thousand.
+* ``"eigsh"``: scipy's ARPACK Lanczos on the sparse normalised adjacency
+  ``M = D^{-1/2} A D^{-1/2}``, asking for its *largest* algebraic eigenvalues
+  (``1 - lambda``). These converge much faster than the smallest eigenvalues of ``L``
+  and need no factorisation (shift-invert would need a sparse LU). CPU, no gradient.
+* ``"lobpcg"``: ``torch.lobpcg`` on the same ``M`` (largest eigenvalues), on the input's
+  device (use it on CUDA). No gradient. Needs ``N >= 3 (n_components + 1)``.
+* ``"auto"``: ``"eigh"`` for ``N <= dense_max_nodes``, else ``"eigsh"`` on CPU and
+  ``"lobpcg"`` on CUDA.
+
+The diagonal of ``A`` is ignored (self-loops cancel in ``L`` but would change ``D``); this
+matches ``scipy.sparse.csgraph.laplacian``, which sklearn uses.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import torch
+from torch import Tensor
+
+__all__ = [
+    "DisconnectedGraphWarning",
+    "laplacian_eigenmaps",
+    "check_affinity",
+    "deterministic_sign",
+]
+
+_SOLVERS = ("auto", "eigh", "lobpcg", "eigsh")
+
+
+class DisconnectedGraphWarning(UserWarning):
+    """The affinity graph has more than one connected component.
+
+    The eigenproblem then has one zero eigenvalue per component; only the first eigenvector
+    is dropped, so the embedding holds component indicators and is not a manifold embedding.
+    """
+
+
+def _is_sparse(a: Tensor) -> bool:
+    return a.layout in (torch.sparse_coo, torch.sparse_csr)
+
+
+def _to_coo(a: Tensor) -> Tensor:
+    if a.layout == torch.sparse_csr:
+        a = a.to_sparse_coo()
+    return a.coalesce()
+
+
+def check_affinity(affinity: Tensor, symmetry_tol: float = 1e-6) -> Tensor:
+    """Validate an affinity matrix and return it as a dense tensor or a coalesced COO tensor.
+
+    Args:
+        affinity: ``(N, N)`` dense tensor or torch sparse (COO or CSR) tensor.
+        symmetry_tol: allowed ``max |A - A^T|`` relative to ``max |A|``.
+
+    Returns:
+        The same matrix (dense stays dense; sparse becomes coalesced COO). Never mutated.
+
+    Raises:
+        TypeError: not a floating tensor.
+        ValueError: not square, not finite, negative entries, or not symmetric.
+    """
+    if isinstance(affinity, np.ndarray):
+        affinity = torch.from_numpy(affinity)
+    if not isinstance(affinity, Tensor):
+        raise TypeError(f"expected affinity as a torch.Tensor (dense, sparse COO or CSR), got {type(affinity).__name__}")
+    if affinity.dim() != 2 or affinity.shape[0] != affinity.shape[1]:
+        raise ValueError(f"expected a square affinity of shape (N, N), got {tuple(affinity.shape)}")
+    if not affinity.dtype.is_floating_point:
+        raise TypeError(f"expected a floating-point affinity, got dtype {affinity.dtype}")
+    if _is_sparse(affinity):
+        a = _to_coo(affinity)
+        vals = a.values()
+        if not torch.isfinite(vals).all():
+            raise ValueError("expected a finite affinity, got NaN or Inf entries")
+        if (vals < 0).any():
+            raise ValueError(f"expected non-negative affinity weights, got a minimum of {vals.min().item():.3g}")
+        diff = (a - a.t()).coalesce().values()
+        scale = vals.abs().max() if vals.numel() else vals.new_tensor(0.0)
+        asym = diff.abs().max() if diff.numel() else vals.new_tensor(0.0)
+    else:
+        a = affinity
+        if not torch.isfinite(a).all():
+            raise ValueError("expected a finite affinity, got NaN or Inf entries")
+        if (a < 0).any():
+            raise ValueError(f"expected non-negative affinity weights, got a minimum of {a.min().item():.3g}")
+        scale = a.abs().max() if a.numel() else a.new_tensor(0.0)
+        asym = (a - a.T).abs().max() if a.numel() else a.new_tensor(0.0)
+    if asym.item() > symmetry_tol * max(scale.item(), 1e-300):
+        raise ValueError(
+            f"expected a symmetric affinity (max |A - A^T| <= {symmetry_tol:g} * max |A|), "
+            f"got max |A - A^T| = {asym.item():.3g} with max |A| = {scale.item():.3g}"
+        )
+    return a
+
+
+def deterministic_sign(y: Tensor) -> Tensor:
+    """Flip each column so that its largest-magnitude entry is positive.
+
+    The same convention as sklearn's ``_deterministic_vector_sign_flip`` (first maximum wins).
+
+    Args:
+        y: ``(N, d)``.
+
+    Returns:
+        ``(N, d)``, a new tensor.
+    """
+    idx = y.abs().argmax(dim=0, keepdim=True)
+    s = torch.sign(torch.gather(y, 0, idx))
+    s = torch.where(s == 0, torch.ones_like(s), s)
+    return y * s
+
+
+def _n_components_connected(a: Tensor) -> int:
+    """Number of connected components (scipy on the CPU copy of the sparsity pattern)."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    n = a.shape[0]
+    if _is_sparse(a):
+        idx = a.indices().cpu().numpy()
+        mask = (a.values() > 0).cpu().numpy()
+        rows, cols = idx[0][mask], idx[1][mask]
+    else:
+        nz = (a.detach() > 0).nonzero().cpu().numpy()
+        rows, cols = nz[:, 0], nz[:, 1]
+    g = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n)).tocsr()
+    ncomp, _ = connected_components(g, directed=False)
+    return int(ncomp)
+
+
+def laplacian_eigenmaps(
+    affinity: Tensor,
+    n_components: int,
+    solver: str = "auto",
+    dense_max_nodes: int = 2000,
+    tol: float = 1e-8,
+    seed: int = 0,
+    *,
+    symmetry_tol: float = 1e-6,
+    return_eigenvalues: bool = False,
+    max_iter: int | None = None,
+    check_connected: bool = True,
+    drop_first: bool = True,
+):
+    """Laplacian eigenmap of a graph: the generalized eigenvectors of ``L y = lambda D y``.
+
+    Args:
+        affinity: ``(N, N)`` symmetric non-negative affinity, dense or torch sparse (COO/CSR).
+            The diagonal is ignored. Never mutated.
+        n_components: ``d``, the number of non-trivial eigenvectors kept; ``1 <= d < N``.
+        solver: ``"auto"``, ``"eigh"``, ``"eigsh"`` or ``"lobpcg"`` (see the module docstring).
+        dense_max_nodes: ``"auto"`` uses dense ``eigh`` up to this many nodes. 2000 nodes take a
+            few seconds in float64 on 2 CPU cores; above, ARPACK is faster (it needs only d + 1 vectors).
+        tol: relative convergence tolerance of the iterative solvers (ARPACK ``tol``,
+            LOBPCG ``tol``); unused by ``"eigh"``.
+        seed: seeds the iterative solvers' start vectors, so runs repeat exactly.
+        symmetry_tol: allowed asymmetry, ``max |A - A^T| <= symmetry_tol * max |A|``.
+        return_eigenvalues: also return the ``d`` kept eigenvalues ``lambda`` (ascending).
+        max_iter: iteration cap of the iterative solvers (default: the solver's own).
+        check_connected: count connected components and warn when there is more than one.
+        drop_first: drop the trivial eigenvector (default). With False, ``d + 1`` columns come
+            back, the first constant on a connected graph.
+
+    Returns:
+        ``Y`` of shape ``(N, d)`` with ``Y^T D Y = I``, columns ordered by ascending
+        eigenvalue, each with its largest-magnitude entry positive; dtype of ``affinity``,
+        on its device. With ``return_eigenvalues``, the tuple ``(Y, lambdas (d,))``.
+
+    Raises:
+        ValueError: bad affinity (see :func:`check_affinity`), ``n_components`` out of range,
+            an unknown solver, or a node with zero degree.
+
+    Warns:
+        DisconnectedGraphWarning: the graph has more than one connected component.
+
+    Example:
+        >>> a = torch.rand(50, 50, dtype=torch.float64); a = a + a.T
+        >>> laplacian_eigenmaps(a, 3, solver="eigh").shape
+        torch.Size([50, 3])
+    """
+    if solver not in _SOLVERS:
+        raise ValueError(f"expected solver in {_SOLVERS}, got {solver!r}")
+    a = check_affinity(affinity, symmetry_tol=symmetry_tol)
+    n = a.shape[0]
+    if isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer)):
+        raise TypeError(f"expected n_components as an int, got {type(n_components).__name__}")
+    if not 1 <= n_components < n:
+        raise ValueError(
+            f"expected 1 <= n_components < number of nodes N = {n} (the trivial eigenvector is dropped), "
+            f"got n_components = {n_components}"
+        )
+    k = int(n_components) + 1
+    out_dtype = a.dtype
+    device = a.device
+
+    if solver == "auto":
+        if n <= dense_max_nodes:
+            solver = "eigh"
+        elif device.type == "cuda":
+            solver = "lobpcg" if n >= 3 * k else "eigh"
+        else:
+            solver = "eigsh" if k < n - 1 else "eigh"
+    if solver == "eigsh" and k >= n - 1:
+        raise ValueError(f"solver='eigsh' needs n_components + 1 < N - 1, got n_components = {n_components}, N = {n}")
+    if solver == "lobpcg" and n < 3 * k:
+        raise ValueError(f"solver='lobpcg' needs N >= 3 (n_components + 1), got n_components = {n_components}, N = {n}")
+
+    # Degree with the diagonal removed (scipy.sparse.csgraph.laplacian convention).
+    if _is_sparse(a):
+        idx = a.indices()
+        off = idx[0] != idx[1]
+        idx = idx[:, off]
+        vals = a.values()[off].to(torch.float64)
+        deg = torch.zeros(n, dtype=torch.float64, device=device).index_add_(0, idx[0], vals)
+    else:
+        a64 = a.to(torch.float64)
+        a64 = a64 - torch.diag_embed(torch.diagonal(a64))
+        deg = a64.sum(dim=1)
+    n_isolated = int((deg <= 0).sum().item())
+    if n_isolated:
+        raise ValueError(
+            f"expected every node to have a positive degree, got {n_isolated} isolated node(s) "
+            f"(e.g. node {int((deg <= 0).nonzero()[0].item())}); remove them or connect them"
+        )
+    if check_connected:
+        ncomp = _n_components_connected(a)
+        if ncomp > 1:
+            warnings.warn(
+                f"the affinity graph has {ncomp} connected components; the embedding will separate "
+                "components instead of following the manifold (raise n_neighbors or the bandwidths)",
+                DisconnectedGraphWarning,
+                stacklevel=2,
+            )
+    dinv = deg.rsqrt()
+
+    if solver == "eigh":
+        if _is_sparse(a):
+            m = torch.zeros(n, n, dtype=torch.float64, device=device)
+            m[idx[0], idx[1]] = vals * dinv[idx[0]] * dinv[idx[1]]
+        else:
+            m = dinv[:, None] * a64 * dinv[None, :]
+        lsym = torch.eye(n, dtype=torch.float64, device=device) - m
+        lsym = 0.5 * (lsym + lsym.T)  # exact symmetry for eigh's backward
+        evals, evecs = torch.linalg.eigh(lsym)
+        evals, v = evals[:k], evecs[:, :k]
+    elif solver == "eigsh":
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.linalg import eigsh
+
+        if not _is_sparse(a):
+            idx = (a64 != 0).nonzero().T
+            vals = a64[idx[0], idx[1]]
+        w = (vals * dinv[idx[0]] * dinv[idx[1]]).detach().cpu().numpy()
+        ij = idx.cpu().numpy()
+        mat = coo_matrix((w, (ij[0], ij[1])), shape=(n, n)).tocsr()
+        rng = np.random.default_rng(seed)
+        v0 = rng.uniform(-1.0, 1.0, n)
+        # Lanczos subspace: a bit more than 2k speeds convergence of clustered eigenvalues.
+        ncv = min(n, max(2 * k + 1, k + 64))
+        mu, vec = eigsh(mat, k=k, which="LA", tol=tol, v0=v0, ncv=ncv, maxiter=max_iter)
+        order = np.argsort(-mu)
+        evals = torch.from_numpy(1.0 - mu[order]).to(device)
+        v = torch.from_numpy(np.ascontiguousarray(vec[:, order])).to(device)
+    else:  # lobpcg
+        if not _is_sparse(a):
+            idx = (a64 != 0).nonzero().T
+            vals = a64[idx[0], idx[1]]
+        w = (vals * dinv[idx[0]] * dinv[idx[1]]).detach()
+        mat = torch.sparse_coo_tensor(idx, w, (n, n), dtype=torch.float64, device=device, check_invariants=False).coalesce()
+        gen = torch.Generator(device="cpu").manual_seed(seed)
+        x0 = torch.randn(n, k, generator=gen, dtype=torch.float64).to(device)
+        # The trivial eigenvector of M is known exactly: start from it for faster convergence.
+        x0[:, 0] = deg.sqrt()
+        with torch.no_grad():
+            mu, vec = torch.lobpcg(mat, k=k, X=x0, largest=True, tol=tol, niter=max_iter if max_iter else 1000)
+        order = torch.argsort(-mu)
+        evals = 1.0 - mu[order]
+        v = vec[:, order]
+
+    y = dinv[:, None] * v  # y = D^{-1/2} v, so Y^T D Y = V^T V = I
+    y = deterministic_sign(y)
+    first = 1 if drop_first else 0
+    y = y[:, first:].to(out_dtype)
+    evals = evals[first:].to(out_dtype)
+    if return_eigenvalues:
+        return y, evals
+    return y

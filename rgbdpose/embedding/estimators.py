@@ -1,0 +1,283 @@
+"""sklearn-style estimators for the two embeddings of the paper.
+
+* :class:`LocalFeatureEmbedding`: the joint embedding of all training images' local (GB)
+  features (Torki & Elgammal 2010; METHOD.md section 3), d = 100 [paper].
+* :class:`GlobalEmbedding`: Laplacian eigenmaps over training images from one global
+  descriptor per image (dHOG), d = 75 [paper], with the affinity-weighted-mean out-of-sample
+  extension [recon].
+
+Hyperparameters are stored as given in ``__init__``; learned state ends in ``_`` and is set
+only by ``fit``. ``to_state()`` returns plain types and tensors, so that
+``torch.save`` / ``torch.load(weights_only=True)`` round-trips through ``from_state``.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+
+from .eigenmaps import laplacian_eigenmaps
+from .graph import circular_distance_deg, local_feature_graph, resolve_bandwidth
+from .out_of_sample import embed_out_of_sample
+
+__all__ = ["LocalFeatureEmbedding", "GlobalEmbedding", "NotFittedError"]
+
+
+class NotFittedError(RuntimeError):
+    """``transform`` (or ``to_state``) was called before ``fit``."""
+
+
+def _check_n_components(n_components: int, n_nodes: int, what: str) -> None:
+    if not 1 <= n_components < n_nodes:
+        raise ValueError(
+            f"expected 1 <= n_components < the number of {what} ({n_nodes}), got n_components = {n_components}; "
+            "lower n_components or add training data"
+        )
+
+
+class _StateMixin:
+    _params: tuple[str, ...] = ()
+    _fitted: tuple[str, ...] = ()
+
+    def get_params(self) -> dict:
+        return {p: getattr(self, p) for p in self._params}
+
+    def _check_fitted(self, method: str) -> None:
+        if not hasattr(self, self._fitted[0]):
+            raise NotFittedError(f"{type(self).__name__}.{method} called before fit; call fit(...) first")
+
+    def to_state(self) -> dict:
+        """Hyperparameters and fitted state as a dict of plain types and tensors."""
+        self._check_fitted("to_state")
+        return {
+            "class": type(self).__name__,
+            "params": self.get_params(),
+            "fitted": {k: getattr(self, k) for k in self._fitted},
+        }
+
+    @classmethod
+    def from_state(cls, state: dict):
+        """Rebuild a fitted estimator from :meth:`to_state`'s dict (strict: keys must match)."""
+        if state.get("class") != cls.__name__:
+            raise ValueError(f"expected a state of class {cls.__name__}, got {state.get('class')!r}")
+        if set(state["params"]) != set(cls._params) or set(state["fitted"]) != set(cls._fitted):
+            raise ValueError(
+                f"state keys do not match {cls.__name__}: params {sorted(state['params'])}, "
+                f"fitted {sorted(state['fitted'])}"
+            )
+        obj = cls(**state["params"])
+        for k, v in state["fitted"].items():
+            setattr(obj, k, v)
+        return obj
+
+
+class LocalFeatureEmbedding(_StateMixin):
+    """Joint Laplacian embedding of the local features of all training images.
+
+    Args:
+        n_components: embedding dimension d; 100 for GB [paper].
+        sigma_x: spatial bandwidth in crop-normalised coordinates ([0, 1]). 0.1 (a tenth of
+            the crop) links keypoints within roughly a fifth of the crop. [recon]
+        sigma_f: feature bandwidth, a float or ``"median"`` (median kNN distance; default).
+        n_neighbors: between-image nearest neighbours per node (10).
+        alpha: weight of the spatial part (1.0).
+        pose_prior: weight the between-image affinities by the pose-manifold kernel when
+            poses are given to ``fit`` (True; METHOD.md section 6 measured +3 points).
+        sigma_theta: pose-prior bandwidth in degrees (30, as in METHOD.md section 6).
+        solver: eigen-solver, see :func:`laplacian_eigenmaps` (``"auto"``).
+        seed: seed of the iterative solver.
+        symmetrize: ``"max"`` or ``"mean"`` kNN symmetrisation (``"max"``).
+        dense_max_nodes: threshold of the ``"auto"`` solver (2000).
+
+    Attributes (after ``fit``):
+        embedding_: ``(M, d)`` embedding of the M valid training nodes (image-major order).
+        train_features_: ``(M, F)`` their descriptors.
+        train_embedding_: ``(n_img, K, d)`` the same, scattered back, zeros at invalid slots.
+        train_valid_: ``(n_img, K)`` bool.
+        sigma_f_: the resolved feature bandwidth (float).
+        eigenvalues_: ``(d,)`` the kept generalized eigenvalues.
+    """
+
+    _params = (
+        "n_components", "sigma_x", "sigma_f", "n_neighbors", "alpha", "pose_prior",
+        "sigma_theta", "solver", "seed", "symmetrize", "dense_max_nodes",
+    )  # fmt: skip
+    _fitted = ("embedding_", "train_features_", "train_embedding_", "train_valid_", "sigma_f_", "eigenvalues_")
+
+    def __init__(
+        self,
+        n_components: int = 100,
+        sigma_x: float = 0.1,
+        sigma_f="median",
+        n_neighbors: int = 10,
+        alpha: float = 1.0,
+        pose_prior: bool = True,
+        sigma_theta: float = 30.0,
+        solver: str = "auto",
+        seed: int = 0,
+        symmetrize: str = "max",
+        dense_max_nodes: int = 2000,
+    ) -> None:
+        self.n_components = n_components
+        self.sigma_x = sigma_x
+        self.sigma_f = sigma_f
+        self.n_neighbors = n_neighbors
+        self.alpha = alpha
+        self.pose_prior = pose_prior
+        self.sigma_theta = sigma_theta
+        self.solver = solver
+        self.seed = seed
+        self.symmetrize = symmetrize
+        self.dense_max_nodes = dense_max_nodes
+
+    def fit(self, features: Tensor, locations: Tensor, valid: Tensor, poses: Tensor | None = None):
+        """Build the local-feature graph and embed it.
+
+        Args:
+            features: ``(n_img, K, F)``.
+            locations: ``(n_img, K, 2)`` normalised to [0, 1].
+            valid: ``(n_img, K)`` bool.
+            poses: ``(n_img,)`` degrees, or None.
+
+        Returns:
+            self.
+        """
+        if not isinstance(valid, Tensor) or valid.dtype != torch.bool:
+            raise TypeError(f"expected valid as a bool tensor, got {getattr(valid, 'dtype', type(valid).__name__)}")
+        m = int(valid.sum().item())
+        _check_n_components(self.n_components, m, "valid training features")
+        use_prior = self.pose_prior and poses is not None
+        a, sig_f = local_feature_graph(
+            features, locations, valid, poses if use_prior else None,
+            sigma_x=self.sigma_x, sigma_f=self.sigma_f, n_neighbors=self.n_neighbors, alpha=self.alpha,
+            sigma_theta=self.sigma_theta if use_prior else None, symmetrize=self.symmetrize, return_sigma_f=True,
+        )  # fmt: skip
+        y, ev = laplacian_eigenmaps(
+            a, self.n_components, solver=self.solver, dense_max_nodes=self.dense_max_nodes, seed=self.seed,
+            return_eigenvalues=True,
+        )  # fmt: skip
+        n_img, k = valid.shape
+        full = y.new_zeros(n_img, k, y.shape[1])
+        full[valid] = y
+        self.embedding_ = y
+        self.train_features_ = features[valid].clone()
+        self.train_embedding_ = full
+        self.train_valid_ = valid.clone()
+        self.sigma_f_ = float(sig_f)
+        self.eigenvalues_ = ev
+        return self
+
+    def transform(self, features: Tensor, locations: Tensor, valid: Tensor) -> Tensor:
+        """Out-of-sample embedding of test images, ``(B, K, d)`` with zeros at invalid slots."""
+        self._check_fitted("transform")
+        return embed_out_of_sample(
+            self.train_features_, self.embedding_, features, locations, valid,
+            sigma_x=self.sigma_x, sigma_f=self.sigma_f_, n_neighbors=self.n_neighbors, alpha=self.alpha,
+        )  # fmt: skip
+
+
+class GlobalEmbedding(_StateMixin):
+    """Laplacian eigenmaps over images from one global descriptor each (dHOG).
+
+    The affinity is ``W_pq = exp(-||x_p - x_q||^2 / 2 sigma^2)`` (p != q), optionally restricted
+    to each image's ``n_neighbors`` nearest images (symmetrised by max) and multiplied by the
+    pose kernel ``exp(-d(theta_p, theta_q)^2 / 2 sigma_theta^2)``. Out of sample, a test image
+    gets the affinity-weighted mean of the training embeddings (RBF against the training
+    descriptors, the same ``n_neighbors`` restriction, no pose term); it is computed as a
+    softmax of ``-d^2 / 2 sigma^2``, so it never divides by a zero weight sum.
+
+    Args:
+        n_components: d; 75 for dHOG [paper].
+        sigma: bandwidth, a float or ``"median"`` (median pairwise distance between training
+            descriptors; default).
+        n_neighbors: None (default) for the dense RBF graph (n_img <= ~1000, so dense eigh is
+            cheap), or an int for a kNN graph.
+        pose_prior: use the pose kernel when poses are given to ``fit`` (True).
+        sigma_theta: its bandwidth in degrees (30).
+        solver: eigen-solver (``"auto"``).
+        seed: iterative-solver seed.
+
+    Attributes (after ``fit``):
+        embedding_: ``(n, d)``.
+        train_X_: ``(n, D)``.
+        sigma_: resolved bandwidth (float).
+        eigenvalues_: ``(d,)``.
+    """
+
+    _params = ("n_components", "sigma", "n_neighbors", "pose_prior", "sigma_theta", "solver", "seed")
+    _fitted = ("embedding_", "train_X_", "sigma_", "eigenvalues_")
+
+    def __init__(
+        self,
+        n_components: int = 75,
+        sigma="median",
+        n_neighbors: int | None = None,
+        pose_prior: bool = True,
+        sigma_theta: float = 30.0,
+        solver: str = "auto",
+        seed: int = 0,
+    ) -> None:
+        self.n_components = n_components
+        self.sigma = sigma
+        self.n_neighbors = n_neighbors
+        self.pose_prior = pose_prior
+        self.sigma_theta = sigma_theta
+        self.solver = solver
+        self.seed = seed
+
+    @staticmethod
+    def _check_x(x: Tensor, d: int | None = None) -> None:
+        if not isinstance(x, Tensor) or x.dim() != 2 or not x.dtype.is_floating_point:
+            got = f"{x.dtype} {tuple(x.shape)}" if isinstance(x, Tensor) else type(x).__name__
+            raise ValueError(f"expected X as a floating tensor of shape (n, D), got {got}")
+        if d is not None and x.shape[1] != d:
+            raise ValueError(f"expected X with D = {d} columns (as in fit), got {x.shape[1]}")
+        if not torch.isfinite(x).all():
+            raise ValueError("expected finite X, got NaN or Inf")
+
+    def _sq_dist(self, a: Tensor, b: Tensor) -> Tensor:
+        return torch.cdist(a, b).square()
+
+    def fit(self, x: Tensor, poses: Tensor | None = None):
+        """Embed the training images. ``x``: ``(n, D)``; ``poses``: ``(n,)`` degrees or None."""
+        self._check_x(x)
+        n = x.shape[0]
+        _check_n_components(self.n_components, n, "training images")
+        if poses is not None and (not isinstance(poses, Tensor) or poses.shape != (n,)):
+            raise ValueError(f"expected poses of shape ({n},), got {getattr(poses, 'shape', type(poses).__name__)}")
+        d2 = self._sq_dist(x, x)
+        iu = torch.triu_indices(n, n, offset=1, device=x.device)
+        sig = resolve_bandwidth(self.sigma, d2[iu[0], iu[1]].sqrt(), "sigma")
+        w = torch.exp(-d2 / (2.0 * sig**2))
+        w.fill_diagonal_(0.0)
+        if self.n_neighbors is not None:
+            if not 1 <= self.n_neighbors < n:
+                raise ValueError(f"expected 1 <= n_neighbors < {n} (training images), got {self.n_neighbors}")
+            dd = d2.clone()
+            dd.fill_diagonal_(float("inf"))
+            nbr = dd.topk(self.n_neighbors, dim=1, largest=False).indices
+            keep = torch.zeros_like(w, dtype=torch.bool).scatter_(1, nbr, True)
+            keep = keep | keep.T  # symmetrise by max (union)
+            w = torch.where(keep, w, torch.zeros((), dtype=w.dtype, device=w.device))
+        if self.pose_prior and poses is not None:
+            th = poses.to(device=x.device, dtype=x.dtype)
+            dth = circular_distance_deg(th[:, None], th[None, :])
+            w = w * torch.exp(-dth.square() / (2.0 * float(self.sigma_theta) ** 2))
+        w = 0.5 * (w + w.T)
+        y, ev = laplacian_eigenmaps(w, self.n_components, solver=self.solver, seed=self.seed, return_eigenvalues=True)
+        self.embedding_ = y
+        self.train_X_ = x.clone()
+        self.sigma_ = float(sig)
+        self.eigenvalues_ = ev
+        return self
+
+    def transform(self, x: Tensor) -> Tensor:
+        """Out-of-sample embedding ``(B, d)``: the affinity-weighted mean of training embeddings."""
+        self._check_fitted("transform")
+        self._check_x(x, self.train_X_.shape[1])
+        logits = -self._sq_dist(x.to(self.train_X_.dtype), self.train_X_) / (2.0 * self.sigma_**2)
+        if self.n_neighbors is not None:
+            top = logits.topk(self.n_neighbors, dim=1)
+            wts = torch.softmax(top.values, dim=1)
+            return (wts[..., None] * self.embedding_[top.indices]).sum(1)
+        return torch.softmax(logits, dim=1) @ self.embedding_

@@ -1,0 +1,248 @@
+"""The local-feature graph of Torki & Elgammal (CVPR 2010), as reconstructed in METHOD.md section 3.
+
+Nodes are the valid local features of all training images of a category, in image-major
+order (the order of ``valid.nonzero()``). Edges:
+
+* within image ``k``: the spatial affinity ``S^k_ij = exp(-||x_i - x_j||^2 / 2 sigma_x^2)``
+  for ``i != j``, weighted by ``alpha``;
+* between images ``p != q``: the feature affinity ``U_ij = exp(-||f_i - f_j||^2 / 2 sigma_f^2)``,
+  kept only for each node's ``n_neighbors`` nearest nodes of *other* images and symmetrised;
+  optionally multiplied by the pose-manifold kernel ``exp(-d(theta_p, theta_q)^2 / 2 sigma_theta^2)``
+  (METHOD.md section 3, "prior manifold structure" [paper]; the form is [recon]).
+
+``A = alpha * blockdiag(S^k) + U``. The two parts have disjoint support.
+
+The k-nearest-neighbour search is chunked ``torch.cdist`` + ``topk``, so no ``M x M`` matrix is
+ever held (M = 27k nodes would need 5.8 GB in float64) and it runs on CUDA as well.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+__all__ = [
+    "circular_distance_deg",
+    "knn_search",
+    "local_feature_graph",
+    "resolve_bandwidth",
+    "symmetrize_edges",
+]
+
+
+def circular_distance_deg(a: Tensor, b: Tensor) -> Tensor:
+    """Angular distance on the circle in degrees, in [0, 180]: ``min(|a-b| mod 360, 360 - that)``."""
+    d = torch.remainder(a - b, 360.0)
+    return torch.minimum(d, 360.0 - d)
+
+
+def knn_search(
+    queries: Tensor,
+    database: Tensor,
+    n_neighbors: int,
+    query_groups: Tensor | None = None,
+    database_groups: Tensor | None = None,
+    chunk_elements: int = 1 << 24,
+    search_dtype: torch.dtype | None = torch.float32,
+) -> tuple[Tensor, Tensor]:
+    """Exact k nearest neighbours by Euclidean distance, chunked over the queries.
+
+    Args:
+        queries: ``(Q, F)``.
+        database: ``(N, F)``.
+        n_neighbors: ``k``; ``1 <= k <=`` the number of eligible database rows.
+        query_groups: ``(Q,)`` int group ids (e.g. image index); with ``database_groups``,
+            neighbours of the same group are excluded.
+        database_groups: ``(N,)`` int group ids.
+        chunk_elements: bound on the elements of one ``(chunk, N)`` distance block.
+        search_dtype: dtype of the neighbour *search* (float32 by default: twice as fast as
+            float64 on CPU); the returned distances are recomputed exactly in the input dtype
+            for the selected pairs. None searches in the input dtype. Near-ties closer than
+            float32 precision may pick a different (equally near) neighbour.
+
+    Returns:
+        ``(sq_dist (Q, k), index (Q, k))``: squared distances (ascending) and database indices.
+    """
+    q, n = queries.shape[0], database.shape[0]
+    chunk = max(1, int(chunk_elements // max(n, 1)))
+    out_d, out_i = [], []
+    sdt = search_dtype if search_dtype is not None and queries.dtype.is_floating_point else queries.dtype
+    qsearch, dsearch = queries.to(sdt), database.to(sdt)
+    for s in range(0, q, chunk):
+        qs = qsearch[s : s + chunk]
+        d2 = torch.cdist(qs, dsearch)
+        if query_groups is not None and database_groups is not None:
+            same = query_groups[s : s + chunk, None] == database_groups[None, :]
+            d2 = d2.masked_fill(same, float("inf"))
+        _, ind = torch.topk(d2, n_neighbors, dim=1, largest=False)
+        # Exact squared distances of the selected pairs, in the input dtype.
+        val = (queries[s : s + chunk, None, :] - database[ind]).square().sum(-1)
+        val, order = val.sort(dim=1)
+        out_d.append(val)
+        out_i.append(ind.gather(1, order))
+    return torch.cat(out_d), torch.cat(out_i)
+
+
+def resolve_bandwidth(sigma, distances: Tensor, name: str) -> float:
+    """A float bandwidth, or the median of ``distances`` (not squared) for ``"median"``."""
+    if isinstance(sigma, str):
+        if sigma != "median":
+            raise ValueError(f"expected {name} as a positive float or 'median', got {sigma!r}")
+        d = distances[torch.isfinite(distances)]
+        if d.numel() == 0:
+            raise ValueError(f"cannot take the median heuristic for {name}: no finite distances")
+        # The usual median (mean of the two middle values, as numpy.median); torch.median
+        # returns the lower one. torch.quantile is limited to 2^24 elements.
+        val = float((torch.quantile(d, 0.5) if d.numel() <= (1 << 24) else d.median()).item())
+        if not val > 0:
+            # All neighbours coincide: fall back to the mean, then to 1 so the RBF stays defined.
+            val = float(d.mean().item()) or 1.0
+        return val
+    val = float(sigma)
+    if not (val > 0 and math.isfinite(val)):
+        raise ValueError(f"expected {name} > 0, got {sigma!r}")
+    return val
+
+
+def symmetrize_edges(rows: Tensor, cols: Tensor, vals: Tensor, n: int, mode: str = "max") -> Tensor:
+    """Symmetric sparse ``(n, n)`` COO matrix from directed edges ``(rows -> cols, vals)``.
+
+    ``mode="max"``: ``W_ij = max(w_ij, w_ji)``, i.e. the union of both kNN lists (an edge is
+    kept if either end has the other among its neighbours). ``mode="mean"``:
+    ``W = (W_dir + W_dir^T) / 2``, so one-sided edges get half weight. Duplicated directed edges
+    must not occur (kNN lists never repeat an index).
+    """
+    if mode not in ("max", "mean"):
+        raise ValueError(f"expected symmetrize in ('max', 'mean'), got {mode!r}")
+    r = torch.cat([rows, cols])
+    c = torch.cat([cols, rows])
+    v = torch.cat([vals, vals])
+    if mode == "mean":
+        return torch.sparse_coo_tensor(torch.stack([r, c]), 0.5 * v, (n, n), check_invariants=False).coalesce()
+    key = r * n + c
+    uniq, inv = torch.unique(key, return_inverse=True)
+    w = torch.zeros(uniq.shape[0], dtype=v.dtype, device=v.device)
+    w = w.scatter_reduce(0, inv, v, reduce="amax", include_self=False)
+    idx = torch.stack([torch.div(uniq, n, rounding_mode="floor"), uniq % n])
+    return torch.sparse_coo_tensor(idx, w, (n, n), is_coalesced=True, check_invariants=False)
+
+
+def _check_inputs(features: Tensor, locations: Tensor, valid: Tensor, poses: Tensor | None) -> None:
+    for name, t in (("features", features), ("locations", locations), ("valid", valid)):
+        if not isinstance(t, Tensor):
+            raise TypeError(f"expected {name} as a torch.Tensor, got {type(t).__name__}")
+    if features.dim() != 3:
+        raise ValueError(f"expected features of shape (n_img, K, F), got {tuple(features.shape)}")
+    n_img, k = features.shape[:2]
+    if locations.shape != (n_img, k, 2):
+        raise ValueError(f"expected locations of shape ({n_img}, {k}, 2), got {tuple(locations.shape)}")
+    if valid.shape != (n_img, k) or valid.dtype != torch.bool:
+        raise ValueError(f"expected valid as a bool tensor of shape ({n_img}, {k}), got {valid.dtype} {tuple(valid.shape)}")
+    if not features.dtype.is_floating_point:
+        raise TypeError(f"expected floating-point features, got {features.dtype}")
+    if not torch.isfinite(features[valid]).all() or not torch.isfinite(locations[valid]).all():
+        raise ValueError("expected finite features and locations at valid keypoints, got NaN or Inf")
+    if poses is not None:
+        if not isinstance(poses, Tensor) or poses.shape != (n_img,):
+            got = tuple(poses.shape) if isinstance(poses, Tensor) else type(poses).__name__
+            raise ValueError(f"expected poses as a tensor of shape ({n_img},) in degrees, got {got}")
+
+
+def local_feature_graph(
+    features: Tensor,
+    locations: Tensor,
+    valid: Tensor,
+    poses: Tensor | None = None,
+    *,
+    sigma_x: float,
+    sigma_f="median",
+    n_neighbors: int = 10,
+    alpha: float = 1.0,
+    sigma_theta: float | None = None,
+    symmetrize: str = "max",
+    chunk_elements: int = 1 << 24,
+    return_sigma_f: bool = False,
+):
+    """Sparse affinity over all valid local features of the training images.
+
+    Args:
+        features: ``(n_img, K, F)`` local descriptors (e.g. GB, F = 204).
+        locations: ``(n_img, K, 2)`` keypoint locations, normalised to [0, 1] by the crop size.
+        valid: ``(n_img, K)`` bool; invalid (padded) keypoints never enter the graph.
+        poses: ``(n_img,)`` poses in degrees, or None (no pose prior).
+        sigma_x: spatial bandwidth, in the units of ``locations``.
+        sigma_f: feature bandwidth, a float or ``"median"`` (the median of the kNN distances,
+            not squared, over all directed kNN edges).
+        n_neighbors: nearest nodes of *other* images kept per node.
+        alpha: weight of the spatial (within-image) part.
+        sigma_theta: pose-prior bandwidth in degrees; used only when ``poses`` is given.
+            None disables the prior.
+        symmetrize: ``"max"`` (default: union of the kNN lists) or ``"mean"`` (see
+            :func:`symmetrize_edges`).
+        chunk_elements: memory bound of one kNN distance block (elements).
+        return_sigma_f: also return the resolved ``sigma_f`` float.
+
+    Returns:
+        ``(M, M)`` symmetric coalesced sparse COO affinity, zero diagonal, dtype of
+        ``features``, on its device; M = ``valid.sum()``. With ``return_sigma_f``,
+        ``(affinity, sigma_f)``.
+
+    Raises:
+        ValueError: bad shapes, non-finite values, or too few nodes for ``n_neighbors``.
+    """
+    _check_inputs(features, locations, valid, poses)
+    if not float(sigma_x) > 0:
+        raise ValueError(f"expected sigma_x > 0, got {sigma_x!r}")
+    if not float(alpha) >= 0:
+        raise ValueError(f"expected alpha >= 0, got {alpha!r}")
+    if sigma_theta is not None and not float(sigma_theta) > 0:
+        raise ValueError(f"expected sigma_theta > 0 or None, got {sigma_theta!r}")
+    n_img, k_max = valid.shape
+    device, dtype = features.device, features.dtype
+    node_img, node_kp = valid.nonzero(as_tuple=True)
+    m = node_img.shape[0]
+    counts = valid.sum(dim=1)
+    max_other = int((m - counts).min().item()) if n_img else 0
+    if not 1 <= n_neighbors <= max_other:
+        raise ValueError(
+            f"expected 1 <= n_neighbors <= {max_other} (the fewest valid nodes in other images), got {n_neighbors}"
+        )
+
+    # Global node id of each (image, keypoint) slot; -1 at invalid slots.
+    slot_id = torch.full((n_img, k_max), -1, dtype=torch.long, device=device)
+    slot_id[node_img, node_kp] = torch.arange(m, device=device)
+
+    # Spatial part, batched over images on the (n_img, K, K) block (45 x 45 per image).
+    loc = locations.to(dtype)
+    d2x = (loc[:, :, None, :] - loc[:, None, :, :]).square().sum(-1)
+    s = torch.exp(-d2x / (2.0 * float(sigma_x) ** 2)) * float(alpha)
+    eye = torch.eye(k_max, dtype=torch.bool, device=device)
+    pair_ok = valid[:, :, None] & valid[:, None, :] & ~eye
+    bi, pi, pj = pair_ok.nonzero(as_tuple=True)
+    s_rows, s_cols, s_vals = slot_id[bi, pi], slot_id[bi, pj], s[bi, pi, pj]
+
+    # Feature part: kNN among nodes of other images.
+    f = features[node_img, node_kp]
+    d2f, nbr = knn_search(f, f, n_neighbors, node_img, node_img, chunk_elements=chunk_elements)
+    sig_f = resolve_bandwidth(sigma_f, d2f.sqrt(), "sigma_f")
+    u_rows = torch.arange(m, device=device).repeat_interleave(n_neighbors)
+    u_cols = nbr.reshape(-1)
+    u_vals = torch.exp(-d2f.reshape(-1) / (2.0 * sig_f**2))
+    u = symmetrize_edges(u_rows, u_cols, u_vals, m, mode=symmetrize)
+    if poses is not None and sigma_theta is not None:
+        ui = u.indices()
+        th = poses.to(device=device, dtype=dtype)[node_img]
+        dth = circular_distance_deg(th[ui[0]], th[ui[1]])
+        u = torch.sparse_coo_tensor(
+            ui, u.values() * torch.exp(-dth.square() / (2.0 * float(sigma_theta) ** 2)), (m, m), is_coalesced=True, check_invariants=False
+        )
+
+    ui = u.indices()
+    idx = torch.cat([torch.stack([s_rows, s_cols]), ui], dim=1)
+    vals = torch.cat([s_vals, u.values()])
+    a = torch.sparse_coo_tensor(idx, vals, (m, m), check_invariants=False).coalesce()
+    if return_sigma_f:
+        return a, sig_f
+    return a

@@ -1,0 +1,282 @@
+"""Image kernels on embedded features (METHOD.md section 3).
+
+* Depth: ``G(a, b) = exp(-||z_a - z_b||^2 / 2 sigma^2)`` on the embedded dHOG [paper].
+* Visual: the mean-map set kernel over the embedded local features of two images [recon],
+  ``K(X_a, X_b) = 1/(N_a N_b) sum_i sum_j exp(-||y_i^a - y_j^b||^2 / 2 sigma^2)``, over valid
+  features only, so it does not depend on the number of features, their order, or padding.
+  It is PSD (the inner product of kernel mean embeddings, Gretton et al. 2012).
+* ``normalize_kernel``: cosine normalisation ``K_ij / sqrt(K_ii K_jj)``; mean-map values are much
+  smaller than RBF values (METHOD.md section 6), so both are normalised before combining.
+
+All functions are differentiable w.r.t. the inputs and ``sigma`` (a float or a tensor). The
+squared distance is expanded as ``|a|^2 + |b|^2 - 2 a.b`` and clamped at 0 (no sqrt, so the
+gradient is finite at coincident points).
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+__all__ = [
+    "rbf_kernel",
+    "set_kernel",
+    "set_kernel_diag",
+    "median_heuristic",
+    "normalize_kernel",
+    "RBFKernel",
+    "SetKernel",
+]
+
+
+def _check_sigma(sigma) -> None:
+    if isinstance(sigma, Tensor):
+        if sigma.numel() != 1:
+            raise ValueError(f"expected sigma as a scalar, got a tensor of shape {tuple(sigma.shape)}")
+        if not bool((sigma > 0).all()):
+            raise ValueError(f"expected sigma > 0, got {sigma.item():.3g}")
+    else:
+        if isinstance(sigma, bool) or not isinstance(sigma, (int, float)) or not (sigma > 0 and math.isfinite(sigma)):
+            raise ValueError(f"expected sigma as a positive finite number or scalar tensor, got {sigma!r}")
+
+
+def _sq_dist(a: Tensor, b: Tensor) -> Tensor:
+    """``(..., A, B)`` squared Euclidean distances, clamped at 0."""
+    d2 = a.square().sum(-1)[..., :, None] + b.square().sum(-1)[..., None, :] - 2.0 * (a @ b.transpose(-1, -2))
+    return d2.clamp(min=0.0)
+
+
+def _gamma(sigma, ref: Tensor):
+    if isinstance(sigma, Tensor):
+        sigma = sigma.to(dtype=ref.dtype, device=ref.device).reshape(())
+    return 1.0 / (2.0 * sigma * sigma)
+
+
+def rbf_kernel(za: Tensor, zb: Tensor, sigma) -> Tensor:
+    """RBF kernel ``exp(-||a - b||^2 / 2 sigma^2)`` between two sets of vectors.
+
+    Args:
+        za: ``(A, d)``.
+        zb: ``(B, d)``.
+        sigma: bandwidth, a positive float or scalar tensor.
+
+    Returns:
+        ``(A, B)``.
+
+    Example:
+        >>> rbf_kernel(torch.zeros(2, 3), torch.ones(4, 3), 1.0).shape
+        torch.Size([2, 4])
+    """
+    for name, z in (("za", za), ("zb", zb)):
+        if not isinstance(z, Tensor) or z.dim() != 2:
+            got = tuple(z.shape) if isinstance(z, Tensor) else type(z).__name__
+            raise ValueError(f"expected {name} of shape (N, d), got {got}")
+    if za.shape[1] != zb.shape[1]:
+        raise ValueError(f"expected za and zb with the same d, got {za.shape[1]} and {zb.shape[1]}")
+    _check_sigma(sigma)
+    return torch.exp(-_sq_dist(za, zb) * _gamma(sigma, za))
+
+
+def _check_sets(y: Tensor, v: Tensor, name: str) -> None:
+    if not isinstance(y, Tensor) or y.dim() != 3:
+        got = tuple(y.shape) if isinstance(y, Tensor) else type(y).__name__
+        raise ValueError(f"expected {name} of shape (A, K, d), got {got}")
+    if not isinstance(v, Tensor) or v.dtype != torch.bool or v.shape != y.shape[:2]:
+        got = f"{v.dtype} {tuple(v.shape)}" if isinstance(v, Tensor) else type(v).__name__
+        raise ValueError(f"expected the validity mask of {name} as bool of shape {tuple(y.shape[:2])}, got {got}")
+
+
+def _masked(y: Tensor, v: Tensor) -> Tensor:
+    # torch.where (not multiplication) so that NaN/Inf padding never leaks into the result.
+    return torch.where(v[..., None], y, torch.zeros((), dtype=y.dtype, device=y.device))
+
+
+def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size: int | None = None) -> Tensor:
+    """Mean-map set kernel between images, over valid features only.
+
+    ``K_ab = 1/(n_a n_b) sum_{i valid in a} sum_{j valid in b} exp(-||y_i^a - y_j^b||^2 / 2 sigma^2)``;
+    an image with no valid feature gets 0 similarity (never NaN).
+
+    Args:
+        ya: ``(A, K, d)`` embedded features of the first images.
+        va: ``(A, K)`` bool validity.
+        yb: ``(B, K2, d)``.
+        vb: ``(B, K2)`` bool.
+        sigma: bandwidth, a positive float or scalar tensor.
+        chunk_size: images of ``ya`` per chunk; default bounds one chunk's
+            ``(chunk, K, B, K2)`` block to about 2^24 elements.
+
+    Returns:
+        ``(A, B)``.
+    """
+    _check_sets(ya, va, "ya")
+    _check_sets(yb, vb, "yb")
+    if ya.shape[-1] != yb.shape[-1]:
+        raise ValueError(f"expected ya and yb with the same d, got {ya.shape[-1]} and {yb.shape[-1]}")
+    _check_sigma(sigma)
+    a, k = ya.shape[:2]
+    b, k2 = yb.shape[:2]
+    if chunk_size is None:
+        chunk_size = max(1, (1 << 24) // max(1, k * b * k2))
+    if chunk_size < 1:
+        raise ValueError(f"expected chunk_size >= 1, got {chunk_size}")
+    gamma = _gamma(sigma, ya)
+    ya_, yb_ = _masked(ya, va), _masked(yb, vb)
+    ybf = yb_.reshape(b * k2, -1)
+    wb = vb.to(ya.dtype)  # (B, K2)
+    na = va.sum(-1).to(ya.dtype)
+    nb = vb.sum(-1).to(ya.dtype)
+    rows = []
+    for s in range(0, a, chunk_size):
+        yc = ya_[s : s + chunk_size]
+        c = yc.shape[0]
+        e = torch.exp(-_sq_dist(yc.reshape(c * k, -1), ybf) * gamma).reshape(c, k, b, k2)
+        # Masked sums: invalid features of either side weigh 0.
+        ssum = torch.einsum("ikjl,ik,jl->ij", e, va[s : s + chunk_size].to(ya.dtype), wb)
+        rows.append(ssum)
+    ksum = torch.cat(rows) if rows else ya.new_zeros(0, b)
+    denom = na[:, None] * nb[None, :]
+    return torch.where(denom > 0, ksum / denom.clamp(min=1.0), torch.zeros((), dtype=ya.dtype, device=ya.device))
+
+
+def set_kernel_diag(y: Tensor, v: Tensor, sigma) -> Tensor:
+    """Self-similarities ``K(X_a, X_a)`` of the mean-map set kernel.
+
+    Args:
+        y: ``(A, K, d)``.
+        v: ``(A, K)`` bool.
+        sigma: bandwidth.
+
+    Returns:
+        ``(A,)``; 0 for an image without valid features.
+    """
+    _check_sets(y, v, "y")
+    _check_sigma(sigma)
+    y_ = _masked(y, v)
+    w = v.to(y.dtype)
+    e = torch.exp(-_sq_dist(y_, y_) * _gamma(sigma, y))  # (A, K, K)
+    ssum = torch.einsum("aij,ai,aj->a", e, w, w)
+    n = w.sum(-1)
+    return torch.where(n > 0, ssum / (n * n).clamp(min=1.0), torch.zeros((), dtype=y.dtype, device=y.device))
+
+
+def median_heuristic(z: Tensor, valid: Tensor | None = None, max_samples: int = 2000, seed: int = 0) -> Tensor:
+    """Median pairwise Euclidean distance, a default RBF bandwidth.
+
+    Args:
+        z: ``(N, d)`` vectors, or ``(A, K, d)`` sets with ``valid`` ``(A, K)``.
+        valid: optional bool mask selecting the rows that count.
+        max_samples: above this many rows, a fixed random subset (seeded by ``seed``) is used,
+            so the cost stays O(max_samples^2) and the result repeats exactly. At most 5792
+            (torch.quantile's 2^24-element limit on the pairs).
+        seed: seed of the subsample.
+
+    Returns:
+        A scalar tensor (detached: a heuristic, not a learnable quantity), the median over
+        the distinct pairs ``i < j``.
+    """
+    if not isinstance(z, Tensor) or z.dim() not in (2, 3):
+        got = tuple(z.shape) if isinstance(z, Tensor) else type(z).__name__
+        raise ValueError(f"expected z of shape (N, d) or (A, K, d), got {got}")
+    z = z.detach()
+    if valid is not None:
+        if valid.dtype != torch.bool or valid.shape != z.shape[:-1]:
+            raise ValueError(f"expected valid as bool of shape {tuple(z.shape[:-1])}, got {valid.dtype} {tuple(valid.shape)}")
+        z = z[valid]
+    else:
+        z = z.reshape(-1, z.shape[-1])
+    if not 2 <= max_samples <= 5792:
+        raise ValueError(f"expected 2 <= max_samples <= 5792, got {max_samples}")
+    n = z.shape[0]
+    if n < 2:
+        raise ValueError(f"expected at least 2 (valid) rows for the median heuristic, got {n}")
+    if n > max_samples:
+        g = torch.Generator(device="cpu").manual_seed(seed)
+        idx = torch.randperm(n, generator=g)[:max_samples].to(z.device)
+        z = z[idx]
+        n = max_samples
+    d = _sq_dist(z, z)
+    iu = torch.triu_indices(n, n, offset=1, device=z.device)
+    # The usual median (numpy.median convention), not torch.median's lower middle value.
+    return torch.quantile(d[iu[0], iu[1]].sqrt(), 0.5)
+
+
+def normalize_kernel(k: Tensor, diag_a: Tensor, diag_b: Tensor, eps: float | None = None) -> Tensor:
+    """Cosine normalisation ``K_ij / sqrt(diag_a_i diag_b_j)``.
+
+    Args:
+        k: ``(A, B)``.
+        diag_a: ``(A,)`` self-similarities of the rows.
+        diag_b: ``(B,)`` self-similarities of the columns.
+        eps: entries with ``diag_a_i diag_b_j <= eps`` give 0 (an empty image); default the
+            dtype's tiny.
+
+    Returns:
+        ``(A, B)``.
+    """
+    if k.dim() != 2 or diag_a.shape != (k.shape[0],) or diag_b.shape != (k.shape[1],):
+        raise ValueError(
+            f"expected k (A, B) with diag_a (A,) and diag_b (B,), got {tuple(k.shape)}, "
+            f"{tuple(diag_a.shape)} and {tuple(diag_b.shape)}"
+        )
+    if eps is None:
+        eps = torch.finfo(k.dtype).tiny
+    p = diag_a[:, None] * diag_b[None, :]
+    ok = p > eps
+    return torch.where(ok, k / torch.where(ok, p, torch.ones_like(p)).sqrt(), torch.zeros_like(k))
+
+
+def _inv_softplus(x: float) -> float:
+    # log(expm1(x)) written so it does not overflow for large x.
+    return x + math.log(-math.expm1(-x))
+
+
+class _BandwidthModule(nn.Module):
+    def __init__(self, sigma: float = 1.0) -> None:
+        super().__init__()
+        _check_sigma(sigma)
+        self.raw_sigma = nn.Parameter(torch.tensor(_inv_softplus(float(sigma)), dtype=torch.get_default_dtype()))
+
+    @property
+    def sigma(self) -> Tensor:
+        """The positive bandwidth ``softplus(raw_sigma)``."""
+        return F.softplus(self.raw_sigma)
+
+    @sigma.setter
+    def sigma(self, value: float) -> None:
+        _check_sigma(value)
+        with torch.no_grad():
+            self.raw_sigma.fill_(_inv_softplus(float(value)))
+
+    def extra_repr(self) -> str:
+        return f"sigma={self.sigma.item():.4g}"
+
+
+class RBFKernel(_BandwidthModule):
+    """Module form of :func:`rbf_kernel` with a learnable positive bandwidth.
+
+    Example:
+        >>> RBFKernel(2.0)(torch.zeros(2, 3), torch.ones(4, 3)).shape
+        torch.Size([2, 4])
+    """
+
+    def forward(self, za: Tensor, zb: Tensor) -> Tensor:
+        return rbf_kernel(za, zb, self.sigma)
+
+
+class SetKernel(_BandwidthModule):
+    """Module form of :func:`set_kernel` with a learnable positive bandwidth."""
+
+    def __init__(self, sigma: float = 1.0, chunk_size: int | None = None) -> None:
+        super().__init__(sigma)
+        self.chunk_size = chunk_size
+
+    def forward(self, ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> Tensor:
+        return set_kernel(ya, va, yb, vb, self.sigma, chunk_size=self.chunk_size)
+
+    def diag(self, y: Tensor, v: Tensor) -> Tensor:
+        """Self-similarities, as :func:`set_kernel_diag`."""
+        return set_kernel_diag(y, v, self.sigma)
