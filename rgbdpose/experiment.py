@@ -46,6 +46,7 @@ from rgbdpose.pipeline import (
     KERNEL_METHODS,
     CategoryEmbedding,
     FeatureSet,
+    ImageKernels,
     FeatureSettings,
     PoseRegressor,
     compute_features,
@@ -299,11 +300,18 @@ def fit_group(
         _check_finite(Z, "embedding", group, train.paths)
     out["embedding_state"] = state
     out["embedding_reused"] = reused
+    with timer("kernels"):
+        kernels = ImageKernels(
+            embedding, train.valid, cfg.kernels.normalize, cfg.kernels.rgb_bandwidth_scale, cfg.kernels.depth_bandwidth_scale
+        )
+        Kt, Gt = kernels.test(test)
+        for name, t in (("K", kernels.K), ("G", kernels.G), ("K test", Kt), ("G test", Gt)):
+            _check_finite(t, f"kernels ({name})", group)
     for m in kernel_methods:
         with timer("fit"):
-            reg = _regressor(m, cfg).fit(train, embedding)
+            reg = _regressor(m, cfg).fit(train, embedding, kernels)
         with timer("predict"):
-            pred = reg.predict(test)
+            pred = reg.predict(test, kernels)
         if not np.isfinite(pred).all():
             raise ExperimentError(f"non-finite predictions of {m} in {group}")
         key = METHODS[m]
@@ -316,10 +324,9 @@ def fit_group(
     n_sweep = cfg.report.weight_sweep_points
     if n_sweep and n_sweep > 1:
         with timer("predict"):
-            K, G = reg.train_kernels()
-            Kt, Gt = reg.test_kernels(test)
             grid = np.linspace(0.0, 1.0, n_sweep)
-            out["sweep"] = {"eta": grid, "pred": sweep_rgb_weight(K, G, Kt, Gt, train.poses, grid, cfg.regression.alpha)}
+            pred = sweep_rgb_weight(kernels.K, kernels.G, Kt, Gt, train.poses, grid, cfg.regression.alpha)
+            out["sweep"] = {"eta": grid, "pred": pred}
     # Image-level coordinates for the projector: the mean of each image's embedded features.
     v = train.valid.unsqueeze(-1).to(Y.dtype)
     out["projector"] = ((Y * v).sum(1) / v.sum(1).clamp_min(1)).cpu()

@@ -49,6 +49,7 @@ __all__ = [
     "FeatureSet",
     "compute_features",
     "CategoryEmbedding",
+    "ImageKernels",
     "PoseRegressor",
     "KERNEL_METHODS",
     "NotFittedError",
@@ -319,6 +320,73 @@ class CategoryEmbedding:
 # --------------------------------------------------------------------------------------
 
 
+class ImageKernels:
+    """The visual kernel K and the depth kernel G of one category, computed once.
+
+    K is the mean-map set kernel on the embedded local features (mean of RBF values over
+    valid feature pairs); G the RBF kernel on the embedded dHOG. Bandwidths are the median
+    heuristic of the training coordinates times the scale factors. With
+    ``normalize="cosine"`` both are brought to unit diagonal, K_ab / sqrt(K_aa K_bb)
+    (G already has one), so that their scales are comparable (METHOD.md §6).
+
+    Every method of a category shares one instance: the set kernel costs
+    O(n² K² d) and dominates the fit otherwise. ``test(features)`` memoises the
+    test-vs-train kernels of the last feature set it saw.
+    """
+
+    def __init__(
+        self,
+        embedding: CategoryEmbedding,
+        train_valid: torch.Tensor,
+        normalize: str = "cosine",
+        rgb_bandwidth_scale: float = 1.0,
+        depth_bandwidth_scale: float = 1.0,
+        *,
+        _fitted: tuple | None = None,
+    ):
+        if normalize not in ("cosine", "none"):
+            raise ValueError(f"normalize must be 'cosine' or 'none', got {normalize!r}")
+        self.embedding = embedding
+        self.train_valid = train_valid
+        self.settings = (normalize, float(rgb_bandwidth_scale), float(depth_bandwidth_scale))
+        self._memo = None
+        Y, Z = embedding.train_embeddings()
+        if _fitted is not None:  # rebuilt from a fitted regressor: no training kernels needed
+            self.sigma_rgb, self.sigma_depth, self.diag_rgb = _fitted
+            self.K = self.G = None
+            return
+        self.sigma_rgb = float(median_heuristic(Y, train_valid)) * rgb_bandwidth_scale
+        self.sigma_depth = float(median_heuristic(Z)) * depth_bandwidth_scale
+        K = set_kernel(Y, train_valid, Y, train_valid, self.sigma_rgb)
+        self.diag_rgb = torch.diagonal(K).clone()
+        if normalize == "cosine":
+            K = normalize_kernel(K, self.diag_rgb, self.diag_rgb)
+        self.K = K.double()
+        self.G = rbf_kernel(Z, Z, self.sigma_depth).double()
+
+    @classmethod
+    def from_fitted(cls, reg: "PoseRegressor") -> "ImageKernels":
+        return cls(
+            reg.embedding_, reg.train_valid_, reg.normalize, reg.rgb_bandwidth_scale, reg.depth_bandwidth_scale,
+            _fitted=(reg.sigma_rgb_, reg.sigma_depth_, reg.diag_rgb_),
+        )
+
+    def test(self, features: FeatureSet) -> tuple[torch.Tensor, torch.Tensor]:
+        """Test-vs-train kernels (m, n) for both modalities."""
+        if self._memo is not None and self._memo[0] is features:
+            return self._memo[1]
+        Y, Z = self.embedding.train_embeddings()
+        Yt, Zt = self.embedding.transform(features)
+        Kt = set_kernel(Yt, features.valid, Y, self.train_valid, self.sigma_rgb)
+        if self.settings[0] == "cosine":
+            dt = set_kernel_diag(Yt, features.valid, self.sigma_rgb)
+            Kt = normalize_kernel(Kt, dt, self.diag_rgb.to(Kt.device))
+        Gt = rbf_kernel(Zt, Z, self.sigma_depth)
+        out = (Kt.double(), Gt.double())
+        self._memo = (features, out)  # holding `features` keeps its id from being reused
+        return out
+
+
 class PoseRegressor:
     """Pose regression of one category from RGB-D image features.
 
@@ -395,28 +463,16 @@ class PoseRegressor:
         if self.heldout not in ("cross-elevation", "loo", "kfold"):
             raise ValueError(f"heldout must be cross-elevation, loo or kfold, got {self.heldout!r}")
 
-    def _train_kernels(self) -> tuple[torch.Tensor, torch.Tensor]:
-        Y, Z = self.embedding_.train_embeddings()
-        valid = self.train_valid_
-        self.sigma_rgb_ = float(median_heuristic(Y, valid)) * self.rgb_bandwidth_scale
-        self.sigma_depth_ = float(median_heuristic(Z)) * self.depth_bandwidth_scale
-        K = set_kernel(Y, valid, Y, valid, self.sigma_rgb_)
-        G = rbf_kernel(Z, Z, self.sigma_depth_)
-        self.diag_rgb_ = torch.diagonal(K).clone()
-        if self.normalize == "cosine":
-            K = normalize_kernel(K, self.diag_rgb_, self.diag_rgb_)
-        # The RBF kernel already has a unit diagonal: cosine normalisation leaves it as is.
-        return K.double(), G.double()
-
-    def _test_kernels(self, features: FeatureSet) -> tuple[torch.Tensor, torch.Tensor]:
-        Y, Z = self.embedding_.train_embeddings()
-        Yt, Zt = self.embedding_.transform(features)
-        Kt = set_kernel(Yt, features.valid, Y, self.train_valid_, self.sigma_rgb_)
-        if self.normalize == "cosine":
-            dt = set_kernel_diag(Yt, features.valid, self.sigma_rgb_)
-            Kt = normalize_kernel(Kt, dt, self.diag_rgb_)
-        Gt = rbf_kernel(Zt, Z, self.sigma_depth_)
-        return Kt.double(), Gt.double()
+    def _kernels_for(self, train_valid: torch.Tensor, kernels: "ImageKernels | None") -> "ImageKernels":
+        settings = (self.normalize, float(self.rgb_bandwidth_scale), float(self.depth_bandwidth_scale))
+        if kernels is None:
+            return ImageKernels(self.embedding_, train_valid, *settings)
+        if kernels.embedding is not self.embedding_ or kernels.settings != settings:
+            raise ValueError(
+                f"the precomputed kernels were made with settings {kernels.settings} on another embedding; "
+                f"this regressor needs {settings}"
+            )
+        return kernels
 
     def _groups(self, videos: torch.Tensor) -> torch.Tensor | None:
         if self.heldout == "cross-elevation":
@@ -433,13 +489,20 @@ class PoseRegressor:
         return None
 
     # ---------------------------------------------------------------- fit/predict
-    def fit(self, train: FeatureSet, embedding: CategoryEmbedding | None = None) -> "PoseRegressor":
+    def fit(
+        self,
+        train: FeatureSet,
+        embedding: CategoryEmbedding | None = None,
+        kernels: "ImageKernels | None" = None,
+    ) -> "PoseRegressor":
         """Fit on a category's training images.
 
         Args:
             train: training descriptors (see :func:`compute_features`).
             embedding: a :class:`CategoryEmbedding` already fitted on ``train``; if None,
                 one is fitted with ``self.embedding`` settings.
+            kernels: :class:`ImageKernels` of that embedding, shared between methods so
+                that the (costly) set kernel is computed once per category.
         """
         self._validate_params()
         if embedding is None:
@@ -447,7 +510,9 @@ class PoseRegressor:
         self.embedding_ = embedding
         self.train_valid_ = train.valid
         V = angles_to_targets(train.poses.double())
-        K, G = self._train_kernels()
+        kernels = self._kernels_for(train.valid, kernels)
+        self.sigma_rgb_, self.sigma_depth_, self.diag_rgb_ = kernels.sigma_rgb, kernels.sigma_depth, kernels.diag_rgb
+        K, G = kernels.K, kernels.G
         self.history_ = None
         m = self.method
         if m in _FIXED_WEIGHTS:
@@ -495,26 +560,26 @@ class PoseRegressor:
         if not hasattr(self, "regressor_"):
             raise NotFittedError(f"this PoseRegressor({self.method!r}) is not fitted: call fit() before predict()")
 
-    def decision_function(self, features: FeatureSet) -> torch.Tensor:
+    def decision_function(self, features: FeatureSet, kernels: "ImageKernels | None" = None) -> torch.Tensor:
         """The regressed unit-circle vectors (n, 2), before the atan2 decoding."""
-        self._check()
-        Kt, Gt = self._test_kernels(features)
+        Kt, Gt = self.test_kernels(features, kernels)
         if self.method == "mkr":
             return self.regressor_.predict([Kt, Gt])
         return self.regressor_.predict(combine_kernels([Kt, Gt], self.weights_.to(Kt.device)))
 
-    def predict(self, features: FeatureSet) -> np.ndarray:
+    def predict(self, features: FeatureSet, kernels: "ImageKernels | None" = None) -> np.ndarray:
         """Predicted yaw angles in degrees, in [0, 360)."""
-        return targets_to_angles(self.decision_function(features)).detach().cpu().numpy().astype(np.float64)
+        V = self.decision_function(features, kernels)
+        return targets_to_angles(V).detach().cpu().numpy().astype(np.float64)
 
-    def test_kernels(self, features: FeatureSet) -> tuple[torch.Tensor, torch.Tensor]:
-        """The normalised test-vs-train kernels (K, G) the fit uses (for sweeps and baselines)."""
+    def test_kernels(self, features: FeatureSet, kernels: "ImageKernels | None" = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """The normalised test-vs-train kernels (K, G) the fit uses."""
         self._check()
-        return self._test_kernels(features)
-
-    def train_kernels(self) -> tuple[torch.Tensor, torch.Tensor]:
-        self._check()
-        return self._train_kernels()
+        if kernels is None:
+            kernels = ImageKernels.from_fitted(self)
+        else:
+            kernels = self._kernels_for(self.train_valid_, kernels)
+        return kernels.test(features)
 
     # ---------------------------------------------------------------- checkpoints
     def to_state(self, include_embedding: bool = False) -> dict:

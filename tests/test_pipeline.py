@@ -1,0 +1,110 @@
+"""PoseRegressor end to end on synthetic descriptors whose geometry encodes the pose."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from rgbdpose.metrics import pose_accuracy
+from rgbdpose.pipeline import KERNEL_METHODS, CategoryEmbedding, FeatureSet, ImageKernels, NotFittedError, PoseRegressor
+
+EMB = dict(gb_dim=8, dhog_dim=6, n_neighbors=6, sigma_x=0.2)
+
+
+def synthetic(poses, videos, seed, K=10, F=16, D=24, noise=0.05):
+    """Local features and locations rotate with the pose; the global descriptor too."""
+    g = torch.Generator().manual_seed(1234)  # the same "object" for every split
+    phase = torch.rand(K, generator=g) * 2 * math.pi
+    proj_f = torch.randn(4, F, generator=g, dtype=torch.float64)
+    proj_d = torch.randn(4, D, generator=g, dtype=torch.float64)
+    gn = torch.Generator().manual_seed(seed)
+    th = torch.as_tensor(poses, dtype=torch.float64)[:, None] * math.pi / 180
+    a = th + phase[None].double()
+    loc = torch.stack([0.5 + 0.3 * torch.cos(a), 0.5 + 0.2 * torch.sin(a)], -1)
+    basis = torch.stack([torch.cos(a), torch.sin(a), torch.cos(phase.double()).expand_as(a), torch.sin(phase.double()).expand_as(a)], -1)
+    gb = basis @ proj_f + noise * torch.randn(*a.shape, F, generator=gn, dtype=torch.float64)
+    gb = gb / gb.norm(dim=-1, keepdim=True)
+    t = th[:, 0]
+    gd = torch.stack([torch.cos(t), torch.sin(t), torch.cos(2 * t), torch.sin(2 * t)], -1) @ proj_d
+    gd = gd + noise * torch.randn(gd.shape, generator=gn, dtype=torch.float64)
+    n = len(poses)
+    valid = torch.ones(n, K, dtype=torch.bool)
+    valid[::7, -2:] = False  # some padded rows
+    gb[~valid] = 0
+    return FeatureSet(
+        keypoints=loc.float(), valid=valid, gb=gb.float(), dhog=gd.float(),
+        poses=torch.as_tensor(poses, dtype=torch.float64), videos=torch.as_tensor(videos),
+        categories=["obj"] * n, instances=["obj_1"] * n, paths=[f"obj_{i}" for i in range(n)],
+    )
+
+
+@pytest.fixture(scope="module")
+def data():
+    p = np.arange(0, 360, 10.0)
+    train = FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 3, [4] * len(p), 1)])
+    test = synthetic(p + 5, [2] * len(p), 2)
+    emb = CategoryEmbedding(**EMB).fit(train)
+    return train, test, emb
+
+
+@pytest.mark.parametrize("method", ["dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned", "mkl-avg", "mkl-ca"])
+def test_methods_recover_pose(data, method):
+    train, test, emb = data
+    reg = PoseRegressor(method, learned_steps=30, embedding=EMB).fit(train, emb)
+    acc = pose_accuracy(reg.predict(test), test.poses.numpy())
+    assert np.median(acc) > 90, (method, np.median(acc))
+    if reg.weights_ is not None:
+        assert reg.weights_.sum().item() == pytest.approx(1.0)
+        assert (reg.weights_ >= 0).all()
+
+
+def test_nn_pose_is_exact_on_training_images(data):
+    train, _, emb = data
+    for m in ("nn-pose", "nn-pose-gb", "nn-pose-dhog"):
+        reg = PoseRegressor(m, embedding=EMB).fit(train, emb)
+        kern = ImageKernels(emb, train.valid)
+        K, G = kern.K, kern.G
+        w = reg.weights_
+        V = reg.regressor_.predict(w[0] * K + w[1] * G)
+        ang = torch.rad2deg(torch.atan2(V[:, 1], V[:, 0])) % 360
+        np.testing.assert_allclose(ang.numpy(), train.poses.numpy() % 360, atol=1e-6)
+
+
+def test_state_round_trip_and_reuse(data):
+    train, test, emb = data
+    reg = PoseRegressor("mkl-f", embedding=EMB).fit(train, emb)
+    state = reg.to_state(include_embedding=True)
+    buf = __import__("io").BytesIO()
+    torch.save(state, buf)
+    buf.seek(0)
+    back = PoseRegressor.from_state(torch.load(buf, weights_only=True))
+    np.testing.assert_array_equal(back.predict(test), reg.predict(test))
+    # fitting without a precomputed embedding gives the same model
+    fresh = PoseRegressor("mkl-f", embedding=EMB).fit(train)
+    np.testing.assert_allclose(fresh.predict(test), reg.predict(test), atol=1e-6)
+
+
+def test_errors(data):
+    train, test, emb = data
+    with pytest.raises(NotFittedError, match="fit"):
+        PoseRegressor("mkr").predict(test)
+    with pytest.raises(ValueError, match="unknown method"):
+        PoseRegressor("svm").fit(train, emb)
+    one_video = train.subset(torch.nonzero(train.videos == 1).flatten())
+    with pytest.raises(ValueError, match="cross-elevation"):
+        PoseRegressor("mkl-m").fit(one_video, CategoryEmbedding(**EMB).fit(one_video))
+    with pytest.raises(ValueError, match="dhog_dim"):
+        CategoryEmbedding(**{**EMB, "dhog_dim": 500}).fit(train)
+    assert set(KERNEL_METHODS) >= {"dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned"}
+
+
+def test_shared_kernels_match_per_method_kernels(data):
+    train, test, emb = data
+    kern = ImageKernels(emb, train.valid)
+    for m in ("mkr", "mkl-m"):
+        a = PoseRegressor(m, embedding=EMB).fit(train, emb, kern).predict(test, kern)
+        b = PoseRegressor(m, embedding=EMB).fit(train, emb).predict(test)
+        np.testing.assert_allclose(a, b, atol=1e-9)
+    with pytest.raises(ValueError, match="settings"):
+        PoseRegressor("mkl-f", normalize="none", embedding=EMB).fit(train, emb, kern)
