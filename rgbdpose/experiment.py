@@ -37,7 +37,7 @@ from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
 from rgbdpose.atomic import torch_save, write_json, write_text
-from rgbdpose.cache import StageCache
+from rgbdpose.cache import StageCache, cache_key
 from rgbdpose.config import METHODS, ConfigError, to_yaml
 from rgbdpose.distributed import DistContext, assign_groups
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, collate, ensure_turntable, load_symmetry
@@ -233,6 +233,16 @@ def _describe_split(ds: RGBDObjectDataset, idx: list[int]) -> list:
     return [ds.records[i].path for i in idx]
 
 
+def feature_description(ds: RGBDObjectDataset, idx: list[int], cfg: DictConfig) -> dict:
+    """Everything a feature set depends on: the images and the descriptor settings."""
+    return {
+        "root": str(Path(ds.root).resolve()),
+        "images": _describe_split(ds, idx),
+        "settings": _feature_settings(cfg).to_dict(),
+        "crop_size": cfg.data.crop_size,
+    }
+
+
 def load_features(
     ds: RGBDObjectDataset,
     idx: list[int],
@@ -243,12 +253,7 @@ def load_features(
 ) -> tuple[FeatureSet, bool]:
     """Descriptors of ``ds[idx]``, from the cache when the same images and settings made them."""
     settings = _feature_settings(cfg)
-    desc = {
-        "root": str(Path(ds.root).resolve()),
-        "images": _describe_split(ds, idx),
-        "settings": settings.to_dict(),
-        "crop_size": cfg.data.crop_size,
-    }
+    desc = feature_description(ds, idx, cfg)
 
     def compute():
         feats = []
@@ -354,6 +359,104 @@ def _open_datasets(cfg: DictConfig, root: Path):
     return train_ds, test_ds
 
 
+def result_key(cfg: DictConfig) -> str:
+    """Hash of every setting that changes a group's results (not out, progress, report)."""
+    from omegaconf import OmegaConf
+
+    d = OmegaConf.to_container(cfg, resolve=True)
+    for k in ("out", "progress", "report", "device"):
+        d.pop(k, None)
+    d["versions"] = [FEATURES_VERSION, EMBEDDING_VERSION, CHECKPOINT_VERSION]
+    return cache_key(d)
+
+
+def _result_to_state(res: dict) -> dict:
+    """A group's results as plain types (loadable with ``weights_only=True``)."""
+    t = res["test"]
+    out = {
+        "group": res["group"],
+        "predictions": {k: torch.as_tensor(v) for k, v in res["predictions"].items()},
+        "weights": res["weights"],
+        "histories": res["histories"],
+        "sweep": None if res["sweep"] is None else {k: torch.as_tensor(v) for k, v in res["sweep"].items()},
+        "test": {"poses": t.poses, "videos": t.videos, "categories": t.categories, "instances": t.instances, "paths": t.paths},
+        "train_n": res.get("train_n", 0),
+        "train_paths": res.get("train_paths", []),
+    }
+    if res.get("projector") is not None:
+        out["projector"] = res["projector"]
+    return out
+
+
+def _result_from_state(state: dict) -> dict:
+    res = dict(state)
+    res["predictions"] = {k: v.numpy() for k, v in state["predictions"].items()}
+    if state["sweep"] is not None:
+        res["sweep"] = {k: v.numpy() for k, v in state["sweep"].items()}
+    res["test"] = Labels(**state["test"])
+    return res
+
+
+def _process_group(group, split, train_ds, test_ds, cfg, feat_cache, embed_cache, device, timer, reused) -> dict:
+    """Features, embeddings, every method's fit and prediction, for one group."""
+    tr_idx, te_idx = split
+    with timer("features"):
+        train, r1 = load_features(train_ds, tr_idx, f"{group}-train", cfg, feat_cache, device)
+        test, r2 = load_features(test_ds, te_idx, f"{group}-test", cfg, feat_cache, device)
+    reused["features"] += int(r1) + int(r2)
+    for fs, split_name in ((train, "train"), (test, "test")):
+        _check_finite(fs.gb, "features (GB)", f"{group} {split_name}", fs.paths)
+        _check_finite(fs.dhog, "features (dHOG)", f"{group} {split_name}", fs.paths)
+    fkey = cache_key(feature_description(train_ds, tr_idx, cfg))
+    res = fit_group(group, train, test, cfg, embed_cache, fkey, timer)
+    reused["embeddings"] += int(res.get("embedding_reused", False))
+    if "cnn-rgbd" in cfg.methods:
+        with timer("cnn"):
+            fit_cnn_group(res, group, train_ds, tr_idx, test_ds, te_idx, cfg, device)
+    res["test"] = Labels.of(test)
+    res["train_n"] = len(train)
+    res["train_paths"] = train.paths
+    return res
+
+
+def cnn_inputs(ds: RGBDObjectDataset, idx: list[int], cfg: DictConfig) -> torch.Tensor:
+    from rgbdpose.baselines import prepare_rgbd
+
+    out = []
+    for i in range(0, len(idx), 128):
+        b = collate([ds[j] for j in idx[i : i + 128]], size=(cfg.data.crop_size, cfg.data.crop_size))
+        out.append(prepare_rgbd(b["rgb"], b["depth"], b["mask"], size=cfg.cnn.input_size))
+    return torch.cat(out)
+
+
+def fit_cnn_group(res: dict, group: str, train_ds, tr_idx, test_ds, te_idx, cfg: DictConfig, device) -> None:
+    """The CNN-RGBD baseline of one group: an lr sweep across the training videos, then a fit."""
+    from rgbdpose.baselines import lr_sweep, predict_cnn, to_state, train_cnn
+
+    c = cfg.cnn
+    x = cnn_inputs(train_ds, tr_idx, cfg)
+    poses = np.array([train_ds.records[i].pose for i in tr_idx])
+    videos = np.array([train_ds.records[i].video for i in tr_idx])
+    seed = group_seed(cfg.seed, group)
+    threads = 1 if device.type == "cpu" else None
+    kw = dict(batch_size=c.batch_size, device=str(device), num_threads=threads)
+    scores = {}
+    if c.lr is not None:
+        lr = float(c.lr)
+    elif len(np.unique(videos)) >= 2 and len(c.lr_grid) > 1:
+        lr, scores = lr_sweep(x, poses, videos, lr_grid=tuple(c.lr_grid), steps=c.steps, seed=seed, **kw)
+    else:
+        lr = float(c.lr_grid[0])
+    model, history = train_cnn(x, poses, steps=c.steps, lr=lr, seed=seed, **kw)
+    xt = cnn_inputs(test_ds, te_idx, cfg)
+    pred = predict_cnn(model, xt, device=str(device))
+    if not np.isfinite(pred).all():
+        raise ExperimentError(f"non-finite predictions of cnn-rgbd in {group}")
+    res["predictions"]["CNN-RGBD"] = pred
+    res["models"]["cnn-rgbd"] = to_state(model, meta={"lr": lr, "lr_scores": {str(k): float(v) for k, v in scores.items()}})
+    res["histories"]["CNN-RGBD"] = {"loss": [float(v) for v in history["loss"]]}
+
+
 def _default_out() -> Path:
     return Path("runs") / time.strftime("%Y%m%d-%H%M%S")
 
@@ -400,34 +503,30 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
     feat_cache = StageCache(cfg.data.cache_dir, "features", FEATURES_VERSION)
     embed_cache = StageCache(cfg.data.cache_dir, "embeddings", EMBEDDING_VERSION)
     results = []
-    reused = {"features": 0, "embeddings": 0}
+    reused = {"features": 0, "embeddings": 0, "groups": 0}
+    run_key = result_key(cfg)
     for group in tqdm(mine, desc="categories", disable=not progress):
-        tr_idx, te_idx = groups[group]
-        with timer("features"):
-            train, r1 = load_features(train_ds, tr_idx, f"{group}-train", cfg, feat_cache, device)
-            test, r2 = load_features(test_ds, te_idx, f"{group}-test", cfg, feat_cache, device)
-        reused["features"] += int(r1) + int(r2)
-        for fs, split in ((train, "train"), (test, "test")):
-            _check_finite(fs.gb, "features (GB)", f"{group} {split}", fs.paths)
-            _check_finite(fs.dhog, "features (dHOG)", f"{group} {split}", fs.paths)
-        fkey = feat_cache.path(f"{group}-train", _describe_split(train_ds, tr_idx))
-        res = fit_group(group, train, test, cfg, embed_cache, str(fkey), timer)
-        reused["embeddings"] += int(res.get("embedding_reused", False))
-        res["test"] = Labels.of(test)
-        res["train_n"] = len(train)
-        res["train_paths"] = train.paths
-        if res["models"]:
+        done = run_dir / "groups" / f"{group}.pt"
+        if done.is_file():
+            try:
+                state = torch.load(done, weights_only=True, map_location="cpu")
+            except Exception:
+                state = None
+            if state is not None and state.get("key") == run_key:
+                log.info("resume: %s is complete in %s, reused", group, done)
+                reused["groups"] += 1
+                results.append(_result_from_state(state["result"]))
+                continue
+        res = _process_group(group, groups[group], train_ds, test_ds, cfg, feat_cache, embed_cache, device, timer, reused)
+        if res.get("models"):
             torch_save(
                 run_dir / "models" / f"{group}.pt",
-                {
-                    "version": CHECKPOINT_VERSION,
-                    "group": group,
-                    "embedding": res.pop("embedding_state"),
-                    "methods": res["models"],
-                },
+                {"version": CHECKPOINT_VERSION, "group": group, "embedding": res.get("embedding_state"), "methods": res["models"]},
             )
         res.pop("embedding_state", None)
         res.pop("models", None)
+        # the group's results are written last: a group counts as done only once its model is saved
+        torch_save(done, {"key": run_key, "result": _result_to_state(res)})
         results.append(res)
     gathered = ctx.gather({"results": results, "timing": dict(timer.seconds), "reused": reused})
     if not ctx.is_main:
@@ -439,7 +538,10 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
     for part in gathered:  # stage times are summed over processes (CPU-seconds of work)
         for k, v in part["timing"].items():
             stage_s[k] += v
-    echo(f"cache: reused {reused['features']} feature sets and {reused['embeddings']} embeddings")
+    echo(
+        f"cache: reused {reused['groups']} finished groups, {reused['features']} feature sets "
+        f"and {reused['embeddings']} embeddings"
+    )
     timing = {k: round(v, 3) for k, v in stage_s.items()}
     timing["total"] = round(time.perf_counter() - t_start, 3)
     metrics = assemble_metrics(results, cfg, symmetry, len(train_ds), len(test_ds), timing)
@@ -655,14 +757,23 @@ def run_evaluation(run_dir: Path, cfg: DictConfig, echo: Callable[[str], None] =
             raise ExperimentError(f"{path} is a checkpoint of version {ckpt.get('version')}, expected {CHECKPOINT_VERSION}")
         with timer("features"):
             test, _ = load_features(test_ds, by_group[group], f"{group}-test", cfg, feat_cache, device)
-        embedding = CategoryEmbedding.from_state(ckpt["embedding"])
+        embedding = None if ckpt.get("embedding") is None else CategoryEmbedding.from_state(ckpt["embedding"])
         res = {"group": group, "predictions": {}, "weights": {}, "histories": {}, "test": Labels.of(test), "sweep": None}
+        kernels = None
         for m, state in ckpt["methods"].items():
             if m not in cfg.methods:
                 continue
-            reg = PoseRegressor.from_state(state, embedding)
             with timer("predict"):
-                res["predictions"][METHODS[m]] = reg.predict(test)
+                if m == "cnn-rgbd":
+                    from rgbdpose.baselines import from_state, predict_cnn
+
+                    xt = cnn_inputs(test_ds, by_group[group], cfg)
+                    res["predictions"][METHODS[m]] = predict_cnn(from_state(state), xt, device=str(device))
+                    continue
+                reg = PoseRegressor.from_state(state, embedding)
+                if kernels is None:
+                    kernels = ImageKernels.from_fitted(reg)
+                res["predictions"][METHODS[m]] = reg.predict(test, kernels)
             if reg.weights_ is not None:
                 res["weights"][METHODS[m]] = {"rgb": float(reg.weights_[0]), "depth": float(reg.weights_[1])}
         results.append(res)

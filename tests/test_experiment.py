@@ -1,0 +1,166 @@
+"""train.py / eval.py end to end on a tiny rendered turntable set.
+
+One session-scoped render (2 categories × 1 instance × 8 views × 3 videos) serves every test.
+"""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from rgbdpose.config import load_config
+from rgbdpose.experiment import run_evaluation, run_training
+
+REPO = Path(__file__).resolve().parents[1]
+SMALL = [
+    "data.turntable.categories=[coffee_mug,food_box]",
+    "data.turntable.instances_per_category=1",
+    "data.turntable.views_per_video=8",
+    "embedding.gb_dim=8",
+    "embedding.dhog_dim=4",
+    "embedding.n_neighbors=5",
+    "regression.learned.steps=20",
+    "progress=false",
+    "report.n_arrow_samples=4",
+]
+SIX = ["dHOG", "gsGB", "MKR", "MKL-F", "MKL-M", "MKL-learned"]
+
+
+@pytest.fixture(scope="session")
+def cache_dir(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+def _cfg(cache_dir, out, extra=()):
+    return load_config(REPO / "configs" / "default.yaml", SMALL + [f"data.cache_dir={cache_dir}", f"out={out}", *extra])
+
+
+def _methods(path):
+    m = json.loads(Path(path).read_text())
+    return m["methods"], m["weights"]
+
+
+@pytest.fixture(scope="session")
+def first_run(cache_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "a"
+    run_training(_cfg(cache_dir, out), echo=lambda *_: None)
+    return out
+
+
+def test_run_writes_every_artifact(first_run):
+    m = json.loads((first_run / "metrics.json").read_text())
+    assert set(SIX) <= set(m["methods"])
+    for key in SIX:
+        s = m["methods"][key]
+        assert 0 <= s["median"] <= 100 and 0 <= s["mean"] <= 100
+        assert set(s["per_category"]) == {"coffee_mug", "food_box"}
+        assert sum(c["n"] for c in s["per_category"].values()) == m["protocol"]["n_test"] == 16
+    assert m["protocol"] == {"train_videos": [1, 4], "test_videos": [2], "n_train": 32, "n_test": 16, "model_level": "category"}
+    w = m["weights"]["MKL-F"]["coffee_mug"]
+    assert w["rgb"] + w["depth"] == pytest.approx(1.0)
+    assert (first_run / "config.yaml").is_file()
+    for g in ("coffee_mug", "food_box"):
+        ckpt = torch.load(first_run / "models" / f"{g}.pt", weights_only=True)
+        assert set(ckpt["methods"]) == {"dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned"}
+    rows = (first_run / "predictions.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 16 * 6
+    for name in ("per_category", "polar_predictions", "pose_arrows", "weight_sweep"):
+        assert (first_run / "figures" / f"{name}.png").stat().st_size > 5000
+
+
+def test_tensorboard_holds_metrics_learning_and_figures(first_run):
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    ea = EventAccumulator(str(first_run / "tb"), size_guidance={"images": 0, "scalars": 0})
+    ea.Reload()
+    tags = ea.Tags()
+    m = json.loads((first_run / "metrics.json").read_text())
+    mean = ea.Scalars("metrics/MKL-F/mean")[0].value
+    assert mean == pytest.approx(m["methods"]["MKL-F"]["mean"], rel=1e-5)
+    learn = [t for t in tags["scalars"] if t.startswith("MKL-learned/") and t.endswith("/loss")]
+    assert learn and len(ea.Scalars(learn[0])) == 20 + 1  # the initial loss, then one per step
+    assert {"figures/per_category", "figures/pose_arrows"} <= set(tags["images"])
+
+
+def test_eval_reproduces_metrics_from_saved_models(first_run, cache_dir):
+    before, _ = _methods(first_run / "metrics.json")
+    cfg = load_config(first_run / "config.yaml", ["progress=false"])
+    run_evaluation(first_run, cfg, echo=lambda *_: None)
+    after, _ = _methods(first_run / "metrics.json")
+    for k in SIX:
+        assert after[k]["mean"] == pytest.approx(before[k]["mean"], abs=1e-9)
+
+
+def test_same_seed_same_metrics_and_resume(first_run, cache_dir, tmp_path):
+    out = tmp_path / "b"
+    run_training(_cfg(cache_dir, out), echo=lambda *_: None)
+    a, wa = _methods(first_run / "metrics.json")
+    b, wb = _methods(out / "metrics.json")
+    assert a == b and wa == wb
+    # a second call on the same folder reuses every finished group
+    lines = []
+    run_training(_cfg(cache_dir, out), echo=lines.append)
+    assert any("reused 2 finished groups" in x for x in lines)
+    assert _methods(out / "metrics.json") == (a, wa)
+
+
+def test_killed_run_resumes_from_cache(cache_dir, tmp_path, first_run):
+    fresh_cache = tmp_path / "cache2"
+    # reuse the rendered data, but not features: copy the render only
+    import shutil
+
+    for d in cache_dir.iterdir():
+        if d.name.startswith("turntable-"):
+            shutil.copytree(d, fresh_cache / d.name)
+    out = tmp_path / "killed"
+    args = [sys.executable, "train.py", *SMALL, f"data.cache_dir={fresh_cache}", f"out={out}", "report.figures=false"]
+    proc = subprocess.Popen(args, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    t0 = time.time()
+    while time.time() - t0 < 120 and proc.poll() is None:
+        if list((fresh_cache / "features").glob("*.pt")) if (fresh_cache / "features").is_dir() else []:
+            proc.send_signal(signal.SIGKILL)
+            break
+        time.sleep(0.02)
+    proc.wait(timeout=60)
+    done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    import re
+
+    reused = re.search(r"reused (\d+) finished groups, (\d+) feature sets", done.stdout)
+    assert reused and int(reused.group(1)) + int(reused.group(2)) >= 1, done.stdout[-2000:]
+    assert _methods(out / "metrics.json") == _methods(first_run / "metrics.json")
+
+
+def test_torchrun_two_gloo_processes_match_single_process(first_run, cache_dir, tmp_path):
+    out = tmp_path / "dist"
+    args = [
+        sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", "train.py",
+        *SMALL, f"data.cache_dir={cache_dir}", f"out={out}", "report.figures=false", "device=cpu",
+    ]
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 0, (done.stdout[-2000:], done.stderr[-2000:])
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["run"]["processes"] == 2
+    assert _methods(out / "metrics.json") == _methods(first_run / "metrics.json")
+
+
+def test_baselines_in_the_same_table(cache_dir, tmp_path):
+    out = tmp_path / "base"
+    cfg = _cfg(cache_dir, out, ["methods=[mkl-f,nn-pose,nn-pose-gb,cnn-rgbd]", "cnn.steps=30", "cnn.lr_grid=[0.003,0.001]", "cnn.input_size=32"])
+    run_training(cfg, echo=lambda *_: None)
+    m, _ = _methods(out / "metrics.json")
+    assert {"MKL-F", "NN-pose", "NN-pose-GB", "CNN-RGBD"} <= set(m)
+    ckpt = torch.load(out / "models" / "coffee_mug.pt", weights_only=True)
+    assert ckpt["methods"]["cnn-rgbd"]["meta"]["lr"] in (0.003, 0.001)
+    run_evaluation(out, load_config(out / "config.yaml"), echo=lambda *_: None)
+    m2, _ = _methods(out / "metrics.json")
+    assert m2["CNN-RGBD"]["mean"] == pytest.approx(m["CNN-RGBD"]["mean"], abs=1e-6)
+    assert m2["NN-pose"] == m["NN-pose"]
