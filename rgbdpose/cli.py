@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import logging
 import sys
+import warnings
 from pathlib import Path
 
 __all__ = ["train_main", "eval_main"]
@@ -44,22 +45,48 @@ def _default_config_path() -> Path | None:
     return None
 
 
+def _is_oom(e: BaseException) -> bool:
+    """CUDA / CPU allocation failures: torch.OutOfMemoryError, MemoryError (numpy), allocator messages."""
+    import torch
+
+    if isinstance(e, (torch.OutOfMemoryError, MemoryError)):
+        return True
+    text = str(e).lower()
+    return "out of memory" in text or "can't allocate memory" in text or "unable to allocate" in text
+
+
+def _short_warning(message, category, filename, lineno, line=None) -> str:
+    # One line per warning (no source line): dataset warnings name the file themselves.
+    return f"warning: {message}\n"
+
+
 def _run(fn, debug: bool) -> int:
+    """Call ``fn()``; turn an error into one line on stderr and an exit status.
+
+    Returns:
+        0 on success, 2 for an error the user can fix, 3 for out-of-memory, 130 for
+        Ctrl-C and 1 for anything unexpected. With ``debug`` errors propagate (traceback).
+    """
     from rgbdpose.config import ConfigError
 
+    saved_format = warnings.formatwarning
+    if not debug:
+        warnings.formatwarning = _short_warning
     try:
         fn()
         return 0
     except KeyboardInterrupt:
+        if debug:
+            raise
         print("interrupted: finished stages are cached; run the same command again to resume", file=sys.stderr)
         return 130
     except Exception as e:  # noqa: BLE001 - the one place that turns errors into messages
         if debug:
             raise
-        import torch
-
-        if isinstance(e, torch.OutOfMemoryError) or "out of memory" in str(e).lower():
+        if _is_oom(e):
+            detail = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
             print(f"error: {OOM_HINT}", file=sys.stderr)
+            print(f"({type(e).__name__}: {detail[:300]}; run with --debug for the traceback)", file=sys.stderr)
             return EXIT_OOM
         from rgbdpose.data import DatasetError
         from rgbdpose.experiment import ExperimentError
@@ -71,6 +98,8 @@ def _run(fn, debug: bool) -> int:
         print(f"error: unexpected {type(e).__name__}: {e}", file=sys.stderr)
         print("(run with --debug for the traceback)", file=sys.stderr)
         return 1
+    finally:
+        warnings.formatwarning = saved_format
 
 
 def train_main(argv: list[str] | None = None) -> int:

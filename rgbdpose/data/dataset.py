@@ -97,12 +97,21 @@ def load_symmetry(root: str | os.PathLike) -> dict[str, int]:
     return dict(data)
 
 
-def _read_pose(path: str) -> float:
+def _read_text(path: str, what: str) -> str:
+    """The file's text; a missing, unreadable or non-UTF-8 file is a DatasetError naming it."""
     try:
-        with open(path) as fh:
-            text = fh.read()
+        with open(path, "rb") as fh:
+            data = fh.read()
     except OSError as e:
-        raise DatasetError(f"{path}: cannot read pose file ({e})") from None
+        raise DatasetError(f"{path}: cannot read {what} file ({e})") from None
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError:
+        raise DatasetError(f"{path}: expected a text {what} file, got undecodable bytes {data[:20]!r}") from None
+
+
+def _read_pose(path: str) -> float:
+    text = _read_text(path, "pose")
     tokens = text.replace(",", " ").split()
     try:
         pose = float(tokens[0])
@@ -114,11 +123,7 @@ def _read_pose(path: str) -> float:
 
 
 def _read_loc(path: str) -> tuple[int, int]:
-    try:
-        with open(path) as fh:
-            text = fh.read()
-    except OSError as e:
-        raise DatasetError(f"{path}: cannot read loc file ({e})") from None
+    text = _read_text(path, "loc")
     parts = text.strip().replace(" ", ",").replace("\t", ",").split(",")
     parts = [p for p in parts if p]
     try:
