@@ -242,24 +242,27 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
         ConfigError: a missing file, an unknown key, a wrong type or a bad value, named.
     """
     schema = OmegaConf.structured(Config)
-    try:
-        cfg = schema
-        if path is not None:
-            p = Path(path)
-            if not p.is_file():
-                raise ConfigError(f"config file {p} does not exist")
-            cfg = OmegaConf.merge(cfg, OmegaConf.load(p))
-        for item in overrides or []:
-            if "=" not in item:
-                raise ConfigError(f"override {item!r} is not of the form key=value")
-        if overrides:
-            cfg = OmegaConf.merge(cfg, OmegaConf.from_dotlist(list(overrides)))
-    except OmegaConfBaseException as e:
-        msg = str(e).splitlines()[0]
-        key = getattr(e, "full_key", None)
-        where = f" (key {key})" if key else ""
-        src = f" in {path}" if path is not None else ""
-        raise ConfigError(f"bad config{src}{where}: {msg}") from None
+    cfg = schema
+    for item in overrides or []:
+        if "=" not in item:
+            raise ConfigError(f"override {item!r} is not of the form key=value")
+    # Merge the file and the overrides separately, so that an error names its true source.
+    stages = []
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise ConfigError(f"config file {p} does not exist")
+        stages.append((f"in {p}", lambda: OmegaConf.load(p)))
+    if overrides:
+        stages.append(("in the command-line overrides", lambda: OmegaConf.from_dotlist(list(overrides))))
+    for where, load in stages:
+        try:
+            cfg = OmegaConf.merge(cfg, load())
+        except OmegaConfBaseException as e:
+            msg = str(e).splitlines()[0]
+            key = getattr(e, "full_key", None)
+            at = f" (key {key})" if key else ""
+            raise ConfigError(f"bad config {where}{at}: {msg}") from None
     _validate(cfg)
     OmegaConf.set_readonly(cfg, True)
     return cfg

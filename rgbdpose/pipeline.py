@@ -266,6 +266,12 @@ class CategoryEmbedding:
                 f"embedding.dhog_dim={self.dhog_dim} must be smaller than the number of "
                 f"training images ({n}) of category {train.categories[0] if train.categories else '?'}"
             )
+        n_nodes = int(train.valid.sum())
+        if self.gb_dim >= n_nodes - 1:
+            raise ValueError(
+                f"embedding.gb_dim={self.gb_dim} must be smaller than the number of valid local "
+                f"features ({n_nodes}) of category {train.categories[0] if train.categories else '?'}"
+            )
         poses = train.poses if self.pose_prior else None
         self.local_ = LocalFeatureEmbedding(
             n_components=self.gb_dim,

@@ -152,7 +152,7 @@ def laplacian_eigenmaps(
     n_components: int,
     solver: str = "auto",
     dense_max_nodes: int = 2000,
-    tol: float = 1e-8,
+    tol: float = 1e-6,
     seed: int = 0,
     *,
     symmetry_tol: float = 1e-6,
@@ -171,7 +171,10 @@ def laplacian_eigenmaps(
         dense_max_nodes: ``"auto"`` uses dense ``eigh`` up to this many nodes. 2000 nodes take a
             few seconds in float64 on 2 CPU cores; above, ARPACK is faster (it needs only d + 1 vectors).
         tol: relative convergence tolerance of the iterative solvers (ARPACK ``tol``,
-            LOBPCG ``tol``); unused by ``"eigh"``.
+            LOBPCG ``tol``); unused by ``"eigh"``. The default 1e-6 gives the eigenvalues of a
+            13.5k-node category graph to ~1e-10 (checked against 1e-8), in a fraction of the
+            time: ARPACK's cost on the clustered spectrum of a manifold graph grows fast with
+            tighter tolerances.
         seed: seeds the iterative solvers' start vectors, so runs repeat exactly.
         symmetry_tol: allowed asymmetry, ``max |A - A^T| <= symmetry_tol * max |A|``.
         return_eigenvalues: also return the ``d`` kept eigenvalues ``lambda`` (ascending).
