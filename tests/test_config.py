@@ -49,3 +49,15 @@ def test_config_is_read_only():
     cfg = load_config(None)
     with pytest.raises(Exception):
         cfg.seed = 4
+
+
+def test_shipped_configs_load():
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "configs"
+    files = sorted(root.glob("*.yaml")) + sorted((root / "ablation").glob("*.yaml"))
+    assert len(files) >= 7
+    for f in files:
+        overrides = ["data.root=/x"] if f.name == "washington.yaml" else []
+        cfg = load_config(f, overrides)
+        assert cfg.methods
