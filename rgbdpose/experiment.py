@@ -554,6 +554,8 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
     }
     write_results(run_dir, results, metrics, symmetry)
     write_reports(run_dir, results, metrics, cfg, train_ds, test_ds, echo)
+    if "weight_sweep" in metrics:  # the figures add the pooled η sweep
+        write_json(run_dir / "metrics.json", metrics)
     ctx.close()
     return run_dir
 
@@ -706,7 +708,7 @@ def _make_figures(fig_dir: Path, results, metrics, cfg, test_ds) -> dict:
                 e = float(np.mean([v["rgb"] for v in w.values()]))
                 markers[key] = (e, float(np.interp(e, eta, acc)))
         p = fig_dir / "weight_sweep.png"
-        report.weight_sweep_plot(eta, acc, markers, p)
+        report.weight_sweep_plot(eta, acc, markers, p, ylabel="mean pose accuracy over test images (%)")
         figs["weight_sweep"] = p
         metrics["weight_sweep"] = {"eta_rgb": eta.tolist(), "mean_accuracy": acc.tolist()}
     for r in results:
