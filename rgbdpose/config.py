@@ -145,7 +145,10 @@ class RegressionConfig:
 
 @dataclass
 class CNNConfig:
-    steps: int = 400
+    """The CNN-RGBD baseline: trained from scratch per category; the lr is chosen on a
+    cross-elevation split of the training videos (never the test video)."""
+
+    steps: int = 300
     batch_size: int = 32
     lr: Optional[float] = None
     lr_grid: List[float] = field(default_factory=lambda: [3e-3, 1e-3, 3e-4])
