@@ -33,7 +33,7 @@ from typing import Callable
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 from tqdm.auto import tqdm
 
 from rgbdpose.atomic import torch_save, write_json, write_text
@@ -138,34 +138,13 @@ def _check_finite(t: torch.Tensor, stage: str, group: str, paths: list[str] | No
 
 
 def _feature_settings(cfg: DictConfig) -> FeatureSettings:
-    f = cfg.features
-    return FeatureSettings(
-        n_keypoints=f.n_keypoints,
-        min_distance=f.min_distance,
-        gb_alpha=f.gb_alpha,
-        gb_beta=f.gb_beta,
-        gb_reference_size=f.gb_reference_size,
-        dhog_cells=f.dhog_cells,
-        dhog_orientations=f.dhog_orientations,
-        dhog_block_norm=f.dhog_block_norm,
-        batch_size=f.batch_size,
-    )
+    # the config's features section and FeatureSettings have the same fields
+    return FeatureSettings(**OmegaConf.to_container(cfg.features, resolve=True))
 
 
 def _embedding_settings(cfg: DictConfig) -> dict:
-    e = cfg.embedding
-    return dict(
-        gb_dim=e.gb_dim,
-        dhog_dim=e.dhog_dim,
-        sigma_x=e.sigma_x,
-        sigma_f=e.sigma_f,
-        n_neighbors=e.n_neighbors,
-        alpha=e.alpha,
-        pose_prior=e.pose_prior,
-        sigma_theta=e.sigma_theta,
-        solver=e.solver,
-        dhog_sigma=e.dhog_sigma,
-    )
+    # the config's embedding section holds exactly CategoryEmbedding's arguments (less seed)
+    return OmegaConf.to_container(cfg.embedding, resolve=True)
 
 
 def _regressor(method: str, cfg: DictConfig) -> PoseRegressor:
@@ -361,8 +340,6 @@ def _open_datasets(cfg: DictConfig, root: Path):
 
 def result_key(cfg: DictConfig) -> str:
     """Hash of every setting that changes a group's results (not out, progress, report)."""
-    from omegaconf import OmegaConf
-
     d = OmegaConf.to_container(cfg, resolve=True)
     for k in ("out", "progress", "report", "device"):
         d.pop(k, None)
