@@ -47,6 +47,19 @@ def _methods(path):
     return m["methods"], m["weights"]
 
 
+def _approx(a, b, tol=1e-2):
+    """Nested equality of metrics, numbers to ``tol`` (percent): processes with other thread
+    counts sum in another order, which moves angles by ~1e-3 degrees."""
+    if isinstance(a, dict):
+        assert set(a) == set(b)
+        for k in a:
+            _approx(a[k], b[k], tol)
+    elif isinstance(a, (int, float)):
+        assert a == pytest.approx(b, abs=tol)
+    else:
+        assert a == b
+
+
 @pytest.fixture(scope="session")
 def first_run(cache_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "a"
@@ -135,7 +148,7 @@ def test_killed_run_resumes_from_cache(cache_dir, tmp_path, first_run):
 
     reused = re.search(r"reused (\d+) finished groups, (\d+) feature sets", done.stdout)
     assert reused and int(reused.group(1)) + int(reused.group(2)) >= 1, done.stdout[-2000:]
-    assert _methods(out / "metrics.json") == _methods(first_run / "metrics.json")
+    _approx(_methods(out / "metrics.json"), _methods(first_run / "metrics.json"))
 
 
 def test_torchrun_two_gloo_processes_match_single_process(first_run, cache_dir, tmp_path):
@@ -149,7 +162,7 @@ def test_torchrun_two_gloo_processes_match_single_process(first_run, cache_dir, 
     assert done.returncode == 0, (done.stdout[-2000:], done.stderr[-2000:])
     m = json.loads((out / "metrics.json").read_text())
     assert m["run"]["processes"] == 2
-    assert _methods(out / "metrics.json") == _methods(first_run / "metrics.json")
+    _approx(_methods(out / "metrics.json"), _methods(first_run / "metrics.json"))
 
 
 def test_baselines_in_the_same_table(cache_dir, tmp_path):
