@@ -415,8 +415,8 @@ def fit_cnn_group(res: dict, group: str, train_ds, tr_idx, test_ds, te_idx, cfg:
     poses = np.array([train_ds.records[i].pose for i in tr_idx])
     videos = np.array([train_ds.records[i].video for i in tr_idx])
     seed = group_seed(cfg.seed, group)
-    threads = 1 if device.type == "cpu" else None
-    kw = dict(batch_size=c.batch_size, device=str(device), num_threads=threads)
+    # torch's own thread count: under torchrun, DistContext has already split the cores
+    kw = dict(batch_size=c.batch_size, device=str(device))
     scores = {}
     if c.lr is not None:
         lr = float(c.lr)
