@@ -115,6 +115,11 @@ class EmbeddingConfig:
     #: auto | eigh | lobpcg | eigsh
     solver: str = "auto"
     dhog_sigma: Any = "median"
+    #: The dHOG out-of-sample point is the affinity-weighted mean of this many most similar
+    #: training images (null = all). Over all of them the mean shrinks test points to the
+    #: centre of the embedding; 20 raised dHOG-only accuracy from 57.1 to 61.0 % on the
+    #: embedded set ([recon], see docs/embedding.md).
+    dhog_oos_neighbors: Optional[int] = 20
 
 
 @dataclass

@@ -223,6 +223,8 @@ class CategoryEmbedding:
         sigma_x, sigma_f, n_neighbors, alpha, pose_prior, sigma_theta, solver: the local
             feature graph (see :class:`rgbdpose.embedding.LocalFeatureEmbedding`).
         dhog_sigma: the dHOG affinity bandwidth ("median" or a number).
+        dhog_oos_neighbors: the dHOG out-of-sample embedding is the affinity-weighted mean of
+            this many most similar training images (None = all of them).
         seed: seeds the iterative eigensolver.
     """
 
@@ -238,6 +240,7 @@ class CategoryEmbedding:
         sigma_theta: float = 30.0,
         solver: str = "auto",
         dhog_sigma: Any = "median",
+        dhog_oos_neighbors: int | None = 20,
         seed: int = 0,
     ):
         self.gb_dim = gb_dim
@@ -250,12 +253,13 @@ class CategoryEmbedding:
         self.sigma_theta = sigma_theta
         self.solver = solver
         self.dhog_sigma = dhog_sigma
+        self.dhog_oos_neighbors = dhog_oos_neighbors
         self.seed = seed
 
     def _params(self) -> dict:
         return {k: getattr(self, k) for k in (
             "gb_dim", "dhog_dim", "sigma_x", "sigma_f", "n_neighbors", "alpha", "pose_prior",
-            "sigma_theta", "solver", "dhog_sigma", "seed")}
+            "sigma_theta", "solver", "dhog_sigma", "dhog_oos_neighbors", "seed")}
 
     def fit(self, train: FeatureSet) -> "CategoryEmbedding":
         n = len(train)
@@ -287,6 +291,7 @@ class CategoryEmbedding:
         self.global_ = GlobalEmbedding(
             n_components=self.dhog_dim,
             sigma=self.dhog_sigma,
+            oos_neighbors=self.dhog_oos_neighbors,
             pose_prior=self.pose_prior,
             sigma_theta=self.sigma_theta,
         ).fit(train.dhog, poses)

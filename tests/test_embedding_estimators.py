@@ -133,3 +133,19 @@ def test_global_transform_is_weighted_mean_and_pose_prior_changes_graph():
     assert not torch.allclose(e1.abs(), e2.abs(), atol=1e-3)
     with pytest.raises(ValueError, match="D = 10"):
         est.transform(torch.zeros(2, 3, dtype=torch.float64))
+
+
+def test_global_oos_neighbors_known_answers():
+    """k = 1: a training image maps onto its own embedding; k = n: the dense weighted mean."""
+    from rgbdpose.embedding import GlobalEmbedding
+
+    g = torch.Generator().manual_seed(3)
+    th = torch.linspace(0, 2 * math.pi, 41)[:-1].double()
+    x = torch.stack([torch.cos(th), torch.sin(th)], 1) @ torch.randn(2, 12, generator=g, dtype=torch.float64)
+    ge = GlobalEmbedding(4, oos_neighbors=1).fit(x)
+    torch.testing.assert_close(ge.transform(x), ge.embedding_)
+    dense = GlobalEmbedding(4).fit(x)
+    ge_all = GlobalEmbedding(4, oos_neighbors=40).fit(x)
+    torch.testing.assert_close(ge_all.transform(x[:5] + 0.01), dense.transform(x[:5] + 0.01))
+    back = GlobalEmbedding.from_state(ge.to_state())
+    assert back.oos_neighbors == 1

@@ -190,6 +190,8 @@ class GlobalEmbedding(_StateMixin):
         n_components: d; 75 for dHOG [paper].
         sigma: bandwidth, a float or ``"median"`` (median pairwise distance between training
             descriptors; default).
+        oos_neighbors: out-of-sample weights over this many most similar training images
+            (None: the same restriction as the graph, ``n_neighbors``).
         n_neighbors: None (default) for the dense RBF graph (n_img <= ~1000, so dense eigh is
             cheap), or an int for a kNN graph.
         pose_prior: use the pose kernel when poses are given to ``fit`` (True).
@@ -204,7 +206,7 @@ class GlobalEmbedding(_StateMixin):
         eigenvalues_: ``(d,)``.
     """
 
-    _params = ("n_components", "sigma", "n_neighbors", "pose_prior", "sigma_theta", "solver", "seed")
+    _params = ("n_components", "sigma", "n_neighbors", "pose_prior", "sigma_theta", "solver", "seed", "oos_neighbors")
     _fitted = ("embedding_", "train_X_", "sigma_", "eigenvalues_")
 
     def __init__(
@@ -212,6 +214,7 @@ class GlobalEmbedding(_StateMixin):
         n_components: int = 75,
         sigma="median",
         n_neighbors: int | None = None,
+        oos_neighbors: int | None = None,
         pose_prior: bool = True,
         sigma_theta: float = 30.0,
         solver: str = "auto",
@@ -220,6 +223,7 @@ class GlobalEmbedding(_StateMixin):
         self.n_components = n_components
         self.sigma = sigma
         self.n_neighbors = n_neighbors
+        self.oos_neighbors = oos_neighbors
         self.pose_prior = pose_prior
         self.sigma_theta = sigma_theta
         self.solver = solver
@@ -276,8 +280,11 @@ class GlobalEmbedding(_StateMixin):
         self._check_fitted("transform")
         self._check_x(x, self.train_X_.shape[1])
         logits = -self._sq_dist(x.to(self.train_X_.dtype), self.train_X_) / (2.0 * self.sigma_**2)
-        if self.n_neighbors is not None:
-            top = logits.topk(self.n_neighbors, dim=1)
+        k = self.oos_neighbors if self.oos_neighbors is not None else self.n_neighbors
+        if k is not None:
+            # a dense weighted mean over every training image shrinks test points towards the
+            # centre of the embedding; the k most similar images keep them on the manifold
+            top = logits.topk(min(k, logits.shape[1]), dim=1)
             wts = torch.softmax(top.values, dim=1)
             return (wts[..., None] * self.embedding_[top.indices]).sum(1)
         return torch.softmax(logits, dim=1) @ self.embedding_
