@@ -189,3 +189,18 @@ def test_cuda_matches_cpu():
     torch.manual_seed(0)
     depth = torch.rand(4, 1, 64, 64) + 0.5
     torch.testing.assert_close(dhog(depth.cuda()).cpu(), dhog(depth), atol=1e-4, rtol=1e-4)
+
+
+def test_large_batches_are_chunked_without_changing_the_result(monkeypatch):
+    import rgbdpose.features.hog as hog_module
+    from rgbdpose.features import dhog
+
+    g = torch.Generator().manual_seed(5)
+    depth = torch.rand(70, 1, 36, 45, generator=g, dtype=torch.float64)
+    mask = depth > 0.1
+    chunked = dhog(depth, mask=mask)  # 70 > HOG_CHUNK = 64: two chunks
+    monkeypatch.setattr(hog_module, "HOG_CHUNK", 1000)
+    whole = dhog(depth, mask=mask)
+    assert torch.equal(chunked, whole)
+    with pytest.raises(ValueError):
+        dhog(depth, mask=mask[:65])  # a mask of the wrong batch size still fails

@@ -106,6 +106,11 @@ def _normalize_blocks(blocks: torch.Tensor, method: Optional[str], eps: float) -
     return out
 
 
+#: Images per internal chunk: large batches are cut into chunks that stay in the CPU cache
+#: (on 2 cores, batch 256 of 96×96 ran at 40 % of batch 64's images per second).
+HOG_CHUNK = 64
+
+
 def hog(
     image: torch.Tensor,
     orientations: int = 9,
@@ -149,6 +154,22 @@ def hog(
         >>> hog(torch.rand(2, 1, 64, 64)).shape
         torch.Size([2, 2916])
     """
+    chunk = (
+        isinstance(image, torch.Tensor) and image.ndim == 4 and image.shape[0] > HOG_CHUNK
+        and not (torch.is_grad_enabled() and image.requires_grad)
+        and (mask is None or (isinstance(mask, torch.Tensor) and mask.shape[:1] == image.shape[:1]))
+    )
+    if chunk:  # the same result, computed chunk by chunk (bad input is checked by _hog)
+        parts = []
+        for c in range(0, image.shape[0], HOG_CHUNK):
+            m = None if mask is None else mask[c : c + HOG_CHUNK]
+            parts.append(_hog(image[c : c + HOG_CHUNK], orientations, pixels_per_cell, cells_per_block,
+                              block_norm, binning, m, cells, eps))
+        return torch.cat(parts)
+    return _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binning, mask, cells, eps)
+
+
+def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binning, mask, cells, eps):
     if not isinstance(image, torch.Tensor):
         raise TypeError(f"expected image to be a torch.Tensor, got {type(image).__name__}")
     if image.ndim != 4:
