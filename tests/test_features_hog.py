@@ -192,8 +192,11 @@ def test_cuda_matches_cpu():
 
 
 def test_large_batches_are_chunked_without_changing_the_result(monkeypatch):
-    import rgbdpose.features.hog as hog_module
+    import sys
+
     from rgbdpose.features import dhog
+
+    hog_module = sys.modules["rgbdpose.features.hog"]  # the package's `hog` is the function
 
     g = torch.Generator().manual_seed(5)
     depth = torch.rand(70, 1, 36, 45, generator=g, dtype=torch.float64)
