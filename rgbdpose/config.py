@@ -24,6 +24,7 @@ __all__ = [
     "ConfigError",
     "Config",
     "load_config",
+    "check_protocol",
     "to_yaml",
 ]
 
@@ -229,11 +230,6 @@ def _validate(cfg: DictConfig) -> None:
         v = OmegaConf.select(cfg, key)
         if not v > 0:
             raise ConfigError(f"{key} must be > 0, got {v!r}")
-    if set(cfg.data.train_videos) & set(cfg.data.test_videos):
-        raise ConfigError(
-            f"data.train_videos {list(cfg.data.train_videos)} and data.test_videos "
-            f"{list(cfg.data.test_videos)} overlap"
-        )
 
 
 def load_config(path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> DictConfig:
@@ -274,6 +270,15 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
     _validate(cfg)
     OmegaConf.set_readonly(cfg, True)
     return cfg
+
+
+def check_protocol(cfg: DictConfig) -> None:
+    """Training and test videos must not overlap (checked by train.py; eval.py may score any video)."""
+    if set(cfg.data.train_videos) & set(cfg.data.test_videos):
+        raise ConfigError(
+            f"data.train_videos {list(cfg.data.train_videos)} and data.test_videos "
+            f"{list(cfg.data.test_videos)} overlap"
+        )
 
 
 def to_yaml(cfg: DictConfig) -> str:

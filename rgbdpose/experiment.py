@@ -38,7 +38,7 @@ from tqdm.auto import tqdm
 
 from rgbdpose.atomic import torch_save, write_json, write_text
 from rgbdpose.cache import StageCache, cache_key
-from rgbdpose.config import METHODS, ConfigError, to_yaml
+from rgbdpose.config import METHODS, ConfigError, check_protocol, to_yaml
 from rgbdpose.distributed import DistContext, assign_groups
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, collate, ensure_turntable, load_symmetry
 from rgbdpose.metrics import summarize
@@ -445,6 +445,7 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
     results (see :mod:`rgbdpose.distributed`).
     """
     t_start = time.perf_counter()
+    check_protocol(cfg)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
     if cfg.deterministic:

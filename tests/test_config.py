@@ -26,7 +26,6 @@ def test_yaml_file_then_override(tmp_path):
         ("device=tpu", "device"),
         ("embedding.sigma_f=-1", "sigma_f"),
         ("regression.alpha=0", "regression.alpha"),
-        ("data.test_videos=[1]", "overlap"),
         ("seed", "key=value"),
     ],
 )
@@ -61,3 +60,12 @@ def test_shipped_configs_load():
         overrides = ["data.root=/x"] if f.name == "washington.yaml" else []
         cfg = load_config(f, overrides)
         assert cfg.methods
+
+
+def test_train_and_test_videos_must_not_overlap_for_training():
+    from rgbdpose.config import check_protocol
+
+    cfg = load_config(None, ["data.test_videos=[1]"])  # allowed for eval.py
+    with pytest.raises(ConfigError, match="overlap"):
+        check_protocol(cfg)
+    check_protocol(load_config(None))
