@@ -92,7 +92,11 @@ def _blur_matrix(size: int, sigma: float, n_out: int, dtype, device) -> torch.Te
     span = torch.arange(-(size + int(4 * sigma) + 2), size + int(4 * sigma) + 3,
                         dtype=torch.float64)
     z = torch.exp(-0.5 * (span / sigma) ** 2).sum()
-    return (g / z).to(dtype=dtype, device=device)
+    g = g / z
+    # Far tails underflow to denormal floats, which make the blur products ~10x slower on
+    # x86 CPUs; weights below 1e-12 of the peak change no descriptor beyond 1e-10.
+    g = torch.where(g < 1e-12 * g.max(), torch.zeros((), dtype=g.dtype), g)
+    return g.to(dtype=dtype, device=device)
 
 
 def _bilinear_blur_rows(coord: torch.Tensor, size: int, sigma: float, dtype, device):
