@@ -201,7 +201,7 @@ def test_large_batches_are_chunked_without_changing_the_result(monkeypatch):
     g = torch.Generator().manual_seed(5)
     depth = torch.rand(70, 1, 36, 45, generator=g, dtype=torch.float64)
     mask = depth > 0.1
-    chunked = dhog(depth, mask=mask)  # 70 > HOG_CHUNK = 64: two chunks
+    chunked = dhog(depth, mask=mask)  # 70 > HOG_CHUNK = 32: three chunks
     monkeypatch.setattr(hog_module, "HOG_CHUNK", 1000)
     whole = dhog(depth, mask=mask)
     assert torch.equal(chunked, whole)

@@ -67,8 +67,14 @@ def _axis_cells(size: int, per_cell: Optional[int], n_cells: Optional[int], devi
 
 def _gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     """skimage's [-1, 0, 1] differences with zero borders, per channel."""
-    gy = F.pad(image[:, :, 2:, :] - image[:, :, :-2, :], (0, 0, 1, 1))
-    gx = F.pad(image[:, :, :, 2:] - image[:, :, :, :-2], (1, 1, 0, 0))
+    if torch.is_grad_enabled() and image.requires_grad:
+        gy = F.pad(image[:, :, 2:, :] - image[:, :, :-2, :], (0, 0, 1, 1))
+        gx = F.pad(image[:, :, :, 2:] - image[:, :, :, :-2], (1, 1, 0, 0))
+        return gx, gy
+    # Without autograd: write the differences straight into zero-bordered buffers.
+    gx, gy = torch.zeros_like(image), torch.zeros_like(image)
+    torch.sub(image[:, :, 2:, :], image[:, :, :-2, :], out=gy[:, :, 1:-1, :])
+    torch.sub(image[:, :, :, 2:], image[:, :, :, :-2], out=gx[:, :, :, 1:-1])
     return gx, gy
 
 
@@ -107,8 +113,8 @@ def _normalize_blocks(blocks: torch.Tensor, method: Optional[str], eps: float) -
 
 
 #: Images per internal chunk: large batches are cut into chunks that stay in the CPU cache
-#: (on 2 cores, batch 256 of 96×96 ran at 40 % of batch 64's images per second).
-HOG_CHUNK = 64
+#: (2 cores, 96×96 depth: chunks of 32 ran twice as fast per image as chunks of 64).
+HOG_CHUNK = 32
 
 
 def hog(
@@ -220,20 +226,25 @@ def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binn
         mag = torch.where(deg < bounds[-1], mag, 0.0)  # float32 rounding can leave a gap
         if valid is not None:
             mag = mag * valid
-        votes = [(slot, mag)]
+        votes = [(slot, 0, mag)]
         n_slots = n
     else:
         mag, ang = safe_magnitude_angle(gx, gy)
         if valid is not None:
-            mag = mag * valid
+            mag = mag * valid if mag.requires_grad else mag.mul_(valid)
         # Position in bin-centre units, shifted to be >= -0.5: t in [-0.5, 2n - 0.5].
         # Slot s = floor(t) + 1 stands for bin (s - 1) mod n; folded after pooling.
-        t = ang * (n / math.pi) + (n - 0.5)
-        low = torch.floor(t)
-        frac = t - low
-        slot = low.long() + 1
-        up = mag * frac
-        votes = [(slot, mag - up), (slot + 1, up)]
+        if torch.is_grad_enabled() and mag.requires_grad:
+            t = ang * (n / math.pi) + (n - 0.5)
+            low = torch.floor(t)
+            up = mag * (t - low)
+            lower = mag - up
+        else:  # the same arithmetic in place: no autograd graph to keep, half the memory passes
+            t = ang.mul_(n / math.pi).add_(n - 0.5)
+            low = torch.floor(t)
+            up = t.sub_(low).mul_(mag)
+            lower = mag.sub_(up)
+        votes = [(low.long(), 1, lower), (None, 2, up)]  # slots floor(t) + 1 and + 2
         n_slots = 2 * n + 2
 
     row_idx, row_size, nr = _axis_cells(h, pr, grid_r, image.device)
@@ -241,8 +252,15 @@ def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binn
     n_cells = (nr + 1) * (ncl + 1)  # +1 row / col collects dropped remainder pixels
     cell_map = (row_idx[:, None] * (ncl + 1) + col_idx[None, :]).view(1, 1, h, w)
     table = image.new_zeros(b, n_slots * n_cells)
-    for s, v in votes:
-        table = table.scatter_add(1, (cell_map + s * n_cells).view(b, -1), v.reshape(b, -1))
+    # Flat index slot * n_cells + cell; the second linear vote is the next slot, one
+    # n_cells further on (fewer full-image integer passes than building each index anew).
+    index = None
+    for slot, shift, v in votes:
+        if slot is not None:
+            index = slot * n_cells + (cell_map + shift * n_cells)
+        else:
+            index = index + n_cells
+        table = table.scatter_add(1, index.view(b, -1), v.reshape(b, -1))
     table = table.view(b, n_slots, nr + 1, ncl + 1)[:, :, :nr, :ncl]
     if n_slots != n:
         fold = (torch.arange(n_slots, device=image.device) - 1) % n
