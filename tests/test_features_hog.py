@@ -207,3 +207,16 @@ def test_large_batches_are_chunked_without_changing_the_result(monkeypatch):
     assert torch.equal(chunked, whole)
     with pytest.raises(ValueError):
         dhog(depth, mask=mask[:65])  # a mask of the wrong batch size still fails
+
+
+def test_in_place_fast_path_equals_the_autograd_path():
+    from rgbdpose.features import hog
+
+    g = torch.Generator().manual_seed(11)
+    img = torch.rand(3, 2, 33, 41, generator=g, dtype=torch.float64)
+    mask = torch.rand(3, 1, 33, 41, generator=g) > 0.2
+    for binning in ("linear", "hard"):
+        with torch.no_grad():
+            fast = hog(img, binning=binning, mask=mask, cells=(4, 5), cells_per_block=(2, 2))
+        slow = hog(img.clone().requires_grad_(True), binning=binning, mask=mask, cells=(4, 5), cells_per_block=(2, 2))
+        torch.testing.assert_close(fast, slow.detach(), rtol=0, atol=1e-12)
