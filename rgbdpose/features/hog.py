@@ -244,7 +244,7 @@ def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binn
             low = torch.floor(t)
             up = t.sub_(low).mul_(mag)
             lower = mag.sub_(up)
-        votes = [(low.long(), 1, lower), (None, 2, up)]  # slots floor(t) + 1 and + 2
+        votes = [(low, 1, lower), (None, 2, up)]  # slots floor(t) + 1 and + 2
         n_slots = 2 * n + 2
 
     row_idx, row_size, nr = _axis_cells(h, pr, grid_r, image.device)
@@ -252,15 +252,28 @@ def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binn
     n_cells = (nr + 1) * (ncl + 1)  # +1 row / col collects dropped remainder pixels
     cell_map = (row_idx[:, None] * (ncl + 1) + col_idx[None, :]).view(1, 1, h, w)
     table = image.new_zeros(b, n_slots * n_cells)
-    # Flat index slot * n_cells + cell; the second linear vote is the next slot, one
-    # n_cells further on (fewer full-image integer passes than building each index anew).
+    # Flat index slot * n_cells + cell, built once; the second linear vote (the next slot)
+    # reuses it on a view of the table shifted by n_cells. With a floating-point slot the
+    # index is formed in that dtype (exact below 2**24) and converted once.
     index = None
     for slot, shift, v in votes:
         if slot is not None:
-            index = slot * n_cells + (cell_map + shift * n_cells)
+            if slot.is_floating_point():
+                exact = (n_slots + 1) * n_cells < 2**24
+                base = (cell_map + shift * n_cells).to(slot.dtype if exact else torch.float64)
+                index = (slot if exact else slot.double()).mul(n_cells).add_(base).long()
+            else:
+                index = slot * n_cells + (cell_map + shift * n_cells)
+            target = table
         else:
-            index = index + n_cells
-        table = table.scatter_add(1, index.view(b, -1), v.reshape(b, -1))
+            target = table[:, n_cells:]
+        src = v.reshape(b, -1)
+        idx = index.view(b, -1)
+        if src.requires_grad or table.requires_grad:
+            table = table.scatter_add(1, idx, src) if target is table else torch.cat(
+                [table[:, :n_cells], table[:, n_cells:].scatter_add(1, idx, src)], dim=1)
+        else:
+            target.scatter_add_(1, idx, src)
     table = table.view(b, n_slots, nr + 1, ncl + 1)[:, :, :nr, :ncl]
     if n_slots != n:
         fold = (torch.arange(n_slots, device=image.device) - 1) % n
