@@ -178,3 +178,17 @@ def test_float32_and_float64_agree(device):
     assert d64.dtype == torch.float64 and d32.dtype == torch.float32
     assert d64.device.type == device
     torch.testing.assert_close(d32.double().cpu(), d64.cpu(), atol=1e-4, rtol=0)
+
+
+def test_sobel_matches_kornia_spatial_gradient():
+    """Our separable Sobel / 8 with replicate padding against kornia's reference filter."""
+    import kornia
+
+    from rgbdpose.features.edges import sobel_gradients
+
+    g = torch.Generator().manual_seed(2)
+    x = torch.rand(3, 1, 21, 26, generator=g, dtype=torch.float64)
+    gx, gy = sobel_gradients(x)
+    ref = kornia.filters.spatial_gradient(x, mode="sobel", order=1, normalized=True)  # (B, 1, 2, H, W)
+    torch.testing.assert_close(gx, ref[:, :, 0], rtol=0, atol=1e-12)
+    torch.testing.assert_close(gy, ref[:, :, 1], rtol=0, atol=1e-12)
