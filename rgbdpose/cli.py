@@ -27,7 +27,7 @@ OOM_HINT = (
 
 
 def _parser(prog: str, description: str, eval_mode: bool) -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog=prog, description=description)
+    p = argparse.ArgumentParser(prog=Path(sys.argv[0]).name or prog, description=description)
     if eval_mode:
         p.add_argument("--run", required=True, help="a finished run folder (holds config.yaml and models/)")
         p.add_argument("--config", default=None, help="config file (default: the run's config.yaml)")
