@@ -161,8 +161,8 @@ def _damage(rng, d, stem):
         p.mkdir()
         return p, "reject", None
     if kind == "badname":
-        names = [f"{INST}_x_1_crop.png", f"{INST}_1_crop.png", f"ball_1_1_1_crop.png", f"{INST}_1_1 _crop.png",
-                 f"{INST}__1_1_pose.txt", f"{INST}_-1_2_loc.txt", f"{INST}_1_1.5_crop.png", f"_crop.png",
+        names = [f"{INST}_x_1_crop.png", f"{INST}_1_crop.png", "ball_1_1_1_crop.png", f"{INST}_1_1 _crop.png",
+                 f"{INST}__1_1_pose.txt", f"{INST}_-1_2_loc.txt", f"{INST}_1_1.5_crop.png", "_crop.png",
                  f"{INST}_1_é_depthcrop.png", f"{INST}_1_{'9' * 5}x_maskcrop.png"]
         p = d / names[int(rng.integers(len(names)))]
         p.write_bytes(b"x")
