@@ -58,7 +58,7 @@ __all__ = ["run_training", "run_evaluation", "ExperimentError", "resolve_device"
 log = logging.getLogger("rgbdpose")
 
 #: Bump when a stage's code changes its output, so that old caches are not reused.
-FEATURES_VERSION = "features-1"
+FEATURES_VERSION = "features-2"  # 2: dHOG through the buffered path (last-bit changes)
 EMBEDDING_VERSION = "embedding-1"
 CHECKPOINT_VERSION = 1
 

@@ -220,3 +220,29 @@ def test_in_place_fast_path_equals_the_autograd_path():
             fast = hog(img, binning=binning, mask=mask, cells=(4, 5), cells_per_block=(2, 2))
         slow = hog(img.clone().requires_grad_(True), binning=binning, mask=mask, cells=(4, 5), cells_per_block=(2, 2))
         torch.testing.assert_close(fast, slow.detach(), rtol=0, atol=1e-12)
+
+
+def test_buffered_single_channel_path_equals_the_autograd_path():
+    """One channel without autograd takes the buffered path; it must match the general one."""
+    from rgbdpose.features import dhog, hog
+
+    g = torch.Generator().manual_seed(12)
+    depth = 0.5 + torch.rand(40, 1, 29, 37, generator=g, dtype=torch.float64)
+    depth[:, :, 3:9, 5:14] = 0.0  # a hole: its border must not vote
+    mask = torch.rand(40, 1, 29, 37, generator=g) > 0.1
+    for m in (None, mask):
+        with torch.no_grad():
+            fast = dhog(depth, mask=m, cells=(5, 6))
+        slow = dhog(depth.clone().requires_grad_(True), mask=m, cells=(5, 6)).detach()
+        torch.testing.assert_close(fast, slow, rtol=0, atol=1e-12)
+    # dhog is HOG of depth in millimetres with the depth > 0 mask, whatever the path.
+    with torch.no_grad():
+        ref = hog(depth * 1000.0, cells=(5, 6), cells_per_block=(1, 1), mask=depth > 0)
+        torch.testing.assert_close(dhog(depth, cells=(5, 6)), ref, rtol=0, atol=1e-12)
+
+
+def test_dhog_rejects_a_non_positive_depth_scale():
+    from rgbdpose.features import dhog
+
+    with pytest.raises(ValueError, match="depth_scale"):
+        dhog(torch.rand(1, 1, 20, 20), depth_scale=0.0)

@@ -71,26 +71,29 @@ def _gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         gy = F.pad(image[:, :, 2:, :] - image[:, :, :-2, :], (0, 0, 1, 1))
         gx = F.pad(image[:, :, :, 2:] - image[:, :, :, :-2], (1, 1, 0, 0))
         return gx, gy
-    # Without autograd: write the differences straight into zero-bordered buffers.
-    gx, gy = torch.zeros_like(image), torch.zeros_like(image)
+    # Without autograd: write the differences straight into buffers and zero only the border.
+    gx, gy = torch.empty_like(image), torch.empty_like(image)
     torch.sub(image[:, :, 2:, :], image[:, :, :-2, :], out=gy[:, :, 1:-1, :])
     torch.sub(image[:, :, :, 2:], image[:, :, :, :-2], out=gx[:, :, :, 1:-1])
+    gy[:, :, 0, :] = 0
+    gy[:, :, -1, :] = 0
+    gx[:, :, :, 0] = 0
+    gx[:, :, :, -1] = 0
     return gx, gy
 
 
-def _valid_gradient(mask: torch.Tensor) -> torch.Tensor:
+def _valid_gradient_float(valid: torch.Tensor) -> torch.Tensor:
     """A pixel votes only if it and its 4 neighbours (the difference stencil) are valid.
 
-    Neighbours outside the image count as valid: the gradient there is zero anyway.
+    ``valid`` is a 0/1 floating mask; the result is its product with its four shifted
+    copies. Neighbours outside the image count as valid: the gradient there is zero anyway.
     """
-    p = F.pad(mask, (1, 1, 1, 1), value=True)
-    return (
-        mask
-        & p[:, :, :-2, 1:-1]
-        & p[:, :, 2:, 1:-1]
-        & p[:, :, 1:-1, :-2]
-        & p[:, :, 1:-1, 2:]
-    )
+    out = valid.clone()
+    out[:, :, 1:, :] *= valid[:, :, :-1, :]
+    out[:, :, :-1, :] *= valid[:, :, 1:, :]
+    out[:, :, :, 1:] *= valid[:, :, :, :-1]
+    out[:, :, :, :-1] *= valid[:, :, :, 1:]
+    return out
 
 
 def _normalize_blocks(blocks: torch.Tensor, method: Optional[str], eps: float) -> torch.Tensor:
@@ -160,22 +163,18 @@ def hog(
         >>> hog(torch.rand(2, 1, 64, 64)).shape
         torch.Size([2, 2916])
     """
-    chunk = (
-        isinstance(image, torch.Tensor) and image.ndim == 4 and image.shape[0] > HOG_CHUNK
-        and not (torch.is_grad_enabled() and image.requires_grad)
-        and (mask is None or (isinstance(mask, torch.Tensor) and mask.shape[:1] == image.shape[:1]))
-    )
-    if chunk:  # the same result, computed chunk by chunk (bad input is checked by _hog)
-        parts = []
-        for c in range(0, image.shape[0], HOG_CHUNK):
-            m = None if mask is None else mask[c : c + HOG_CHUNK]
-            parts.append(_hog(image[c : c + HOG_CHUNK], orientations, pixels_per_cell, cells_per_block,
-                              block_norm, binning, m, cells, eps))
-        return torch.cat(parts)
-    return _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binning, mask, cells, eps)
+    return _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binning, mask,
+                cells, eps)
 
 
-def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binning, mask, cells, eps):
+def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binning, mask, cells, eps,
+         scale: float = 1.0, mask_positive: bool = False):
+    """:func:`hog` of ``image * scale``.
+
+    ``mask_positive=True`` (with ``mask=None``) means "valid where image > 0" (dHOG's default).
+    Without autograd, linear binning of one channel takes the buffered path
+    (:func:`_table_fast`); everything else the general one (:func:`_table_general`).
+    """
     if not isinstance(image, torch.Tensor):
         raise TypeError(f"expected image to be a torch.Tensor, got {type(image).__name__}")
     if image.ndim != 4:
@@ -204,16 +203,68 @@ def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binn
     if mask is not None:
         mask = _check_mask(mask, image)
 
+    row_idx, row_size, nr = _axis_cells(h, pr, grid_r, image.device)
+    col_idx, col_size, ncl = _axis_cells(w, pc, grid_c, image.device)
+    nbr, nbc = nr - br + 1, ncl - bc + 1
+    if nbr < 1 or nbc < 1:
+        raise ValueError(
+            f"image too small: {nr}x{ncl} cells for cells_per_block={(br, bc)}; expected at "
+            f"least {br * (pr or 1)}x{bc * (pc or 1)} pixels, got {h}x{w}"
+        )
+    n_cells = (nr + 1) * (ncl + 1)  # +1 row / col collects dropped remainder pixels
+    cell_map = (row_idx[:, None] * (ncl + 1) + col_idx[None, :]).view(1, 1, h, w)
+
+    n = orientations
+    needs_grad = torch.is_grad_enabled() and image.requires_grad
+    if binning == "linear" and c == 1 and not needs_grad:
+        table = _table_fast(image, scale, mask, mask_positive, n, cell_map, n_cells)
+    else:
+        table = _table_general(image, scale, mask, mask_positive, binning, n, cell_map, n_cells)
+    n_slots = table.shape[1] // n_cells
+    table = table.view(b, n_slots, nr + 1, ncl + 1)[:, :, :nr, :ncl]
+    if n_slots != n:  # linear binning: slot s holds bin (s - 1) mod n, s = 0 .. 2n + 1
+        hist = table[:, 1 : n + 1] + table[:, n + 1 : 2 * n + 1]
+        ends = torch.zeros_like(hist)
+        ends[:, n - 1] = table[:, 0]
+        ends[:, 0] += table[:, 2 * n + 1]
+        table = hist + ends
+    area = (row_size[:, None] * col_size[None, :]).to(image.dtype)
+    hist = (table / area).permute(0, 2, 3, 1)  # (B, nr, nc, n)
+    blocks = hist.unfold(1, br, 1).unfold(2, bc, 1)  # (B, nbr, nbc, n, br, bc)
+    blocks = blocks.permute(0, 1, 2, 4, 5, 3)
+    return _normalize_blocks(blocks, block_norm, eps).reshape(b, -1)
+
+
+# Linear vote layout. With t = angle * n / pi + n + 0.5 in [0.5, 2n + 0.5] (angle in
+# [-pi, pi]), slot floor(t) stands for bin (slot - 1) mod n and takes the lower vote
+# mag * (1 - frac(t)); slot floor(t) + 1 takes the upper vote mag * frac(t). The 2n + 2 slots
+# are folded onto the n bins after pooling. As t > 0, truncation to int is floor and
+# frac(t) = t - floor(t), both exact, so the buffered and the autograd paths give the same bits.
+
+
+def _table_general(image, scale, mask, mask_positive, binning, n, cell_map, n_cells) -> torch.Tensor:
+    """(B, n_slots * n_cells) vote sums; any channel count, either binning, autograd-safe.
+
+    ``scale`` (> 0) multiplies the magnitude: gradients are linear in the image and the
+    angle does not change, so this is HOG of ``image * scale`` with one pass fewer.
+    """
+    b = image.shape[0]
     gx, gy = _gradients(image)
-    if c > 1:  # skimage: per pixel, the channel with the largest gradient magnitude
+    if image.shape[1] > 1:  # skimage: per pixel, the channel with the largest gradient magnitude
         with torch.no_grad():
             best = torch.hypot(gx, gy).argmax(dim=1, keepdim=True)
         gx = gx.gather(1, best)
         gy = gy.gather(1, best)
+    # Validity is a 0/1 float (float multiplies are several times faster than bool ops on
+    # the CPU). It multiplies the magnitude once, before the magnitude is split into votes.
+    valid = None
+    if mask is not None:
+        valid = _valid_gradient_float(mask.to(image.dtype))
+    elif mask_positive:
+        valid = _valid_gradient_float((image.detach()[:, :1] > 0).to(image.dtype))
+    if scale != 1.0:
+        valid = torch.full_like(gx, scale) if valid is None else valid * scale
 
-    n = orientations
-    # Masking multiplies the magnitude once, before it is split into votes.
-    valid = None if mask is None else _valid_gradient(mask)
     if binning == "hard":
         mag = torch.hypot(gx, gy)
         deg = torch.remainder(torch.rad2deg(torch.atan2(gy, gx)), 180.0)
@@ -226,70 +277,88 @@ def _hog(image, orientations, pixels_per_cell, cells_per_block, block_norm, binn
         mag = torch.where(deg < bounds[-1], mag, 0.0)  # float32 rounding can leave a gap
         if valid is not None:
             mag = mag * valid
-        votes = [(slot, 0, mag)]
+        votes = [(slot * n_cells + cell_map, mag, 0)]
         n_slots = n
-    else:
+    else:  # see 'Linear vote layout' above
         mag, ang = safe_magnitude_angle(gx, gy)
         if valid is not None:
-            mag = mag * valid if mag.requires_grad else mag.mul_(valid)
-        # Position in bin-centre units, shifted to be >= -0.5: t in [-0.5, 2n - 0.5].
-        # Slot s = floor(t) + 1 stands for bin (s - 1) mod n; folded after pooling.
-        if torch.is_grad_enabled() and mag.requires_grad:
-            t = ang * (n / math.pi) + (n - 0.5)
-            low = torch.floor(t)
-            up = mag * (t - low)
-            lower = mag - up
-        else:  # the same arithmetic in place: no autograd graph to keep, half the memory passes
-            t = ang.mul_(n / math.pi).add_(n - 0.5)
-            low = torch.floor(t)
-            up = t.sub_(low).mul_(mag)
-            lower = mag.sub_(up)
-        votes = [(low, 1, lower), (None, 2, up)]  # slots floor(t) + 1 and + 2
+            mag = mag * valid
+        t = ang * (n / math.pi) + (n + 0.5)
+        low = t.detach().to(torch.int32)
+        up = mag * (t - low.to(t.dtype))
+        lower = mag - up
+        index = torch.add(cell_map.to(torch.int32), low, alpha=n_cells).long()
+        votes = [(index, lower, 0), (index, up, n_cells)]
         n_slots = 2 * n + 2
 
-    row_idx, row_size, nr = _axis_cells(h, pr, grid_r, image.device)
-    col_idx, col_size, ncl = _axis_cells(w, pc, grid_c, image.device)
-    n_cells = (nr + 1) * (ncl + 1)  # +1 row / col collects dropped remainder pixels
-    cell_map = (row_idx[:, None] * (ncl + 1) + col_idx[None, :]).view(1, 1, h, w)
     table = image.new_zeros(b, n_slots * n_cells)
-    # Flat index slot * n_cells + cell, built once; the second linear vote (the next slot)
-    # reuses it on a view of the table shifted by n_cells. With a floating-point slot the
-    # index is formed in that dtype (exact below 2**24) and converted once.
-    index = None
-    for slot, shift, v in votes:
-        if slot is not None:
-            if slot.is_floating_point():
-                exact = (n_slots + 1) * n_cells < 2**24
-                base = (cell_map + shift * n_cells).to(slot.dtype if exact else torch.float64)
-                index = (slot if exact else slot.double()).mul(n_cells).add_(base).long()
-            else:
-                index = slot * n_cells + (cell_map + shift * n_cells)
-            target = table
+    for index, v, offset in votes:
+        src, idx = v.reshape(b, -1), index.view(b, -1)
+        if src.requires_grad:
+            table = table.scatter_add(1, idx, src) if offset == 0 else torch.cat(
+                [table[:, :offset], table[:, offset:].scatter_add(1, idx, src)], dim=1)
         else:
-            target = table[:, n_cells:]
-        src = v.reshape(b, -1)
-        idx = index.view(b, -1)
-        if src.requires_grad or table.requires_grad:
-            table = table.scatter_add(1, idx, src) if target is table else torch.cat(
-                [table[:, :n_cells], table[:, n_cells:].scatter_add(1, idx, src)], dim=1)
-        else:
-            target.scatter_add_(1, idx, src)
-    table = table.view(b, n_slots, nr + 1, ncl + 1)[:, :, :nr, :ncl]
-    if n_slots != n:
-        fold = (torch.arange(n_slots, device=image.device) - 1) % n
-        table = table.new_zeros(b, n, nr, ncl).index_add(1, fold, table)
-    area = (row_size[:, None] * col_size[None, :]).to(image.dtype)
-    hist = (table / area).permute(0, 2, 3, 1)  # (B, nr, nc, n)
+            table[:, offset:].scatter_add_(1, idx, src)
+    return table
 
-    nbr, nbc = nr - br + 1, ncl - bc + 1
-    if nbr < 1 or nbc < 1:
-        raise ValueError(
-            f"image too small: {nr}x{ncl} cells for cells_per_block={(br, bc)}; expected at "
-            f"least {br * (pr or 1)}x{bc * (pc or 1)} pixels, got {h}x{w}"
-        )
-    blocks = hist.unfold(1, br, 1).unfold(2, bc, 1)  # (B, nbr, nbc, n, br, bc)
-    blocks = blocks.permute(0, 1, 2, 4, 5, 3)
-    return _normalize_blocks(blocks, block_norm, eps).reshape(b, -1)
+
+def _table_fast(image, scale, mask, mask_positive, n, cell_map, n_cells) -> torch.Tensor:
+    """:func:`_table_general` for one channel, linear binning and no autograd, in place.
+
+    On the CPU the batch goes through in chunks of ``HOG_CHUNK`` images, and every
+    intermediate lives in buffers allocated once per call and reused by each chunk: fresh
+    multi-megabyte tensors per step cost page faults that took a third of the time.
+    Each op writes into its buffer (``out=`` or in place). The arithmetic is the same as
+    the general path's, op for op, so both give the same bits.
+    """
+    b, _, h, w = image.shape
+    step = HOG_CHUNK if image.device.type == "cpu" else b
+    step = max(1, min(step, b))
+    shape = (step, 1, h, w)
+    new = lambda dtype=image.dtype: torch.empty(shape, dtype=dtype, device=image.device)  # noqa: E731
+    mag, ang = new(), new()
+    gx, gy = torch.zeros(shape, dtype=image.dtype, device=image.device), torch.zeros_like(mag)
+    valid_src = new() if (mask is not None or mask_positive) else None
+    valid = new() if valid_src is not None else None
+    low, index = new(torch.int32), new(torch.long)
+    cells32 = cell_map.to(torch.int32)
+    n_slots = 2 * n + 2
+    table = image.new_zeros(b, n_slots * n_cells)
+    for c0 in range(0, b, step):
+        k = min(step, b - c0)
+        gxs, gys, ms, an = gx[:k], gy[:k], mag[:k], ang[:k]
+        xs = image[c0 : c0 + k]
+        # [-1, 0, 1] differences; the zero borders of gx / gy are never written.
+        torch.sub(xs[:, :, 2:, :], xs[:, :, :-2, :], out=gys[:, :, 1:-1, :])
+        torch.sub(xs[:, :, :, 2:], xs[:, :, :, :-2], out=gxs[:, :, :, 1:-1])
+        torch.hypot(gxs, gys, out=ms)
+        torch.atan2(gys, gxs, out=an)
+        if valid_src is not None:
+            vs, v = valid_src[:k], valid[:k]
+            if mask is not None:
+                vs.copy_(mask[c0 : c0 + k])
+            else:
+                torch.gt(xs, 0, out=vs)
+            torch.mul(vs, scale, out=v)  # scale multiplies the magnitude (_table_general)
+            v[:, :, 1:, :] *= vs[:, :, :-1, :]
+            v[:, :, :-1, :] *= vs[:, :, 1:, :]
+            v[:, :, :, 1:] *= vs[:, :, :, :-1]
+            v[:, :, :, :-1] *= vs[:, :, :, 1:]
+            ms.mul_(v)
+        elif scale != 1.0:
+            ms.mul_(scale)
+        t = an.mul_(n / math.pi).add_(n + 0.5)  # see 'Linear vote layout'
+        lo = low[:k]
+        lo.copy_(t)  # float -> int32 truncates: floor, as t > 0
+        up = t.frac_().mul_(ms)
+        lower = ms.sub_(up)
+        torch.add(cells32, lo, alpha=n_cells, out=lo)
+        idx = index[:k]
+        idx.copy_(lo)
+        rows = table[c0 : c0 + k]
+        rows.scatter_add_(1, idx.view(k, -1), lower.view(k, -1))
+        rows[:, n_cells:].scatter_add_(1, idx.view(k, -1), up.view(k, -1))
+    return table
 
 
 def dhog(
@@ -330,10 +399,11 @@ def dhog(
         raise TypeError(f"expected depth to be a torch.Tensor, got {type(depth).__name__}")
     if depth.ndim != 4 or depth.shape[1] != 1:
         raise ValueError(f"expected depth of shape (B, 1, H, W), got {tuple(depth.shape)}")
-    if mask is None:
-        mask = depth > 0
-    return hog(depth * depth_scale, orientations=orientations, cells_per_block=(1, 1),
-               block_norm=block_norm, binning=binning, mask=mask, cells=cells)
+    # mask=None: valid where depth > 0, decided inside on the scaled depth (see _hog).
+    if not isinstance(depth_scale, (int, float)) or not depth_scale > 0:
+        raise ValueError(f"expected depth_scale > 0, got {depth_scale!r}")
+    return _hog(depth, orientations, (8, 8), (1, 1), block_norm, binning, mask, cells, 1e-5,
+                scale=float(depth_scale), mask_positive=mask is None)
 
 
 class HOG(nn.Module):

@@ -1,0 +1,254 @@
+"""Nearest-neighbour search for the local-feature graph: exact (chunked) and approximate.
+
+The exact search (:func:`knn_search`) compares every query with every database row, so its
+cost grows as ``M^2`` in the number of nodes. :func:`approximate_knn` is the sub-quadratic
+path for large graphs. It follows the usual recipe of graph-based ANN libraries (random
+projection trees to seed candidate lists, then "neighbours of neighbours" refinement,
+Dong, Moses & Li, "Efficient k-nearest neighbor graph construction for generic similarity
+measures", WWW 2011), written as batched tensor ops:
+
+1. **Trees.** Each of ``n_trees`` random projection trees splits every node at the median
+   of the projections on a direction through two random points of that node (Dasgupta &
+   Freund 2008 split points; the two-point direction is the choice of Annoy and PyNNDescent),
+   level by level, until leaves hold at most ``leaf_size`` points. All nodes of a level are
+   split at once: node members sit in the rows of one ``(nodes, size)`` index tensor.
+2. **Leaves.** Within every leaf, all pairs are compared (one batched ``(leaves, L, L)``
+   distance block); each point keeps its ``k`` nearest of the other groups.
+3. **Refinement.** Each round proposes the current neighbours' neighbours (``k^2`` candidates
+   per point) and keeps the ``k`` nearest of old and new, duplicates removed.
+
+Cost: ``O(T M log(M / L) F + T M L F + R M k^2 F)``, close to linear in M. Points left with
+fewer than ``k`` candidates (rare: tiny groups in tiny leaves) are searched exactly. Returned
+distances are exact (input dtype) for the returned pairs, as in :func:`knn_search`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+from torch import Tensor
+
+__all__ = ["approximate_knn", "knn_recall", "knn_search"]
+
+
+def knn_search(
+    queries: Tensor,
+    database: Tensor,
+    n_neighbors: int,
+    query_groups: Tensor | None = None,
+    database_groups: Tensor | None = None,
+    chunk_elements: int = 1 << 24,
+    search_dtype: torch.dtype | None = torch.float32,
+) -> tuple[Tensor, Tensor]:
+    """Exact k nearest neighbours by Euclidean distance, chunked over the queries.
+
+    Args:
+        queries: ``(Q, F)``.
+        database: ``(N, F)``.
+        n_neighbors: ``k``; ``1 <= k <=`` the number of eligible database rows.
+        query_groups: ``(Q,)`` int group ids (e.g. image index); with ``database_groups``,
+            neighbours of the same group are excluded.
+        database_groups: ``(N,)`` int group ids.
+        chunk_elements: bound on the elements of one ``(chunk, N)`` distance block.
+        search_dtype: dtype of the neighbour *search* (float32 by default: twice as fast as
+            float64 on CPU); the returned distances are recomputed exactly in the input dtype
+            for the selected pairs. None searches in the input dtype. Near-ties closer than
+            float32 precision may pick a different (equally near) neighbour.
+
+    Returns:
+        ``(sq_dist (Q, k), index (Q, k))``: squared distances (ascending) and database indices.
+    """
+    q, n = queries.shape[0], database.shape[0]
+    chunk = max(1, int(chunk_elements // max(n, 1)))
+    out_d, out_i = [], []
+    sdt = search_dtype if search_dtype is not None and queries.dtype.is_floating_point else queries.dtype
+    qsearch, dsearch = queries.to(sdt), database.to(sdt)
+    for s in range(0, q, chunk):
+        qs = qsearch[s : s + chunk]
+        d2 = torch.cdist(qs, dsearch)
+        if query_groups is not None and database_groups is not None:
+            same = query_groups[s : s + chunk, None] == database_groups[None, :]
+            d2 = d2.masked_fill(same, float("inf"))
+        _, ind = torch.topk(d2, n_neighbors, dim=1, largest=False)
+        val, ind = _exact_sorted(queries[s : s + chunk], database, ind)
+        out_d.append(val)
+        out_i.append(ind)
+    return torch.cat(out_d), torch.cat(out_i)
+
+
+def _exact_sorted(queries: Tensor, database: Tensor, ind: Tensor) -> tuple[Tensor, Tensor]:
+    """Exact squared distances of the pairs ``(row, ind)``, in the input dtype, ascending."""
+    val = (queries[:, None, :] - _rows(database, ind)).square().sum(-1)
+    val, order = val.sort(dim=1)
+    return val, ind.gather(1, order)
+
+
+def knn_recall(found: Tensor, exact: Tensor) -> float:
+    """Fraction of the exact neighbour ids that ``found`` contains, row by row (both ``(Q, k)``)."""
+    if found.shape != exact.shape:
+        raise ValueError(f"expected two (Q, k) index tensors of one shape, got {tuple(found.shape)} and {tuple(exact.shape)}")
+    hit = (found[:, :, None] == exact[:, None, :]).any(1)
+    return float(hit.double().mean().item()) if hit.numel() else 1.0
+
+
+def _rows(x: Tensor, index: Tensor) -> Tensor:
+    """``x[index]`` for an integer tensor of any shape (``index_select`` is the fast gather)."""
+    return x.index_select(0, index.reshape(-1)).view(*index.shape, x.shape[1])
+
+
+def _merge(
+    x: Tensor, groups: Tensor | None, rows: Tensor, cand: Tensor, k: int, chunk: int
+) -> tuple[Tensor, Tensor]:
+    """The ``k`` nearest distinct, eligible candidates of each row in ``rows``.
+
+    ``cand`` is ``(R, C)`` database ids, -1 for none. Returns ``(d2, ids)`` of shape ``(R, k)``
+    in the search dtype, ascending, with ``inf`` / -1 where fewer than ``k`` are eligible.
+    """
+    out_d, out_i = [], []
+    sq = x.square().sum(1)
+    for s in range(0, rows.shape[0], chunk):
+        r, c = rows[s : s + chunk], cand[s : s + chunk]
+        c, _ = c.sort(dim=1)
+        bad = c < 0
+        bad[:, 1:] |= c[:, 1:] == c[:, :-1]  # duplicates (sorted, so adjacent)
+        bad |= c == r[:, None]
+        cc = c.clamp(min=0)
+        if groups is not None:
+            bad |= groups[cc] == groups[r][:, None]
+        xc = _rows(x, cc)  # (R, C, F)
+        xr = x.index_select(0, r)
+        dot = torch.bmm(xc, xr[:, :, None]).squeeze(2)
+        d2 = (sq[cc] + sq[r][:, None] - 2.0 * dot).clamp(min=0.0).masked_fill(bad, float("inf"))
+        kk = min(k, d2.shape[1])
+        val, pos = torch.topk(d2, kk, dim=1, largest=False)
+        ids = cc.gather(1, pos).masked_fill(~torch.isfinite(val), -1)
+        if kk < k:
+            val = torch.cat([val, val.new_full((val.shape[0], k - kk), float("inf"))], 1)
+            ids = torch.cat([ids, ids.new_full((ids.shape[0], k - kk), -1)], 1)
+        out_d.append(val)
+        out_i.append(ids)
+    return torch.cat(out_d), torch.cat(out_i)
+
+
+def _tree_leaves(x: Tensor, leaf_size: int, gen: torch.Generator) -> Tensor:
+    """One random projection tree: ``(n_leaves, size)`` member ids, -1 for padding.
+
+    Nodes of one level are the rows of a ``(nodes, size)`` tensor; each row is split at the
+    median of its members' projections onto the line through two of its random members.
+    Padding (-1) always sorts to the end, so the halves stay equal in size.
+    """
+    m, device = x.shape[0], x.device
+    depth = max(0, math.ceil(math.log2(max(m, 1) / leaf_size)))
+    size = math.ceil(m / 2**depth) * 2**depth
+    members = torch.full((size,), -1, dtype=torch.long, device=device)
+    members[:m] = torch.randperm(m, generator=gen).to(device)
+    nodes = members.view(1, size)
+    for _ in range(depth):
+        n_nodes, n = nodes.shape
+        real = (nodes >= 0).sum(1)  # members per node; padding sits at the end of each row
+        # Two random real members per node define the split direction.
+        pick = (torch.rand(n_nodes, 2, generator=gen).to(device) * real.clamp(min=1)[:, None]).long()
+        ends = nodes.gather(1, pick).clamp(min=0)
+        direction = x[ends[:, 0]] - x[ends[:, 1]]  # (nodes, F)
+        proj = torch.bmm(_rows(x, nodes.clamp(min=0)), direction[:, :, None]).squeeze(2)
+        proj = proj.masked_fill(nodes < 0, float("inf"))
+        order = proj.argsort(dim=1, stable=True)
+        nodes = nodes.gather(1, order).view(2 * n_nodes, n // 2)
+    return nodes
+
+
+def approximate_knn(
+    x: Tensor,
+    n_neighbors: int,
+    groups: Tensor | None = None,
+    *,
+    n_trees: int = 6,
+    leaf_size: int = 64,
+    refine: int = 2,
+    seed: int = 0,
+    chunk: int = 1024,
+    search_dtype: torch.dtype | None = torch.float32,
+) -> tuple[Tensor, Tensor]:
+    """Approximate k nearest neighbours of every row of ``x`` among the other rows.
+
+    Args:
+        x: ``(M, F)`` points (queries and database at once).
+        n_neighbors: ``k``; at least 1 and at most ``leaf_size``.
+        groups: optional ``(M,)`` int ids; neighbours of the same group are excluded (the
+            point itself always is).
+        n_trees: random projection trees that seed the candidate lists.
+        leaf_size: largest leaf; every leaf is searched exhaustively.
+        refine: rounds of neighbours-of-neighbours refinement.
+        seed: seeds the trees (the result is deterministic for a seed).
+        chunk: rows per candidate-distance block (memory ``chunk * k^2 * F``).
+        search_dtype: dtype of the search (float32 by default); returned distances are exact.
+
+    Returns:
+        ``(sq_dist (M, k), index (M, k))``, ascending, as :func:`knn_search`.
+
+    Raises:
+        ValueError: bad shapes or ``k`` out of range.
+
+    Example:
+        >>> d2, idx = approximate_knn(torch.randn(1000, 8), 5)
+        >>> idx.shape
+        torch.Size([1000, 5])
+    """
+    if not isinstance(x, Tensor) or x.dim() != 2 or not x.dtype.is_floating_point:
+        got = f"{x.dtype} {tuple(x.shape)}" if isinstance(x, Tensor) else type(x).__name__
+        raise ValueError(f"expected x as a floating (M, F) tensor, got {got}")
+    m = x.shape[0]
+    if groups is not None and (not isinstance(groups, Tensor) or groups.shape != (m,)):
+        raise ValueError(f"expected groups of shape ({m},), got {getattr(groups, 'shape', groups)}")
+    k = int(n_neighbors)
+    if not 1 <= k <= leaf_size or k >= m:
+        raise ValueError(f"expected 1 <= n_neighbors <= min(leaf_size, M - 1) = {min(leaf_size, m - 1)}, got {n_neighbors}")
+    for name, v in (("n_trees", n_trees), ("leaf_size", leaf_size), ("chunk", chunk)):
+        if int(v) < 1:
+            raise ValueError(f"expected {name} >= 1, got {v}")
+    if int(refine) < 0:
+        raise ValueError(f"expected refine >= 0, got {refine}")
+    sdt = search_dtype if search_dtype is not None else x.dtype
+    xs = x.to(sdt)
+    device = x.device
+    gen = torch.Generator().manual_seed(int(seed))
+    rows = torch.arange(m, device=device)
+
+    # 1-2. Trees and exhaustive leaves: each point gets k candidates per tree.
+    cand = torch.full((m, n_trees * k), -1, dtype=torch.long, device=device)
+    for t in range(n_trees):
+        leaves = _tree_leaves(xs, leaf_size, gen)  # (n_leaves, L)
+        ok = leaves >= 0
+        lf = leaves.clamp(min=0)
+        pts = _rows(xs, lf)
+        d2 = torch.cdist(pts, pts).masked_fill(~ok[:, None, :], float("inf"))
+        d2.diagonal(dim1=1, dim2=2).fill_(float("inf"))
+        if groups is not None:
+            g = groups[lf]
+            d2 = d2.masked_fill(g[:, :, None] == g[:, None, :], float("inf"))
+        kk = min(k, leaves.shape[1])
+        val, pos = torch.topk(d2, kk, dim=2, largest=False)
+        nb = lf.gather(1, pos.reshape(pos.shape[0], -1)).view_as(pos)
+        nb = nb.masked_fill(~torch.isfinite(val), -1)
+        who = leaves[ok]  # real members, each exactly once per tree
+        cand[who, t * k : t * k + kk] = nb[ok]
+    d2, nbr = _merge(xs, groups, rows, cand, k, chunk)
+
+    # 3. Neighbours of neighbours.
+    for _ in range(int(refine)):
+        hop = nbr.clamp(min=0)
+        two = nbr[hop].view(m, k * k).masked_fill((nbr < 0).repeat_interleave(k, dim=1), -1)
+        d2, nbr = _merge(xs, groups, rows, torch.cat([nbr, two], 1), k, chunk)
+
+    # Rows the candidates could not fill: exact search for just those.
+    short = (nbr < 0).any(1)
+    if bool(short.any()):
+        q = short.nonzero(as_tuple=True)[0]
+        qg = None if groups is None else groups[q]
+        dg = groups
+        if dg is None:  # exclude the point itself through a unique group id per row
+            qg, dg = q, rows
+        _, nbr_q = knn_search(xs[q], xs, k, qg, dg, search_dtype=None)
+        nbr[q] = nbr_q
+    return _exact_sorted(x, x, nbr)
