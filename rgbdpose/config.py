@@ -121,6 +121,10 @@ class EmbeddingConfig:
     #: centre of the embedding; 20 raised dHOG-only accuracy from 57.1 to 61.0 % on the
     #: embedded set ([recon], see docs/embedding.md).
     dhog_oos_neighbors: Optional[int] = 20
+    #: Between-image neighbour search of the local graph: exact (brute force, O(M^2) in the
+    #: M local features) or approx (random projection trees + refinement, close to O(M);
+    #: recall 0.98 against exact on a protocol-sized category, see docs/embedding.md).
+    knn: str = "exact"
 
 
 @dataclass
@@ -194,6 +198,7 @@ _CHOICES = {
     "device": ("auto", "cpu", "cuda"),
     "data.model_level": ("category", "instance"),
     "embedding.solver": ("auto", "eigh", "lobpcg", "eigsh"),
+    "embedding.knn": ("exact", "approx"),
     "kernels.normalize": ("cosine", "none"),
     "regression.heldout": ("cross-elevation", "loo", "kfold"),
     "features.dhog_block_norm": ("L1", "L1-sqrt", "L2", "L2-Hys"),

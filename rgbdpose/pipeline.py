@@ -225,7 +225,8 @@ class CategoryEmbedding:
         dhog_sigma: the dHOG affinity bandwidth ("median" or a number).
         dhog_oos_neighbors: the dHOG out-of-sample embedding is the affinity-weighted mean of
             this many most similar training images (None = all of them).
-        seed: seeds the iterative eigensolver.
+        knn: the local graph's neighbour search, ``"exact"`` (default) or ``"approx"``.
+        seed: seeds the iterative eigensolver and the approximate neighbour search.
     """
 
     def __init__(
@@ -241,6 +242,7 @@ class CategoryEmbedding:
         solver: str = "auto",
         dhog_sigma: Any = "median",
         dhog_oos_neighbors: int | None = 20,
+        knn: str = "exact",
         seed: int = 0,
     ):
         self.gb_dim = gb_dim
@@ -254,12 +256,13 @@ class CategoryEmbedding:
         self.solver = solver
         self.dhog_sigma = dhog_sigma
         self.dhog_oos_neighbors = dhog_oos_neighbors
+        self.knn = knn
         self.seed = seed
 
     def _params(self) -> dict:
         return {k: getattr(self, k) for k in (
             "gb_dim", "dhog_dim", "sigma_x", "sigma_f", "n_neighbors", "alpha", "pose_prior",
-            "sigma_theta", "solver", "dhog_sigma", "dhog_oos_neighbors", "seed")}
+            "sigma_theta", "solver", "dhog_sigma", "dhog_oos_neighbors", "knn", "seed")}
 
     def fit(self, train: FeatureSet) -> "CategoryEmbedding":
         n = len(train)
@@ -286,6 +289,7 @@ class CategoryEmbedding:
             pose_prior=self.pose_prior,
             sigma_theta=self.sigma_theta,
             solver=self.solver,
+            knn=self.knn,
             seed=self.seed,
         ).fit(train.gb, train.keypoints, train.valid, poses)
         self.global_ = GlobalEmbedding(

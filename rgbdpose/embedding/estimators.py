@@ -57,10 +57,14 @@ class _StateMixin:
 
     @classmethod
     def from_state(cls, state: dict):
-        """Rebuild a fitted estimator from :meth:`to_state`'s dict (strict: keys must match)."""
+        """Rebuild a fitted estimator from :meth:`to_state`'s dict.
+
+        Fitted keys must match exactly; a hyperparameter added after the state was written
+        (absent from it) takes its default.
+        """
         if state.get("class") != cls.__name__:
             raise ValueError(f"expected a state of class {cls.__name__}, got {state.get('class')!r}")
-        if set(state["params"]) != set(cls._params) or set(state["fitted"]) != set(cls._fitted):
+        if not set(state["params"]) <= set(cls._params) or set(state["fitted"]) != set(cls._fitted):
             raise ValueError(
                 f"state keys do not match {cls.__name__}: params {sorted(state['params'])}, "
                 f"fitted {sorted(state['fitted'])}"
@@ -88,6 +92,8 @@ class LocalFeatureEmbedding(_StateMixin):
         seed: seed of the iterative solver.
         symmetrize: ``"max"`` or ``"mean"`` kNN symmetrisation (``"max"``).
         dense_max_nodes: threshold of the ``"auto"`` solver (2000).
+        knn: between-image neighbour search, ``"exact"`` or ``"approx"`` (see
+            :func:`rgbdpose.embedding.local_feature_graph`).
 
     Attributes (after ``fit``):
         embedding_: ``(M, d)`` embedding of the M valid training nodes (image-major order).
@@ -100,7 +106,7 @@ class LocalFeatureEmbedding(_StateMixin):
 
     _params = (
         "n_components", "sigma_x", "sigma_f", "n_neighbors", "alpha", "pose_prior",
-        "sigma_theta", "solver", "seed", "symmetrize", "dense_max_nodes",
+        "sigma_theta", "solver", "seed", "symmetrize", "dense_max_nodes", "knn",
     )  # fmt: skip
     _fitted = ("embedding_", "train_features_", "train_embedding_", "train_valid_", "sigma_f_", "eigenvalues_")
 
@@ -117,6 +123,7 @@ class LocalFeatureEmbedding(_StateMixin):
         seed: int = 0,
         symmetrize: str = "max",
         dense_max_nodes: int = 2000,
+        knn: str = "exact",
     ) -> None:
         self.n_components = n_components
         self.sigma_x = sigma_x
@@ -129,6 +136,7 @@ class LocalFeatureEmbedding(_StateMixin):
         self.seed = seed
         self.symmetrize = symmetrize
         self.dense_max_nodes = dense_max_nodes
+        self.knn = knn
 
     def fit(self, features: Tensor, locations: Tensor, valid: Tensor, poses: Tensor | None = None):
         """Build the local-feature graph and embed it.
@@ -150,7 +158,8 @@ class LocalFeatureEmbedding(_StateMixin):
         a, sig_f = local_feature_graph(
             features, locations, valid, poses if use_prior else None,
             sigma_x=self.sigma_x, sigma_f=self.sigma_f, n_neighbors=self.n_neighbors, alpha=self.alpha,
-            sigma_theta=self.sigma_theta if use_prior else None, symmetrize=self.symmetrize, return_sigma_f=True,
+            sigma_theta=self.sigma_theta if use_prior else None, symmetrize=self.symmetrize, knn=self.knn,
+            seed=self.seed, return_sigma_f=True,
         )  # fmt: skip
         y, ev = laplacian_eigenmaps(
             a, self.n_components, solver=self.solver, dense_max_nodes=self.dense_max_nodes, seed=self.seed,

@@ -12,8 +12,10 @@ order (the order of ``valid.nonzero()``). Edges:
 
 ``A = alpha * blockdiag(S^k) + U``. The two parts have disjoint support.
 
-The k-nearest-neighbour search is chunked ``torch.cdist`` + ``topk``, so no ``M x M`` matrix is
-ever held (M = 27k nodes would need 5.8 GB in float64) and it runs on CUDA as well.
+The k-nearest-neighbour search (:mod:`rgbdpose.embedding.knn`) is either exact, chunked
+``torch.cdist`` + ``topk`` so that no ``M x M`` matrix is ever held (M = 27k nodes would need
+5.8 GB in float64), or approximate (random projection trees + neighbours-of-neighbours
+refinement) for large graphs, where the exact search's ``M^2`` cost dominates. Both run on CUDA.
 """
 
 from __future__ import annotations
@@ -23,7 +25,10 @@ import math
 import torch
 from torch import Tensor
 
+from .knn import approximate_knn, knn_search
+
 __all__ = [
+    "KNN_METHODS",
     "circular_distance_deg",
     "knn_search",
     "local_feature_graph",
@@ -32,57 +37,14 @@ __all__ = [
 ]
 
 
+#: Neighbour searches of :func:`local_feature_graph`.
+KNN_METHODS = ("exact", "approx")
+
+
 def circular_distance_deg(a: Tensor, b: Tensor) -> Tensor:
     """Angular distance on the circle in degrees, in [0, 180]: ``min(|a-b| mod 360, 360 - that)``."""
     d = torch.remainder(a - b, 360.0)
     return torch.minimum(d, 360.0 - d)
-
-
-def knn_search(
-    queries: Tensor,
-    database: Tensor,
-    n_neighbors: int,
-    query_groups: Tensor | None = None,
-    database_groups: Tensor | None = None,
-    chunk_elements: int = 1 << 24,
-    search_dtype: torch.dtype | None = torch.float32,
-) -> tuple[Tensor, Tensor]:
-    """Exact k nearest neighbours by Euclidean distance, chunked over the queries.
-
-    Args:
-        queries: ``(Q, F)``.
-        database: ``(N, F)``.
-        n_neighbors: ``k``; ``1 <= k <=`` the number of eligible database rows.
-        query_groups: ``(Q,)`` int group ids (e.g. image index); with ``database_groups``,
-            neighbours of the same group are excluded.
-        database_groups: ``(N,)`` int group ids.
-        chunk_elements: bound on the elements of one ``(chunk, N)`` distance block.
-        search_dtype: dtype of the neighbour *search* (float32 by default: twice as fast as
-            float64 on CPU); the returned distances are recomputed exactly in the input dtype
-            for the selected pairs. None searches in the input dtype. Near-ties closer than
-            float32 precision may pick a different (equally near) neighbour.
-
-    Returns:
-        ``(sq_dist (Q, k), index (Q, k))``: squared distances (ascending) and database indices.
-    """
-    q, n = queries.shape[0], database.shape[0]
-    chunk = max(1, int(chunk_elements // max(n, 1)))
-    out_d, out_i = [], []
-    sdt = search_dtype if search_dtype is not None and queries.dtype.is_floating_point else queries.dtype
-    qsearch, dsearch = queries.to(sdt), database.to(sdt)
-    for s in range(0, q, chunk):
-        qs = qsearch[s : s + chunk]
-        d2 = torch.cdist(qs, dsearch)
-        if query_groups is not None and database_groups is not None:
-            same = query_groups[s : s + chunk, None] == database_groups[None, :]
-            d2 = d2.masked_fill(same, float("inf"))
-        _, ind = torch.topk(d2, n_neighbors, dim=1, largest=False)
-        # Exact squared distances of the selected pairs, in the input dtype.
-        val = (queries[s : s + chunk, None, :] - database[ind]).square().sum(-1)
-        val, order = val.sort(dim=1)
-        out_d.append(val)
-        out_i.append(ind.gather(1, order))
-    return torch.cat(out_d), torch.cat(out_i)
 
 
 def resolve_bandwidth(sigma, distances: Tensor, name: str) -> float:
@@ -163,6 +125,8 @@ def local_feature_graph(
     sigma_theta: float | None = None,
     symmetrize: str = "max",
     chunk_elements: int = 1 << 24,
+    knn: str = "exact",
+    seed: int = 0,
     return_sigma_f: bool = False,
 ):
     """Sparse affinity over all valid local features of the training images.
@@ -182,6 +146,10 @@ def local_feature_graph(
         symmetrize: ``"max"`` (default: union of the kNN lists) or ``"mean"`` (see
             :func:`symmetrize_edges`).
         chunk_elements: memory bound of one kNN distance block (elements).
+        knn: ``"exact"`` (chunked brute force, O(M^2)) or ``"approx"``
+            (:func:`rgbdpose.embedding.knn.approximate_knn`, close to O(M); recall 0.98 on
+            the GB features of a protocol-sized category, see docs/embedding.md).
+        seed: seeds the approximate search.
         return_sigma_f: also return the resolved ``sigma_f`` float.
 
     Returns:
@@ -197,6 +165,8 @@ def local_feature_graph(
         raise ValueError(f"expected sigma_x > 0, got {sigma_x!r}")
     if not float(alpha) >= 0:
         raise ValueError(f"expected alpha >= 0, got {alpha!r}")
+    if knn not in KNN_METHODS:
+        raise ValueError(f"expected knn in {KNN_METHODS}, got {knn!r}")
     if sigma_theta is not None and not float(sigma_theta) > 0:
         raise ValueError(f"expected sigma_theta > 0 or None, got {sigma_theta!r}")
     n_img, k_max = valid.shape
@@ -225,7 +195,10 @@ def local_feature_graph(
 
     # Feature part: kNN among nodes of other images.
     f = features[node_img, node_kp]
-    d2f, nbr = knn_search(f, f, n_neighbors, node_img, node_img, chunk_elements=chunk_elements)
+    if knn == "exact":
+        d2f, nbr = knn_search(f, f, n_neighbors, node_img, node_img, chunk_elements=chunk_elements)
+    else:
+        d2f, nbr = approximate_knn(f, n_neighbors, node_img, seed=seed, leaf_size=max(64, n_neighbors))
     sig_f = resolve_bandwidth(sigma_f, d2f.sqrt(), "sigma_f")
     u_rows = torch.arange(m, device=device).repeat_interleave(n_neighbors)
     u_cols = nbr.reshape(-1)

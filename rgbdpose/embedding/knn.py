@@ -97,6 +97,18 @@ def _rows(x: Tensor, index: Tensor) -> Tensor:
     return x.index_select(0, index.reshape(-1)).view(*index.shape, x.shape[1])
 
 
+def _select(cand: Tensor, cand_d: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """The ``k`` nearest distinct candidates from ids ``cand`` with known distances ``cand_d``."""
+    c, order = cand.sort(dim=1)
+    d = cand_d.gather(1, order)
+    dup = torch.zeros_like(c, dtype=torch.bool)
+    dup[:, 1:] = c[:, 1:] == c[:, :-1]
+    d = d.masked_fill(dup | (c < 0), float("inf"))
+    val, pos = torch.topk(d, k, dim=1, largest=False)
+    ids = c.gather(1, pos).masked_fill(~torch.isfinite(val), -1)
+    return val, ids
+
+
 def _merge(
     x: Tensor, groups: Tensor | None, rows: Tensor, cand: Tensor, k: int, chunk: int
 ) -> tuple[Tensor, Tensor]:
@@ -163,9 +175,11 @@ def approximate_knn(
     n_neighbors: int,
     groups: Tensor | None = None,
     *,
-    n_trees: int = 6,
+    n_trees: int = 8,
     leaf_size: int = 64,
-    refine: int = 2,
+    tree_dims: int | None = 32,
+    refine: int = 1,
+    expand: int | None = None,
     seed: int = 0,
     chunk: int = 1024,
     search_dtype: torch.dtype | None = torch.float32,
@@ -179,7 +193,11 @@ def approximate_knn(
             point itself always is).
         n_trees: random projection trees that seed the candidate lists.
         leaf_size: largest leaf; every leaf is searched exhaustively.
+        tree_dims: the trees split on this many principal components of ``x`` (from an SVD
+            of at most 4096 rows); None splits on all features.
         refine: rounds of neighbours-of-neighbours refinement.
+        expand: how many of its nearest neighbours each point expands per round (default
+            ``k // 2``); a round compares ``k + expand * k`` candidates per point.
         seed: seeds the trees (the result is deterministic for a seed).
         chunk: rows per candidate-distance block (memory ``chunk * k^2 * F``).
         search_dtype: dtype of the search (float32 by default); returned distances are exact.
@@ -215,14 +233,26 @@ def approximate_knn(
     gen = torch.Generator().manual_seed(int(seed))
     rows = torch.arange(m, device=device)
 
-    # 1-2. Trees and exhaustive leaves: each point gets k candidates per tree.
+    # Trees split on the top principal components only (the splits need rough projections;
+    # distances are always taken in the full space).
+    tx = xs
+    if tree_dims is not None and tree_dims < xs.shape[1]:
+        centred = xs - xs.mean(0)
+        _, _, v = torch.linalg.svd(centred[torch.randperm(m, generator=gen)[: min(m, 4096)].to(device)], full_matrices=False)
+        tx = centred @ v[: int(tree_dims)].T
+
+    # 1-2. Trees and exhaustive leaves: each point gets k candidates per tree, with their
+    # (search-dtype) distances, so the first merge needs no new distance computations.
     cand = torch.full((m, n_trees * k), -1, dtype=torch.long, device=device)
+    cand_d = torch.full((m, n_trees * k), float("inf"), dtype=sdt, device=device)
     for t in range(n_trees):
-        leaves = _tree_leaves(xs, leaf_size, gen)  # (n_leaves, L)
+        leaves = _tree_leaves(tx, leaf_size, gen)  # (n_leaves, L)
         ok = leaves >= 0
         lf = leaves.clamp(min=0)
         pts = _rows(xs, lf)
-        d2 = torch.cdist(pts, pts).masked_fill(~ok[:, None, :], float("inf"))
+        sq = pts.square().sum(-1)
+        d2 = (sq[:, :, None] + sq[:, None, :] - 2.0 * torch.bmm(pts, pts.transpose(1, 2))).clamp(min=0.0)
+        d2 = d2.masked_fill(~ok[:, None, :], float("inf"))
         d2.diagonal(dim1=1, dim2=2).fill_(float("inf"))
         if groups is not None:
             g = groups[lf]
@@ -233,12 +263,15 @@ def approximate_knn(
         nb = nb.masked_fill(~torch.isfinite(val), -1)
         who = leaves[ok]  # real members, each exactly once per tree
         cand[who, t * k : t * k + kk] = nb[ok]
-    d2, nbr = _merge(xs, groups, rows, cand, k, chunk)
+        cand_d[who, t * k : t * k + kk] = val[ok]
+    d2, nbr = _select(cand, cand_d, k)
 
-    # 3. Neighbours of neighbours.
+    # 3. Neighbours of neighbours: the nearest `e` neighbours of each point propose their own
+    # k neighbours each (e * k candidates), merged with the current list.
+    e = max(1, k // 2) if expand is None else max(1, min(int(expand), k))
     for _ in range(int(refine)):
-        hop = nbr.clamp(min=0)
-        two = nbr[hop].view(m, k * k).masked_fill((nbr < 0).repeat_interleave(k, dim=1), -1)
+        near = nbr[:, :e]
+        two = nbr[near.clamp(min=0)].view(m, e * k).masked_fill((near < 0).repeat_interleave(k, dim=1), -1)
         d2, nbr = _merge(xs, groups, rows, torch.cat([nbr, two], 1), k, chunk)
 
     # Rows the candidates could not fill: exact search for just those.
@@ -251,4 +284,9 @@ def approximate_knn(
             qg, dg = q, rows
         _, nbr_q = knn_search(xs[q], xs, k, qg, dg, search_dtype=None)
         nbr[q] = nbr_q
-    return _exact_sorted(x, x, nbr)
+    # Exact distances of the chosen pairs in the input dtype (|a|^2 + |b|^2 - 2 a.b: no
+    # (M, k, F) difference tensor).
+    sq = x.square().sum(1)
+    d2 = (sq[:, None] + sq[nbr] - 2.0 * torch.bmm(_rows(x, nbr), x[:, :, None]).squeeze(2)).clamp(min=0.0)
+    d2, order = d2.sort(dim=1)
+    return d2, nbr.gather(1, order)
