@@ -28,10 +28,14 @@ list, so every instance and both videos stay in) with the test set fixed at all 
 images, and fits the log-log slope of time (and of peak-memory delta) against N per stage
 over N >= 200.
 
+``--knn approx`` and ``--set-kernel rff`` (both: ``--scalable``) time the sub-quadratic paths:
+the approximate neighbour search of the graph and the random-Fourier set kernel.
+
 Usage::
 
     python benchmarks/protocol_scale.py [--device cpu|cuda] [--sizes 50 100 200 400 600]
         [--out benchmarks/results/protocol_scale.json] [--cache-dir /work/cache]
+        [--knn exact|approx] [--set-kernel exact|rff] [--scalable]
 
 Writes the JSON atomically and a log-log plot beside it (``.png``).
 """
@@ -158,11 +162,12 @@ def load_features(ds, idx, device, rec: Recorder, suffix="", batch=64, size=128)
     return FeatureSet.cat(parts)
 
 
-def run_category(train: FeatureSet, test: FeatureSet, device: str, rec: Recorder, seed: int = 0) -> dict:
+def run_category(train: FeatureSet, test: FeatureSet, device: str, rec: Recorder, seed: int = 0,
+                 knn: str = "exact", set_kernel: str = "exact") -> dict:
     """Embedding, kernels, and every method's fit/predict on one category; returns accuracy."""
     n = len(train)
     dhog_dim = min(75, n - 2)  # CategoryEmbedding needs dhog_dim < n (only bites at N = 50)
-    emb = CategoryEmbedding(dhog_dim=dhog_dim, seed=seed)
+    emb = CategoryEmbedding(dhog_dim=dhog_dim, knn=knn, seed=seed)
     # Stages are not nested (each resets the peak counter), so the whole fit is timed with a
     # plain clock and "global" (dHOG eigenmap + bookkeeping) is the remainder.
     with split_local_embedding(rec):
@@ -175,14 +180,14 @@ def run_category(train: FeatureSet, test: FeatureSet, device: str, rec: Recorder
     rec.rows["global"] = {"seconds": max(total - g["seconds"] - sv["seconds"], 0.0)}
     rec.rows["embedding (total)"] = {"seconds": total, **{k: max(g.get(k, 0.0), sv.get(k, 0.0)) for k in g if k != "seconds"}}
     with rec("kernels"):
-        kernels = ImageKernels(emb, train.valid)
+        kernels = ImageKernels(emb, train.valid, set_kernel=set_kernel, seed=seed)
     with rec("test_kernels"):
         kernels.test(test)
     acc = {}
     truth = test.poses.cpu().numpy()
     for m in METHODS:
         with rec(f"fit:{m}"):
-            reg = PoseRegressor(m, seed=seed).fit(train, emb, kernels)
+            reg = PoseRegressor(m, set_kernel=set_kernel, seed=seed).fit(train, emb, kernels)
         with rec(f"predict:{m}"):
             pred = reg.predict(test, kernels)
         err = np.abs((pred - truth + 180.0) % 360.0 - 180.0)
@@ -332,8 +337,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--views", type=int, default=50)
     ap.add_argument("--workers", type=int, default=2, help="render workers (only if the set is not cached)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--knn", default="exact", choices=["exact", "approx"], help="local-graph neighbour search")
+    ap.add_argument("--set-kernel", default="exact", choices=["exact", "rff"], help="visual set kernel")
+    ap.add_argument("--scalable", action="store_true", help="shorthand for --knn approx --set-kernel rff")
     ap.add_argument("--replot", action="store_true", help="re-print the tables and re-draw the plot from --out")
     args = ap.parse_args(argv)
+    if args.scalable:
+        args.knn, args.set_kernel = "approx", "rff"
+    paths = dict(knn=args.knn, set_kernel=args.set_kernel)
     if args.replot:
         res = json.loads(args.out.read_text())
         for r in res["sweep"]:
@@ -367,7 +378,7 @@ def main(argv=None) -> dict:
     t0 = time.perf_counter()
     wi = subsample(n_total, 20)
     run_category(load_features(train_ds, wi, dev, Recorder(dev)), load_features(test_ds, list(range(10)), dev,
-                 Recorder(dev)), dev, Recorder(dev), seed=args.seed)
+                 Recorder(dev)), dev, Recorder(dev), seed=args.seed, **paths)
     warmup_s = time.perf_counter() - t0
     print(f"warm-up (20 train / 10 test images, not counted): {warmup_s:.1f} s", flush=True)
 
@@ -376,7 +387,7 @@ def main(argv=None) -> dict:
     t_full = time.perf_counter()
     train_full = load_features(train_ds, list(range(n_total)), dev, rec)
     test = load_features(test_ds, list(range(len(test_ds))), dev, rec, suffix=" (test)")
-    info = run_category(train_full, test, dev, rec, seed=args.seed)
+    info = run_category(train_full, test, dev, rec, seed=args.seed, **paths)
     full_s = time.perf_counter() - t_full
     full = {"n_train": n_total, "n_test": len(test), "end_to_end_s": full_s, "stages": rec.rows, **info,
             "valid_features": int(train_full.valid.sum())}
@@ -395,7 +406,7 @@ def main(argv=None) -> dict:
         else:
             rec_n = Recorder(dev)
             sub = load_features(train_ds, idx, dev, rec_n)  # load + features of the N training images
-            info_n = run_category(sub, test, dev, rec_n, seed=args.seed)
+            info_n = run_category(sub, test, dev, rec_n, seed=args.seed, **paths)
             row = {"n_train": len(idx), "stages": rec_n.rows, "accuracy": info_n["accuracy"],
                    "dhog_dim": info_n["dhog_dim"],
                    "note": "load/features time the N training images; the 300 test features are reused"}
@@ -415,7 +426,7 @@ def main(argv=None) -> dict:
             "torch": torch.__version__, "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(),
             "python": platform.python_version(), "dataset": str(root), "render_s": render_s, "warmup_s": warmup_s,
             "loadavg_before": load_before, "loadavg_after": uptime(), "peak_reset_supported": rec.can_reset,
-            "total_script_s": time.perf_counter() - t_start, "methods": list(METHODS),
+            "total_script_s": time.perf_counter() - t_start, "methods": list(METHODS), **paths,
             "targets": {"end_to_end_s": target, "max_slope_beyond_200": TARGET_SLOPE},
         },
         "full": full,

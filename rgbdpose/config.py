@@ -134,6 +134,11 @@ class KernelConfig:
     #: Bandwidths are the median heuristic times these factors.
     rgb_bandwidth_scale: float = 1.0
     depth_bandwidth_scale: float = 1.0
+    #: The visual kernel: exact (mean-map set kernel, O(n^2 K^2 d)) or rff (inner products
+    #: of random Fourier mean maps, O(n K d D + n^2 D); see docs/regression.md).
+    set_kernel: str = "exact"
+    #: Orthogonal random frequencies of the rff kernel (2x as many features).
+    rff_frequencies: int = 1024
 
 
 @dataclass
@@ -200,6 +205,7 @@ _CHOICES = {
     "embedding.solver": ("auto", "eigh", "lobpcg", "eigsh"),
     "embedding.knn": ("exact", "approx"),
     "kernels.normalize": ("cosine", "none"),
+    "kernels.set_kernel": ("exact", "rff"),
     "regression.heldout": ("cross-elevation", "loo", "kfold"),
     "features.dhog_block_norm": ("L1", "L1-sqrt", "L2", "L2-Hys"),
 }
@@ -229,7 +235,7 @@ def _validate(cfg: DictConfig) -> None:
         "data.crop_size", "features.n_keypoints", "features.batch_size", "embedding.gb_dim",
         "embedding.dhog_dim", "embedding.n_neighbors", "embedding.sigma_x", "embedding.sigma_theta",
         "regression.alpha", "regression.learned.steps", "regression.learned.lr", "data.frame_step",
-        "features.dhog_cells", "features.dhog_orientations",
+        "features.dhog_cells", "features.dhog_orientations", "kernels.rff_frequencies",
     ]
     for key in positive:
         v = OmegaConf.select(cfg, key)

@@ -155,6 +155,8 @@ def _regressor(method: str, cfg: DictConfig) -> PoseRegressor:
         normalize=cfg.kernels.normalize,
         rgb_bandwidth_scale=cfg.kernels.rgb_bandwidth_scale,
         depth_bandwidth_scale=cfg.kernels.depth_bandwidth_scale,
+        set_kernel=cfg.kernels.set_kernel,
+        rff_frequencies=cfg.kernels.rff_frequencies,
         heldout=r.heldout,
         cv=r.cv,
         learned_steps=r.learned.steps,
@@ -286,7 +288,8 @@ def fit_group(
     out["embedding_reused"] = reused
     with timer("kernels"):
         kernels = ImageKernels(
-            embedding, train.valid, cfg.kernels.normalize, cfg.kernels.rgb_bandwidth_scale, cfg.kernels.depth_bandwidth_scale
+            embedding, train.valid, cfg.kernels.normalize, cfg.kernels.rgb_bandwidth_scale,
+            cfg.kernels.depth_bandwidth_scale, cfg.kernels.set_kernel, cfg.kernels.rff_frequencies, cfg.seed,
         )
         Kt, Gt = kernels.test(test)
         for name, t in (("K", kernels.K), ("G", kernels.G), ("K test", Kt), ("G test", Gt)):

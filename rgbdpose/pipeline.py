@@ -42,6 +42,7 @@ from rgbdpose.kernels import (
     set_kernel,
     set_kernel_diag,
 )
+from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_map
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
 
 __all__ = [
@@ -335,6 +336,11 @@ class CategoryEmbedding:
 # --------------------------------------------------------------------------------------
 
 
+#: Visual (set) kernels of :class:`ImageKernels`.
+SET_KERNELS = ("exact", "rff")
+_exact_set_kernel = set_kernel  # ImageKernels' `set_kernel` argument shadows the name
+
+
 class ImageKernels:
     """The visual kernel K and the depth kernel G of one category, computed once.
 
@@ -347,6 +353,10 @@ class ImageKernels:
     Every method of a category shares one instance: the set kernel costs
     O(n² K² d) and dominates the fit otherwise. ``test(features)`` memoises the
     test-vs-train kernels of the last feature set it saw.
+
+    ``set_kernel="rff"`` replaces the exact set kernel by the inner product of random
+    Fourier mean maps (:mod:`rgbdpose.kernels.random_features`, ``rff_frequencies``
+    orthogonal frequencies, seeded by ``seed``): O(n K d D + n² D) instead of O(n² K² d).
     """
 
     def __init__(
@@ -356,33 +366,55 @@ class ImageKernels:
         normalize: str = "cosine",
         rgb_bandwidth_scale: float = 1.0,
         depth_bandwidth_scale: float = 1.0,
+        set_kernel: str = "exact",
+        rff_frequencies: int = 1024,
+        seed: int = 0,
         *,
         _fitted: tuple | None = None,
     ):
         if normalize not in ("cosine", "none"):
             raise ValueError(f"normalize must be 'cosine' or 'none', got {normalize!r}")
+        if set_kernel not in SET_KERNELS:
+            raise ValueError(f"set_kernel must be one of {SET_KERNELS}, got {set_kernel!r}")
+        if not (isinstance(rff_frequencies, int) and rff_frequencies >= 1):
+            raise ValueError(f"rff_frequencies must be a positive int, got {rff_frequencies!r}")
         self.embedding = embedding
         self.train_valid = train_valid
-        self.settings = (normalize, float(rgb_bandwidth_scale), float(depth_bandwidth_scale))
+        self.settings = (normalize, float(rgb_bandwidth_scale), float(depth_bandwidth_scale), set_kernel,
+                         int(rff_frequencies) if set_kernel == "rff" else None, int(seed) if set_kernel == "rff" else None)
         self._memo = None
         Y, Z = embedding.train_embeddings()
         if _fitted is not None:  # rebuilt from a fitted regressor: no training kernels needed
             self.sigma_rgb, self.sigma_depth, self.diag_rgb = _fitted
             self.K = self.G = None
+            if set_kernel == "rff":
+                self._rff_train(Y, train_valid, rff_frequencies, seed)
             return
         self.sigma_rgb = float(median_heuristic(Y, train_valid)) * rgb_bandwidth_scale
         self.sigma_depth = float(median_heuristic(Z)) * depth_bandwidth_scale
-        K = set_kernel(Y, train_valid, Y, train_valid, self.sigma_rgb)
+        if set_kernel == "rff":
+            mu = self._rff_train(Y, train_valid, rff_frequencies, seed)
+            K = mu @ mu.T
+        else:
+            K = _exact_set_kernel(Y, train_valid, Y, train_valid, self.sigma_rgb)
         self.diag_rgb = torch.diagonal(K).clone()
         if normalize == "cosine":
             K = normalize_kernel(K, self.diag_rgb, self.diag_rgb)
         self.K = K.double()
         self.G = rbf_kernel(Z, Z, self.sigma_depth).double()
 
+    def _rff_train(self, Y, valid, n_frequencies, seed) -> torch.Tensor:
+        """Frequencies (from the seed and sigma_rgb) and the training images' mean maps."""
+        self.frequencies = orthogonal_frequencies(Y.shape[-1], int(n_frequencies), self.sigma_rgb, seed=int(seed),
+                                                  dtype=Y.dtype, device=Y.device)
+        self.mean_map = rff_mean_map(Y, valid, self.frequencies)
+        return self.mean_map
+
     @classmethod
     def from_fitted(cls, reg: "PoseRegressor") -> "ImageKernels":
         return cls(
             reg.embedding_, reg.train_valid_, reg.normalize, reg.rgb_bandwidth_scale, reg.depth_bandwidth_scale,
+            reg.set_kernel, reg.rff_frequencies, reg.seed,
             _fitted=(reg.sigma_rgb_, reg.sigma_depth_, reg.diag_rgb_),
         )
 
@@ -392,9 +424,14 @@ class ImageKernels:
             return self._memo[1]
         Y, Z = self.embedding.train_embeddings()
         Yt, Zt = self.embedding.transform(features)
-        Kt = set_kernel(Yt, features.valid, Y, self.train_valid, self.sigma_rgb)
+        if self.settings[3] == "rff":
+            mu_t = rff_mean_map(Yt, features.valid, self.frequencies.to(Yt.device))
+            Kt = mu_t @ self.mean_map.to(Yt.device).T
+            dt = mu_t.square().sum(1)
+        else:
+            Kt = set_kernel(Yt, features.valid, Y, self.train_valid, self.sigma_rgb)
+            dt = set_kernel_diag(Yt, features.valid, self.sigma_rgb) if self.settings[0] == "cosine" else None
         if self.settings[0] == "cosine":
-            dt = set_kernel_diag(Yt, features.valid, self.sigma_rgb)
             Kt = normalize_kernel(Kt, dt, self.diag_rgb.to(Kt.device))
         Gt = rbf_kernel(Zt, Z, self.sigma_depth)
         out = (Kt.double(), Gt.double())
@@ -419,6 +456,9 @@ class PoseRegressor:
             the raw values.
         rgb_bandwidth_scale, depth_bandwidth_scale: kernel bandwidths are the median
             heuristic of the embedded coordinates times these.
+        set_kernel: the visual kernel, ``"exact"`` (mean-map set kernel) or ``"rff"`` (its
+            random-Fourier-feature approximation with ``rff_frequencies`` frequencies, see
+            :class:`ImageKernels`).
         heldout: the held-out scheme of MKL-M and the learned weights:
             ``"cross-elevation"`` (fit one training video, predict the other; METHOD.md §6),
             ``"loo"`` (closed-form leave-one-out) or ``"kfold"`` (``cv`` seeded folds).
@@ -440,6 +480,8 @@ class PoseRegressor:
         normalize: str = "cosine",
         rgb_bandwidth_scale: float = 1.0,
         depth_bandwidth_scale: float = 1.0,
+        set_kernel: str = "exact",
+        rff_frequencies: int = 1024,
         heldout: str = "cross-elevation",
         cv: int = 5,
         learned_steps: int = 300,
@@ -453,6 +495,8 @@ class PoseRegressor:
         self.normalize = normalize
         self.rgb_bandwidth_scale = rgb_bandwidth_scale
         self.depth_bandwidth_scale = depth_bandwidth_scale
+        self.set_kernel = set_kernel
+        self.rff_frequencies = rff_frequencies
         self.heldout = heldout
         self.cv = cv
         self.learned_steps = learned_steps
@@ -462,8 +506,8 @@ class PoseRegressor:
         self.seed = seed
 
     _PARAMS = (
-        "method", "alpha", "normalize", "rgb_bandwidth_scale", "depth_bandwidth_scale", "heldout",
-        "cv", "learned_steps", "learned_lr", "learn_alpha", "embedding", "seed",
+        "method", "alpha", "normalize", "rgb_bandwidth_scale", "depth_bandwidth_scale", "set_kernel",
+        "rff_frequencies", "heldout", "cv", "learned_steps", "learned_lr", "learn_alpha", "embedding", "seed",
     )
 
     def get_params(self) -> dict:
@@ -477,11 +521,15 @@ class PoseRegressor:
             raise ValueError(f"normalize must be 'cosine' or 'none', got {self.normalize!r}")
         if self.heldout not in ("cross-elevation", "loo", "kfold"):
             raise ValueError(f"heldout must be cross-elevation, loo or kfold, got {self.heldout!r}")
+        if self.set_kernel not in SET_KERNELS:
+            raise ValueError(f"set_kernel must be one of {SET_KERNELS}, got {self.set_kernel!r}")
 
     def _kernels_for(self, train_valid: torch.Tensor, kernels: "ImageKernels | None") -> "ImageKernels":
-        settings = (self.normalize, float(self.rgb_bandwidth_scale), float(self.depth_bandwidth_scale))
+        rff = self.set_kernel == "rff"
+        settings = (self.normalize, float(self.rgb_bandwidth_scale), float(self.depth_bandwidth_scale),
+                    self.set_kernel, int(self.rff_frequencies) if rff else None, int(self.seed) if rff else None)
         if kernels is None:
-            return ImageKernels(self.embedding_, train_valid, *settings)
+            return ImageKernels(self.embedding_, train_valid, *settings[:4], self.rff_frequencies, self.seed)
         if kernels.embedding is not self.embedding_ or kernels.settings != settings:
             raise ValueError(
                 f"the precomputed kernels were made with settings {kernels.settings} on another embedding; "

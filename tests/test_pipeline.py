@@ -108,3 +108,25 @@ def test_shared_kernels_match_per_method_kernels(data):
         np.testing.assert_allclose(a, b, atol=1e-9)
     with pytest.raises(ValueError, match="settings"):
         PoseRegressor("mkl-f", normalize="none", embedding=EMB).fit(train, emb, kern)
+
+
+def test_rff_set_kernel_tracks_the_exact_one_and_round_trips(data):
+    train, test, emb = data
+    exact = ImageKernels(emb, train.valid)
+    rff = ImageKernels(emb, train.valid, set_kernel="rff", rff_frequencies=4096)
+    assert (rff.K - exact.K).abs().mean() < 0.01
+    (kt_e, _), (kt_r, _) = exact.test(test), rff.test(test)
+    assert (kt_r - kt_e).abs().mean() < 0.01
+    reg = PoseRegressor("mkl-f", set_kernel="rff", rff_frequencies=4096, embedding=EMB).fit(train, emb, rff)
+    acc = pose_accuracy(reg.predict(test), test.poses.numpy())
+    assert np.median(acc) > 90
+    # A saved model rebuilds the same frequencies from its seed: identical predictions.
+    buf = __import__("io").BytesIO()
+    torch.save(reg.to_state(include_embedding=True), buf)
+    buf.seek(0)
+    back = PoseRegressor.from_state(torch.load(buf, weights_only=True))
+    np.testing.assert_array_equal(back.predict(test), reg.predict(test))
+    with pytest.raises(ValueError, match="settings"):  # exact kernels for an rff regressor
+        PoseRegressor("mkl-f", set_kernel="rff", embedding=EMB).fit(train, emb, exact)
+    with pytest.raises(ValueError, match="set_kernel"):
+        PoseRegressor("mkl-f", set_kernel="nystrom", embedding=EMB).fit(train, emb)

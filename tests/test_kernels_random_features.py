@@ -1,0 +1,58 @@
+"""Random Fourier features against the exact RBF and mean-map set kernels."""
+
+import pytest
+import torch
+
+from rgbdpose.kernels.image import rbf_kernel, set_kernel, set_kernel_diag
+from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_map, rff_mean_map
+
+
+def test_orthogonal_frequencies_are_orthogonal_in_blocks_and_scaled_by_sigma():
+    w = orthogonal_frequencies(8, 20, sigma=2.0, seed=1)
+    assert w.shape == (20, 8)
+    block = w[:8] * 2.0
+    gram = block @ block.T
+    off = gram - torch.diag(torch.diagonal(gram))
+    assert off.abs().max() < 1e-10  # rows of a block are orthogonal
+    # Each row ~ N(0, I / sigma^2): E ||w||^2 = d / sigma^2 = 2; checked over many rows.
+    many = orthogonal_frequencies(8, 8 * 4000, sigma=2.0, seed=2)
+    assert many.square().sum(1).mean().item() == pytest.approx(2.0, rel=0.03)
+    assert torch.equal(orthogonal_frequencies(8, 20, 2.0, seed=1), w)  # deterministic
+    with pytest.raises(ValueError, match="sigma"):
+        orthogonal_frequencies(8, 20, sigma=0.0)
+
+
+def test_rff_approximates_the_rbf_kernel():
+    g = torch.Generator().manual_seed(0)
+    x = torch.randn(60, 5, generator=g, dtype=torch.float64)
+    y = torch.randn(50, 5, generator=g, dtype=torch.float64)
+    exact = rbf_kernel(x, y, 1.5)
+    errs = []
+    for n in (64, 4096):
+        w = orthogonal_frequencies(5, n, 1.5, seed=3)
+        approx = rff_map(x, w) @ rff_map(y, w).T
+        errs.append((approx - exact).abs().mean().item())
+    assert errs[1] < 0.01  # about 1 / sqrt(D') at D' = 4096
+    assert errs[1] < errs[0] / 4  # and it falls with D' (64x the features: ~8x smaller)
+    # phi(x) . phi(x) = 1 exactly (cos^2 + sin^2), as the RBF's diagonal.
+    w = orthogonal_frequencies(5, 100, 1.5)
+    torch.testing.assert_close(rff_map(x, w).square().sum(1), torch.ones(60, dtype=torch.float64))
+
+
+def test_rff_mean_map_approximates_the_set_kernel_and_ignores_padding():
+    g = torch.Generator().manual_seed(1)
+    ya = torch.randn(12, 9, 6, generator=g, dtype=torch.float64)
+    va = torch.rand(12, 9, generator=g) > 0.2
+    va[3] = False  # an image without valid features
+    ya_garbage = ya.clone()
+    ya_garbage[~va] = float("nan")
+    w = orthogonal_frequencies(6, 8192, sigma=2.0, seed=5)
+    mu = rff_mean_map(ya_garbage, va, w)
+    assert torch.isfinite(mu).all() and torch.equal(mu[3], torch.zeros_like(mu[3]))
+    exact = set_kernel(ya, va, ya, va, 2.0)
+    approx = mu @ mu.T
+    assert (approx - exact).abs().max() < 0.03
+    assert (approx - exact).abs().mean() < 0.005
+    torch.testing.assert_close(mu.square().sum(1), set_kernel_diag(ya, va, 2.0), atol=0.03, rtol=0)
+    with pytest.raises(ValueError, match="frequencies"):
+        rff_mean_map(ya, va, w[:, :5])
