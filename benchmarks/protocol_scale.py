@@ -399,17 +399,16 @@ def main(argv=None) -> dict:
     # per-image stages (load, features) are re-timed on the subset's own images.
     sweep = []
     for n in args.sizes:
+        # Every size is run afresh, the full size too: the full run above is the first pass
+        # over the images (cold page cache, fresh allocator) and was up to 2x slower per
+        # image in load/features than the same work repeated, which bent the fitted slopes.
         idx = subsample(n_total, n)
-        if len(idx) == n_total and n == n_total:
-            row = {"n_train": n_total, "stages": full["stages"], "end_to_end_s": full_s,
-                   "accuracy": full["accuracy"], "dhog_dim": full["dhog_dim"]}
-        else:
-            rec_n = Recorder(dev)
-            sub = load_features(train_ds, idx, dev, rec_n)  # load + features of the N training images
-            info_n = run_category(sub, test, dev, rec_n, seed=args.seed, **paths)
-            row = {"n_train": len(idx), "stages": rec_n.rows, "accuracy": info_n["accuracy"],
-                   "dhog_dim": info_n["dhog_dim"],
-                   "note": "load/features time the N training images; the 300 test features are reused"}
+        rec_n = Recorder(dev)
+        sub = load_features(train_ds, idx, dev, rec_n)  # load + features of the N training images
+        info_n = run_category(sub, test, dev, rec_n, seed=args.seed, **paths)
+        row = {"n_train": len(idx), "stages": rec_n.rows, "accuracy": info_n["accuracy"],
+               "dhog_dim": info_n["dhog_dim"],
+               "note": "load/features time the N training images; the 300 test features are reused"}
         sweep.append(row)
         print(f"  N = {row['n_train']:4d} done", flush=True)
 
