@@ -616,6 +616,8 @@ def write_reports(run_dir: Path, results, metrics, cfg, train_ds, test_ds, echo)
                 "pose_prior": bool(cfg.embedding.pose_prior),
                 "gb_dim": int(cfg.embedding.gb_dim),
                 "dhog_dim": int(cfg.embedding.dhog_dim),
+                "knn": cfg.embedding.knn,
+                "set_kernel": cfg.kernels.set_kernel,
                 "seed": int(cfg.seed),
             }
             hm = {f"hparam/{k}/mean": v["mean"] for k, v in metrics["methods"].items()}

@@ -130,3 +130,13 @@ def test_graph_with_approximate_knn():
     assert len(ke & ka) / len(ke) > 0.95
     with pytest.raises(ValueError, match="knn"):
         local_feature_graph(feats, locs, valid, knn="annoy", **kw)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_approximate_knn_matches_the_cpu_quality():
+    x, groups = clustered(m=3000, seed=8)
+    d2, idx = approximate_knn(x.cuda(), 10, groups.cuda(), seed=1)
+    assert idx.device.type == "cuda"
+    _, ref_idx = reference_knn(x, groups, 10)
+    assert knn_recall(idx.cpu(), torch.from_numpy(ref_idx)) >= 0.95
+    assert not (groups[idx.cpu()] == groups[:, None]).any()

@@ -56,3 +56,12 @@ def test_rff_mean_map_approximates_the_set_kernel_and_ignores_padding():
     torch.testing.assert_close(mu.square().sum(1), set_kernel_diag(ya, va, 2.0), atol=0.03, rtol=0)
     with pytest.raises(ValueError, match="frequencies"):
         rff_mean_map(ya, va, w[:, :5])
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs CUDA")
+def test_cuda_rff_mean_map_matches_cpu():
+    g = torch.Generator().manual_seed(2)
+    y = torch.randn(10, 7, 4, generator=g, dtype=torch.float64)
+    v = torch.rand(10, 7, generator=g) > 0.3
+    w = orthogonal_frequencies(4, 256, sigma=1.0, seed=0)
+    torch.testing.assert_close(rff_mean_map(y.cuda(), v.cuda(), w.cuda()).cpu(), rff_mean_map(y, v, w))
