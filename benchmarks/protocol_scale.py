@@ -46,6 +46,7 @@ import argparse
 import json
 import os
 import platform
+import subprocess
 import sys
 import tempfile
 import time
@@ -195,6 +196,16 @@ def run_category(train: FeatureSet, test: FeatureSet, device: str, rec: Recorder
     return {"dhog_dim": dhog_dim, "accuracy": acc}
 
 
+def sweep_row(train_ds, test: FeatureSet, n: int, dev: str, seed: int, paths: dict) -> dict:
+    """One sweep size: load + features of N training images, then every later stage."""
+    idx = subsample(len(train_ds), n)
+    rec_n = Recorder(dev)
+    sub = load_features(train_ds, idx, dev, rec_n)  # load + features of the N training images
+    info_n = run_category(sub, test, dev, rec_n, seed=seed, **paths)
+    return {"n_train": len(idx), "stages": rec_n.rows, "accuracy": info_n["accuracy"], "dhog_dim": info_n["dhog_dim"],
+            "note": "load/features time the N training images; the 300 test features are computed before"}
+
+
 def subsample(n_total: int, n: int) -> list[int]:
     """Evenly spaced indices (covers every instance and both videos of the sorted list)."""
     if n >= n_total:
@@ -340,6 +351,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--knn", default="exact", choices=["exact", "approx"], help="local-graph neighbour search")
     ap.add_argument("--set-kernel", default="exact", choices=["exact", "rff"], help="visual set kernel")
     ap.add_argument("--scalable", action="store_true", help="shorthand for --knn approx --set-kernel rff")
+    ap.add_argument("--isolate", action=argparse.BooleanOptionalAction, default=True,
+                    help="run each sweep size in a fresh process, so per-stage memory growth is comparable across N")
+    ap.add_argument("--child-size", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--child-out", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--replot", action="store_true", help="re-print the tables and re-draw the plot from --out")
     args = ap.parse_args(argv)
     if args.scalable:
@@ -382,6 +397,11 @@ def main(argv=None) -> dict:
     warmup_s = time.perf_counter() - t0
     print(f"warm-up (20 train / 10 test images, not counted): {warmup_s:.1f} s", flush=True)
 
+    if args.child_size is not None:  # one sweep size in this (fresh) process; see --isolate
+        test = load_features(test_ds, list(range(len(test_ds))), dev, Recorder(dev))
+        atomic_write_json(args.child_out, sweep_row(train_ds, test, args.child_size, dev, args.seed, paths))
+        return {}
+
     # Full category end to end (features included), on fresh data.
     rec = Recorder(dev)
     t_full = time.perf_counter()
@@ -402,13 +422,21 @@ def main(argv=None) -> dict:
         # Every size is run afresh, the full size too: the full run above is the first pass
         # over the images (cold page cache, fresh allocator) and was up to 2x slower per
         # image in load/features than the same work repeated, which bent the fitted slopes.
-        idx = subsample(n_total, n)
-        rec_n = Recorder(dev)
-        sub = load_features(train_ds, idx, dev, rec_n)  # load + features of the N training images
-        info_n = run_category(sub, test, dev, rec_n, seed=args.seed, **paths)
-        row = {"n_train": len(idx), "stages": rec_n.rows, "accuracy": info_n["accuracy"],
-               "dhog_dim": info_n["dhog_dim"],
-               "note": "load/features time the N training images; the 300 test features are reused"}
+        # With --isolate (default) each size runs in its own process: otherwise memory that
+        # the allocator kept from the full run hides every later stage's growth.
+        if args.isolate:
+            with tempfile.TemporaryDirectory() as tmp:
+                out = Path(tmp) / "row.json"
+                cmd = [sys.executable, str(Path(__file__).resolve()), "--child-size", str(n), "--child-out", str(out),
+                       "--device", dev, "--cache-dir", str(args.cache_dir), "--instances", str(args.instances),
+                       "--views", str(args.views), "--seed", str(args.seed), "--knn", args.knn,
+                       "--set-kernel", args.set_kernel]
+                proc = subprocess.run(cmd, capture_output=True, text=True)
+                if proc.returncode != 0:
+                    raise RuntimeError(f"sweep size {n} failed (rc {proc.returncode}):\n{proc.stderr[-3000:]}")
+                row = json.loads(out.read_text())
+        else:
+            row = sweep_row(train_ds, test, n, dev, args.seed, paths)
         sweep.append(row)
         print(f"  N = {row['n_train']:4d} done", flush=True)
 
@@ -426,6 +454,7 @@ def main(argv=None) -> dict:
             "python": platform.python_version(), "dataset": str(root), "render_s": render_s, "warmup_s": warmup_s,
             "loadavg_before": load_before, "loadavg_after": uptime(), "peak_reset_supported": rec.can_reset,
             "total_script_s": time.perf_counter() - t_start, "methods": list(METHODS), **paths,
+            "sweep_isolated": bool(args.isolate),
             "targets": {"end_to_end_s": target, "max_slope_beyond_200": TARGET_SLOPE},
         },
         "full": full,
