@@ -73,7 +73,7 @@ step embedding 80 "$PY" benchmarks/embedding.py --device cuda --sizes 4000 27000
   --timeout 60 --out "$OUT/embedding.json"
 
 # -- 4. one protocol-sized category end to end --------------------------------------------
-step protocol_scale 150 "$PY" benchmarks/protocol_scale.py --device cuda --sizes 600 \
+step protocol_scale 150 "$PY" benchmarks/protocol_scale.py --device cuda --sizes 600 --no-isolate \
   --cache-dir "$CACHE_DIR" --out "$OUT/protocol_scale.json"
 
 echo "loadavg after: $(cat /proc/loadavg)" | tee -a "$SUMMARY"
