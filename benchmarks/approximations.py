@@ -34,6 +34,7 @@ from protocol_scale import CATEGORY, Recorder, atomic_write_json, load_features,
 
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, ensure_turntable  # noqa: E402
 from rgbdpose.embedding.knn import approximate_knn, knn_recall, knn_search  # noqa: E402
+from rgbdpose.metrics import angular_error, pose_accuracy  # noqa: E402
 from rgbdpose.pipeline import CategoryEmbedding, ImageKernels, PoseRegressor  # noqa: E402
 
 KNN_SETTINGS = [
@@ -55,8 +56,8 @@ def timed(fn):
 
 
 def accuracy(pred, truth) -> dict:
-    err = np.abs((pred - truth + 180.0) % 360.0 - 180.0)
-    return {"median_error_deg": float(np.median(err)), "mean_accuracy_pct": float(np.mean(1 - err / 180) * 100)}
+    return {"median_error_deg": float(np.median(angular_error(pred, truth))),
+            "mean_accuracy_pct": float(np.mean(pose_accuracy(pred, truth)))}
 
 
 def main(argv=None) -> dict:

@@ -135,7 +135,7 @@ class KernelConfig:
     rgb_bandwidth_scale: float = 1.0
     depth_bandwidth_scale: float = 1.0
     #: The visual kernel: exact (mean-map set kernel, O(n^2 K^2 d)) or rff (inner products
-    #: of random Fourier mean maps, O(n K d D + n^2 D); see docs/regression.md).
+    #: of random Fourier mean maps, O(n K d D + n^2 D); see docs/embedding.md).
     set_kernel: str = "exact"
     #: Orthogonal random frequencies of the rff kernel (2x as many features).
     rff_frequencies: int = 1024

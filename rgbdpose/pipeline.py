@@ -341,6 +341,13 @@ SET_KERNELS = ("exact", "rff")
 _exact_set_kernel = set_kernel  # ImageKernels' `set_kernel` argument shadows the name
 
 
+def _kernel_settings(normalize, rgb_scale, depth_scale, set_kernel, rff_frequencies, seed) -> tuple:
+    """What an :class:`ImageKernels` depends on; rff's count and seed only matter for rff."""
+    rff = set_kernel == "rff"
+    return (normalize, float(rgb_scale), float(depth_scale), set_kernel,
+            int(rff_frequencies) if rff else None, int(seed) if rff else None)
+
+
 class ImageKernels:
     """The visual kernel K and the depth kernel G of one category, computed once.
 
@@ -380,8 +387,9 @@ class ImageKernels:
             raise ValueError(f"rff_frequencies must be a positive int, got {rff_frequencies!r}")
         self.embedding = embedding
         self.train_valid = train_valid
-        self.settings = (normalize, float(rgb_bandwidth_scale), float(depth_bandwidth_scale), set_kernel,
-                         int(rff_frequencies) if set_kernel == "rff" else None, int(seed) if set_kernel == "rff" else None)
+        self.set_kernel = set_kernel
+        self.settings = _kernel_settings(normalize, rgb_bandwidth_scale, depth_bandwidth_scale, set_kernel,
+                                         rff_frequencies, seed)
         self._memo = None
         Y, Z = embedding.train_embeddings()
         if _fitted is not None:  # rebuilt from a fitted regressor: no training kernels needed
@@ -424,7 +432,7 @@ class ImageKernels:
             return self._memo[1]
         Y, Z = self.embedding.train_embeddings()
         Yt, Zt = self.embedding.transform(features)
-        if self.settings[3] == "rff":
+        if self.set_kernel == "rff":
             mu_t = rff_mean_map(Yt, features.valid, self.frequencies.to(Yt.device))
             Kt = mu_t @ self.mean_map.to(Yt.device).T
             dt = mu_t.square().sum(1)
@@ -525,11 +533,11 @@ class PoseRegressor:
             raise ValueError(f"set_kernel must be one of {SET_KERNELS}, got {self.set_kernel!r}")
 
     def _kernels_for(self, train_valid: torch.Tensor, kernels: "ImageKernels | None") -> "ImageKernels":
-        rff = self.set_kernel == "rff"
-        settings = (self.normalize, float(self.rgb_bandwidth_scale), float(self.depth_bandwidth_scale),
-                    self.set_kernel, int(self.rff_frequencies) if rff else None, int(self.seed) if rff else None)
+        args = (self.normalize, self.rgb_bandwidth_scale, self.depth_bandwidth_scale, self.set_kernel,
+                self.rff_frequencies, self.seed)
+        settings = _kernel_settings(*args)
         if kernels is None:
-            return ImageKernels(self.embedding_, train_valid, *settings[:4], self.rff_frequencies, self.seed)
+            return ImageKernels(self.embedding_, train_valid, *args)
         if kernels.embedding is not self.embedding_ or kernels.settings != settings:
             raise ValueError(
                 f"the precomputed kernels were made with settings {kernels.settings} on another embedding; "

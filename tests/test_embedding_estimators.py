@@ -80,6 +80,15 @@ def test_local_state_roundtrip_weights_only():
     torch.testing.assert_close(est2.transform(feats[:2], locs[:2], valid[:2]), est.transform(feats[:2], locs[:2], valid[:2]))
     with pytest.raises(ValueError, match="class"):
         GlobalEmbedding.from_state(est.to_state())
+    # A state written before a hyperparameter existed loads with that parameter's default;
+    # an unknown hyperparameter is still refused.
+    old = est.to_state()
+    del old["params"]["knn"]
+    assert LocalFeatureEmbedding.from_state(old).knn == "exact"
+    bad = est.to_state()
+    bad["params"]["no_such_param"] = 1
+    with pytest.raises(ValueError, match="state keys"):
+        LocalFeatureEmbedding.from_state(bad)
 
 
 def test_not_fitted_and_too_many_components_raise():

@@ -17,7 +17,8 @@ measures", WWW 2011), written as batched tensor ops:
 3. **Refinement.** Each round proposes the current neighbours' neighbours (``k^2`` candidates
    per point) and keeps the ``k`` nearest of old and new, duplicates removed.
 
-Cost: ``O(T M log(M / L) F + T M L F + R M k^2 F)``, close to linear in M. Points left with
+Cost: ``O(T M log(M / L) p + T M L F + R M (k + e k) F)`` (p tree dimensions, e expanded
+neighbours), close to linear in M. Points left with
 fewer than ``k`` candidates (rare: tiny groups in tiny leaves) are searched exactly. Returned
 distances are exact (input dtype) for the returned pairs, as in :func:`knn_search`.
 """
@@ -114,30 +115,20 @@ def _merge(
 ) -> tuple[Tensor, Tensor]:
     """The ``k`` nearest distinct, eligible candidates of each row in ``rows``.
 
-    ``cand`` is ``(R, C)`` database ids, -1 for none. Returns ``(d2, ids)`` of shape ``(R, k)``
-    in the search dtype, ascending, with ``inf`` / -1 where fewer than ``k`` are eligible.
+    ``cand`` is ``(R, C)`` database ids (C >= k), -1 for none. Distances are computed here
+    (search dtype), the row itself and its group are excluded, then :func:`_select` picks.
     """
     out_d, out_i = [], []
     sq = x.square().sum(1)
     for s in range(0, rows.shape[0], chunk):
         r, c = rows[s : s + chunk], cand[s : s + chunk]
-        c, _ = c.sort(dim=1)
-        bad = c < 0
-        bad[:, 1:] |= c[:, 1:] == c[:, :-1]  # duplicates (sorted, so adjacent)
-        bad |= c == r[:, None]
+        bad = (c < 0) | (c == r[:, None])
         cc = c.clamp(min=0)
         if groups is not None:
             bad |= groups[cc] == groups[r][:, None]
-        xc = _rows(x, cc)  # (R, C, F)
-        xr = x.index_select(0, r)
-        dot = torch.bmm(xc, xr[:, :, None]).squeeze(2)
-        d2 = (sq[cc] + sq[r][:, None] - 2.0 * dot).clamp(min=0.0).masked_fill(bad, float("inf"))
-        kk = min(k, d2.shape[1])
-        val, pos = torch.topk(d2, kk, dim=1, largest=False)
-        ids = cc.gather(1, pos).masked_fill(~torch.isfinite(val), -1)
-        if kk < k:
-            val = torch.cat([val, val.new_full((val.shape[0], k - kk), float("inf"))], 1)
-            ids = torch.cat([ids, ids.new_full((ids.shape[0], k - kk), -1)], 1)
+        dot = torch.bmm(_rows(x, cc), x.index_select(0, r)[:, :, None]).squeeze(2)
+        d2 = (sq[cc] + sq[r][:, None] - 2.0 * dot).clamp(min=0.0)
+        val, ids = _select(c.masked_fill(bad, -1), d2, k)
         out_d.append(val)
         out_i.append(ids)
     return torch.cat(out_d), torch.cat(out_i)

@@ -82,13 +82,14 @@ def _gradients(image: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return gx, gy
 
 
-def _valid_gradient_float(valid: torch.Tensor) -> torch.Tensor:
+def _valid_gradient_float(valid: torch.Tensor, scale: float = 1.0, out: Optional[torch.Tensor] = None) -> torch.Tensor:
     """A pixel votes only if it and its 4 neighbours (the difference stencil) are valid.
 
-    ``valid`` is a 0/1 floating mask; the result is its product with its four shifted
-    copies. Neighbours outside the image count as valid: the gradient there is zero anyway.
+    ``valid`` is a 0/1 floating mask; the result is ``scale`` times its product with its
+    four shifted copies (written into ``out`` when given). Neighbours outside the image
+    count as valid: the gradient there is zero anyway.
     """
-    out = valid.clone()
+    out = torch.mul(valid, scale, out=out)
     out[:, :, 1:, :] *= valid[:, :, :-1, :]
     out[:, :, :-1, :] *= valid[:, :, 1:, :]
     out[:, :, :, 1:] *= valid[:, :, :, :-1]
@@ -259,11 +260,11 @@ def _table_general(image, scale, mask, mask_positive, binning, n, cell_map, n_ce
     # the CPU). It multiplies the magnitude once, before the magnitude is split into votes.
     valid = None
     if mask is not None:
-        valid = _valid_gradient_float(mask.to(image.dtype))
+        valid = _valid_gradient_float(mask.to(image.dtype), scale)
     elif mask_positive:
-        valid = _valid_gradient_float((image.detach()[:, :1] > 0).to(image.dtype))
-    if scale != 1.0:
-        valid = torch.full_like(gx, scale) if valid is None else valid * scale
+        valid = _valid_gradient_float((image.detach()[:, :1] > 0).to(image.dtype), scale)
+    elif scale != 1.0:
+        valid = torch.full_like(gx, scale)
 
     if binning == "hard":
         mag = torch.hypot(gx, gy)
@@ -339,12 +340,7 @@ def _table_fast(image, scale, mask, mask_positive, n, cell_map, n_cells) -> torc
                 vs.copy_(mask[c0 : c0 + k])
             else:
                 torch.gt(xs, 0, out=vs)
-            torch.mul(vs, scale, out=v)  # scale multiplies the magnitude (_table_general)
-            v[:, :, 1:, :] *= vs[:, :, :-1, :]
-            v[:, :, :-1, :] *= vs[:, :, 1:, :]
-            v[:, :, :, 1:] *= vs[:, :, :, :-1]
-            v[:, :, :, :-1] *= vs[:, :, :, 1:]
-            ms.mul_(v)
+            ms.mul_(_valid_gradient_float(vs, scale, out=v))  # scale multiplies the magnitude
         elif scale != 1.0:
             ms.mul_(scale)
         t = an.mul_(n / math.pi).add_(n + 0.5)  # see 'Linear vote layout'
