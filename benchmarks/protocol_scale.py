@@ -65,7 +65,8 @@ sys.path.insert(0, str(ROOT))
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, collate, ensure_turntable  # noqa: E402
 from rgbdpose.metrics import angular_error  # noqa: E402
 from rgbdpose.pipeline import (  # noqa: E402
-    CategoryEmbedding, FeatureSet, FeatureSettings, ImageKernels, KernelSettings, PoseRegressor, compute_features,
+    CategoryEmbedding, EmbeddingSettings, FeatureSet, FeatureSettings, ImageKernels, KernelSettings, PoseRegressor,
+    compute_features,
 )
 from rgbdpose.profiling import StageClock  # noqa: E402
 
@@ -178,7 +179,7 @@ def run_category(train: FeatureSet, test: FeatureSet, device: str, rec: Recorder
     """Embedding, kernels, and every method's fit/predict on one category; returns accuracy."""
     n = len(train)
     dhog_dim = min(75, n - 2)  # CategoryEmbedding needs dhog_dim < n (only bites at N = 50)
-    emb = CategoryEmbedding(dhog_dim=dhog_dim, knn=knn, seed=seed)
+    emb = CategoryEmbedding(EmbeddingSettings(dhog_dim=dhog_dim, knn=knn), seed=seed)
     with rec("embedding (total)"):  # holds the package's graph, knn, eigensolver, global_embedding
         emb.fit(train)
     with rec("kernels"):

@@ -37,6 +37,7 @@ from rgbdpose.experiment.fitting import _embed  # noqa: E402
 from rgbdpose.pipeline import ImageKernels, PoseRegressor  # noqa: E402
 from rgbdpose.regression import angles_to_targets, grouped_heldout_residuals  # noqa: E402
 from rgbdpose.regression.heldout import ridge_path_predictions  # noqa: E402
+from rgbdpose.regression.settings import LearnedSettings, RegressionSettings  # noqa: E402
 from rgbdpose.regressor import DEFAULT_ALPHA_GRID  # noqa: E402
 
 METHODS = ("dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned")
@@ -85,8 +86,8 @@ def main() -> None:
 
     fits = {}
     for m in METHODS:
-        _, tg = timed(lambda: PoseRegressor(m, select="grid").fit(train, kern))
-        _, tf = timed(lambda: PoseRegressor(m, select="fixed", learn_alpha=False).fit(train, kern))
+        _, tg = timed(lambda: PoseRegressor(m, RegressionSettings(select="grid")).fit(train, kern))
+        _, tf = timed(lambda: PoseRegressor(m, RegressionSettings(select="fixed", learned=LearnedSettings(learn_alpha=False))).fit(train, kern))
         fits[m] = {"grid_s": tg, "fixed_s": tf}
     rows["fit"] = fits
 

@@ -23,53 +23,53 @@ Settings the paper leaves open, each a :class:`KernelSettings` field:
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
-from typing import Literal
+from dataclasses import dataclass
+from typing import Literal, Tuple
 
 import torch
 from torch import Tensor
 
 from rgbdpose.kernels import median_heuristic, normalize_kernel, set_kernel, set_kernel_diag
 from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_map
+from rgbdpose.settings import choices, positive, positive_int, positive_list, setting, to_dict, validate
 
 __all__ = ["KernelSettings", "ImageKernels", "NORMALIZATIONS", "SET_KERNELS"]
 
-NORMALIZATIONS = ("cosine", "none", "trace", "center")
-SET_KERNELS = ("exact", "rff")
-TRAIN_ROWS = ("in-sample", "out-of-sample")
-DEPTH_FEATURES = ("embedding", "raw")
+
+def _scales(v) -> str | None:
+    """The scale grid may be empty (fixed scales only), else positive numbers."""
+    return None if len(v) == 0 else positive_list(v)
 
 
 @dataclass(frozen=True)
 class KernelSettings:
-    """Settings of the kernel stage (see the module docstring)."""
+    """Settings of the kernel stage (see the module docstring); ``kernels:`` in the run config."""
 
+    #: cosine: K_ij / sqrt(K_ii K_jj) before combining; none: raw values; trace: K / mean diag;
+    #: center: cosine, then centring in feature space (both kernels).
     normalize: Literal["cosine", "none", "trace", "center"] = "cosine"
-    #: Bandwidth = median heuristic × scale; these are the scales the fixed-λ mode uses.
-    rgb_bandwidth_scale: float = 1.0
-    depth_bandwidth_scale: float = 1.0
+    #: Bandwidths are the median heuristic times these factors (the fixed values; with
+    #: regression.select=grid each method chooses among scale_grid on held-out training data).
+    rgb_bandwidth_scale: float = setting(1.0, check=positive)
+    depth_bandwidth_scale: float = setting(1.0, check=positive)
     #: Scales at which both kernels are computed for selection (the fixed scales are added).
-    scale_grid: tuple = (0.25, 0.5, 1.0, 2.0, 4.0)
-    set_kernel: Literal["exact", "rff"] = "exact"
-    rff_frequencies: int = 1024
+    scale_grid: Tuple[float, ...] = setting((0.25, 0.5, 1.0, 2.0, 4.0), check=_scales)
+    #: in-sample: training rows from the eigenmap itself; out-of-sample: every training image
+    #: embedded like a test image, itself left out (an ablation, docs/fusion.md).
     train_rows: Literal["in-sample", "out-of-sample"] = "in-sample"
+    #: G on the dHOG embedding (the paper) or on the raw dHOG descriptor.
     depth_features: Literal["embedding", "raw"] = "embedding"
-    seed: int = 0
+    #: The visual kernel: exact (mean-map set kernel, O(n^2 K^2 d)) or rff (inner products
+    #: of random Fourier mean maps, O(n K d D + n^2 D); see docs/embedding.md).
+    set_kernel: Literal["exact", "rff"] = "exact"
+    #: Orthogonal random frequencies of the rff kernel (2x as many features).
+    rff_frequencies: int = setting(1024, check=positive_int)
+    #: Seeds the random frequencies; the run's top-level ``seed``.
+    seed: int = setting(0, config=False)
 
     def __post_init__(self):
-        for name, allowed in (("normalize", NORMALIZATIONS), ("set_kernel", SET_KERNELS),
-                              ("train_rows", TRAIN_ROWS), ("depth_features", DEPTH_FEATURES)):
-            if getattr(self, name) not in allowed:
-                raise ValueError(f"kernels.{name} must be one of {', '.join(allowed)}, got {getattr(self, name)!r}")
-        for name in ("rgb_bandwidth_scale", "depth_bandwidth_scale"):
-            if not float(getattr(self, name)) > 0:
-                raise ValueError(f"kernels.{name} must be > 0, got {getattr(self, name)!r}")
-        grid = tuple(float(s) for s in self.scale_grid)
-        if any(not s > 0 for s in grid):
-            raise ValueError(f"kernels.scale_grid must hold positive scales, got {list(self.scale_grid)}")
-        object.__setattr__(self, "scale_grid", grid)
-        if not (isinstance(self.rff_frequencies, int) and self.rff_frequencies >= 1):
-            raise ValueError(f"kernels.rff_frequencies must be a positive int, got {self.rff_frequencies!r}")
+        object.__setattr__(self, "scale_grid", tuple(float(s) for s in self.scale_grid))
+        validate(self, "kernels")
 
     def nodes(self, which: str) -> tuple[float, ...]:
         """Sorted scales at which the ``"rgb"`` or ``"depth"`` kernel is computed."""
@@ -79,9 +79,11 @@ class KernelSettings:
         return tuple(sorted(set(self.scale_grid) | {float(fixed)}))
 
     def to_dict(self) -> dict:
-        d = asdict(self)
-        d["scale_grid"] = list(self.scale_grid)
-        return d
+        return to_dict(self)
+
+
+NORMALIZATIONS = choices(KernelSettings, "normalize")
+SET_KERNELS = choices(KernelSettings, "set_kernel")
 
 
 def _off_diagonal_stats(k: Tensor, square: bool) -> dict:

@@ -19,18 +19,22 @@ tensors:
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field, fields
-from typing import Any, Sequence
+from dataclasses import dataclass, field
+from typing import Sequence
 
 import torch
 
 from rgbdpose.embedding import GlobalEmbedding, LocalFeatureEmbedding
+from rgbdpose.embedding.settings import PAPER_DIMS, EmbeddingSettings
 from rgbdpose.errors import NotFittedError
 from rgbdpose.features import dhog, geometric_blur, scale_radii, select_keypoints, sift_descriptors
+from rgbdpose.features.settings import LOCAL_DESCRIPTORS, FeatureSettings
 from rgbdpose.profiling import stage
 
 __all__ = [
     "FeatureSettings",
+    "LOCAL_DESCRIPTORS",
+    "EmbeddingSettings",
     "FeatureSet",
     "compute_features",
     "CategoryEmbedding",
@@ -44,36 +48,11 @@ __all__ = [
 
 GB_RADII = (0, 4, 8, 16, 32, 50)
 GB_POINTS = (1, 8, 8, 10, 12, 12)
-#: Local descriptors of ``features.local``: Geometric Blur (204-d, the paper's) or kornia's
-#: upright SIFT at the same keypoints (128-d, :mod:`rgbdpose.features.sift`).
-LOCAL_DESCRIPTORS = ("gb", "sift")
 
 
 # --------------------------------------------------------------------------------------
 # Stage 1: features
 # --------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class FeatureSettings:
-    """Settings of the descriptor stage (they key its cache)."""
-
-    n_keypoints: int = 45
-    min_distance: int = 5
-    gb_alpha: float = 0.5
-    gb_beta: float = 1.0
-    gb_reference_size: int = 160
-    dhog_cells: int = 9
-    dhog_orientations: int = 9
-    dhog_block_norm: str = "L2-Hys"
-    batch_size: int = 64
-    #: Local descriptor at the keypoints, one of ``LOCAL_DESCRIPTORS``.
-    local: str = "gb"
-    #: SIFT patch side in pixels at ``gb_reference_size``, scaled with the crop like GB's radii.
-    sift_patch: int = 40
-
-    def to_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
 
 
 @dataclass
@@ -158,8 +137,6 @@ def compute_features(batch: dict, settings: FeatureSettings = FeatureSettings())
         raise ValueError(f"expected rgb of shape (B, 3, H, W), got {tuple(rgb.shape)}")
     B, _, H, W = rgb.shape
     s = settings
-    if s.local not in LOCAL_DESCRIPTORS:
-        raise ValueError(f"expected features.local in {LOCAL_DESCRIPTORS}, got {s.local!r}")
     radii = scale_radii(GB_RADII, min(H, W), reference=s.gb_reference_size)
     # an even patch side, scaled with the crop as the GB radii are
     sift_side = 2 * max(4, round(scale_radii((s.sift_patch,), min(H, W), reference=s.gb_reference_size)[0] / 2))
@@ -201,10 +178,6 @@ def compute_features(batch: dict, settings: FeatureSettings = FeatureSettings())
 # --------------------------------------------------------------------------------------
 
 
-#: The paper's embedding dimensions, which ``"auto"`` uses when the category is large enough.
-PAPER_DIMS = {"gb_dim": 100, "dhog_dim": 75}
-
-
 def _resolve_dim(name: str, value, count: int, limit: int, what: str, category: str) -> int:
     """An embedding dimension: ``value``, or for ``"auto"`` the paper's capped at ``limit``.
 
@@ -213,8 +186,6 @@ def _resolve_dim(name: str, value, count: int, limit: int, what: str, category: 
     """
     if value == "auto":
         return min(PAPER_DIMS[name], limit)
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise ValueError(f"embedding.{name} must be a positive int or 'auto', got {value!r}")
     if value > limit:
         raise ValueError(
             f"embedding.{name}={value} must be smaller than the number of {what} ({count}) of category "
@@ -227,65 +198,34 @@ class CategoryEmbedding:
     """The two embeddings of one category: local GB features and global dHOG.
 
     Args:
-        gb_dim, dhog_dim: embedding dimensions (the paper's 100 and 75), or ``"auto"``: the
-            paper's value capped by what the category supports (``dhog_dim`` < the number of
-            training images, ``gb_dim`` < the number of valid local features - 1), with one
-            warning line when the cap bites. The dimensions used are ``gb_dim_`` and
-            ``dhog_dim_`` after ``fit``.
-        sigma_x, sigma_f, n_neighbors, alpha, pose_prior, sigma_theta, solver: the local
-            feature graph (see :class:`rgbdpose.embedding.LocalFeatureEmbedding`).
-        dhog_sigma: the dHOG affinity bandwidth ("median" or a number).
-        dhog_oos_neighbors: the dHOG out-of-sample embedding is the affinity-weighted mean of
-            this many most similar training images (None = all of them).
-        knn: the local graph's neighbour search, ``"exact"`` (default) or ``"approx"``.
+        settings: :class:`rgbdpose.embedding.settings.EmbeddingSettings`. With ``gb_dim`` or
+            ``dhog_dim`` ``"auto"``, the paper's value is capped by what the category supports
+            (``dhog_dim`` < the number of training images, ``gb_dim`` < the number of valid
+            local features - 1), with one warning line when the cap bites. The dimensions used
+            are ``gb_dim_`` and ``dhog_dim_`` after ``fit``.
         seed: seeds the iterative eigensolver and the approximate neighbour search.
+
+    Example:
+        >>> emb = CategoryEmbedding(EmbeddingSettings(gb_dim="auto", dhog_dim="auto"))
+        >>> emb.settings.dhog_dim
+        'auto'
     """
 
-    def __init__(
-        self,
-        gb_dim: int | str = 100,
-        dhog_dim: int | str = 75,
-        sigma_x: float = 0.1,
-        sigma_f: Any = "median",
-        n_neighbors: int = 10,
-        alpha: float = 1.0,
-        pose_prior: bool = True,
-        sigma_theta: float = 30.0,
-        solver: str = "auto",
-        dhog_sigma: Any = "median",
-        dhog_oos_neighbors: int | None = 20,
-        knn: str = "exact",
-        dhog_pose_prior: bool | None = None,
-        seed: int = 0,
-    ):
-        self.gb_dim = gb_dim
-        self.dhog_dim = dhog_dim
-        self.sigma_x = sigma_x
-        self.sigma_f = sigma_f
-        self.n_neighbors = n_neighbors
-        self.alpha = alpha
-        self.pose_prior = pose_prior
-        self.sigma_theta = sigma_theta
-        self.solver = solver
-        self.dhog_sigma = dhog_sigma
-        self.dhog_oos_neighbors = dhog_oos_neighbors
-        self.knn = knn
-        self.dhog_pose_prior = dhog_pose_prior
+    def __init__(self, settings: EmbeddingSettings = EmbeddingSettings(), *, seed: int = 0):
+        if not isinstance(settings, EmbeddingSettings):
+            raise TypeError(f"settings must be an EmbeddingSettings, got {type(settings).__name__}")
+        self.settings = settings
         self.seed = seed
-
-    def _params(self) -> dict:
-        return {k: getattr(self, k) for k in (
-            "gb_dim", "dhog_dim", "sigma_x", "sigma_f", "n_neighbors", "alpha", "pose_prior",
-            "sigma_theta", "solver", "dhog_sigma", "dhog_oos_neighbors", "knn", "dhog_pose_prior", "seed")}
 
     def _resolve_dims(self, train: FeatureSet) -> tuple[int, int]:
         n, n_nodes = len(train), int(train.valid.sum())
         category = train.categories[0] if train.categories else "?"
         # the local eigenmap needs gb_dim < n_nodes - 1, the dHOG one dhog_dim < n
-        gb = _resolve_dim("gb_dim", self.gb_dim, n_nodes, n_nodes - 2, "valid local features", category)
-        dh = _resolve_dim("dhog_dim", self.dhog_dim, n, n - 1, "training images", category)
+        s = self.settings
+        gb = _resolve_dim("gb_dim", s.gb_dim, n_nodes, n_nodes - 2, "valid local features", category)
+        dh = _resolve_dim("dhog_dim", s.dhog_dim, n, n - 1, "training images", category)
         capped = [f"{k}={v} (not the paper's {PAPER_DIMS[k]})" for k, v, given in
-                  (("gb_dim", gb, self.gb_dim), ("dhog_dim", dh, self.dhog_dim)) if given == "auto" and v < PAPER_DIMS[k]]
+                  (("gb_dim", gb, s.gb_dim), ("dhog_dim", dh, s.dhog_dim)) if given == "auto" and v < PAPER_DIMS[k]]
         if capped:
             warnings.warn(
                 f"embedding dimensions of category {category} ({n} training images, {n_nodes} local features): "
@@ -298,26 +238,27 @@ class CategoryEmbedding:
         if n < 3:
             raise ValueError(f"a category needs at least 3 training images, got {n}")
         self.gb_dim_, self.dhog_dim_ = self._resolve_dims(train)
-        poses = train.poses if self.pose_prior else None
+        s = self.settings
+        poses = train.poses if s.pose_prior else None
         self.local_ = LocalFeatureEmbedding(
             n_components=self.gb_dim_,
-            sigma_x=self.sigma_x,
-            sigma_f=self.sigma_f,
-            n_neighbors=self.n_neighbors,
-            alpha=self.alpha,
-            pose_prior=self.pose_prior,
-            sigma_theta=self.sigma_theta,
-            solver=self.solver,
-            knn=self.knn,
+            sigma_x=s.sigma_x,
+            sigma_f=s.sigma_f,
+            n_neighbors=s.n_neighbors,
+            alpha=s.alpha,
+            pose_prior=s.pose_prior,
+            sigma_theta=s.sigma_theta,
+            solver=s.solver,
+            knn=s.knn,
             seed=self.seed,
         ).fit(train.gb, train.keypoints, train.valid, poses)
-        depth_prior = self.pose_prior if self.dhog_pose_prior is None else self.dhog_pose_prior
+        depth_prior = s.depth_pose_prior
         self.global_ = GlobalEmbedding(
             n_components=self.dhog_dim_,
-            sigma=self.dhog_sigma,
-            oos_neighbors=self.dhog_oos_neighbors,
+            sigma=s.dhog_sigma,
+            oos_neighbors=s.dhog_oos_neighbors,
             pose_prior=depth_prior,
-            sigma_theta=self.sigma_theta,
+            sigma_theta=s.sigma_theta,
         ).fit(train.dhog, train.poses if depth_prior else None)
         return self
 
@@ -348,11 +289,17 @@ class CategoryEmbedding:
 
     def to_state(self) -> dict:
         self._check()
-        return {"params": self._params(), "local": self.local_.to_state(), "global": self.global_.to_state()}
+        return {"params": {**self.settings.to_dict(), "seed": self.seed}, "local": self.local_.to_state(),
+                "global": self.global_.to_state()}
 
     @classmethod
     def from_state(cls, state: dict) -> "CategoryEmbedding":
-        obj = cls(**state["params"])  # a parameter added later takes its default
+        params = dict(state["params"])
+        seed = params.pop("seed", 0)
+        # states written before dhog_pose_prior existed followed pose_prior (None); a setting
+        # added later than the state takes its default
+        params.setdefault("dhog_pose_prior", None)
+        obj = cls(EmbeddingSettings(**params), seed=seed)
         obj.local_ = LocalFeatureEmbedding.from_state(state["local"])
         obj.global_ = GlobalEmbedding.from_state(state["global"])
         obj.gb_dim_, obj.dhog_dim_ = obj.local_.n_components, obj.global_.n_components

@@ -35,15 +35,9 @@ from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angl
 from rgbdpose.regression.heldout import heldout_groups, path_angular_error, ridge_path_predictions
 from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
 from rgbdpose.regression.learned import learn_hyperparameters
+from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 
-__all__ = ["PoseRegressor", "KERNEL_METHODS", "SELECTION_MODES", "NotFittedError", "DEFAULT_ALPHA_GRID",
-           "WEIGHT_FUNCTIONS", "eta_sweep"]
-
-SELECTION_MODES = ("grid", "fixed")
-
-
-#: λ relative to the mean diagonal of the regularised kernel: 1e-4 ... 10, 3 values a decade.
-DEFAULT_ALPHA_GRID = tuple(float(x) for x in np.logspace(-4, 1, 16))
+__all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "WEIGHT_FUNCTIONS", "eta_sweep"]
 
 
 def _m_measure(kernels, V, alpha, groups, cv):
@@ -103,13 +97,10 @@ class PoseRegressor:
             (joint [K | G] ridge, paper eq. 3), ``"mkl-f"``, ``"mkl-m"`` (F- and M-measure
             weights, paper eq. 4), ``"mkl-learned"``, ``"mkl-avg"`` (equal weights),
             ``"mkl-ca"`` (centred alignment), and the nearest-pose baselines.
-        alpha: ridge λ of ``select="fixed"`` and the start of the learned λ.
-        select: ``"grid"`` (λ and scales chosen on held-out training data) or ``"fixed"``.
-        alpha_grid: relative λ values of the grid search.
-        heldout: the held-out scheme (``"cross-elevation"``, ``"kfold"``, ``"loo"``).
-        cv: folds of ``"kfold"``.
-        learned_steps, learned_lr: the learned-MKL optimiser.
-        learn_alpha, learn_bandwidths: what learned MKL learns besides η.
+        settings: :class:`rgbdpose.regression.settings.RegressionSettings`: the selection mode
+            (``select="grid"``: λ and scales chosen on held-out training data; ``"fixed"``),
+            the relative λ grid, the fixed λ (also learned MKL's start), the held-out scheme
+            and the learned-MKL optimiser.
         seed: seeds the k-fold split.
 
     Example:
@@ -117,48 +108,19 @@ class PoseRegressor:
         >>> degrees = reg.predict(test_features, kernels)                # doctest: +SKIP
     """
 
-    _PARAMS = ("method", "alpha", "select", "alpha_grid", "heldout", "cv", "learned_steps", "learned_lr",
-               "learn_alpha", "learn_bandwidths", "seed")
-
-    def __init__(
-        self,
-        method: str = "mkl-f",
-        *,
-        alpha: float = 0.01,
-        select: str = "grid",
-        alpha_grid: Sequence[float] = DEFAULT_ALPHA_GRID,
-        heldout: str = "cross-elevation",
-        cv: int = 5,
-        learned_steps: int = 300,
-        learned_lr: float = 0.05,
-        learn_alpha: bool = True,
-        learn_bandwidths: bool = True,
-        seed: int = 0,
-    ):
+    def __init__(self, method: str = "mkl-f", settings: RegressionSettings = RegressionSettings(), *, seed: int = 0):
+        if not isinstance(settings, RegressionSettings):
+            raise TypeError(f"settings must be a RegressionSettings, got {type(settings).__name__}")
         self.method = method
-        self.alpha = alpha
-        self.select = select
-        self.alpha_grid = alpha_grid
-        self.heldout = heldout
-        self.cv = cv
-        self.learned_steps = learned_steps
-        self.learned_lr = learned_lr
-        self.learn_alpha = learn_alpha
-        self.learn_bandwidths = learn_bandwidths
+        self.settings = settings
         self.seed = seed
 
     def get_params(self) -> dict:
-        p = {k: getattr(self, k) for k in self._PARAMS}
-        p["alpha_grid"] = [float(a) for a in p["alpha_grid"]]
-        return p
+        return {"method": self.method, "settings": self.settings.to_dict(), "seed": self.seed}
 
     def _validate(self) -> None:
         if self.method not in KERNEL_METHODS:  # the registry's methods on image kernels
             raise ValueError(f"unknown method {self.method!r}; choose from {', '.join(KERNEL_METHODS)}")
-        if self.select not in SELECTION_MODES:
-            raise ValueError(f"regression.select must be one of {', '.join(SELECTION_MODES)}, got {self.select!r}")
-        if not (float(self.alpha) > 0 and len(self.alpha_grid) > 0 and min(self.alpha_grid) > 0):
-            raise ValueError(f"alpha and every alpha_grid value must be > 0, got {self.alpha} and {list(self.alpha_grid)}")
 
     # ------------------------------------------------------------------ hyperparameters
     def _candidates(self, kernels):
@@ -170,7 +132,7 @@ class PoseRegressor:
 
     def _grid_search(self, kernels, V, groups) -> dict:
         """Every (scales, λ) candidate's held-out error; the best one."""
-        rel = torch.tensor([float(a) for a in self.alpha_grid], dtype=torch.float64)
+        rel = torch.tensor(self.settings.alpha_grid, dtype=torch.float64)
         rows, best = [], None
         for r, d in self._candidates(kernels):
             K, G = kernels.train(r, d)
@@ -192,7 +154,7 @@ class PoseRegressor:
                     weights.append(w_all[j])
                 err = torch.stack(err)
             else:
-                w = _closed_form_weights(self.method, K, G, V, float(self.alpha), groups)
+                w = _closed_form_weights(self.method, K, G, V, self.settings.alpha, groups)
                 Kc = combine_kernels([K, G], w.to(K.dtype))
                 scale = _mean_diag(Kc)
                 err = path_angular_error(ridge_path_predictions(Kc, V, rel * scale, groups), V)
@@ -204,8 +166,7 @@ class PoseRegressor:
         return {"best": best, "table": rows}
 
     def _learn(self, kernels, V, groups, init_scales) -> None:
-        s = kernels.settings
-        learn_scales = bool(self.learn_bandwidths)
+        s, learned = kernels.settings, self.settings.learned
         r_lo, r_hi = float(kernels.rgb_nodes.min()), float(kernels.rgb_nodes.max())
         d_lo, d_hi = float(kernels.depth_nodes.min()), float(kernels.depth_nodes.max())
 
@@ -213,10 +174,9 @@ class PoseRegressor:
             return kernels.train(scales[0], scales[1]) if scales else kernels.train()
 
         res = learn_hyperparameters(
-            build, V, groups, n_kernels=2, alpha=float(self.alpha), scales=init_scales,
-            scale_bounds=[(r_lo, r_hi), (d_lo, d_hi)][: len(init_scales)], learn_alpha=bool(self.learn_alpha),
-            learn_scales=learn_scales and bool(init_scales),
-            steps=int(self.learned_steps), lr=float(self.learned_lr),
+            build, V, groups, n_kernels=2, alpha=self.settings.alpha, scales=init_scales,
+            scale_bounds=[(r_lo, r_hi), (d_lo, d_hi)][: len(init_scales)], learn_alpha=learned.learn_alpha,
+            learn_scales=learned.learn_bandwidths and bool(init_scales), steps=learned.steps, lr=learned.lr,
         )  # fmt: skip
         self.weights_ = res.weights.cpu()
         self.alpha_ = res.alpha
@@ -232,26 +192,26 @@ class PoseRegressor:
             kernels: its :class:`rgbdpose.image_kernels.ImageKernels`.
         """
         self._validate()
-        s = kernels.settings
+        s, r = kernels.settings, self.settings
         V = angles_to_targets(train.poses.double()).to(kernels.raw_K.device)
         m = self.method
         sp = spec(m)
         nearest = sp.regressor == "nearest-pose"
-        needs_groups = sp.weighting in ("m-measure", "learned") or (self.select == "grid" and not nearest)
-        groups = heldout_groups(self.heldout, train.videos, self.cv, self.seed) if needs_groups else None
+        needs_groups = sp.weighting in ("m-measure", "learned") or (r.select == "grid" and not nearest)
+        groups = heldout_groups(r.heldout, train.videos, r.cv, self.seed) if needs_groups else None
         if groups is not None:
             groups = groups.to(V.device)
         self.history_ = None
         self.selection_ = None
         self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
         if sp.weighting == "learned":
-            init = [self.rgb_scale_, self.depth_scale_] if (self.learn_bandwidths and s.set_kernel != "rff") else []
-            if self.select == "fixed":
+            init = [self.rgb_scale_, self.depth_scale_] if (r.learned.learn_bandwidths and s.set_kernel != "rff") else []
+            if r.select == "fixed":
                 init = []
             self._learn(kernels, V, groups, init)
             self.alpha_ = float(self.alpha_)
             self.alpha_rel_ = None
-        elif self.select == "grid" and not nearest:
+        elif r.select == "grid" and not nearest:
             search = self._grid_search(kernels, V, groups)
             best = search["best"]
             self.selection_ = search["table"]
@@ -262,8 +222,8 @@ class PoseRegressor:
             K, G = kernels.train()
             self.alpha_rel_ = None
             joint = sp.weighting == "joint"
-            self.weights_ = None if joint else _closed_form_weights(m, K, G, V, float(self.alpha), groups).double().cpu()
-            self.alpha_ = float(self.alpha)
+            self.weights_ = None if joint else _closed_form_weights(m, K, G, V, r.alpha, groups).double().cpu()
+            self.alpha_ = r.alpha
         K, G = kernels.train(self.rgb_scale_, self.depth_scale_)
         K, G = K.detach(), G.detach()
         if sp.regressor == "multi-kernel-ridge":
@@ -323,7 +283,9 @@ class PoseRegressor:
 
     @classmethod
     def from_state(cls, state: dict) -> "PoseRegressor":
-        obj = cls(**state["params"])
+        params = state["params"]
+        settings = params["settings"] if "settings" in params else _flat_params(params)
+        obj = cls(params["method"], _regression_settings(settings), seed=params.get("seed", 0))
         h = state["hyperparameters"]
         obj.alpha_, obj.rgb_scale_, obj.depth_scale_ = h["alpha"], h["rgb_scale"], h["depth_scale"]
         obj.weights_ = None if h["weights"] is None else torch.tensor(h["weights"], dtype=torch.float64)
@@ -335,24 +297,39 @@ class PoseRegressor:
         return obj
 
 
-def eta_sweep(kernels, train, test, eta_grid: Sequence[float], *, select: str = "grid", alpha: float = 0.01,
-              alpha_grid: Sequence[float] = DEFAULT_ALPHA_GRID, heldout: str = "cross-elevation", cv: int = 5,
-              seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+def _regression_settings(d: dict) -> RegressionSettings:
+    d = dict(d)
+    d["learned"] = LearnedSettings(**d.get("learned", {}))
+    return RegressionSettings(**d)
+
+
+def _flat_params(p: dict) -> dict:
+    """The settings of a checkpoint written when PoseRegressor took loose keyword arguments."""
+    learned = {"steps": p["learned_steps"], "lr": p["learned_lr"], "learn_alpha": p.get("learn_alpha", True),
+               "learn_bandwidths": p.get("learn_bandwidths", True)}
+    return {"select": p.get("select", "fixed"), "alpha_grid": p.get("alpha_grid", RegressionSettings().alpha_grid),
+            "alpha": p["alpha"], "heldout": p["heldout"], "cv": p["cv"], "learned": learned}
+
+
+def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: RegressionSettings = RegressionSettings(),
+              *, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Test predictions for fixed weights η = (η_rgb, 1 − η_rgb) over a grid, at the fixed scales.
 
-    For each η, λ is chosen on held-out training data (``select="grid"``) or fixed; only the
-    *reader* of the result may look at test accuracy (the oracle of the weight-sweep figure).
+    For each η, λ is chosen on held-out training data (``settings.select="grid"``) or fixed;
+    only the *reader* of the result may look at test accuracy (the oracle of the weight-sweep
+    figure).
 
     Returns:
         ``(len(eta_grid), m)`` predicted degrees, and the ``(len(eta_grid),)`` λ used.
     """
+    select = settings.select
     V = angles_to_targets(train.poses.double()).to(kernels.raw_K.device)
     K, G = kernels.train()
     Kt, Gt = kernels.test(test)
-    groups = heldout_groups(heldout, train.videos, cv, seed) if select == "grid" else None
+    groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed) if select == "grid" else None
     if groups is not None:  # None under "loo": closed-form leave-one-out
         groups = groups.to(V.device)
-    rel = torch.tensor([float(a) for a in alpha_grid], dtype=torch.float64)
+    rel = torch.tensor(settings.alpha_grid, dtype=torch.float64)
     preds, alphas = [], []
     for e in eta_grid:
         w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
@@ -361,7 +338,7 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], *, select: str = 
             err = path_angular_error(ridge_path_predictions(Kc, V, rel * _mean_diag(Kc), groups), V)
             a = float(rel[int(torch.argmin(err))]) * _mean_diag(Kc)
         else:
-            a = float(alpha)
+            a = settings.alpha
         reg = KernelRidge(alpha=a).fit(Kc, V)
         preds.append(targets_to_angles(reg.predict(combine_kernels([Kt, Gt], w))).cpu().numpy())
         alphas.append(a)

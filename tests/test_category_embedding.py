@@ -5,7 +5,7 @@ import warnings
 import pytest
 import torch
 
-from rgbdpose.pipeline import CategoryEmbedding, FeatureSet
+from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet
 
 SMALL = dict(n_neighbors=3, sigma_x=0.2)
 
@@ -27,7 +27,7 @@ def features(n: int, k: int, seed: int = 0) -> FeatureSet:
 def test_auto_caps_at_the_category_size_with_one_warning_line():
     train = features(6, 10)  # 6 images, 60 local features: neither 75 nor 100 fits
     with pytest.warns(UserWarning) as rec:
-        emb = CategoryEmbedding(gb_dim="auto", dhog_dim="auto", **SMALL).fit(train)
+        emb = CategoryEmbedding(EmbeddingSettings(gb_dim="auto", dhog_dim="auto", **SMALL)).fit(train)
     assert len(rec) == 1
     msg = str(rec[0].message)
     assert "\n" not in msg and "cup" in msg
@@ -36,14 +36,14 @@ def test_auto_caps_at_the_category_size_with_one_warning_line():
     Y, Z = emb.transform(features(2, 10, seed=1))
     assert Y.shape == (2, 10, 58) and Z.shape == (2, 5)
     back = CategoryEmbedding.from_state(emb.to_state())
-    assert (back.gb_dim, back.dhog_dim, back.gb_dim_, back.dhog_dim_) == ("auto", "auto", 58, 5)
+    assert (back.settings.gb_dim, back.settings.dhog_dim, back.gb_dim_, back.dhog_dim_) == ("auto", "auto", 58, 5)
 
 
 def test_auto_is_the_papers_dimension_when_it_fits():
     train = features(80, 3)  # 80 images, 240 local features
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # no warning: nothing was capped
-        emb = CategoryEmbedding(gb_dim="auto", dhog_dim="auto", **SMALL).fit(train)
+        emb = CategoryEmbedding(EmbeddingSettings(gb_dim="auto", dhog_dim="auto", **SMALL)).fit(train)
     assert (emb.gb_dim_, emb.dhog_dim_) == (100, 75)
     assert emb.train_embeddings()[1].shape == (80, 75)
 
@@ -51,10 +51,10 @@ def test_auto_is_the_papers_dimension_when_it_fits():
 def test_explicit_dimensions_that_do_not_fit_are_errors():
     train = features(6, 10)
     with pytest.raises(ValueError, match=r"embedding.dhog_dim=6 must be smaller than the number of training images \(6\)"):
-        CategoryEmbedding(gb_dim=8, dhog_dim=6, **SMALL).fit(train)
+        CategoryEmbedding(EmbeddingSettings(gb_dim=8, dhog_dim=6, **SMALL)).fit(train)
     with pytest.raises(ValueError, match=r"embedding.gb_dim=59 .* valid local features \(60\).*auto"):
-        CategoryEmbedding(gb_dim=59, dhog_dim=3, **SMALL).fit(train)
-    with pytest.raises(ValueError, match="positive int or 'auto'"):
-        CategoryEmbedding(gb_dim="big", dhog_dim=3, **SMALL).fit(train)
-    emb = CategoryEmbedding(gb_dim=58, dhog_dim=5, **SMALL).fit(train)  # the largest that fit
+        CategoryEmbedding(EmbeddingSettings(gb_dim=59, dhog_dim=3, **SMALL)).fit(train)
+    with pytest.raises(ValueError, match="embedding.gb_dim must be 'auto' or a positive integer, got 'big'"):
+        CategoryEmbedding(EmbeddingSettings(gb_dim="big", dhog_dim=3, **SMALL)).fit(train)
+    emb = CategoryEmbedding(EmbeddingSettings(gb_dim=58, dhog_dim=5, **SMALL)).fit(train)  # the largest that fit
     assert (emb.gb_dim_, emb.dhog_dim_) == (58, 5)

@@ -275,7 +275,7 @@ def test_cache_keys_change_only_for_sift_and_the_approximate_search(tmp_path):
     sift = _feature_key_settings(feature_settings(_cfg(tmp_path, tmp_path / "o", ["features.local=sift"])))
     assert sift == {**gb, "local": "sift", "sift_patch": 40}
 
-    exact = embedding_settings(_cfg(tmp_path, tmp_path / "o"))
+    exact = embedding_settings(_cfg(tmp_path, tmp_path / "o")).to_dict()
     assert exact["knn"] == "exact" and "knn_backend" not in _cache_settings(exact)
     assert _cache_settings(exact) == {k: v for k, v in exact.items() if not (k == "dhog_pose_prior" and v is None)}
     approx = {**exact, "knn": "approx"}

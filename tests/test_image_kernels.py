@@ -5,7 +5,7 @@ import pytest
 import torch
 
 from rgbdpose.kernels import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag
-from rgbdpose.pipeline import CategoryEmbedding, FeatureSet, ImageKernels, KernelSettings
+from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, KernelSettings
 from tests.test_pipeline import EMB, synthetic
 
 
@@ -14,7 +14,7 @@ def data():
     p = np.arange(0, 360, 15.0)
     train = FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 3, [4] * len(p), 1)])
     test = synthetic(p + 5, [2] * len(p), 2)
-    return train, test, CategoryEmbedding(**EMB).fit(train)
+    return train, test, CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
 
 
 def test_grid_set_kernel_equals_one_pass_per_sigma():
@@ -122,8 +122,8 @@ def test_dhog_pose_prior_is_its_own_switch(data):
     from rgbdpose.embedding import GlobalEmbedding
 
     train, _, _ = data
-    off = CategoryEmbedding(**EMB, dhog_pose_prior=False).fit(train)
-    on = CategoryEmbedding(**EMB, dhog_pose_prior=None).fit(train)
+    off = CategoryEmbedding(EmbeddingSettings(**EMB, dhog_pose_prior=False)).fit(train)
+    on = CategoryEmbedding(EmbeddingSettings(**EMB, dhog_pose_prior=None)).fit(train)
     plain = GlobalEmbedding(n_components=EMB["dhog_dim"], oos_neighbors=20).fit(train.dhog, None)
     torch.testing.assert_close(off.global_.embedding_, plain.embedding_)
     assert not torch.allclose(on.global_.embedding_.abs(), off.global_.embedding_.abs(), atol=1e-3)

@@ -8,8 +8,10 @@ import torch
 
 from rgbdpose.metrics import pose_accuracy
 from rgbdpose.pipeline import (
-    KERNEL_METHODS, CategoryEmbedding, FeatureSet, ImageKernels, KernelSettings, NotFittedError, PoseRegressor,
+    KERNEL_METHODS, CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, KernelSettings, NotFittedError,
+    PoseRegressor,
 )
+from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 
 EMB = dict(gb_dim=8, dhog_dim=6, n_neighbors=6, sigma_x=0.2)
 
@@ -46,7 +48,7 @@ def data():
     p = np.arange(0, 360, 10.0)
     train = FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 3, [4] * len(p), 1)])
     test = synthetic(p + 5, [2] * len(p), 2)
-    emb = CategoryEmbedding(**EMB).fit(train)
+    emb = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
     return train, test, emb
 
 
@@ -60,7 +62,7 @@ def kernels(data):
 @pytest.mark.parametrize("method", ["dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned", "mkl-avg", "mkl-ca"])
 def test_methods_recover_pose(data, kernels, method, select):
     train, test, emb = data
-    reg = PoseRegressor(method, learned_steps=30, select=select).fit(train, kernels)
+    reg = PoseRegressor(method, RegressionSettings(select=select, learned=LearnedSettings(steps=30))).fit(train, kernels)
     acc = pose_accuracy(reg.predict(test, kernels), test.poses.numpy())
     assert np.median(acc) > 90, (method, np.median(acc))
     if reg.weights_ is not None:
@@ -77,7 +79,7 @@ def test_grid_selection_is_the_heldout_argmin(data, kernels):
     train, test, _ = data
     reg = PoseRegressor("gsgb").fit(train, kernels)
     table = reg.selection_
-    assert len(table) == len(kernels.rgb_nodes) * len(reg.alpha_grid)
+    assert len(table) == len(kernels.rgb_nodes) * len(reg.settings.alpha_grid)
     best = min(table, key=lambda r: r["heldout_error_deg"])
     assert (reg.rgb_scale_, reg.alpha_rel_) == (best["rgb_scale"], best["alpha_rel"])
     from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
@@ -101,11 +103,11 @@ def test_heldout_schemes_go_through_the_regressor(data, kernels, monkeypatch):
 
     train, _, _ = data
     monkeypatch.setattr(regmod, "_m_measure", spy)
-    PoseRegressor("mkl-m", select="fixed", heldout="loo").fit(train, kernels)
+    PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="loo")).fit(train, kernels)
     assert seen["groups"] is None and seen["cv"] == "loo"
-    PoseRegressor("mkl-m", select="fixed", heldout="cross-elevation").fit(train, kernels)
+    PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="cross-elevation")).fit(train, kernels)
     assert torch.equal(seen["groups"].cpu(), train.videos.cpu())
-    PoseRegressor("mkl-m", select="fixed", heldout="kfold", cv=4).fit(train, kernels)
+    PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="kfold", cv=4)).fit(train, kernels)
     assert sorted(torch.unique(seen["groups"]).tolist()) == [0, 1, 2, 3]
     # loo M-measure equals the M-measure of exact closed-form leave-one-out MSEs
     from rgbdpose.kernels.weighting import m_measure_from_mse
@@ -114,7 +116,7 @@ def test_heldout_schemes_go_through_the_regressor(data, kernels, monkeypatch):
     K, G = kernels.train()
     V = angles_to_targets(train.poses)
     mse = torch.stack([loo_residuals(k, V, 0.01).pow(2).sum(-1).mean() for k in (K, G)])
-    reg = PoseRegressor("mkl-m", select="fixed", heldout="loo").fit(train, kernels)
+    reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="loo")).fit(train, kernels)
     torch.testing.assert_close(reg.weights_, m_measure_from_mse(mse))
 
 
@@ -142,7 +144,7 @@ def test_state_round_trip(data, settings):
     train, test, emb = data
     kern = ImageKernels(emb, train, settings)
     for m in ("mkl-f", "mkr", "mkl-learned"):
-        reg = PoseRegressor(m, learned_steps=10).fit(train, kern)
+        reg = PoseRegressor(m, RegressionSettings(learned=LearnedSettings(steps=10))).fit(train, kern)
         back = PoseRegressor.from_state(_round_trip(reg.to_state()))
         kback = ImageKernels.from_state(_round_trip(kern.to_state()), CategoryEmbedding.from_state(_round_trip(emb.to_state())))
         np.testing.assert_array_equal(back.predict(test, kback), reg.predict(test, kern))
@@ -155,13 +157,13 @@ def test_errors(data, kernels):
     with pytest.raises(ValueError, match="unknown method"):
         PoseRegressor("svm").fit(train, kernels)
     with pytest.raises(ValueError, match="select"):
-        PoseRegressor("gsgb", select="bayes").fit(train, kernels)
+        RegressionSettings(select="bayes")
     one_video = train.subset(torch.nonzero(train.videos == 1).flatten())
-    emb1 = CategoryEmbedding(**EMB).fit(one_video)
+    emb1 = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(one_video)
     with pytest.raises(ValueError, match="cross-elevation"):
         PoseRegressor("mkl-m").fit(one_video, ImageKernels(emb1, one_video))
     with pytest.raises(ValueError, match="dhog_dim"):
-        CategoryEmbedding(**{**EMB, "dhog_dim": 500}).fit(train)
+        CategoryEmbedding(EmbeddingSettings(**{**EMB, "dhog_dim": 500})).fit(train)
     with pytest.raises(ValueError, match="normalize"):
         KernelSettings(normalize="l2")
     assert set(KERNEL_METHODS) >= {"dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned"}
@@ -209,7 +211,7 @@ def test_sift_local_descriptor_through_the_same_stages():
     assert gb.gb.shape[-1] == 204 and sift.gb.shape == (12, 12, SIFT_DIM)
     assert torch.equal(sift.gb[~sift.valid], torch.zeros(int((~sift.valid).sum()), SIFT_DIM))
     # The embedding maps either to gb_dim dims, and the kernels and regression follow.
-    emb = CategoryEmbedding(gb_dim=6, dhog_dim=4, n_neighbors=4).fit(sift)
+    emb = CategoryEmbedding(EmbeddingSettings(gb_dim=6, dhog_dim=4, n_neighbors=4)).fit(sift)
     y, _ = emb.train_embeddings()
     assert y.shape == (12, 12, 6) and emb.local_.train_features_.shape[1] == SIFT_DIM
     kernels = ImageKernels(emb, sift)
@@ -226,7 +228,7 @@ def test_eta_sweep_under_every_heldout_scheme(data, kernels, heldout):
     from rgbdpose.pipeline import eta_sweep
 
     train, test, _ = data
-    pred, alphas = eta_sweep(kernels, train, test, [0.0, 0.5, 1.0], heldout=heldout, cv=3)
+    pred, alphas = eta_sweep(kernels, train, test, [0.0, 0.5, 1.0], RegressionSettings(heldout=heldout, cv=3))
     assert pred.shape == (3, len(test)) and (alphas > 0).all()
     acc = pose_accuracy(pred[-1], test.poses.numpy())
     assert np.median(acc) > 90

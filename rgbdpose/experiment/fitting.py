@@ -3,23 +3,27 @@ regressor and the CNN baseline, and the test predictions of each."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from rgbdpose.cache import StageCache, cache_key
 from rgbdpose.data import RGBDObjectDataset
 from rgbdpose.errors import ExperimentError
 from rgbdpose.methods import spec
-from rgbdpose.pipeline import CategoryEmbedding, FeatureSet, ImageKernels, KernelSettings, PoseRegressor, eta_sweep
+from rgbdpose.pipeline import (CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, KernelSettings,
+                               PoseRegressor, eta_sweep)
+from rgbdpose.regression.settings import RegressionSettings
+from rgbdpose.settings import from_config
 
 from .environment import Timer, group_seed
 from .inputs import check_finite, cnn_inputs, feature_description, load_features
 from .results import GroupResult, Labels, Sweep
 
-__all__ = ["GroupFit", "Caches", "embedding_settings", "kernel_settings", "build_regressor", "kernel_weights",
+__all__ = ["GroupFit", "Caches", "embedding_settings", "kernel_settings", "regression_settings", "build_regressor",
+           "kernel_weights",
            "fit_kernel_methods", "fit_cnn", "process_group"]
 
 
@@ -49,29 +53,25 @@ class GroupFit:
     models: dict = field(default_factory=dict)
 
 
-def embedding_settings(cfg: DictConfig) -> dict:
-    """The config's embedding section: exactly CategoryEmbedding's arguments (less the seed)."""
-    return OmegaConf.to_container(cfg.embedding, resolve=True)
+def embedding_settings(cfg: DictConfig) -> EmbeddingSettings:
+    """The embedding stage's settings from the config's ``embedding`` section."""
+    return from_config(EmbeddingSettings, cfg.embedding)
 
 
 def kernel_settings(cfg: DictConfig) -> KernelSettings:
     """The kernel stage's settings; the scale grid only matters when methods select on it."""
-    k = cfg.kernels
-    return KernelSettings(
-        normalize=k.normalize, rgb_bandwidth_scale=k.rgb_bandwidth_scale, depth_bandwidth_scale=k.depth_bandwidth_scale,
-        scale_grid=tuple(k.scale_grid) if cfg.regression.select == "grid" else (), set_kernel=k.set_kernel,
-        rff_frequencies=k.rff_frequencies, train_rows=k.train_rows, depth_features=k.depth_features, seed=cfg.seed,
-    )  # fmt: skip
+    settings = from_config(KernelSettings, cfg.kernels, seed=cfg.seed)
+    return settings if cfg.regression.select == "grid" else replace(settings, scale_grid=())
+
+
+def regression_settings(cfg: DictConfig) -> RegressionSettings:
+    """The regression stage's settings from the config's ``regression`` section."""
+    return from_config(RegressionSettings, cfg.regression)
 
 
 def build_regressor(method: str, cfg: DictConfig) -> PoseRegressor:
     """An unfitted PoseRegressor of ``method`` with the config's selection and ridge settings."""
-    r = cfg.regression
-    return PoseRegressor(
-        method, alpha=r.alpha, select=r.select, alpha_grid=tuple(r.alpha_grid), heldout=r.heldout, cv=r.cv,
-        learned_steps=r.learned.steps, learned_lr=r.learned.lr, learn_alpha=r.learned.learn_alpha,
-        learn_bandwidths=r.learned.learn_bandwidths, seed=cfg.seed,
-    )  # fmt: skip
+    return PoseRegressor(method, regression_settings(cfg), seed=cfg.seed)
 
 
 #: The approximate nearest-neighbour search behind ``embedding.knn=approx`` (faiss HNSW,
@@ -101,9 +101,9 @@ def _embed(group: str, train: FeatureSet, cfg: DictConfig, cache: StageCache, fe
     settings = embedding_settings(cfg)
 
     def compute():
-        return CategoryEmbedding(**settings, seed=cfg.seed).fit(train).to_state()
+        return CategoryEmbedding(settings, seed=cfg.seed).fit(train).to_state()
 
-    key = {"features": feature_key, "settings": _cache_settings(settings), "seed": cfg.seed}
+    key = {"features": feature_key, "settings": _cache_settings(settings.to_dict()), "seed": cfg.seed}
     state, reused = cache.get_or_compute(group, key, compute)
     embedding = CategoryEmbedding.from_state(state)
     for t in embedding.train_embeddings():
@@ -150,11 +150,9 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
             res.histories[key] = reg.history_
     n_sweep = cfg.report.weight_sweep_points
     if n_sweep and n_sweep > 1:
-        r = cfg.regression
         with timer("predict"):
             grid = np.linspace(0.0, 1.0, n_sweep)
-            pred, alphas = eta_sweep(kernels, train, test, grid, select=r.select, alpha=r.alpha,
-                                     alpha_grid=tuple(r.alpha_grid), heldout=r.heldout, cv=r.cv, seed=cfg.seed)
+            pred, alphas = eta_sweep(kernels, train, test, grid, regression_settings(cfg), seed=cfg.seed)
             res.sweep = Sweep(eta=grid, pred=pred, alpha=alphas)
     # Image-level coordinates for the projector: the mean of each image's embedded features.
     Y = embedding.train_embeddings()[0]

@@ -8,13 +8,14 @@ from collections import defaultdict
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
+from omegaconf import DictConfig
 
 from rgbdpose.cache import StageCache
 from rgbdpose.config import ConfigError
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, collate, ensure_turntable
 from rgbdpose.errors import ExperimentError
 from rgbdpose.pipeline import FeatureSet, FeatureSettings, compute_features
+from rgbdpose.settings import from_config
 
 from .environment import Timer
 
@@ -106,8 +107,8 @@ def eval_groups(test_ds: RGBDObjectDataset, level: str) -> dict[str, list[int]]:
 
 
 def feature_settings(cfg: DictConfig) -> FeatureSettings:
-    """The descriptor stage's settings (the config's features section has the same fields)."""
-    return FeatureSettings(**OmegaConf.to_container(cfg.features, resolve=True))
+    """The descriptor stage's settings from the config's ``features`` section."""
+    return from_config(FeatureSettings, cfg.features)
 
 
 def _feature_key_settings(settings: FeatureSettings) -> dict:

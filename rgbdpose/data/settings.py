@@ -1,0 +1,62 @@
+"""Settings of the data stage: which images a run reads, how they are split and cropped.
+
+The only definition of these fields: ``data:`` in the run configuration is built from this
+class (:mod:`rgbdpose.settings`). ``data.turntable`` chooses among the embedded set's renders;
+the renderer's full description, which keys its cache, is
+:class:`rgbdpose.data.turntable.TurntableSettings`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Optional, Tuple
+
+from rgbdpose.settings import positive_int, setting, validate
+
+__all__ = ["DataSettings", "EmbeddedSetSettings"]
+
+
+@dataclass(frozen=True)
+class EmbeddedSetSettings:
+    """The embedded rendered turntable set (used when ``data.root`` is null)."""
+
+    instances_per_category: int = setting(3, check=positive_int)
+    views_per_video: int = setting(50, check=positive_int)
+    seed: int = 0
+    #: Categories to render; null = every category of the renderer.
+    categories: Optional[Tuple[str, ...]] = None
+    #: none: the clean render; kinect: a Kinect v1 colour camera model (blur, per-video
+    #: exposure and white-balance drift, Bayer sampling, shot + read noise) and partial
+    #: occluders in some frames (see docs/data.md). Rendered and cached as a separate set.
+    rgb_degradation: Literal["none", "kinect"] = "none"
+
+    def __post_init__(self) -> None:
+        validate(self, "data.turntable")
+
+
+@dataclass(frozen=True)
+class DataSettings:
+    """Where the images come from and which videos train and test."""
+
+    #: Root of an RGB-D Object dataset (``rgbd-dataset/``); null = render the embedded set.
+    root: Optional[str] = None
+    #: Set by configs for real data: a null root is then an error, not the embedded set.
+    root_required: bool = False
+    #: Where rendered data, features and embeddings are cached.
+    cache_dir: str = "data_cache"
+    categories: Optional[Tuple[str, ...]] = None
+    #: The protocol: train on the 30° and 60° elevations (videos 1 and 4), test on 45° (2).
+    train_videos: Tuple[int, ...] = (1, 4)
+    test_videos: Tuple[int, ...] = (2,)
+    #: Keep every n-th annotated frame (the real set is annotated on every 5th frame).
+    frame_step: int = setting(1, check=positive_int)
+    #: Skip damaged frames with a warning instead of stopping.
+    skip_bad: bool = False
+    #: Crops are letterboxed to crop_size × crop_size before feature extraction.
+    crop_size: int = setting(128, check=positive_int)
+    #: Fit one model per category (the paper) or per instance.
+    model_level: Literal["category", "instance"] = "category"
+    turntable: EmbeddedSetSettings = field(default_factory=EmbeddedSetSettings)
+
+    def __post_init__(self) -> None:
+        validate(self, "data")

@@ -1,0 +1,49 @@
+"""Settings of the descriptor stage: keypoints, the local descriptor (GB or SIFT) and the dHOG.
+
+The only definition of these fields: ``features:`` in the run configuration is built from this
+class (:mod:`rgbdpose.settings`), and the feature cache is keyed by its values.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+from rgbdpose.settings import choices, positive_int, setting, to_dict, validate
+
+__all__ = ["FeatureSettings", "LOCAL_DESCRIPTORS"]
+
+
+@dataclass(frozen=True)
+class FeatureSettings:
+    """How the descriptors of one image are computed (they key the feature cache)."""
+
+    #: Keypoints per RGB crop (the paper's 45), at least ``min_distance`` px apart.
+    n_keypoints: int = setting(45, check=positive_int)
+    min_distance: int = 5
+    #: Geometric Blur's blur growth: sigma = gb_alpha * r + gb_beta (Berg & Malik 2001).
+    gb_alpha: float = 0.5
+    gb_beta: float = 1.0
+    #: Crop size at which Berg's radii (0, 4, 8, 16, 32, 50) px apply; scaled for crop_size.
+    gb_reference_size: int = 160
+    #: The dHOG grid (cells x cells) and its orientation bins (the paper's 9 x 9).
+    dhog_cells: int = setting(9, check=positive_int)
+    dhog_orientations: int = setting(9, check=positive_int)
+    dhog_block_norm: Literal["L1", "L1-sqrt", "L2", "L2-Hys"] = "L2-Hys"
+    #: Images per descriptor batch (memory, not results).
+    batch_size: int = setting(64, check=positive_int)
+    #: Local descriptor at the keypoints: gb (Geometric Blur, 204-d, the paper's) or sift
+    #: (kornia's upright SIFT on patches at the same keypoints, 128-d; docs/features.md).
+    local: Literal["gb", "sift"] = "gb"
+    #: SIFT patch side in pixels at gb_reference_size (40 -> 32 px on 128 px crops).
+    sift_patch: int = setting(40, check=positive_int)
+
+    def __post_init__(self) -> None:
+        validate(self, "features")
+
+    def to_dict(self) -> dict:
+        return to_dict(self)
+
+
+#: The choices of ``features.local``.
+LOCAL_DESCRIPTORS = choices(FeatureSettings, "local")

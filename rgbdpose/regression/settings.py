@@ -1,0 +1,62 @@
+"""Settings of the regression stage: how each method's λ, bandwidth scales and weights are chosen.
+
+The only definition of these fields: ``regression:`` in the run configuration is built from
+this class (:mod:`rgbdpose.settings`), and :class:`rgbdpose.regressor.PoseRegressor` takes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal, Tuple
+
+import numpy as np
+
+from rgbdpose.settings import positive, positive_int, positive_list, setting, to_dict, validate
+
+__all__ = ["DEFAULT_ALPHA_GRID", "LearnedSettings", "RegressionSettings", "SELECTION_MODES", "HELDOUT_SCHEMES"]
+
+#: λ relative to the mean diagonal of the regularised kernel: 1e-4 ... 10, 3 values a decade.
+DEFAULT_ALPHA_GRID = tuple(float(x) for x in np.logspace(-4, 1, 16))
+
+
+@dataclass(frozen=True)
+class LearnedSettings:
+    """The optimiser of learned MKL (docs/regression.md)."""
+
+    steps: int = setting(300, check=positive_int)
+    lr: float = setting(0.05, check=positive)
+    #: Learn λ and the two bandwidth scales with η (by gradient on the held-out loss).
+    learn_alpha: bool = True
+    learn_bandwidths: bool = True
+
+    def __post_init__(self) -> None:
+        validate(self, "regression.learned")
+
+
+@dataclass(frozen=True)
+class RegressionSettings:
+    """How every method's hyperparameters are chosen, on held-out training data only."""
+
+    #: grid: every method chooses λ (relative to its kernel's mean diagonal, from alpha_grid)
+    #: and the bandwidth scales of its kernels on the held-out training error; fixed: λ = alpha
+    #: and the fixed bandwidth scales for every method (the earlier protocol).
+    select: Literal["grid", "fixed"] = "grid"
+    alpha_grid: Tuple[float, ...] = setting(DEFAULT_ALPHA_GRID, check=positive_list)
+    #: Ridge penalty λ with select=fixed, and the start of learned MKL's λ.
+    alpha: float = setting(0.01, check=positive)
+    #: Held-out scheme of the selection, MKL-M and learned weights: cross-elevation (fit on one
+    #: training elevation, score the other) | loo (exact leave-one-out) | kfold (cv folds).
+    heldout: Literal["cross-elevation", "loo", "kfold"] = "cross-elevation"
+    cv: int = setting(5, check=positive_int)
+    learned: LearnedSettings = field(default_factory=LearnedSettings)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "alpha_grid", tuple(float(a) for a in self.alpha_grid))
+        validate(self, "regression")
+
+    def to_dict(self) -> dict:
+        return to_dict(self)
+
+
+SELECTION_MODES = ("grid", "fixed")
+HELDOUT_SCHEMES = ("cross-elevation", "loo", "kfold")
