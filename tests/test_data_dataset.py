@@ -8,9 +8,8 @@ import pytest
 import torch
 from PIL import Image
 
-from rgbdpose.data import DatasetError, RGBDObjectDataset, collate, load_symmetry
+from rgbdpose.data import DatasetError, DatasetWarning, RGBDObjectDataset, collate, load_symmetry
 from rgbdpose.data.collate import letterbox
-from rgbdpose.data.dataset import DatasetWarning
 
 
 def write_frame(root, cat, inst, video, frame, *, size=(12, 10), pose=None, loc=(100, 50), mask=True, seed=0,

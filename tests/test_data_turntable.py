@@ -1,4 +1,4 @@
-"""Tests for the embedded turntable renderer (rgbdpose.data.turntable / scene / sensor) on tiny sets."""
+"""Tests for the embedded turntable renderer (rgbdpose.data.turntable, its settings, scene and sensors) on tiny sets."""
 
 import dataclasses
 import filecmp
@@ -13,21 +13,20 @@ from scipy.spatial import cKDTree
 
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, ensure_turntable, load_symmetry, write_contact_sheet
 from rgbdpose.data import turntable as tt
-from rgbdpose.data.scene import Occluders, render_plane_depth
-from rgbdpose.data.sensor import (
+from rgbdpose.data.colour_camera import (
     KinectRGB,
-    SensorNoise,
     _motion_kernel,
     bayer_mosaic,
-    blob_hole_mask,
     blur_rgb,
     degrade_rgb,
     demosaic_bilinear,
     linear_to_srgb,
-    linearize_depth_buffer,
     shot_read_noise,
     srgb_to_linear,
 )
+from rgbdpose.data.occluders import Occluders
+from rgbdpose.data.scene import render_plane_depth
+from rgbdpose.data.sensor import SensorNoise, blob_hole_mask, linearize_depth_buffer
 
 TINY = TurntableSettings(categories=("coffee_mug", "toy_truck"), instances_per_category=1, views_per_video=6, seed=3)
 
@@ -197,7 +196,7 @@ def tiny_kinect(tmp_path_factory):
 
 
 def test_clean_set_key_and_settings_unchanged_by_the_option():
-    # the default set every earlier run rendered and cached (data_cache/turntable-d1dbc1105af4)
+    # the default clean set's key (its cache folder is data_cache/turntable-d1dbc1105af4)
     assert TurntableSettings().key() == "d1dbc1105af4"
     d = TurntableSettings().to_dict()
     assert not {"rgb_degradation", "kinect_rgb", "occluders"} & set(d)

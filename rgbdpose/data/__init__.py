@@ -16,13 +16,15 @@ __all__ = [
     "write_contact_sheet",
 ]
 
-_TURNTABLE = ("TurntableSettings", "ensure_turntable", "write_contact_sheet")
+#: The turntable names and the modules that define them.
+_TURNTABLE = {"TurntableSettings": "turntable_settings", "ensure_turntable": "turntable",
+              "write_contact_sheet": "contact_sheet"}
 
 
-def __getattr__(name):
+def __getattr__(name: str):
     # Lazy, so that `python -m rgbdpose.data.turntable` does not import the module twice.
     if name in _TURNTABLE:
-        from . import turntable
+        from importlib import import_module
 
-        return getattr(turntable, name)
+        return getattr(import_module(f".{_TURNTABLE[name]}", __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -23,188 +23,41 @@ Command line::
                                       [--rgb-degradation none|kinect]
 
 ``rgb_degradation = "kinect"`` renders the same scenes (same poses, crops and depth noise)
-through a Kinect v1 colour camera model (:class:`rgbdpose.data.sensor.KinectRGB`: blur,
+through a Kinect v1 colour camera model (:class:`rgbdpose.data.colour_camera.KinectRGB`: blur,
 exposure and white-balance drift per video, Bayer sampling, shot and read noise) and puts
-partial occluders in front of the object in some frames (:class:`rgbdpose.data.scene.Occluders`,
-real geometry, so in the depth map as well). ``"none"`` is the clean set; its files and
-cache key are those of the renderer before the option existed.
+partial occluders in front of the object in some frames (:class:`rgbdpose.data.occluders.Occluders`,
+real geometry, so in the depth map as well). ``"none"`` is the clean set; the degradation
+settings are then left out of its cache key and settings.json.
+
+The settings and their cache key are :mod:`rgbdpose.data.turntable_settings`, the scene and
+its renderer :mod:`rgbdpose.data.scene`, the contact sheets :mod:`rgbdpose.data.contact_sheet`;
+this module renders, writes and caches the set. See docs/data.md.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import os
 import shutil
 import sys
 import time
 import zlib
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .scene import (
-    CATEGORY_SYMMETRY,
-    DEFAULT_CATEGORIES,
-    Occluders,
-    SceneRenderer,
-    camera_for,
-    make_instance,
-    occluder_candidates,
-)
-from .sensor import KinectRGB, SensorNoise, degrade_rgb, recording_gains
+from .colour_camera import degrade_rgb
+from .contact_sheet import write_comparison_sheet, write_contact_sheet
+from .objects import CATEGORY_SYMMETRY, make_instance
+from .occluders import occluder_candidates
+from .scene import SceneRenderer
+from .turntable_settings import RENDERER_VERSION, RGB_DEGRADATIONS, TurntableSettings
 
-__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "ensure_turntable", "render_turntable", "write_contact_sheet",
-           "write_comparison_sheet", "dataset_dir"]
-
-#: Bump when the renderer's output changes for the same settings (it is part of the cache key).
-RENDERER_VERSION = "1"
-
-#: Values of ``TurntableSettings.rgb_degradation``.
-RGB_DEGRADATIONS = ("none", "kinect")
-#: Settings that exist only for a degraded set: left out of ``to_dict`` (and so of the cache
-#: key and settings.json) when ``rgb_degradation = "none"``, so the clean set is unchanged.
-_DEGRADATION_FIELDS = ("rgb_degradation", "kinect_rgb", "occluders")
-
-
-@dataclass(frozen=True)
-class TurntableSettings:
-    """Everything that determines the rendered set (and its cache key).
-
-    Attributes:
-        categories: categories to render (see ``scene.CATEGORY_SYMMETRY``).
-        instances_per_category: instances per category (named ``<category>_1`` …).
-        views_per_video: annotated views per video (360° / views apart).
-        videos: video numbers, paired with ``elevations_deg``.
-        elevations_deg: camera elevation per video (degrees above the table).
-        frame_step: frame-number step between annotated frames (1, 1 + step, …).
-        seed: master seed; the same seed gives the same bytes.
-        camera_distance_m: camera-to-target distance.
-        camera_distance_jitter_m: per-video uniform jitter of that distance.
-        target_height_m: height of the camera's look-at point above the turntable.
-        focal_px, cx, cy, width, height: the virtual Kinect (640×480, f = 570.3).
-        near_m, far_m: clip planes of the renderer.
-        supersample: RGB anti-aliasing factor (render at k× and box-filter).
-        shadows: TinyRenderer shadows.
-        crop_margin_frac, crop_margin_px: crop margin around the mask bounding
-            box: max(px, frac · longer side).
-        rgb_noise: std of Gaussian RGB noise in 8-bit units.
-        noise_coef, disparity_subpixel, baseline_m, edge_threshold_m,
-            edge_dropout, hole_rate, hole_sigma_px, max_range_m: the depth sensor
-            model (see :class:`rgbdpose.data.sensor.SensorNoise`).
-    """
-
-    categories: tuple[str, ...] = DEFAULT_CATEGORIES
-    instances_per_category: int = 3
-    views_per_video: int = 50
-    videos: tuple[int, ...] = (1, 2, 4)
-    elevations_deg: tuple[float, ...] = (30.0, 45.0, 60.0)
-    frame_step: int = 5
-    seed: int = 0
-    camera_distance_m: float = 0.9
-    camera_distance_jitter_m: float = 0.03
-    target_height_m: float = 0.06
-    focal_px: float = 570.3
-    cx: float = 320.0
-    cy: float = 240.0
-    width: int = 640
-    height: int = 480
-    near_m: float = 0.1
-    far_m: float = 4.0
-    supersample: int = 2
-    shadows: bool = False
-    crop_margin_frac: float = 0.08
-    crop_margin_px: int = 4
-    rgb_noise: float = 2.0
-    noise_coef: float = 1.5e-3
-    disparity_subpixel: int = 8
-    baseline_m: float = 0.075
-    edge_threshold_m: float = 0.02
-    edge_dropout: float = 0.5
-    hole_rate: float = 0.03
-    hole_sigma_px: float = 2.5
-    max_range_m: float = 3.5
-    rgb_degradation: str = "none"
-    kinect_rgb: KinectRGB = KinectRGB()
-    occluders: Occluders = Occluders()
-
-    def __post_init__(self) -> None:
-        unknown = [c for c in self.categories if c not in CATEGORY_SYMMETRY]
-        if unknown or not self.categories:
-            raise ValueError(f"categories must be a non-empty subset of {sorted(CATEGORY_SYMMETRY)}, got {self.categories}")
-        if len(self.videos) != len(self.elevations_deg):
-            raise ValueError(f"videos {self.videos} and elevations_deg {self.elevations_deg} must pair up")
-        for name in ("instances_per_category", "views_per_video", "frame_step", "supersample"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
-        self.sensor()  # validates the noise parameters
-        if self.rgb_degradation not in RGB_DEGRADATIONS:
-            raise ValueError(f"rgb_degradation must be one of {', '.join(RGB_DEGRADATIONS)}, got {self.rgb_degradation!r}")
-        if not isinstance(self.kinect_rgb, KinectRGB) or not isinstance(self.occluders, Occluders):
-            raise TypeError("kinect_rgb must be a KinectRGB and occluders an Occluders")
-
-    def sensor(self) -> SensorNoise:
-        """The depth sensor model these settings describe."""
-        return SensorNoise(
-            noise_coef=self.noise_coef, disparity_subpixel=self.disparity_subpixel, baseline_m=self.baseline_m,
-            focal_px=self.focal_px, edge_threshold_m=self.edge_threshold_m, edge_dropout=self.edge_dropout,
-            hole_rate=self.hole_rate, hole_sigma_px=self.hole_sigma_px, max_range_m=self.max_range_m,
-        )
-
-    def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        if self.rgb_degradation == "none":
-            for k in _DEGRADATION_FIELDS:
-                del d[k]
-
-        def plain(v):
-            if isinstance(v, dict):
-                return {k: plain(x) for k, x in v.items()}
-            return list(v) if isinstance(v, tuple) else v
-
-        return plain(d)
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "TurntableSettings":
-        fields = {f.name: f for f in dataclasses.fields(cls)}
-        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in fields}
-        for name, kind in (("kinect_rgb", KinectRGB), ("occluders", Occluders)):
-            if isinstance(kw.get(name), dict):
-                kw[name] = kind(**{k: tuple(v) if isinstance(v, list) else v for k, v in kw[name].items()})
-        return cls(**kw)
-
-    def key(self) -> str:
-        """Cache key: a hash of the settings and the renderer version."""
-        blob = json.dumps({"settings": self.to_dict(), "renderer": RENDERER_VERSION}, sort_keys=True)
-        return hashlib.sha1(blob.encode()).hexdigest()[:12]
-
-    # -- derived geometry (shared by the renderer and the tests) ----------------
-    def start_angle(self, category: str, instance: int, video: int) -> float:
-        """The turntable's (seeded) starting pose angle of one video, degrees."""
-        rng = np.random.default_rng([self.seed, zlib.crc32(category.encode()), instance, video, 7])
-        return float(rng.uniform(0, 360))
-
-    def poses(self, category: str, instance: int, video: int) -> list[tuple[int, float]]:
-        """(frame number, pose in degrees) of each annotated view of a video."""
-        s = self.start_angle(category, instance, video)
-        n = self.views_per_video
-        return [(1 + j * self.frame_step, (s + 360.0 * j / n) % 360.0) for j in range(n)]
-
-    def recording_gains(self, category: str, instance: int, video: int) -> tuple[float, np.ndarray]:
-        """Exposure factor and white-balance gains (R, G, B) of one video of the "kinect" set."""
-        rng = np.random.default_rng([self.seed, zlib.crc32(category.encode()), instance, video, 13])
-        return recording_gains(self.kinect_rgb, rng)
-
-    def camera(self, category: str, instance: int, video: int):
-        """The camera of one video (elevation by video, seeded distance jitter)."""
-        el = self.elevations_deg[list(self.videos).index(video)]
-        rng = np.random.default_rng([self.seed, zlib.crc32(category.encode()), instance, video, 11])
-        dist = self.camera_distance_m + rng.uniform(-1, 1) * self.camera_distance_jitter_m
-        return camera_for(el, dist, self.target_height_m, f=self.focal_px, cx=self.cx, cy=self.cy,
-                          width=self.width, height=self.height, near=self.near_m, far=self.far_m)
+# The settings and the contact sheets are re-exported, so this module is the set's one entry point.
+__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "ensure_turntable", "render_turntable",
+           "write_contact_sheet", "write_comparison_sheet", "dataset_dir"]
 
 
 def dataset_dir(cache_dir: str | os.PathLike, settings: TurntableSettings) -> Path:
@@ -227,7 +80,7 @@ def _save_png(arr: np.ndarray, path: Path) -> None:
     Image.fromarray(arr).save(path, format="PNG", compress_level=1)
 
 
-def _render_task(args) -> int:
+def _render_task(args) -> tuple[int, dict[str, float]]:
     """Render every view of one (category, instance, video) into ``root``."""
     settings_dict, category, instance, video, root = args
     st = TurntableSettings.from_dict(settings_dict)
@@ -363,137 +216,6 @@ def ensure_turntable(cache_dir: str | os.PathLike, settings: TurntableSettings =
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return final
-
-
-# -- contact sheet -------------------------------------------------------------------
-def _colourise_depth(depth_mm: np.ndarray, mask: np.ndarray | None = None) -> np.ndarray:
-    """uint16 mm -> uint8 RGB (matplotlib 'viridis'); missing = black.
-
-    The colour range is set by the object (mask) depths, so the object's own
-    relief is visible; the table behind saturates.
-    """
-    from matplotlib import colormaps
-
-    d = depth_mm.astype(np.float64)
-    valid = d > 0
-    out = np.zeros(d.shape + (3,), np.uint8)
-    sel = valid & mask if mask is not None and (valid & mask).sum() > 10 else valid
-    if valid.any():
-        lo, hi = np.percentile(d[sel], [1, 99])
-        if sel is not valid:
-            lo, hi = lo - 10.0, hi + 40.0
-        t = np.clip((d - lo) / max(hi - lo, 1.0), 0, 1)
-        rgb = (colormaps["viridis"](t)[..., :3] * 255).astype(np.uint8)
-        out[valid] = rgb[valid]
-    return out
-
-
-def _fit(img: np.ndarray, tile: int) -> np.ndarray:
-    from PIL import Image
-
-    h, w = img.shape[:2]
-    s = tile / max(h, w)
-    im = Image.fromarray(img).resize((max(1, round(w * s)), max(1, round(h * s))), Image.NEAREST)
-    canvas = np.full((tile, tile, 3), 40, np.uint8)
-    a = np.asarray(im)
-    if a.ndim == 2:
-        a = np.repeat(a[..., None], 3, 2)
-    y, x = (tile - a.shape[0]) // 2, (tile - a.shape[1]) // 2
-    canvas[y:y + a.shape[0], x:x + a.shape[1]] = a
-    return canvas
-
-
-def _frame_tiles(inst: Path, stem: str, tile: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """RGB, colourised depth and mask tiles of one frame."""
-    from PIL import Image
-
-    rgb = np.asarray(Image.open(inst / f"{stem}_crop.png").convert("RGB"))
-    dep = np.asarray(Image.open(inst / f"{stem}_depthcrop.png")).astype(np.uint16)
-    mpath = inst / f"{stem}_maskcrop.png"
-    mask = np.asarray(Image.open(mpath).convert("L")) if mpath.exists() else (dep > 0).astype(np.uint8) * 255
-    return _fit(rgb, tile), _fit(_colourise_depth(dep, mask > 0), tile), _fit(((mask > 0) * 255).astype(np.uint8), tile)
-
-
-def _stems_by_video(inst: Path) -> dict[str, list[str]]:
-    stems = sorted({f.name[: -len("_crop.png")] for f in inst.glob("*_crop.png")},
-                   key=lambda s: tuple(int(x) for x in s.rsplit("_", 2)[1:]))
-    by_video: dict[str, list[str]] = {}
-    for s in stems:
-        by_video.setdefault(s.rsplit("_", 2)[1], []).append(s)
-    return by_video
-
-
-def _sheet(rows: list[tuple[str, list[np.ndarray]]], tile: int, path: str | os.PathLike) -> Path:
-    """Stack labelled rows of tiles into one PNG."""
-    from PIL import Image, ImageDraw
-
-    label_w = 110
-    out = []
-    for label, tiles in rows:
-        lab = Image.new("RGB", (label_w, tile), (20, 20, 20))
-        ImageDraw.Draw(lab).text((4, tile // 2 - 6), label, fill=(255, 255, 255))
-        out.append(np.concatenate([np.asarray(lab)] + tiles, 1))
-    width = max(r.shape[1] for r in out)
-    out = [np.pad(r, ((0, 0), (0, width - r.shape[1]), (0, 0))) for r in out]
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    Image.fromarray(np.concatenate(out, 0)).save(path)
-    return path
-
-
-def _first_instances(root: Path) -> list[Path]:
-    cats = sorted(d.name for d in root.iterdir() if d.is_dir())
-    if not cats:
-        raise ValueError(f"no category folders under {root}")
-    return [sorted(d for d in (root / c).iterdir() if d.is_dir())[0] for c in cats]
-
-
-def write_contact_sheet(root: str | os.PathLike, path: str | os.PathLike, tile: int = 112,
-                        frames_per_row: int = 2) -> Path:
-    """Write a PNG with RGB, colourised depth and mask for every category.
-
-    One row per category (its first instance), ``frames_per_row`` frames taken
-    from different videos, each as an RGB | depth | mask triple.
-
-    Returns:
-        ``path`` as a Path.
-    """
-    rows = []
-    for inst in _first_instances(Path(root)):
-        picks = [v[len(v) // 3] for v in _stems_by_video(inst).values()][:frames_per_row]
-        rows.append((inst.name, [t for s in picks for t in _frame_tiles(inst, s, tile)]))
-    return _sheet(rows, tile, path)
-
-
-def write_comparison_sheet(clean_root: str | os.PathLike, degraded_root: str | os.PathLike,
-                           path: str | os.PathLike, tile: int = 112) -> Path:
-    """Write a PNG comparing the clean and the degraded ("kinect") renders of the same frames.
-
-    One row per category (its first instance): an occluded frame when there is one (from
-    ``occluders.json``), and a frame of another video; each as clean RGB | degraded RGB |
-    clean depth | degraded depth.
-
-    Returns:
-        ``path`` as a Path.
-    """
-    clean_root, degraded_root = Path(clean_root), Path(degraded_root)
-    occ_file = degraded_root / "occluders.json"
-    hidden = json.loads(occ_file.read_text()) if occ_file.is_file() else {}
-    rows = []
-    for inst in _first_instances(degraded_root):
-        by_video = _stems_by_video(inst)
-        occluded = [s for v in by_video.values() for s in v if s in hidden]
-        first = occluded[0] if occluded else next(iter(by_video.values()))[0]
-        video = first.rsplit("_", 2)[1]
-        other = [v for k, v in by_video.items() if k != video] or [by_video[video]]
-        picks = [first, other[0][len(other[0]) // 2]]
-        tiles = []
-        for s in picks:
-            cr, cd, _ = _frame_tiles(clean_root / inst.parent.name / inst.name, s, tile)
-            kr, kd, _ = _frame_tiles(inst, s, tile)
-            tiles += [cr, kr, cd, kd]
-        rows.append((inst.name, tiles))
-    return _sheet(rows, tile, path)
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,0 +1,172 @@
+"""The settings of the rendered turntable set: what it holds, its seeded geometry, its cache key.
+
+:class:`TurntableSettings` fixes every input of the renderer; the same settings give the same
+bytes, and :meth:`TurntableSettings.key` (a hash of the settings and :data:`RENDERER_VERSION`)
+names the cached set. The per-video poses, cameras and colour-camera gains derived from the
+seed live here too, so the renderer and the tests share them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import zlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import Camera, camera_for
+from .colour_camera import KinectRGB, recording_gains
+from .objects import CATEGORY_SYMMETRY, DEFAULT_CATEGORIES
+from .occluders import Occluders
+from .sensor import SensorNoise
+
+__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS"]
+
+#: Bump when the renderer's output changes for the same settings (it is part of the cache key).
+RENDERER_VERSION = "1"
+
+#: Values of ``TurntableSettings.rgb_degradation``.
+RGB_DEGRADATIONS = ("none", "kinect")
+#: Settings that exist only for a degraded set: left out of ``to_dict`` (and so of the cache
+#: key and settings.json) when ``rgb_degradation = "none"``, so a clean set's key does not
+#: depend on them.
+_DEGRADATION_FIELDS = ("rgb_degradation", "kinect_rgb", "occluders")
+
+
+@dataclass(frozen=True)
+class TurntableSettings:
+    """Everything that determines the rendered set (and its cache key).
+
+    Attributes:
+        categories: categories to render (see ``scene.CATEGORY_SYMMETRY``).
+        instances_per_category: instances per category (named ``<category>_1`` …).
+        views_per_video: annotated views per video (360° / views apart).
+        videos: video numbers, paired with ``elevations_deg``.
+        elevations_deg: camera elevation per video (degrees above the table).
+        frame_step: frame-number step between annotated frames (1, 1 + step, …).
+        seed: master seed; the same seed gives the same bytes.
+        camera_distance_m: camera-to-target distance.
+        camera_distance_jitter_m: per-video uniform jitter of that distance.
+        target_height_m: height of the camera's look-at point above the turntable.
+        focal_px, cx, cy, width, height: the virtual Kinect (640×480, f = 570.3).
+        near_m, far_m: clip planes of the renderer.
+        supersample: RGB anti-aliasing factor (render at k× and box-filter).
+        shadows: TinyRenderer shadows.
+        crop_margin_frac, crop_margin_px: crop margin around the mask bounding
+            box: max(px, frac · longer side).
+        rgb_noise: std of Gaussian RGB noise in 8-bit units.
+        noise_coef, disparity_subpixel, baseline_m, edge_threshold_m,
+            edge_dropout, hole_rate, hole_sigma_px, max_range_m: the depth sensor
+            model (see :class:`rgbdpose.data.sensor.SensorNoise`).
+    """
+
+    categories: tuple[str, ...] = DEFAULT_CATEGORIES
+    instances_per_category: int = 3
+    views_per_video: int = 50
+    videos: tuple[int, ...] = (1, 2, 4)
+    elevations_deg: tuple[float, ...] = (30.0, 45.0, 60.0)
+    frame_step: int = 5
+    seed: int = 0
+    camera_distance_m: float = 0.9
+    camera_distance_jitter_m: float = 0.03
+    target_height_m: float = 0.06
+    focal_px: float = 570.3
+    cx: float = 320.0
+    cy: float = 240.0
+    width: int = 640
+    height: int = 480
+    near_m: float = 0.1
+    far_m: float = 4.0
+    supersample: int = 2
+    shadows: bool = False
+    crop_margin_frac: float = 0.08
+    crop_margin_px: int = 4
+    rgb_noise: float = 2.0
+    noise_coef: float = 1.5e-3
+    disparity_subpixel: int = 8
+    baseline_m: float = 0.075
+    edge_threshold_m: float = 0.02
+    edge_dropout: float = 0.5
+    hole_rate: float = 0.03
+    hole_sigma_px: float = 2.5
+    max_range_m: float = 3.5
+    rgb_degradation: str = "none"
+    kinect_rgb: KinectRGB = KinectRGB()
+    occluders: Occluders = Occluders()
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.categories if c not in CATEGORY_SYMMETRY]
+        if unknown or not self.categories:
+            raise ValueError(f"categories must be a non-empty subset of {sorted(CATEGORY_SYMMETRY)}, got {self.categories}")
+        if len(self.videos) != len(self.elevations_deg):
+            raise ValueError(f"videos {self.videos} and elevations_deg {self.elevations_deg} must pair up")
+        for name in ("instances_per_category", "views_per_video", "frame_step", "supersample"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        self.sensor()  # validates the noise parameters
+        if self.rgb_degradation not in RGB_DEGRADATIONS:
+            raise ValueError(f"rgb_degradation must be one of {', '.join(RGB_DEGRADATIONS)}, got {self.rgb_degradation!r}")
+        if not isinstance(self.kinect_rgb, KinectRGB) or not isinstance(self.occluders, Occluders):
+            raise TypeError("kinect_rgb must be a KinectRGB and occluders an Occluders")
+
+    def sensor(self) -> SensorNoise:
+        """The depth sensor model these settings describe."""
+        return SensorNoise(
+            noise_coef=self.noise_coef, disparity_subpixel=self.disparity_subpixel, baseline_m=self.baseline_m,
+            focal_px=self.focal_px, edge_threshold_m=self.edge_threshold_m, edge_dropout=self.edge_dropout,
+            hole_rate=self.hole_rate, hole_sigma_px=self.hole_sigma_px, max_range_m=self.max_range_m,
+        )
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        if self.rgb_degradation == "none":
+            for k in _DEGRADATION_FIELDS:
+                del d[k]
+
+        def plain(v):
+            if isinstance(v, dict):
+                return {k: plain(x) for k, x in v.items()}
+            return list(v) if isinstance(v, tuple) else v
+
+        return plain(d)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "TurntableSettings":
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        kw = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items() if k in fields}
+        for name, kind in (("kinect_rgb", KinectRGB), ("occluders", Occluders)):
+            if isinstance(kw.get(name), dict):
+                kw[name] = kind(**{k: tuple(v) if isinstance(v, list) else v for k, v in kw[name].items()})
+        return cls(**kw)
+
+    def key(self) -> str:
+        """Cache key: a hash of the settings and the renderer version."""
+        blob = json.dumps({"settings": self.to_dict(), "renderer": RENDERER_VERSION}, sort_keys=True)
+        return hashlib.sha1(blob.encode()).hexdigest()[:12]
+
+    # -- derived geometry (shared by the renderer and the tests) ----------------
+    def start_angle(self, category: str, instance: int, video: int) -> float:
+        """The turntable's (seeded) starting pose angle of one video, degrees."""
+        rng = np.random.default_rng([self.seed, zlib.crc32(category.encode()), instance, video, 7])
+        return float(rng.uniform(0, 360))
+
+    def poses(self, category: str, instance: int, video: int) -> list[tuple[int, float]]:
+        """(frame number, pose in degrees) of each annotated view of a video."""
+        s = self.start_angle(category, instance, video)
+        n = self.views_per_video
+        return [(1 + j * self.frame_step, (s + 360.0 * j / n) % 360.0) for j in range(n)]
+
+    def recording_gains(self, category: str, instance: int, video: int) -> tuple[float, np.ndarray]:
+        """Exposure factor and white-balance gains (R, G, B) of one video of the "kinect" set."""
+        rng = np.random.default_rng([self.seed, zlib.crc32(category.encode()), instance, video, 13])
+        return recording_gains(self.kinect_rgb, rng)
+
+    def camera(self, category: str, instance: int, video: int) -> Camera:
+        """The camera of one video (elevation by video, seeded distance jitter)."""
+        el = self.elevations_deg[list(self.videos).index(video)]
+        rng = np.random.default_rng([self.seed, zlib.crc32(category.encode()), instance, video, 11])
+        dist = self.camera_distance_m + rng.uniform(-1, 1) * self.camera_distance_jitter_m
+        return camera_for(el, dist, self.target_height_m, f=self.focal_px, cx=self.cx, cy=self.cy,
+                          width=self.width, height=self.height, near=self.near_m, far=self.far_m)
