@@ -31,7 +31,7 @@ def test_table_labels_match_the_papers_table_1():
 
 def test_config_pipeline_table_and_figures_read_the_registry():
     from rgbdpose import pipeline
-    from rgbdpose.report import figures, table
+    from rgbdpose.report import canvas, table
 
     assert list(load_config(None).methods) == [m.name for m in REGISTRY if m.default]
     for m in REGISTRY:
@@ -41,8 +41,8 @@ def test_config_pipeline_table_and_figures_read_the_registry():
     assert pipeline.KERNEL_METHODS == tuple(m.name for m in REGISTRY if m.regressor != "cnn")
     assert table.ordered_methods(["NN-pose", "MKL-M", "dHOG", "CNN-RGBD"]) == ["dHOG", "MKL-M", "NN-pose", "CNN-RGBD"]
     assert table.method_label("MKL-CA") == "MKL-CA (RGB+D)" and table.method_label("NN-pose") == "NN-pose"
-    assert figures._method_color("MKL-F", 0) == "tab:green"
-    assert figures._method_color("NN-pose-GB", 1) == figures._EXTRA_COLORS[1]  # no colour of its own
+    assert canvas.method_color("MKL-F", 0) == "tab:green"
+    assert canvas.method_color("NN-pose-GB", 1) == canvas.SPARE_COLORS[1]  # no colour of its own
 
 
 def test_weight_sweep_markers_are_the_combined_ridge_weightings():

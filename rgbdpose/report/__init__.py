@@ -4,16 +4,9 @@ The lowest layers know nothing of files or TensorBoard; this package is where re
 things people look at. See docs/reports.md.
 """
 
-from .figures import (
-    POSE_COLORS,
-    learning_curve_plot,
-    per_category_bar_chart,
-    polar_prediction_plot,
-    pose_arrow_grid,
-    save_figure,
-    sweep_marker_positions,
-    weight_sweep_plot,
-)
+from .canvas import save_figure
+from .charts import learning_curve_plot, per_category_bar_chart, polar_prediction_plot
+from .pose_arrows import POSE_COLORS, pose_arrow_grid
 from .table import (
     PAPER_TABLE1,
     format_markdown_table,
@@ -24,6 +17,7 @@ from .table import (
     ordered_methods,
 )
 from .tensorboard import TensorBoardLogger, flatten_metrics
+from .weight_sweep import sweep_marker_positions, weight_sweep_plot
 
 __all__ = [
     "POSE_COLORS",

@@ -42,7 +42,7 @@ from omegaconf import OmegaConf
 from rgbdpose.atomic import write_text
 from rgbdpose.metrics import PredictionTable, paired_bootstrap, read_predictions
 
-from .figures import _method_color, _new_figure, save_figure
+from .canvas import method_color, new_figure, save_figure
 from .table import load_metrics, method_label, ordered_methods
 
 __all__ = ["Run", "find_runs", "changed_settings", "compare_runs", "format_compare_markdown",
@@ -287,7 +287,7 @@ def compare_plot(comp: dict, path: str | os.PathLike, *, dpi: int = 110) -> Path
     x, ticks, title = _x_axis(comp)
     order = np.argsort(x, kind="stable")
     xs = np.asarray(x, dtype=float)[order]
-    fig = _new_figure(max(7.5, 3.5 + 0.9 * len(xs)), 4.5)
+    fig = new_figure(max(7.5, 3.5 + 0.9 * len(xs)), 4.5)
     ax = fig.add_subplot(1, 1, 1)
     for j, m in enumerate(comp["methods"]):
         rows = [comp["runs"][i]["methods"].get(m) for i in order]
@@ -297,7 +297,7 @@ def compare_plot(comp: dict, path: str | os.PathLike, *, dpi: int = 110) -> Path
         mean = np.array([e["mean"] if e else np.nan for e in rows])
         lo = np.array([e["low"] if e else np.nan for e in rows])
         hi = np.array([e["high"] if e else np.nan for e in rows])
-        c = _method_color(m, j)
+        c = method_color(m, j)
         ax.plot(xs[keep], mean[keep], marker="o", color=c, label=method_label(m))
         ax.fill_between(xs[keep], lo[keep], hi[keep], color=c, alpha=0.12, linewidth=0)
     ax.set_xticks(xs)

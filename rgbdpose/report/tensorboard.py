@@ -28,7 +28,7 @@ from PIL import Image
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams as _hparams_summary
 
-from .figures import _history_arrays, _kernel_names
+from .charts import history_arrays, weight_names
 from .table import format_markdown_table, load_metrics
 
 __all__ = ["TensorBoardLogger", "flatten_metrics"]
@@ -144,12 +144,12 @@ class TensorBoardLogger:
         """
         if not isinstance(tag, str) or not tag:
             raise ValueError(f"expected a non-empty str tag, got {tag!r}")
-        loss, weights = _history_arrays(history)
+        loss, weights = history_arrays(history)
         if loss is not None:
             for s, v in enumerate(loss):
                 self.writer.add_scalar(f"{tag}/loss", float(v), s)
         if weights is not None:
-            names = _kernel_names(weights.shape[1], kernel_names)
+            names = weight_names(weights.shape[1], kernel_names)
             for s, row in enumerate(weights):
                 for nm, v in zip(names, row):
                     self.writer.add_scalar(f"{tag}/eta_{nm}", float(v), s)
