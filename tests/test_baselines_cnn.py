@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from rgbdpose.baselines import cnn as cnn_mod
+from rgbdpose.baselines.cnn import training as cnn_training
 from rgbdpose.baselines import CNNSettings, PoseCNN, RGBDAugmentation, from_state, lr_sweep, predict_cnn
 from rgbdpose.baselines import prepare_rgbd, to_state, train_cnn
 from rgbdpose.metrics import angular_error
@@ -383,13 +383,13 @@ def test_lr_sweep_holds_groups_out(monkeypatch):
     groups = np.where(np.arange(40) < 24, 1, 4)  # two "training videos" of unequal size
     x[:, 0, 0, 0] = torch.from_numpy(groups).float()  # tag each crop with its group
     seen = []
-    real = cnn_mod.train_cnn
+    real = cnn_training.train_cnn
 
     def spy(xtr, ptr, settings, **kw):
         seen.append((sorted(set(xtr[:, 0, 0, 0].tolist())), xtr.shape[0], settings.lr))
         return real(xtr, ptr, settings, **kw)
 
-    monkeypatch.setattr(cnn_mod, "train_cnn", spy)
+    monkeypatch.setattr(cnn_training, "train_cnn", spy)
     settings = CNNSettings(steps=3, batch_size=8, width=8, augment=False)
     best, scores = lr_sweep(x, deg, groups, lr_grid=(1e-2, 1e-3), settings=settings, num_threads=1)
     # Each lr trains once per held-out group, on the other group only.
