@@ -183,7 +183,7 @@ def _raiser(exc):
                  "allocate 85899345920 bytes"),
 ])
 def test_out_of_memory_gives_a_hint_and_exit_3(exc, capsys):
-    assert cli._run(_raiser(exc), debug=False) == cli.EXIT_OOM
+    assert cli.run_command(_raiser(exc), debug=False) == cli.EXIT_OOM
     err = capsys.readouterr().err
     assert "Traceback" not in err
     assert err.startswith("error: out of memory") and "features.batch_size" in err and "embedding.gb_dim" in err
@@ -201,7 +201,7 @@ def test_out_of_memory_through_train_main(monkeypatch, capsys, tmp_path):
 
 def test_debug_reraises_in_process():
     with pytest.raises(torch.OutOfMemoryError):
-        cli._run(_raiser(torch.OutOfMemoryError("CUDA out of memory")), debug=True)
+        cli.run_command(_raiser(torch.OutOfMemoryError("CUDA out of memory")), debug=True)
 
 
 @pytest.mark.parametrize("exc, code", [
@@ -211,7 +211,7 @@ def test_debug_reraises_in_process():
     (ZeroDivisionError("bug"), 1),
 ])
 def test_exit_codes(exc, code, capsys):
-    assert cli._run(_raiser(exc), debug=False) == code
+    assert cli.run_command(_raiser(exc), debug=False) == code
     err = capsys.readouterr().err
     assert "Traceback" not in err and err.strip()
     assert np.sum([ln.startswith(("error:", "interrupted:")) for ln in err.splitlines()]) == 1

@@ -1,10 +1,11 @@
 """Baselines beside the paper's methods: CNN-RGBD (``cnn``), a small network trained from scratch."""
 
-from .cnn import (
+from .cnn import (  # noqa: F401 - the package's API is the CNN's
     RGBD_CHANNELS,
     CNNSettings,
     PoseCNN,
     RGBDAugmentation,
+    __all__,
     from_state,
     lr_sweep,
     predict_cnn,
@@ -12,16 +13,3 @@ from .cnn import (
     to_state,
     train_cnn,
 )
-
-__all__ = [
-    "RGBD_CHANNELS",
-    "RGBDAugmentation",
-    "prepare_rgbd",
-    "PoseCNN",
-    "CNNSettings",
-    "train_cnn",
-    "predict_cnn",
-    "lr_sweep",
-    "to_state",
-    "from_state",
-]
