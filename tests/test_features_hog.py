@@ -192,17 +192,14 @@ def test_cuda_matches_cpu():
 
 
 def test_large_batches_are_chunked_without_changing_the_result(monkeypatch):
-    import sys
-
+    import rgbdpose.features.gradient_histograms as hist_module  # where the chunked path reads HOG_CHUNK
     from rgbdpose.features import dhog
-
-    hog_module = sys.modules["rgbdpose.features.hog"]  # the package's `hog` is the function
 
     g = torch.Generator().manual_seed(5)
     depth = torch.rand(70, 1, 36, 45, generator=g, dtype=torch.float64)
     mask = depth > 0.1
     chunked = dhog(depth, mask=mask)  # 70 > HOG_CHUNK = 32: three chunks
-    monkeypatch.setattr(hog_module, "HOG_CHUNK", 1000)
+    monkeypatch.setattr(hist_module, "HOG_CHUNK", 1000)
     whole = dhog(depth, mask=mask)
     assert torch.equal(chunked, whole)
     with pytest.raises(ValueError):
