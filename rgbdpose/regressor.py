@@ -29,8 +29,8 @@ import numpy as np
 import torch
 
 from rgbdpose.errors import NotFittedError
-from rgbdpose.kernels import average_weights, centered_alignment_weights, combine_kernels, f_measure_weights
-from rgbdpose.kernels.weighting import m_measure_from_mse, m_measure_weights
+from rgbdpose.regression.mkl import average_weights, centered_alignment_weights, combine_kernels, f_measure_weights
+from rgbdpose.regression.mkl import m_measure_from_mse, m_measure_weights
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import heldout_groups, path_angular_error, ridge_path_predictions
 from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec

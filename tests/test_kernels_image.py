@@ -7,8 +7,6 @@ from scipy.spatial.distance import cdist, pdist
 from sklearn.metrics.pairwise import rbf_kernel as sk_rbf
 
 from rgbdpose.kernels.image import (
-    RBFKernel,
-    SetKernel,
     median_heuristic,
     normalize_kernel,
     rbf_kernel,
@@ -97,22 +95,6 @@ def test_median_heuristic_matches_numpy_and_subsample_is_deterministic():
     m1, m2 = median_heuristic(z, max_samples=100), median_heuristic(z, max_samples=100)
     assert m1.item() == m2.item()
     assert m1.item() == pytest.approx(np.median(pdist(z.numpy())), rel=0.1)
-
-
-def test_modules_equal_functions_and_learn_sigma():
-    y, v = sets(a=3, seed=10)
-    mod = SetKernel(sigma=0.7)
-    assert mod.sigma.item() == pytest.approx(0.7, rel=1e-6)
-    torch.testing.assert_close(mod(y, v, y, v), set_kernel(y, v, y, v, mod.sigma))
-    torch.testing.assert_close(mod.diag(y, v), set_kernel_diag(y, v, mod.sigma))
-    mod(y, v, y, v).sum().backward()
-    assert mod.raw_sigma.grad is not None and torch.isfinite(mod.raw_sigma.grad)
-    r = RBFKernel(sigma=40.0)  # large: inverse softplus must not overflow
-    assert r.sigma.item() == pytest.approx(40.0, rel=1e-6)
-    z = torch.randn(4, 3, dtype=torch.float64)
-    torch.testing.assert_close(r(z, z), rbf_kernel(z, z, r.sigma))
-    r.sigma = 2.0
-    assert r.sigma.item() == pytest.approx(2.0, rel=1e-6)
 
 
 def test_gradcheck_inputs_and_sigma():

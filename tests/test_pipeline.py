@@ -108,7 +108,7 @@ def test_heldout_schemes_go_through_the_regressor(data, kernels, monkeypatch):
     PoseRegressor("mkl-m", select="fixed", heldout="kfold", cv=4).fit(train, kernels)
     assert sorted(torch.unique(seen["groups"]).tolist()) == [0, 1, 2, 3]
     # loo M-measure equals the M-measure of exact closed-form leave-one-out MSEs
-    from rgbdpose.kernels.weighting import m_measure_from_mse
+    from rgbdpose.regression.mkl import m_measure_from_mse
     from rgbdpose.regression import angles_to_targets, loo_residuals
 
     K, G = kernels.train()

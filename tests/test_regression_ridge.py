@@ -80,7 +80,7 @@ def test_kernel_ridge_matches_sklearn(alpha, seed):
     ref = SkKernelRidge(kernel="precomputed", alpha=alpha).fit(K.numpy(), V.numpy())
     np.testing.assert_allclose(ours.dual_coef_.numpy(), ref.dual_coef_, rtol=1e-8, atol=1e-10)
     np.testing.assert_allclose(ours.predict(Kt).numpy(), ref.predict(Kt.numpy()), rtol=1e-8, atol=1e-10)
-    ang = ours.predict_angles(Kt)
+    ang = targets_to_angles(ours.predict(Kt))
     pr = ref.predict(Kt.numpy())
     np.testing.assert_allclose(ang.numpy(), np.degrees(np.arctan2(pr[:, 1], pr[:, 0])) % 360, atol=1e-7)
 
@@ -109,7 +109,7 @@ def test_kernel_ridge_float64_default_casts_and_keeps_input():
 def test_kernel_ridge_recovers_poses_on_identity_kernel():
     deg = torch.tensor([10.0, 100.0, 200.0, 300.0], dtype=torch.float64)
     K = torch.eye(4, dtype=torch.float64)
-    out = KernelRidge(alpha=1e-6).fit(K, angles_to_targets(deg)).predict_angles(K)
+    out = targets_to_angles(KernelRidge(alpha=1e-6).fit(K, angles_to_targets(deg)).predict(K))
     np.testing.assert_allclose(out.numpy(), deg.numpy(), atol=1e-6)
 
 
@@ -305,7 +305,7 @@ def test_mkr_equals_stacked_least_squares(alpha):
     np.testing.assert_allclose(c.numpy(), w[20:], rtol=1e-6, atol=1e-8)
     pred = np.hstack([Kt.numpy(), Gt.numpy()]) @ w
     np.testing.assert_allclose(mkr.predict([Kt, Gt]).numpy(), pred, rtol=1e-6, atol=1e-8)
-    ang = mkr.predict_angles([Kt, Gt]).numpy()
+    ang = targets_to_angles(mkr.predict([Kt, Gt])).numpy()
     np.testing.assert_allclose(ang, np.degrees(np.arctan2(pred[:, 1], pred[:, 0])) % 360, atol=1e-5)
 
 

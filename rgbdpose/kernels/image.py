@@ -1,12 +1,13 @@
-"""Image kernels on embedded features (METHOD.md section 3).
+"""Image kernels on embedded features (docs/method.md §3, docs/embedding.md "Image kernels").
 
 * Depth: ``G(a, b) = exp(-||z_a - z_b||^2 / 2 sigma^2)`` on the embedded dHOG [paper].
 * Visual: the mean-map set kernel over the embedded local features of two images [recon],
   ``K(X_a, X_b) = 1/(N_a N_b) sum_i sum_j exp(-||y_i^a - y_j^b||^2 / 2 sigma^2)``, over valid
   features only, so it does not depend on the number of features, their order, or padding.
   It is PSD (the inner product of kernel mean embeddings, Gretton et al. 2012).
-* ``normalize_kernel``: cosine normalisation ``K_ij / sqrt(K_ii K_jj)``; mean-map values are much
-  smaller than RBF values (METHOD.md section 6), so both are normalised before combining.
+* ``normalize_kernel``: cosine normalisation ``K_ij / sqrt(K_ii K_jj)``. Mean-map values are much
+  smaller than RBF values (docs/method.md §6), and the ridge-based kernel weights depend on
+  each kernel's scale, so both kernels are normalised before they are combined.
 
 All functions are differentiable w.r.t. the inputs and ``sigma`` (a float or a tensor). The
 squared distance is expanded as ``|a|^2 + |b|^2 - 2 a.b`` and clamped at 0 (no sqrt, so the
@@ -18,8 +19,7 @@ from __future__ import annotations
 import math
 
 import torch
-import torch.nn.functional as F
-from torch import Tensor, nn
+from torch import Tensor
 
 from rgbdpose.profiling import stage
 
@@ -29,8 +29,6 @@ __all__ = [
     "set_kernel_diag",
     "median_heuristic",
     "normalize_kernel",
-    "RBFKernel",
-    "SetKernel",
 ]
 
 
@@ -260,56 +258,3 @@ def normalize_kernel(k: Tensor, diag_a: Tensor, diag_b: Tensor, eps: float | Non
     p = diag_a[:, None] * diag_b[None, :]
     ok = p > eps
     return torch.where(ok, k / torch.where(ok, p, torch.ones_like(p)).sqrt(), torch.zeros_like(k))
-
-
-def _inv_softplus(x: float) -> float:
-    # log(expm1(x)) written so it does not overflow for large x.
-    return x + math.log(-math.expm1(-x))
-
-
-class _BandwidthModule(nn.Module):
-    def __init__(self, sigma: float = 1.0) -> None:
-        super().__init__()
-        _check_sigma(sigma)
-        self.raw_sigma = nn.Parameter(torch.tensor(_inv_softplus(float(sigma)), dtype=torch.get_default_dtype()))
-
-    @property
-    def sigma(self) -> Tensor:
-        """The positive bandwidth ``softplus(raw_sigma)``."""
-        return F.softplus(self.raw_sigma)
-
-    @sigma.setter
-    def sigma(self, value: float) -> None:
-        _check_sigma(value)
-        with torch.no_grad():
-            self.raw_sigma.fill_(_inv_softplus(float(value)))
-
-    def extra_repr(self) -> str:
-        return f"sigma={self.sigma.item():.4g}"
-
-
-class RBFKernel(_BandwidthModule):
-    """Module form of :func:`rbf_kernel` with a learnable positive bandwidth.
-
-    Example:
-        >>> RBFKernel(2.0)(torch.zeros(2, 3), torch.ones(4, 3)).shape
-        torch.Size([2, 4])
-    """
-
-    def forward(self, za: Tensor, zb: Tensor) -> Tensor:
-        return rbf_kernel(za, zb, self.sigma)
-
-
-class SetKernel(_BandwidthModule):
-    """Module form of :func:`set_kernel` with a learnable positive bandwidth."""
-
-    def __init__(self, sigma: float = 1.0, chunk_size: int | None = None) -> None:
-        super().__init__(sigma)
-        self.chunk_size = chunk_size
-
-    def forward(self, ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> Tensor:
-        return set_kernel(ya, va, yb, vb, self.sigma, chunk_size=self.chunk_size)
-
-    def diag(self, y: Tensor, v: Tensor) -> Tensor:
-        """Self-similarities, as :func:`set_kernel_diag`."""
-        return set_kernel_diag(y, v, self.sigma)

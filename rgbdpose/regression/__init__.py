@@ -1,19 +1,32 @@
-"""Pose regression on precomputed kernels: kernel ridge, multi-kernel ridge (MKR), held-out residuals.
+"""Pose regression on precomputed kernels: ridge solves, the estimators, and kernel weights for MKL.
 
-Targets are unit-circle vectors ``V = (cos θ, sin θ)``; see :mod:`rgbdpose.regression.circular`.
-This package never imports :mod:`rgbdpose.kernels` (imports point down the architecture).
+Modules, each importing only those above it in this list (and never :mod:`rgbdpose.kernels`):
+
+* ``validation``: the argument checks and the working dtype, shared by all of them.
+* ``circular``: angles to unit-circle targets ``V = (cos θ, sin θ)`` and back.
+* ``ridge``: the kernel ridge solve and held-out residuals, as functions.
+* ``estimators``: ``KernelRidge`` (paper eq. 1) and ``MultiKernelRidge`` (MKR, eq. 2-3).
+* ``heldout``: the held-out schemes and the λ path from one eigendecomposition.
+* ``mkl``: closed-form kernel weights η and the weighted kernel sum (eq. 4).
+* ``learned``: η (with λ and bandwidths) learned through the ridge solve.
+* ``nearest``: the nearest-neighbour pose baseline.
 """
 
 from .circular import angles_to_targets, targets_to_angles
-from .nearest import NearestPose
-from .ridge import (
-    KernelRidge,
-    MultiKernelRidge,
-    RidgeSolveWarning,
-    grouped_heldout_residuals,
-    loo_residuals,
-    ridge_solve,
+from .estimators import KernelRidge, MultiKernelRidge
+from .learned import LearnedWeights, learned_weights
+from .mkl import (
+    WeightedKernelSum,
+    average_weights,
+    centered_alignment_weights,
+    combine_kernels,
+    f_measure_weights,
+    kernel_alignment,
+    m_measure_from_mse,
+    m_measure_weights,
 )
+from .nearest import NearestPose
+from .ridge import RidgeSolveWarning, grouped_heldout_residuals, loo_residuals, ridge_solve
 
 __all__ = [
     "angles_to_targets",
@@ -25,4 +38,14 @@ __all__ = [
     "MultiKernelRidge",
     "RidgeSolveWarning",
     "NearestPose",
+    "average_weights",
+    "f_measure_weights",
+    "centered_alignment_weights",
+    "m_measure_weights",
+    "m_measure_from_mse",
+    "learned_weights",
+    "LearnedWeights",
+    "combine_kernels",
+    "kernel_alignment",
+    "WeightedKernelSum",
 ]

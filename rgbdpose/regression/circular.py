@@ -1,7 +1,7 @@
 """Pose angles on the unit circle: the regression targets and their decoding.
 
 The pose is regressed as the point v = (cos θ, sin θ) on the unit circle and decoded by
-θ̂ = atan2(v̂₂, v̂₁) (METHOD.md §1, [recon]). A regressed v̂ need not have unit norm;
+θ̂ = atan2(v̂₂, v̂₁) (docs/method.md §1, [recon]). A regressed v̂ need not have unit norm;
 atan2 only uses its direction.
 """
 

@@ -27,11 +27,12 @@ from torch import Tensor
 from rgbdpose.angles import circular_distance
 
 from .circular import targets_to_angles
-from .ridge import grouped_heldout_residuals, loo_residuals
+from .ridge import grouped_heldout_residuals, heldout_folds, loo_residuals
 
 __all__ = [
     "HELDOUT_SCHEMES",
     "heldout_groups",
+    "kfold_groups",
     "heldout_residuals",
     "heldout_folds",
     "ridge_path_predictions",
@@ -69,11 +70,23 @@ def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> T
     if scheme == "kfold":
         if not (isinstance(cv, int) and 2 <= cv <= n):
             raise ValueError(f"regression.cv must be an int in [2, {n}] (training images), got {cv!r}")
-        perm = torch.randperm(n, generator=torch.Generator().manual_seed(int(seed)))
-        folds = torch.empty(n, dtype=torch.long)
-        folds[perm] = torch.arange(n) % cv
-        return folds.to(videos.device)
+        return kfold_groups(n, cv, seed).to(videos.device)
     return None
+
+
+def kfold_groups(n: int, cv: int, seed: int = 0) -> Tensor:
+    """Fold id per sample: a permutation seeded by ``seed``, dealt round-robin into ``cv`` folds.
+
+    The folds differ in size by at most one sample.
+
+    Example:
+        >>> torch.bincount(kfold_groups(7, 3)).tolist()
+        [3, 2, 2]
+    """
+    perm = torch.randperm(n, generator=torch.Generator().manual_seed(int(seed)))
+    folds = torch.empty(n, dtype=torch.long)
+    folds[perm] = torch.arange(n) % cv
+    return folds
 
 
 def heldout_residuals(K: Tensor, V: Tensor, alpha, groups: Tensor | None) -> Tensor:
@@ -84,15 +97,6 @@ def heldout_residuals(K: Tensor, V: Tensor, alpha, groups: Tensor | None) -> Ten
     if groups is None:
         return loo_residuals(K, V, alpha)
     return grouped_heldout_residuals(K, V, alpha, groups)
-
-
-def heldout_folds(groups: Tensor) -> list[tuple[Tensor, Tensor]]:
-    """``(train index, held-out index)`` of each group of ``groups``."""
-    g = torch.as_tensor(groups).cpu()
-    labels = torch.unique(g)
-    if labels.numel() < 2:
-        raise ValueError(f"expected at least 2 distinct groups to hold out, got {labels.tolist()}")
-    return [(torch.nonzero(g != lab).flatten(), torch.nonzero(g == lab).flatten()) for lab in labels.tolist()]
 
 
 def _eig(K: Tensor) -> tuple[Tensor, Tensor]:

@@ -1,11 +1,15 @@
-"""Kernel weights learned jointly with λ and the kernel bandwidths, by gradient through the kernels and the ridge solve.
+"""Kernel weights learned by gradient through the ridge solve, optionally with λ and the bandwidths.
 
 The objective is the held-out MSE, mean_i ‖v_i − v̂_i‖², of kernel ridge on Σ_m η_m K_m(σ_m)
-(the cross-elevation scheme by default, see :mod:`rgbdpose.regression.heldout`). The
-parameters are unconstrained (gpytorch style): η = softmax(logits) on the simplex, λ = exp(log λ)
-and each bandwidth scale = exp(log scale), clamped to the range in which the kernel stage can
-build its kernel. The kernels come from a builder ``build(scales) -> [K_1, ..., K_P]`` that is
-differentiable in the scales, so this module needs nothing of how the kernels are made.
+(the cross-elevation scheme by default, see :mod:`rgbdpose.regression.heldout`; why, in
+docs/method.md §6). The parameters are unconstrained (gpytorch style): η = softmax(logits) on
+the simplex, λ = exp(log λ) and each bandwidth scale = exp(log scale), clamped to the range in
+which the kernel stage can build its kernel.
+
+* :func:`learn_hyperparameters` takes the kernels from a builder ``build(scales) -> [K_1, ...,
+  K_P]`` that is differentiable in the scales, so it needs nothing of how the kernels are made.
+* :func:`learned_weights` is the case of fixed kernels: η (and optionally λ) only, with the
+  closed-form weightings of :mod:`rgbdpose.regression.mkl` as possible starting points.
 """
 
 from __future__ import annotations
@@ -17,9 +21,19 @@ from typing import Callable, Sequence
 import torch
 from torch import Tensor
 
-from .heldout import heldout_residuals
+from rgbdpose.profiling import stage
 
-__all__ = ["LearnedHyperparameters", "learn_hyperparameters"]
+from .heldout import heldout_residuals
+from .mkl import average_weights, centered_alignment_weights, f_measure_weights, m_measure_weights, simplex_logits
+from .validation import check_kernels_and_targets, working_dtype
+
+__all__ = [
+    "LearnedHyperparameters",
+    "learn_hyperparameters",
+    "LearnedWeights",
+    "learned_weights",
+    "CLOSED_FORM_INITS",
+]
 
 
 @dataclass
@@ -30,6 +44,58 @@ class LearnedHyperparameters:
     alpha: float
     scales: list
     history: dict = field(default_factory=dict)
+
+
+def _check_schedule(steps: object, lr: object, alpha: object) -> None:
+    if not isinstance(steps, int) or steps < 0:
+        raise ValueError(f"expected steps as an int >= 0, got {steps!r}")
+    if not (isinstance(lr, (int, float)) and lr > 0):
+        raise ValueError(f"expected lr > 0, got {lr!r}")
+    if not (isinstance(alpha, (int, float)) and math.isfinite(alpha) and alpha > 0):
+        raise ValueError(f"expected alpha > 0, got {alpha!r}")
+
+
+def _descend(
+    params: list[Tensor], loss_fn: Callable[[], Tensor], record: Callable[[Tensor, float], None],
+    steps: int, lr: float, max_lr_drops: int,
+) -> None:
+    """``steps`` Adam steps on ``loss_fn``, calling ``record`` at each of the ``steps`` + 1 finite evaluations.
+
+    A non-finite loss (or a failed solve) undoes the last step and restarts Adam at a tenth of
+    the learning rate; the parameters are left at the last finite evaluation.
+    """
+    opt = torch.optim.Adam(params, lr=lr)
+    good = [p.detach().clone() for p in params]
+    cur_lr, drops, step, evaluated = lr, 0, 0, False
+    while True:
+        opt.zero_grad(set_to_none=True)
+        try:
+            loss = loss_fn()
+            finite = bool(torch.isfinite(loss))
+        except (ValueError, torch.linalg.LinAlgError):
+            finite = False
+        if not finite:
+            if not evaluated:
+                raise FloatingPointError("learn_hyperparameters: the initial held-out loss is not finite")
+            drops += 1
+            if drops > max_lr_drops:
+                raise FloatingPointError(
+                    f"learn_hyperparameters diverged at step {step} after {max_lr_drops} learning-rate drops"
+                )
+            with torch.no_grad():
+                for p, g in zip(params, good):
+                    p.copy_(g)
+            cur_lr *= 0.1
+            opt = torch.optim.Adam(params, lr=cur_lr)
+            continue
+        good = [p.detach().clone() for p in params]
+        evaluated = True
+        record(loss, cur_lr)
+        if step == steps:
+            return
+        loss.backward()
+        opt.step()
+        step += 1
 
 
 def learn_hyperparameters(
@@ -66,10 +132,7 @@ def learn_hyperparameters(
     Returns:
         :class:`LearnedHyperparameters`.
     """
-    if not (isinstance(steps, int) and steps >= 0):
-        raise ValueError(f"expected steps as an int >= 0, got {steps!r}")
-    if not (lr > 0 and alpha > 0):
-        raise ValueError(f"expected lr > 0 and alpha > 0, got {lr!r} and {alpha!r}")
+    _check_schedule(steps, lr, alpha)
     if len(scale_bounds) != len(scales):
         raise ValueError(f"expected one (low, high) bound per scale, got {len(scale_bounds)} for {len(scales)}")
     V = targets.detach().to(torch.float64)
@@ -77,10 +140,7 @@ def learn_hyperparameters(
     if init_weights is None:
         logits = torch.zeros(n_kernels, dtype=torch.float64, device=dev)
     else:
-        w0 = torch.as_tensor(init_weights, dtype=torch.float64, device=dev)
-        if w0.shape != (n_kernels,) or not bool(torch.isfinite(w0).all()) or bool((w0 < 0).any()):
-            raise ValueError(f"expected init_weights as {n_kernels} finite non-negative values, got {w0.tolist()}")
-        logits = torch.log(w0.clamp_min(1e-6))  # softmax(log w) = w / Σw; the floor keeps 0 trainable
+        logits = simplex_logits(torch.as_tensor(init_weights, dtype=torch.float64, device=dev), n_kernels)
     logits.requires_grad_(True)
     log_alpha = torch.tensor(math.log(alpha), dtype=torch.float64, device=dev, requires_grad=learn_alpha)
     log_scales = [torch.tensor(math.log(s), dtype=torch.float64, device=dev, requires_grad=learn_scales) for s in scales]
@@ -100,44 +160,130 @@ def learn_hyperparameters(
         return heldout_residuals(K, V, current_alpha(), groups).pow(2).sum(-1).mean()
 
     history: dict[str, list] = {"loss": [], "weights": [], "alpha": [], "scales": [], "lr": []}
-    opt = torch.optim.Adam(params, lr=float(lr))
-    good = [p.detach().clone() for p in params]
-    cur_lr, drops, step = float(lr), 0, 0
-    while True:
-        opt.zero_grad(set_to_none=True)
-        try:
-            loss = loss_fn()
-            finite = bool(torch.isfinite(loss))
-        except (ValueError, torch.linalg.LinAlgError):
-            finite = False
-        if not finite:
-            if not history["loss"]:
-                raise FloatingPointError("learn_hyperparameters: the initial held-out loss is not finite")
-            drops += 1
-            if drops > max_lr_drops:
-                raise FloatingPointError(
-                    f"learn_hyperparameters diverged at step {step} after {max_lr_drops} learning-rate drops"
-                )
-            with torch.no_grad():
-                for p, g in zip(params, good):
-                    p.copy_(g)
-            cur_lr *= 0.1
-            opt = torch.optim.Adam(params, lr=cur_lr)
-            continue
-        good = [p.detach().clone() for p in params]
+
+    def record(loss: Tensor, lr_now: float) -> None:
         history["loss"].append(float(loss.detach()))
         history["weights"].append(torch.softmax(logits, 0).detach().cpu().tolist())
         history["alpha"].append(float(current_alpha().detach()))
         history["scales"].append([float(s.detach()) for s in current_scales()])
-        history["lr"].append(cur_lr)
-        if step == steps:
-            break
-        loss.backward()
-        opt.step()
-        step += 1
+        history["lr"].append(lr_now)
+
+    _descend(params, loss_fn, record, steps, float(lr), max_lr_drops)
     return LearnedHyperparameters(
         weights=torch.softmax(logits, 0).detach(),
         alpha=float(current_alpha().detach()),
         scales=[float(s.detach()) for s in current_scales()],
         history=history,
     )
+
+
+@dataclass
+class LearnedWeights:
+    """Result of :func:`learned_weights`.
+
+    Attributes:
+        weights: `(P,)` final η (detached).
+        alpha: final ridge λ (the given one unless ``learn_alpha``).
+        history: per evaluation (``steps`` + 1 entries, the last one at the returned
+            parameters): ``"loss"`` (held-out MSE), ``"weights"`` (η as lists), ``"alpha"``,
+            and ``"lr"``.
+    """
+
+    weights: Tensor
+    alpha: float
+    history: dict = field(default_factory=dict)
+
+
+#: Closed-form weightings ``learned_weights(init=name)`` can start from, called as
+#: ``f(kernels, targets, alpha, groups, seed)``.
+CLOSED_FORM_INITS: dict[str, Callable[..., Tensor]] = {
+    "average": lambda ks, V, alpha, groups, seed: average_weights(ks, V),
+    "f-measure": lambda ks, V, alpha, groups, seed: f_measure_weights(ks, V),
+    "centered-alignment": lambda ks, V, alpha, groups, seed: centered_alignment_weights(ks, V),
+    "m-measure": lambda ks, V, alpha, groups, seed: m_measure_weights(ks, V, alpha=alpha, groups=groups, seed=seed),
+}
+
+
+def _resolve_objective(objective: str | None, groups: object) -> str:
+    if objective is None:
+        objective = "group" if groups is not None else "loo"
+    if objective not in ("group", "loo"):
+        raise ValueError(f"expected objective 'group', 'loo' or None, got {objective!r}")
+    if objective == "group" and groups is None:
+        raise ValueError("objective='group' needs groups (e.g. the video id per sample), got None")
+    return objective
+
+
+def _initial_weights(init: str | Tensor, ks: list[Tensor], V: Tensor, alpha: float, groups, seed: int) -> Tensor | None:
+    """The starting η of :func:`learned_weights` (None: uniform)."""
+    if isinstance(init, Tensor):
+        return init
+    if init == "uniform":
+        return None
+    if init == "random":
+        g = torch.Generator().manual_seed(int(seed))
+        return torch.softmax(0.1 * torch.randn(len(ks), generator=g, dtype=torch.float64), 0)
+    if init in CLOSED_FORM_INITS:
+        return CLOSED_FORM_INITS[init](ks, V, alpha, groups, seed)
+    raise ValueError(
+        f"expected init 'uniform', 'random', one of {sorted(CLOSED_FORM_INITS)} or a (P,) tensor, got {init!r}"
+    )
+
+
+@stage("kernel_weights")
+def learned_weights(
+    kernels: Sequence[Tensor],
+    targets: Tensor,
+    alpha: float = 1e-2,
+    groups: Sequence[int] | Tensor | None = None,
+    objective: str | None = None,
+    steps: int = 300,
+    lr: float = 0.05,
+    seed: int = 0,
+    learn_alpha: bool = False,
+    init: str | Tensor = "uniform",
+    max_lr_drops: int = 3,
+) -> LearnedWeights:
+    """Learns η = softmax(raw logits) (and optionally λ = exp(log λ)) of fixed kernels by Adam.
+
+    The loss is the held-out MSE, mean_i ‖v_i − v̂_i‖², of kernel ridge on Σ η_m K_m:
+    ``objective="group"`` uses leave-one-group-out residuals (``groups`` required; the
+    cross-elevation default, docs/method.md §6), ``"loo"`` the exact closed-form leave-one-out
+    residuals. ``None`` picks ``"group"`` when ``groups`` is given, else ``"loo"``.
+
+    On a non-finite loss the parameters go back to the last finite step and the learning rate
+    drops 10×; after ``max_lr_drops`` drops a ``FloatingPointError`` is raised. Runs are
+    deterministic for a given ``seed`` (which only matters for ``init="random"``).
+
+    Args:
+        kernels: P kernels `(n, n)` (normalise them first).
+        targets: `(n, 2)` targets V.
+        alpha: ridge λ (the initial value when ``learn_alpha``).
+        groups: `(n,)` integer labels for the grouped objective.
+        objective: ``"group"``, ``"loo"`` or ``None`` (auto).
+        steps: Adam steps.
+        lr: Adam learning rate.
+        seed: seeds ``init="random"`` (and the folds of ``init="m-measure"`` without groups).
+        learn_alpha: also learn λ.
+        init: ``"uniform"``, ``"random"`` (seeded small logits), a name of
+            ``CLOSED_FORM_INITS`` (``"f-measure"``, ``"m-measure"``, ``"centered-alignment"``,
+            ``"average"``), or a `(P,)` tensor of non-negative weights.
+        max_lr_drops: learning-rate drops allowed on divergence before giving up.
+
+    Returns:
+        :class:`LearnedWeights`.
+    """
+    ks, V = check_kernels_and_targets(kernels, targets)
+    objective = _resolve_objective(objective, groups)
+    _check_schedule(steps, lr, alpha)
+    dt = working_dtype(ks[0])
+    stack = torch.stack([k.detach().to(dt) for k in ks])
+    V = V.detach().to(dt)
+    init_w = _initial_weights(init, ks, V, alpha, groups, seed)
+    res = learn_hyperparameters(
+        lambda _scales: list(stack), V, groups if objective == "group" else None, n_kernels=len(ks),
+        alpha=float(alpha), learn_alpha=learn_alpha, learn_scales=False, steps=steps, lr=lr,
+        max_lr_drops=max_lr_drops, init_weights=None if init_w is None else init_w.detach().to(torch.float64),
+    )  # fmt: skip
+    history = {k: res.history[k] for k in ("loss", "weights", "alpha", "lr")}
+    return LearnedWeights(weights=res.weights.to(dtype=dt, device=ks[0].device), alpha=res.alpha, history=history)

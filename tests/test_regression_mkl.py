@@ -1,4 +1,4 @@
-"""Tests for rgbdpose.kernels.weighting: F / M measures, centred alignment, learned weights."""
+"""Tests for rgbdpose.regression.mkl and learned_weights: F / M measures, centred alignment, learned weights."""
 
 import math
 
@@ -6,20 +6,17 @@ import numpy as np
 import pytest
 import torch
 
-import rgbdpose.kernels.weighting as wmod
-from rgbdpose.kernels.weighting import (
-    WEIGHTINGS,
-    LearnedWeights,
+from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
+from rgbdpose.regression.heldout import kfold_groups
+from rgbdpose.regression.learned import CLOSED_FORM_INITS, LearnedWeights, learned_weights
+from rgbdpose.regression.mkl import (
     WeightedKernelSum,
     average_weights,
     centered_alignment_weights,
     combine_kernels,
     f_measure_weights,
-    get_weighting,
-    learned_weights,
     m_measure_weights,
 )
-from rgbdpose.regression import KernelRidge, angles_to_targets
 
 D = torch.float64
 
@@ -96,7 +93,7 @@ def test_m_measure_grouped_and_kfold_match_numpy_refits():
     w5a = m_measure_weights(ks, V, alpha=0.1, cv=5, seed=3)
     w5b = m_measure_weights(ks, V, alpha=0.1, cv=5, seed=3)
     assert torch.equal(w5a, w5b)
-    folds = wmod._kfold_groups(24, 5, seed=3).numpy()
+    folds = kfold_groups(24, 5, seed=3).numpy()
     assert sorted(np.bincount(folds).tolist()) == [4, 5, 5, 5, 5]
     ref5 = np.array([_np_heldout_mse(k.numpy(), V.numpy(), 0.1, folds) for k in ks])
     np.testing.assert_allclose(w5a.numpy(), (ref5.sum() - ref5) / (2 * ref5.sum()), rtol=1e-10)
@@ -188,7 +185,7 @@ def _noise_problem():
 
 
 def _mean_angular_error(Ktr, Kte, V, th_te, alpha=1e-2):
-    pred = KernelRidge(alpha=alpha).fit(Ktr, V).predict_angles(Kte)
+    pred = targets_to_angles(KernelRidge(alpha=alpha).fit(Ktr, V).predict(Kte))
     d = (pred - th_te).abs() % 360
     return torch.minimum(d, 360 - d).mean().item()
 
@@ -262,21 +259,22 @@ def test_divergence_lowers_lr_then_raises(monkeypatch):
         learned_weights(train, V, steps=10, max_lr_drops=2)
 
 
-# ------------------------------------------------------------------ registry
+# ------------------------------------------------------------------ starting points
 
 
-def test_registry():
-    assert set(WEIGHTINGS) == {"average", "f-measure", "m-measure", "centered-alignment", "learned"}
+def test_learned_init_names_start_from_their_weighting():
     V, ks = _three_by_three()
-    shared = {"alpha": 1.0, "groups": [1, 2, 4], "seed": 0}
-    np.testing.assert_allclose(get_weighting("f-measure")(ks, V, **shared).numpy(), f_measure_weights(ks, V).numpy())
-    np.testing.assert_allclose(
-        get_weighting("m-measure")(ks, V, **shared).numpy(), [113 / 334, 81 / 334, 140 / 334], rtol=1e-12
-    )
-    np.testing.assert_allclose(get_weighting("average")(ks, None, **shared).numpy(), [1 / 3] * 3)
-    lw = get_weighting("learned")(ks, V, steps=5, **shared)
-    assert torch.equal(lw, learned_weights(ks, V, steps=5, **shared).weights)
-    with pytest.raises(ValueError, match="expected a weighting in"):
-        get_weighting("nope")
-    with pytest.raises(TypeError, match="unexpected keywords"):
-        get_weighting("f-measure")(ks, V, bandwidth=3)
+    groups = [1, 2, 4]
+    assert set(CLOSED_FORM_INITS) == {"average", "f-measure", "m-measure", "centered-alignment"}
+    expect = {
+        "average": average_weights(ks),
+        "f-measure": f_measure_weights(ks, V),
+        "centered-alignment": centered_alignment_weights(ks, V),
+        # leave-one-group-out with one sample per group: the hand-computed weights above
+        "m-measure": torch.tensor([113 / 334, 81 / 334, 140 / 334], dtype=D),
+    }
+    for name, w in expect.items():
+        res = learned_weights(ks, V, alpha=1.0, groups=groups, steps=0, init=name)
+        np.testing.assert_allclose(res.weights.numpy(), w.numpy(), rtol=1e-5, atol=1e-5, err_msg=name)  # 0 starts at 1e-6
+    with pytest.raises(ValueError, match="expected init"):
+        learned_weights(ks, V, init="learned")

@@ -1,0 +1,288 @@
+"""Kernel weights η for multi-kernel learning, ``K = Σ_m η_m K_m`` (paper eq. 4), and the sum itself.
+
+The closed-form weightings, each returning a `(P,)` tensor on the simplex (formulas and
+references in docs/method.md §4; the choices in docs/regression.md "Kernel weights"):
+
+* ``average``: η_m = 1/P.
+* ``f-measure`` (Qiu & Lane 2009; as in MKLpy's FHeuristic): η_m ∝ A(K_m, VVᵀ), with the
+  *uncentred* alignment A(K₁, K₂) = ⟨K₁, K₂⟩_F / (‖K₁‖_F ‖K₂‖_F).
+* ``centered-alignment`` (Cortes, Mohri & Rostamizadeh, JMLR 2012, "align" method): η_m ∝
+  A(K_mᶜ, (VVᵀ)ᶜ) with Kᶜ = HKH, H = I − 11ᵀ/n. A centred alignment can be negative; a kernel
+  anti-aligned with the targets gets weight 0.
+* ``m-measure`` (Qiu & Lane 2009): η_m = (Σ_h M_h − M_m) / ((P − 1) Σ_h M_h), with M_m the
+  *held-out* MSE of the single-kernel ridge. The training MSE of a ridge fit is ≈ 0 and so
+  tells the kernels apart by nothing (docs/method.md §6).
+
+The weights learned by gradient descent are in :mod:`rgbdpose.regression.learned`.
+
+Kernels are used as given: normalise them first (``normalize_kernel`` in
+:mod:`rgbdpose.kernels.image`), since the ridge-based weights depend on each kernel's scale.
+"""
+
+from __future__ import annotations
+
+import warnings
+from typing import Sequence
+
+import torch
+from torch import Tensor, nn
+
+from rgbdpose.profiling import stage
+
+from .heldout import heldout_residuals, kfold_groups
+from .validation import check_kernels, check_kernels_and_targets, working_dtype
+
+__all__ = [
+    "average_weights",
+    "f_measure_weights",
+    "centered_alignment_weights",
+    "m_measure_weights",
+    "m_measure_from_mse",
+    "combine_kernels",
+    "kernel_alignment",
+    "WeightedKernelSum",
+    "simplex_logits",
+]
+
+
+def _normalise_nonneg(scores: Tensor, what: str) -> Tensor:
+    """Clips to >= 0 and normalises to sum 1; uniform (with a warning) if nothing is left."""
+    s = scores.clamp_min(0.0)
+    total = s.sum()
+    if not bool(total > 0):
+        warnings.warn(
+            f"all {what} scores are <= 0 ({scores.tolist()}); using uniform kernel weights",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+        return torch.full_like(scores, 1.0 / scores.numel())
+    return s / total
+
+
+def kernel_alignment(K1: Tensor, K2: Tensor, centered: bool = False) -> Tensor:
+    """Kernel alignment ⟨K₁, K₂⟩_F / (‖K₁‖_F ‖K₂‖_F) (Cristianini et al. 2002).
+
+    Args:
+        K1: `(n, n)`.
+        K2: `(n, n)`.
+        centered: centre both first, Kᶜ = HKH with H = I − 11ᵀ/n (Cortes et al. 2012).
+
+    Returns:
+        0-d tensor; 0 when either matrix has zero norm.
+    """
+    if centered:
+        K1 = _center(K1)
+        K2 = _center(K2)
+    denom = torch.linalg.matrix_norm(K1) * torch.linalg.matrix_norm(K2)
+    num = (K1 * K2).sum()
+    return torch.where(denom > 0, num / torch.where(denom > 0, denom, torch.ones_like(denom)), torch.zeros_like(num))
+
+
+def _center(K: Tensor) -> Tensor:
+    # HKH without forming H: subtract row and column means, add back the grand mean.
+    return K - K.mean(0, keepdim=True) - K.mean(1, keepdim=True) + K.mean()
+
+
+@stage("kernel_weights")
+def average_weights(kernels: Sequence[Tensor], targets: Tensor | None = None) -> Tensor:
+    """Uniform weights η_m = 1/P.
+
+    Args:
+        kernels: P kernels `(n, n)`.
+        targets: ignored (kept for the common interface).
+
+    Returns:
+        `(P,)` weights.
+    """
+    ks = check_kernels(kernels)
+    return torch.full((len(ks),), 1.0 / len(ks), dtype=working_dtype(ks[0]), device=ks[0].device)
+
+
+@stage("kernel_weights")
+def f_measure_weights(kernels: Sequence[Tensor], targets: Tensor) -> Tensor:
+    """F-measure weights: η_m ∝ uncentred alignment A(K_m, VVᵀ) (Qiu & Lane 2009).
+
+    For PSD kernels the alignment is >= 0; negative values (indefinite kernels) are clipped
+    to 0 before normalising, and all-zero scores give uniform weights with a warning.
+
+    Args:
+        kernels: P kernels `(n, n)`.
+        targets: `(n, 2)` unit-circle targets V.
+
+    Returns:
+        `(P,)` weights summing to 1.
+
+    Example:
+        >>> V = torch.tensor([[1.0, 0.0], [0.0, 1.0]], dtype=torch.float64)
+        >>> f_measure_weights([V @ V.T, torch.ones(2, 2, dtype=torch.float64)], V)
+        tensor([0.5858, 0.4142], dtype=torch.float64)
+    """
+    ks, V = check_kernels_and_targets(kernels, targets)
+    dt = working_dtype(ks[0])
+    Y = V.to(dt) @ V.to(dt).transpose(0, 1)
+    scores = torch.stack([kernel_alignment(k.to(dt), Y) for k in ks])
+    return _normalise_nonneg(scores, "F-measure alignment")
+
+
+@stage("kernel_weights")
+def centered_alignment_weights(kernels: Sequence[Tensor], targets: Tensor) -> Tensor:
+    """Centred-alignment weights (Cortes, Mohri & Rostamizadeh 2012, the "align" method).
+
+    η_m ∝ max(0, A(K_mᶜ, (VVᵀ)ᶜ)): negative alignments are clipped to 0 before
+    normalising; if all are <= 0 the weights are uniform, with a warning.
+
+    Args:
+        kernels: P kernels `(n, n)`.
+        targets: `(n, 2)` targets V.
+
+    Returns:
+        `(P,)` weights summing to 1.
+    """
+    ks, V = check_kernels_and_targets(kernels, targets)
+    dt = working_dtype(ks[0])
+    Y = V.to(dt) @ V.to(dt).transpose(0, 1)
+    scores = torch.stack([kernel_alignment(k.to(dt), Y, centered=True) for k in ks])
+    return _normalise_nonneg(scores, "centred alignment")
+
+
+def _cv_folds(cv: int | str, n: int, seed: int) -> Tensor | None:
+    """Fold ids of seeded ``cv``-fold CV, or None (closed-form leave-one-out) for ``cv="loo"``."""
+    if cv == "loo":
+        return None
+    if isinstance(cv, int) and not isinstance(cv, bool) and 2 <= cv <= n:
+        return kfold_groups(n, cv, seed)
+    raise ValueError(f"expected cv as an int in [2, n={n}] or 'loo', got {cv!r}")
+
+
+@stage("kernel_weights")
+def m_measure_weights(
+    kernels: Sequence[Tensor],
+    targets: Tensor,
+    alpha: float = 1e-2,
+    cv: int | str = 5,
+    groups: Sequence[int] | Tensor | None = None,
+    seed: int = 0,
+    return_mse: bool = False,
+) -> Tensor | tuple[Tensor, Tensor]:
+    """M-measure weights: η_m = (Σ_h M_h − M_m) / ((P − 1) Σ_h M_h) (Qiu & Lane 2009).
+
+    M_m is the held-out mean squared error, mean_i ‖v_i − v̂_i‖², of kernel ridge on K_m alone.
+    Held-out scheme: with ``groups``, leave-one-group-out (e.g. groups = video ids: fit on
+    one elevation, predict the other); else ``cv``-fold CV over a permutation seeded by
+    ``seed``, or exact closed-form leave-one-out with ``cv="loo"``. The paper says "on
+    training data"; a held-out MSE is used because the training MSE of ridge is ≈ 0.
+    For P = 1 the weight is 1; if all M_m are 0 the weights are uniform.
+
+    Args:
+        kernels: P kernels `(n, n)`.
+        targets: `(n, 2)` targets V.
+        alpha: ridge λ of the single-kernel regressors.
+        cv: number of folds (2 ≤ cv ≤ n) or ``"loo"``; ignored when ``groups`` is given.
+        groups: `(n,)` integer group labels for leave-one-group-out.
+        seed: seeds the K-fold split.
+        return_mse: also return the `(P,)` held-out MSEs.
+
+    Returns:
+        `(P,)` weights summing to 1 (and the MSEs if ``return_mse``).
+    """
+    ks, V = check_kernels_and_targets(kernels, targets)
+    dt = working_dtype(ks[0])
+    V = V.to(dt)
+    folds = groups if groups is not None else _cv_folds(cv, ks[0].shape[0], seed)
+    with torch.no_grad():
+        mse = torch.stack([heldout_residuals(k.to(dt), V, alpha, folds).pow(2).sum(-1).mean() for k in ks])
+    w = m_measure_from_mse(mse)
+    return (w, mse) if return_mse else w
+
+
+def m_measure_from_mse(mse: Tensor) -> Tensor:
+    """M-measure weights from held-out MSEs ``(..., P)``: η_m = (Σ_h M_h − M_m) / ((P − 1) Σ_h M_h).
+
+    For P = 1 the weight is 1; where all M_m are 0 the weights are uniform.
+
+    Example:
+        >>> m_measure_from_mse(torch.tensor([1.0, 3.0]))
+        tensor([0.7500, 0.2500])
+    """
+    P = mse.shape[-1]
+    total = mse.sum(-1, keepdim=True)
+    if P == 1:
+        return torch.ones_like(mse)
+    w = (total - mse) / ((P - 1) * total.clamp_min(torch.finfo(mse.dtype).tiny))
+    return torch.where(total > 0, w, torch.full_like(mse, 1.0 / P))
+
+
+def combine_kernels(kernels: Sequence[Tensor] | Tensor, weights: Tensor) -> Tensor:
+    """Weighted kernel sum ``K = Σ_m η_m K_m`` (paper eq. 4). Differentiable in both.
+
+    Works for training `(n, n)` and test-train `(m, n)` kernels alike.
+
+    Args:
+        kernels: P kernels of one shape `(m, n)`, or a `(P, m, n)` tensor.
+        weights: `(P,)` weights.
+
+    Returns:
+        `(m, n)` combined kernel, in the kernels' dtype and device.
+    """
+    ks = check_kernels(kernels, square=False)
+    if not isinstance(weights, Tensor):
+        raise TypeError(f"expected weights to be a torch.Tensor, got {type(weights).__name__}")
+    if weights.ndim != 1 or weights.shape[0] != len(ks):
+        raise ValueError(f"expected weights of shape ({len(ks)},), got {tuple(weights.shape)}")
+    if not torch.isfinite(weights).all():
+        raise ValueError("expected finite weights, got NaN or inf")
+    stack = torch.stack(ks)
+    return torch.einsum("p,pmn->mn", weights.to(dtype=stack.dtype, device=stack.device), stack)
+
+
+def simplex_logits(weights: Tensor, n_kernels: int) -> Tensor:
+    """Logits whose softmax is ``weights / Σ weights``, for ``n_kernels`` non-negative weights.
+
+    softmax(log w) = w / Σw; the floor of 1e-6 keeps a zero weight finite, and so trainable.
+
+    Example:
+        >>> torch.softmax(simplex_logits(torch.tensor([1.0, 3.0]), 2), 0)
+        tensor([0.2500, 0.7500])
+    """
+    if weights.shape != (n_kernels,) or not bool(torch.isfinite(weights).all()) or bool((weights < 0).any()):
+        raise ValueError(f"expected init_weights as {n_kernels} finite non-negative values, got {weights.tolist()}")
+    return torch.log(weights.clamp_min(1e-6))
+
+
+class WeightedKernelSum(nn.Module):
+    """``K = Σ_m η_m K_m`` with η = softmax(``raw_weights``) on the simplex.
+
+    The raw parameter is unconstrained (gpytorch style). η is kept on the simplex because a
+    common scale of η would trade against the ridge λ (docs/regression.md "Learned weights").
+
+    Args:
+        n_kernels: P.
+        init_weights: optional `(P,)` positive initial weights (uniform when ``None``).
+
+    Example:
+        >>> m = WeightedKernelSum(2)
+        >>> m.weights
+        tensor([0.5000, 0.5000], grad_fn=<SoftmaxBackward0>)
+        >>> m([torch.eye(2), torch.ones(2, 2)])
+        tensor([[1.0000, 0.5000],
+                [0.5000, 1.0000]], grad_fn=<ViewBackward0>)
+    """
+
+    def __init__(self, n_kernels: int, init_weights: Tensor | None = None) -> None:
+        super().__init__()
+        if not isinstance(n_kernels, int) or isinstance(n_kernels, bool) or n_kernels < 1:
+            raise ValueError(f"expected n_kernels as a positive int, got {n_kernels!r}")
+        if init_weights is None:
+            raw = torch.zeros(n_kernels)
+        else:
+            raw = simplex_logits(torch.as_tensor(init_weights, dtype=torch.get_default_dtype()), n_kernels)
+        self.raw_weights = nn.Parameter(raw)
+
+    @property
+    def weights(self) -> Tensor:
+        """η on the simplex, shape `(P,)`."""
+        return torch.softmax(self.raw_weights, dim=0)
+
+    def forward(self, kernels: Sequence[Tensor] | Tensor) -> Tensor:
+        """Combines P kernels of one shape `(m, n)` into one `(m, n)` kernel."""
+        return combine_kernels(kernels, self.weights)
