@@ -29,12 +29,12 @@ import numpy as np
 import torch
 
 from rgbdpose.errors import NotFittedError
-from rgbdpose.regression.mkl import average_weights, centered_alignment_weights, combine_kernels, f_measure_weights
-from rgbdpose.regression.mkl import m_measure_from_mse, m_measure_weights
+from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import heldout_groups, path_angular_error, ridge_path_predictions
-from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
 from rgbdpose.regression.learned import learn_hyperparameters
+from rgbdpose.regression.mkl import (average_weights, centered_alignment_weights, combine_kernels, f_measure_weights,
+                                     m_measure_from_mse, m_measure_weights)
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 
 __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "WEIGHT_FUNCTIONS", "eta_sweep"]
