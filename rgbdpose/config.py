@@ -4,7 +4,7 @@ A run's settings are :class:`Config`: the methods, the run folder, and one secti
 each section the stage's own frozen settings class (``data`` :class:`DataSettings`,
 ``features`` :class:`FeatureSettings`, ``embedding`` :class:`EmbeddingSettings`, ``kernels``
 :class:`KernelSettings`, ``regression`` :class:`RegressionSettings`, ``report``
-:class:`ReportSettings`), which is the only place its fields, defaults and allowed values are
+:class:`ReportSettings`, ``cnn`` :class:`CNNBaselineSettings`), which is the only place its fields, defaults and allowed values are
 written. The OmegaConf/Hydra schema is derived from these classes
 (:func:`rgbdpose.settings.schema_of`), so that an unknown key or a value of the wrong type is
 rejected while composing, with the key named; then every section is built into its settings
@@ -28,6 +28,7 @@ from typing import Literal, Optional, Tuple
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
 
+from rgbdpose.baselines.cnn.training import CNNBaselineSettings
 from rgbdpose.data.settings import DataSettings
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.features.settings import FeatureSettings
@@ -35,8 +36,7 @@ from rgbdpose.image_kernels import KernelSettings
 from rgbdpose.methods import DEFAULT_METHODS, METHOD_NAMES
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.report.settings import ReportSettings
-from rgbdpose.settings import (SettingsError, from_config, positive_int, positive_list, schema_of, setting,
-                               validate)
+from rgbdpose.settings import SettingsError, from_config, schema_of, setting, validate
 
 __all__ = [
     "ConfigError",
@@ -55,21 +55,6 @@ __all__ = [
 
 class ConfigError(ValueError):
     """A configuration value is missing, unknown or of the wrong type."""
-
-
-@dataclass(frozen=True)
-class CNNConfig:
-    """The CNN-RGBD baseline: trained from scratch per category; the lr is chosen on a
-    cross-elevation split of the training videos (never the test video)."""
-
-    steps: int = setting(300, check=positive_int)
-    batch_size: int = setting(32, check=positive_int)
-    lr: Optional[float] = None
-    lr_grid: Tuple[float, ...] = setting((3e-3, 1e-3, 3e-4), check=positive_list)
-    input_size: int = setting(64, check=positive_int)
-
-    def __post_init__(self) -> None:
-        validate(self, "cnn")
 
 
 def _methods(v) -> str | None:
@@ -97,7 +82,7 @@ class Config:
     embedding: EmbeddingSettings = field(default_factory=EmbeddingSettings)
     kernels: KernelSettings = field(default_factory=KernelSettings)
     regression: RegressionSettings = field(default_factory=RegressionSettings)
-    cnn: CNNConfig = field(default_factory=CNNConfig)
+    cnn: CNNBaselineSettings = field(default_factory=CNNBaselineSettings)
     report: ReportSettings = field(default_factory=ReportSettings)
 
     def __post_init__(self) -> None:

@@ -33,39 +33,21 @@ from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import heldout_groups, path_angular_error, ridge_path_predictions
 from rgbdpose.regression.learned import learn_hyperparameters
-from rgbdpose.regression.mkl import (average_weights, centered_alignment_weights, combine_kernels, f_measure_weights,
-                                     m_measure_from_mse, m_measure_weights)
+from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 
-__all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "WEIGHT_FUNCTIONS", "eta_sweep"]
-
-
-def _m_measure(kernels, V, alpha, groups, cv):
-    return m_measure_weights(kernels, V, alpha=alpha, groups=groups, cv=cv)
-
-
-def _fixed(method, K, G, V, alpha, groups):
-    return torch.tensor(FIXED_WEIGHTS[method], dtype=torch.float64)
-
-
-#: Closed-form weightings, by the registry's ``weighting`` (rgbdpose/methods.py): each maps
-#: (method, K, G, targets, λ, held-out groups) to the (rgb, depth) weights. A new scheme is one
-#: registry entry and one function here.
-WEIGHT_FUNCTIONS = {
-    "fixed": _fixed,
-    "f-measure": lambda method, K, G, V, alpha, groups: f_measure_weights([K, G], V),
-    "average": lambda method, K, G, V, alpha, groups: average_weights([K, G], V),
-    "centered-alignment": lambda method, K, G, V, alpha, groups: centered_alignment_weights([K, G], V),
-    # groups None = exact leave-one-out (the scheme's one meaning everywhere)
-    "m-measure": lambda method, K, G, V, alpha, groups: _m_measure([K, G], V, alpha=alpha, groups=groups, cv="loo"),
-}
+__all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "eta_sweep"]
 
 
 def _closed_form_weights(method: str, K, G, V, alpha: float, groups) -> torch.Tensor:
+    """The (rgb, depth) weights of a method whose weighting is fixed or closed-form
+    (``rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS``; groups None = exact leave-one-out)."""
     weighting = spec(method).weighting
-    if weighting not in WEIGHT_FUNCTIONS:
+    if weighting == "fixed":
+        return torch.tensor(FIXED_WEIGHTS[method], dtype=torch.float64)
+    if weighting not in CLOSED_FORM_WEIGHTS:
         raise ValueError(f"{method!r} has no closed-form weights (its weighting is {weighting!r})")
-    return WEIGHT_FUNCTIONS[weighting](method, K, G, V, alpha, groups)
+    return CLOSED_FORM_WEIGHTS[weighting]([K, G], V, alpha, groups, 0)
 
 
 def _mkr_effective(K, G) -> torch.Tensor:

@@ -336,11 +336,11 @@ def test_bad_training_input():
         train_cnn(x, np.zeros(9), one)
     with pytest.raises(ValueError, match=r"\(N, C, H, W\)"):
         train_cnn(torch.rand(10, 16, 16), np.zeros(10), one)
-    with pytest.raises(ValueError, match="lr > 0"):
+    with pytest.raises(ValueError, match="cnn.lr must be > 0"):
         CNNSettings(lr=0.0)
     with pytest.raises(ValueError, match="steps"):
         one.replace(steps=0)
-    with pytest.raises(ValueError, match=r"warmup in \[0, 1\)"):
+    with pytest.raises(ValueError, match=r"cnn.warmup must be in \[0, 1\)"):
         CNNSettings(warmup=1.0)
     with pytest.raises(TypeError, match="CNNSettings"):
         train_cnn(x, np.zeros(10), {"steps": 1})

@@ -93,16 +93,17 @@ def test_grid_selection_is_the_heldout_argmin(data, kernels):
 def test_heldout_schemes_go_through_the_regressor(data, kernels, monkeypatch):
     """Each regression.heldout value reaches MKL-M's held-out MSE as its own scheme (loo is exact
     leave-one-out, not 5-fold)."""
-    import rgbdpose.regressor as regmod
+    import rgbdpose.regression.mkl as mkl
 
     seen = {}
+    m_measure = mkl.m_measure_weights
 
-    def spy(kernels_, V, alpha, groups, cv):
+    def spy(kernels_, V, alpha, groups, cv, seed):
         seen["groups"], seen["cv"] = groups, cv
-        return regmod.m_measure_weights(kernels_, V, alpha=alpha, groups=groups, cv=cv)
+        return m_measure(kernels_, V, alpha=alpha, groups=groups, cv=cv, seed=seed)
 
     train, _, _ = data
-    monkeypatch.setattr(regmod, "_m_measure", spy)
+    monkeypatch.setattr(mkl, "m_measure_weights", spy)
     PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="loo")).fit(train, kernels)
     assert seen["groups"] is None and seen["cv"] == "loo"
     PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="cross-elevation")).fit(train, kernels)

@@ -8,7 +8,8 @@ import torch
 
 from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import kfold_groups
-from rgbdpose.regression.learned import CLOSED_FORM_INITS, LearnedWeights, learned_weights
+from rgbdpose.regression.learned import LearnedWeights, learned_weights
+from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS
 from rgbdpose.regression.mkl import (
     WeightedKernelSum,
     average_weights,
@@ -265,7 +266,7 @@ def test_divergence_lowers_lr_then_raises(monkeypatch):
 def test_learned_init_names_start_from_their_weighting():
     V, ks = _three_by_three()
     groups = [1, 2, 4]
-    assert set(CLOSED_FORM_INITS) == {"average", "f-measure", "m-measure", "centered-alignment"}
+    assert set(CLOSED_FORM_WEIGHTS) == {"average", "f-measure", "m-measure", "centered-alignment"}
     expect = {
         "average": average_weights(ks),
         "f-measure": f_measure_weights(ks, V),

@@ -2,6 +2,7 @@
 
 from .cnn import (  # noqa: F401 - the package's API is the CNN's
     RGBD_CHANNELS,
+    CNNBaselineSettings,
     CNNSettings,
     PoseCNN,
     RGBDAugmentation,

@@ -11,27 +11,38 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, Optional, Tuple
 
+from rgbdpose.data.turntable_settings import RGB_DEGRADATIONS, TurntableSettings
 from rgbdpose.settings import positive_int, setting, validate
+
+_RENDER = TurntableSettings()
 
 __all__ = ["DataSettings", "EmbeddedSetSettings"]
 
 
 @dataclass(frozen=True)
 class EmbeddedSetSettings:
-    """The embedded rendered turntable set (used when ``data.root`` is null)."""
+    """The embedded rendered turntable set (used when ``data.root`` is null): the fields of
+    :class:`TurntableSettings` a run may choose, with its defaults."""
 
-    instances_per_category: int = setting(3, check=positive_int)
-    views_per_video: int = setting(50, check=positive_int)
-    seed: int = 0
+    instances_per_category: int = setting(_RENDER.instances_per_category, check=positive_int)
+    views_per_video: int = setting(_RENDER.views_per_video, check=positive_int)
+    seed: int = _RENDER.seed
     #: Categories to render; null = every category of the renderer.
     categories: Optional[Tuple[str, ...]] = None
     #: none: the clean render; kinect: a Kinect v1 colour camera model (blur, per-video
     #: exposure and white-balance drift, Bayer sampling, shot + read noise) and partial
     #: occluders in some frames (see docs/data.md). Rendered and cached as a separate set.
-    rgb_degradation: Literal["none", "kinect"] = "none"
+    rgb_degradation: Literal[RGB_DEGRADATIONS] = _RENDER.rgb_degradation
 
     def __post_init__(self) -> None:
         validate(self, "data.turntable")
+
+    def render_settings(self) -> TurntableSettings:
+        """The renderer's settings of this choice (everything else at the renderer's defaults)."""
+        kw = {k: getattr(self, k) for k in ("instances_per_category", "views_per_video", "seed", "rgb_degradation")}
+        if self.categories is not None:
+            kw["categories"] = tuple(self.categories)
+        return TurntableSettings(**kw)
 
 
 @dataclass(frozen=True)

@@ -164,19 +164,18 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
 def fit_cnn(fit: GroupFit, train_ds: RGBDObjectDataset, tr_idx, test_ds: RGBDObjectDataset, te_idx,
             cfg: DictConfig, device) -> None:
     """The CNN-RGBD baseline of one group: an lr sweep across the training videos, then a fit."""
-    from rgbdpose.baselines import CNNSettings, lr_sweep, predict_cnn, to_state, train_cnn
+    from rgbdpose.baselines import CNNBaselineSettings, lr_sweep, predict_cnn, to_state, train_cnn
 
-    c, group, name = cfg.cnn, fit.result.group, "cnn-rgbd"
+    c, group, name = from_config(CNNBaselineSettings, cfg.cnn), fit.result.group, "cnn-rgbd"
     x = cnn_inputs(train_ds, tr_idx, cfg)
     poses = np.array([train_ds.records[i].pose for i in tr_idx])
     videos = np.array([train_ds.records[i].video for i in tr_idx])
-    # torch's own thread count: under torchrun, DistContext has already split the cores
-    settings = CNNSettings(steps=c.steps, batch_size=c.batch_size, seed=group_seed(cfg.seed, group))
+    settings = c.training(seed=group_seed(cfg.seed, group))
     scores = {}
     if c.lr is not None:
         lr = float(c.lr)
     elif len(np.unique(videos)) >= 2 and len(c.lr_grid) > 1:
-        lr, scores = lr_sweep(x, poses, videos, lr_grid=tuple(c.lr_grid), settings=settings, device=str(device))
+        lr, scores = lr_sweep(x, poses, videos, lr_grid=c.lr_grid, settings=settings, device=str(device))
     else:
         lr = float(c.lr_grid[0])
     model, history = train_cnn(x, poses, settings.replace(lr=lr), device=str(device))

@@ -12,7 +12,8 @@ from omegaconf import DictConfig
 
 from rgbdpose.cache import StageCache
 from rgbdpose.config import ConfigError
-from rgbdpose.data import RGBDObjectDataset, TurntableSettings, collate, ensure_turntable
+from rgbdpose.data import RGBDObjectDataset, collate, ensure_turntable
+from rgbdpose.data.settings import EmbeddedSetSettings
 from rgbdpose.errors import ExperimentError
 from rgbdpose.pipeline import FeatureSet, FeatureSettings, compute_features
 from rgbdpose.settings import from_config
@@ -43,13 +44,9 @@ def resolve_data_root(cfg: DictConfig, timer: Timer, progress: bool) -> Path:
         if not root.is_dir():
             raise ConfigError(f"data.root={cfg.data.root} is not a folder")
         return root
-    t = cfg.data.turntable
-    kw = dict(instances_per_category=t.instances_per_category, views_per_video=t.views_per_video, seed=t.seed,
-              rgb_degradation=t.rgb_degradation)
-    if t.categories is not None:
-        kw["categories"] = tuple(t.categories)
+    render = from_config(EmbeddedSetSettings, cfg.data.turntable).render_settings()
     with timer("render"):
-        return Path(ensure_turntable(Path(cfg.data.cache_dir), TurntableSettings(**kw), progress=progress))
+        return Path(ensure_turntable(Path(cfg.data.cache_dir), render, progress=progress))
 
 
 def open_dataset(cfg: DictConfig, root: Path, videos) -> RGBDObjectDataset:

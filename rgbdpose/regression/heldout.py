@@ -28,6 +28,7 @@ from rgbdpose.angles import circular_distance
 
 from .circular import targets_to_angles
 from .ridge import grouped_heldout_residuals, heldout_folds, loo_residuals
+from .settings import HELDOUT_SCHEMES
 
 __all__ = [
     "HELDOUT_SCHEMES",
@@ -38,9 +39,6 @@ __all__ = [
     "ridge_path_predictions",
     "path_angular_error",
 ]
-
-HELDOUT_SCHEMES = ("cross-elevation", "kfold", "loo")
-
 
 def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> Tensor | None:
     """Group label per training image for ``scheme``, or None for closed-form leave-one-out.

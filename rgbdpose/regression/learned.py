@@ -24,7 +24,7 @@ from torch import Tensor
 from rgbdpose.profiling import stage
 
 from .heldout import heldout_residuals
-from .mkl import average_weights, centered_alignment_weights, f_measure_weights, m_measure_weights, simplex_logits
+from .mkl import CLOSED_FORM_WEIGHTS, simplex_logits
 from .validation import check_kernels_and_targets, working_dtype
 
 __all__ = [
@@ -32,7 +32,6 @@ __all__ = [
     "learn_hyperparameters",
     "LearnedWeights",
     "learned_weights",
-    "CLOSED_FORM_INITS",
 ]
 
 
@@ -194,16 +193,6 @@ class LearnedWeights:
     history: dict = field(default_factory=dict)
 
 
-#: Closed-form weightings ``learned_weights(init=name)`` can start from, called as
-#: ``f(kernels, targets, alpha, groups, seed)``.
-CLOSED_FORM_INITS: dict[str, Callable[..., Tensor]] = {
-    "average": lambda ks, V, alpha, groups, seed: average_weights(ks, V),
-    "f-measure": lambda ks, V, alpha, groups, seed: f_measure_weights(ks, V),
-    "centered-alignment": lambda ks, V, alpha, groups, seed: centered_alignment_weights(ks, V),
-    "m-measure": lambda ks, V, alpha, groups, seed: m_measure_weights(ks, V, alpha=alpha, groups=groups, seed=seed),
-}
-
-
 def _resolve_objective(objective: str | None, groups: object) -> str:
     if objective is None:
         objective = "group" if groups is not None else "loo"
@@ -223,10 +212,10 @@ def _initial_weights(init: str | Tensor, ks: list[Tensor], V: Tensor, alpha: flo
     if init == "random":
         g = torch.Generator().manual_seed(int(seed))
         return torch.softmax(0.1 * torch.randn(len(ks), generator=g, dtype=torch.float64), 0)
-    if init in CLOSED_FORM_INITS:
-        return CLOSED_FORM_INITS[init](ks, V, alpha, groups, seed)
+    if init in CLOSED_FORM_WEIGHTS:
+        return CLOSED_FORM_WEIGHTS[init](ks, V, alpha, groups, seed)
     raise ValueError(
-        f"expected init 'uniform', 'random', one of {sorted(CLOSED_FORM_INITS)} or a (P,) tensor, got {init!r}"
+        f"expected init 'uniform', 'random', one of {sorted(CLOSED_FORM_WEIGHTS)} or a (P,) tensor, got {init!r}"
     )
 
 
@@ -266,7 +255,7 @@ def learned_weights(
         seed: seeds ``init="random"`` (and the folds of ``init="m-measure"`` without groups).
         learn_alpha: also learn λ.
         init: ``"uniform"``, ``"random"`` (seeded small logits), a name of
-            ``CLOSED_FORM_INITS`` (``"f-measure"``, ``"m-measure"``, ``"centered-alignment"``,
+            ``CLOSED_FORM_WEIGHTS`` (``"f-measure"``, ``"m-measure"``, ``"centered-alignment"``,
             ``"average"``), or a `(P,)` tensor of non-negative weights.
         max_lr_drops: learning-rate drops allowed on divergence before giving up.
 

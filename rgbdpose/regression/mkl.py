@@ -22,7 +22,7 @@ Kernels are used as given: normalise them first (``normalize_kernel`` in
 from __future__ import annotations
 
 import warnings
-from typing import Sequence
+from typing import Callable, Sequence
 
 import torch
 from torch import Tensor, nn
@@ -33,6 +33,7 @@ from .heldout import heldout_residuals, kfold_groups
 from .validation import check_kernels, check_kernels_and_targets, working_dtype
 
 __all__ = [
+    "CLOSED_FORM_WEIGHTS",
     "average_weights",
     "f_measure_weights",
     "centered_alignment_weights",
@@ -286,3 +287,20 @@ class WeightedKernelSum(nn.Module):
     def forward(self, kernels: Sequence[Tensor] | Tensor) -> Tensor:
         """Combines P kernels of one shape `(m, n)` into one `(m, n)` kernel."""
         return combine_kernels(kernels, self.weights)
+
+
+def _m_measure(kernels, targets, alpha, groups, seed):
+    # groups None means exact leave-one-out: the scheme's one meaning in every caller
+    return m_measure_weights(kernels, targets, alpha=alpha, groups=groups, cv="loo", seed=seed)
+
+
+#: The closed-form weightings by name, each called as ``f(kernels, targets, alpha, groups, seed)``
+#: (``groups`` None: exact leave-one-out where the scheme holds data out). The pipeline's
+#: methods (``rgbdpose.methods``, column ``weighting``) and learned MKL's ``init`` read this one
+#: table: a new closed-form scheme is one function and one entry here.
+CLOSED_FORM_WEIGHTS: dict[str, Callable[..., Tensor]] = {
+    "average": lambda ks, V, alpha, groups, seed: average_weights(ks, V),
+    "f-measure": lambda ks, V, alpha, groups, seed: f_measure_weights(ks, V),
+    "centered-alignment": lambda ks, V, alpha, groups, seed: centered_alignment_weights(ks, V),
+    "m-measure": lambda ks, V, alpha, groups, seed: _m_measure(ks, V, alpha, groups, seed),
+}

@@ -11,7 +11,7 @@ from typing import Literal, Tuple
 
 import numpy as np
 
-from rgbdpose.settings import positive, positive_int, positive_list, setting, to_dict, validate
+from rgbdpose.settings import choices, positive, positive_int, positive_list, setting, to_dict, validate
 
 __all__ = ["DEFAULT_ALPHA_GRID", "LearnedSettings", "RegressionSettings", "SELECTION_MODES", "HELDOUT_SCHEMES"]
 
@@ -58,5 +58,6 @@ class RegressionSettings:
         return to_dict(self)
 
 
-SELECTION_MODES = ("grid", "fixed")
-HELDOUT_SCHEMES = ("cross-elevation", "loo", "kfold")
+#: The choices of ``regression.select`` and ``regression.heldout``.
+SELECTION_MODES = choices(RegressionSettings, "select")
+HELDOUT_SCHEMES = choices(RegressionSettings, "heldout")

@@ -17,13 +17,14 @@ Modules:
 - :mod:`.augment`: :class:`RGBDAugmentation`, yaw-preserving ``kornia.augmentation`` ops.
 - :mod:`.network`: :class:`PoseCNN`, :func:`predict_cnn` and the checkpoints
   (:func:`to_state`, :func:`from_state`).
-- :mod:`.training`: :class:`CNNSettings`, :func:`train_cnn` and :func:`lr_sweep`.
+- :mod:`.training`: :class:`CNNSettings` (and the run's :class:`CNNBaselineSettings`),
+  :func:`train_cnn` and :func:`lr_sweep`.
 """
 
 from .augment import RGBDAugmentation
 from .inputs import RGBD_CHANNELS, prepare_rgbd
 from .network import PoseCNN, from_state, predict_cnn, to_state
-from .training import CNNSettings, lr_sweep, train_cnn
+from .training import CNNBaselineSettings, CNNSettings, lr_sweep, train_cnn
 
 __all__ = [
     "RGBD_CHANNELS",
@@ -31,6 +32,7 @@ __all__ = [
     "prepare_rgbd",
     "PoseCNN",
     "CNNSettings",
+    "CNNBaselineSettings",
     "train_cnn",
     "predict_cnn",
     "lr_sweep",

@@ -9,16 +9,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, fields, replace
+from typing import Optional, Tuple
 
 import numpy as np
 import torch
 
 from ...metrics import pose_accuracy
+from ...settings import positive, positive_int, positive_list, setting, unit_interval, validate
 from .augment import RGBDAugmentation
 from .network import PoseCNN, check_crops, predict_cnn, resolve_device
 
-__all__ = ["CNNSettings", "train_cnn", "lr_sweep"]
+__all__ = ["CNNSettings", "CNNBaselineSettings", "train_cnn", "lr_sweep"]
 
 
 def _as_poses(poses, n: int) -> np.ndarray:
@@ -28,6 +30,10 @@ def _as_poses(poses, n: int) -> np.ndarray:
     if not np.isfinite(p).all():
         raise ValueError("poses_deg has non-finite values")
     return p
+
+
+def _optional_positive(v) -> str | None:
+    return None if v is None else positive(v)
 
 
 @dataclass(frozen=True)
@@ -50,29 +56,40 @@ class CNNSettings:
         0.003
     """
 
-    steps: int = 300
-    batch_size: int = 32
-    lr: float = 1e-3
+    steps: int = setting(300, check=positive_int)
+    batch_size: int = setting(32, check=positive_int)
+    lr: float = setting(1e-3, check=positive)
     weight_decay: float = 1e-4
-    width: int = 16
-    warmup: float = 0.05
-    seed: int = 0
+    width: int = setting(16, check=positive_int)
+    warmup: float = setting(0.05, check=unit_interval)
+    #: Set per category by the run (from its top-level seed), so not a config key.
+    seed: int = setting(0, config=False)
     augment: bool = True
     max_shift: int = 4
 
     def __post_init__(self) -> None:
-        for name in ("steps", "batch_size", "width"):
-            v = getattr(self, name)
-            if not isinstance(v, int) or isinstance(v, bool) or v < 1:
-                raise ValueError(f"expected {name} to be an int >= 1, got {v!r}")
-        if not self.lr > 0:
-            raise ValueError(f"expected lr > 0, got {self.lr}")
-        if not 0.0 <= self.warmup < 1.0:
-            raise ValueError(f"expected warmup in [0, 1), got {self.warmup}")
+        validate(self, "cnn")
 
     def replace(self, **changes) -> "CNNSettings":
         """A copy with some fields changed (checked again)."""
         return replace(self, **changes)
+
+
+@dataclass(frozen=True)
+class CNNBaselineSettings(CNNSettings):
+    """The run's CNN-RGBD baseline (``cnn:`` in the config): :class:`CNNSettings`, where a null
+    ``lr`` is chosen from ``lr_grid`` on a cross-elevation split of the training videos (never
+    the test video), and the crops are resized to ``input_size``."""
+
+    lr: Optional[float] = setting(None, check=_optional_positive)
+    lr_grid: Tuple[float, ...] = setting((3e-3, 1e-3, 3e-4), check=positive_list)
+    input_size: int = setting(64, check=positive_int)
+
+    def training(self, seed: int) -> CNNSettings:
+        """The training settings of one fit: these values, the given seed, and ``lr`` (or, when it
+        is chosen, the grid's first value until the sweep replaces it)."""
+        kw = {f.name: getattr(self, f.name) for f in fields(CNNSettings)}
+        return CNNSettings(**{**kw, "seed": seed, "lr": self.lr if self.lr is not None else self.lr_grid[0]})
 
 
 def train_cnn(x: torch.Tensor, poses_deg, settings: CNNSettings = CNNSettings(), *, device="cpu",
