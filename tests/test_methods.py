@@ -46,4 +46,9 @@ def test_config_pipeline_table_and_figures_read_the_registry():
 
 
 def test_weight_sweep_markers_are_the_combined_ridge_weightings():
-    assert [m.key for m in REGISTRY if m.sweep_marker] == ["MKL-F", "MKL-M", "MKL-learned", "MKL-avg", "MKL-CA"]
+    markers = [m.key for m in REGISTRY if m.sweep_marker]
+    assert markers[:5] == ["MKL-F", "MKL-M", "MKL-learned", "MKL-avg", "MKL-CA"]
+    # the rule, for any row added later: a weighted kernel-ridge method is marked, nothing else
+    for m in REGISTRY:
+        weighted = m.regressor == "kernel-ridge" and m.weighting not in ("fixed", "joint", "none")
+        assert m.sweep_marker == weighted, m.name

@@ -266,7 +266,7 @@ def test_divergence_lowers_lr_then_raises(monkeypatch):
 def test_learned_init_names_start_from_their_weighting():
     V, ks = _three_by_three()
     groups = [1, 2, 4]
-    assert set(CLOSED_FORM_WEIGHTS) == {"average", "f-measure", "m-measure", "centered-alignment"}
+    assert {"average", "f-measure", "m-measure", "centered-alignment"} <= set(CLOSED_FORM_WEIGHTS)
     expect = {
         "average": average_weights(ks),
         "f-measure": f_measure_weights(ks, V),
@@ -275,7 +275,10 @@ def test_learned_init_names_start_from_their_weighting():
         "m-measure": torch.tensor([113 / 334, 81 / 334, 140 / 334], dtype=D),
     }
     for name, w in expect.items():
+        np.testing.assert_allclose(CLOSED_FORM_WEIGHTS[name](ks, V, 1.0, groups, 0).numpy(), w.numpy(), rtol=1e-12)
+    for name, weighting in CLOSED_FORM_WEIGHTS.items():  # every entry, also one added later
         res = learned_weights(ks, V, alpha=1.0, groups=groups, steps=0, init=name)
+        w = weighting(ks, V, 1.0, groups, 0)
         np.testing.assert_allclose(res.weights.numpy(), w.numpy(), rtol=1e-5, atol=1e-5, err_msg=name)  # 0 starts at 1e-6
     with pytest.raises(ValueError, match="expected init"):
         learned_weights(ks, V, init="learned")

@@ -1,4 +1,4 @@
-"""Sweeps from the command line (issue 15): Hydra's multirun on train.py.
+"""Sweeps from the command line: Hydra's multirun on train.py.
 
 The end-to-end cases run ``train.py -m`` in a subprocess on the tiny rendered set of
 test_cli.py (2 categories x 1 instance x 6 views), from a fresh working directory, so that

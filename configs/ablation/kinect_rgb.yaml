@@ -1,4 +1,4 @@
-# The "clean RGB" hypothesis (issue 14): the same scenes, poses, crops and depth noise as the
+# The "clean RGB" hypothesis (docs/fusion.md): the same scenes, poses, crops and depth noise as the
 # default set, but the colour image goes through a Kinect v1 colour camera model (defocus and
 # turntable motion blur, per-video exposure and white-balance drift, Bayer sampling, shot and
 # read noise) and about 30 % of the frames have a partial occluder in front of the object (real
