@@ -33,6 +33,7 @@ RGB_DEGRADATIONS = ("none", "kinect")
 #: key and settings.json) when ``rgb_degradation = "none"``, so a clean set's key does not
 #: depend on them.
 _DEGRADATION_FIELDS = ("rgb_degradation", "kinect_rgb", "occluders")
+_SENSOR = SensorNoise()
 
 
 @dataclass(frozen=True)
@@ -72,7 +73,7 @@ class TurntableSettings:
     camera_distance_m: float = 0.9
     camera_distance_jitter_m: float = 0.03
     target_height_m: float = 0.06
-    focal_px: float = 570.3
+    focal_px: float = _SENSOR.focal_px
     cx: float = 320.0
     cy: float = 240.0
     width: int = 640
@@ -84,14 +85,15 @@ class TurntableSettings:
     crop_margin_frac: float = 0.08
     crop_margin_px: int = 4
     rgb_noise: float = 2.0
-    noise_coef: float = 1.5e-3
-    disparity_subpixel: int = 8
-    baseline_m: float = 0.075
-    edge_threshold_m: float = 0.02
-    edge_dropout: float = 0.5
-    hole_rate: float = 0.03
-    hole_sigma_px: float = 2.5
-    max_range_m: float = 3.5
+    # the depth sensor model's fields, flat (so they key the cache one by one), with its defaults
+    noise_coef: float = _SENSOR.noise_coef
+    disparity_subpixel: int = _SENSOR.disparity_subpixel
+    baseline_m: float = _SENSOR.baseline_m
+    edge_threshold_m: float = _SENSOR.edge_threshold_m
+    edge_dropout: float = _SENSOR.edge_dropout
+    hole_rate: float = _SENSOR.hole_rate
+    hole_sigma_px: float = _SENSOR.hole_sigma_px
+    max_range_m: float = _SENSOR.max_range_m
     rgb_degradation: str = "none"
     kinect_rgb: KinectRGB = KinectRGB()
     occluders: Occluders = Occluders()
@@ -113,11 +115,7 @@ class TurntableSettings:
 
     def sensor(self) -> SensorNoise:
         """The depth sensor model these settings describe."""
-        return SensorNoise(
-            noise_coef=self.noise_coef, disparity_subpixel=self.disparity_subpixel, baseline_m=self.baseline_m,
-            focal_px=self.focal_px, edge_threshold_m=self.edge_threshold_m, edge_dropout=self.edge_dropout,
-            hole_rate=self.hole_rate, hole_sigma_px=self.hole_sigma_px, max_range_m=self.max_range_m,
-        )
+        return SensorNoise(**{f.name: getattr(self, f.name) for f in dataclasses.fields(SensorNoise)})
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)

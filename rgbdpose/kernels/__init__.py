@@ -6,12 +6,4 @@ weighted and combined for regression is in :mod:`rgbdpose.regression.mkl`; this 
 nothing from :mod:`rgbdpose.regression`.
 """
 
-from .image import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag
-
-__all__ = [
-    "rbf_kernel",
-    "set_kernel",
-    "set_kernel_diag",
-    "median_heuristic",
-    "normalize_kernel",
-]
+from .image import __all__, median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag  # noqa: F401
