@@ -23,7 +23,7 @@ run() {  # name, overrides...
 mkdir -p "$OUT"
 run defaults
 run oos-train-rows kernels.train_rows=out-of-sample "$FAST"
-run no-depth-prior embedding.dhog_pose_prior=false "$FAST"
+run depth-prior embedding.dhog_pose_prior=true "$FAST"
 run raw-dhog kernels.depth_features=raw "$FAST"
 run dense-dhog-oos embedding.dhog_oos_neighbors=null "$FAST"
 run fixed-lambda regression.select=fixed
