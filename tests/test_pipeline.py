@@ -151,6 +151,23 @@ def test_state_round_trip(data, settings):
         np.testing.assert_array_equal(back.predict(test, kback), reg.predict(test, kern))
 
 
+def test_states_of_the_keyword_era_still_load(data, kernels):
+    """A checkpoint written when PoseRegressor took loose keyword arguments loads with the same
+    settings (as RegressionSettings) and predicts the same; so does an embedding state whose
+    params predate dhog_pose_prior (it followed pose_prior)."""
+    train, test, emb = data
+    reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", alpha=0.02, heldout="kfold", cv=4)).fit(train, kernels)
+    state = reg.to_state()
+    state["params"] = {"method": "mkl-m", "alpha": 0.02, "select": "fixed", "alpha_grid": [0.1, 1.0],
+                       "heldout": "kfold", "cv": 4, "learned_steps": 300, "learned_lr": 0.05, "seed": 0}
+    back = PoseRegressor.from_state(state)
+    assert back.settings == RegressionSettings(select="fixed", alpha=0.02, alpha_grid=(0.1, 1.0), heldout="kfold", cv=4)
+    np.testing.assert_array_equal(back.predict(test, kernels), reg.predict(test, kernels))
+    old = emb.to_state()
+    old["params"] = {k: v for k, v in old["params"].items() if k != "dhog_pose_prior"}
+    assert CategoryEmbedding.from_state(old).settings.depth_pose_prior is True
+
+
 def test_errors(data, kernels):
     train, test, emb = data
     with pytest.raises(NotFittedError, match="fit"):
