@@ -6,12 +6,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 from PIL import Image
 
 from rgbdpose.config import load_config
 from rgbdpose.experiment import run_training
 from rgbdpose.metrics import paired_bootstrap, read_predictions
-from rgbdpose.report import compare
+from rgbdpose.report import compare, seeds
 from test_experiment import SMALL
 
 REPO = Path(__file__).resolve().parents[1]
@@ -107,3 +108,109 @@ def test_changed_settings_of_plain_configs():
             {"seed": 1, "out": "y", "a": {"b": 1, "c": "v"}, "data": {"cache_dir": "q"}},
             {"seed": 1, "out": "z", "a": {"b": 1}}]
     assert compare.changed_settings(cfgs) == {"a.c": ["u", "v", None], "seed": [0, 1, 1]}
+
+
+# -- the spread over seeds, on hand-made runs ------------------------------------------------
+
+
+def _fake_run(root: Path, name: str, seed: int, means: dict, **settings) -> Path:
+    """A run folder with the three files compare reads; ``means`` is each method's metrics.json mean.
+
+    ``settings`` are ``section_key=value`` overrides of a small config (``kernels_normalize="none"``).
+    """
+    config = {"seed": seed, "out": str(root / name), "progress": False, "data": {"cache_dir": f"cache_{name}"},
+              "kernels": {"normalize": "cosine"}, "regression": {"alpha": 0.01}}
+    for key, value in settings.items():
+        section, field = key.split("_", 1)
+        config[section][field] = value
+    run = root / name
+    run.mkdir()
+    (run / "config.yaml").write_text(yaml.safe_dump(config))
+    (run / "metrics.json").write_text(json.dumps(
+        {"methods": {m: {"median": v + 3.0, "mean": v, "std_over_categories": 2.0} for m, v in means.items()}}))
+    rng = np.random.default_rng(seed)
+    rows = ["path,category,instance,video,true_deg,method,pred_deg"]
+    for cat in ("mug", "box"):
+        for frame in range(4):
+            true = 30.0 * frame
+            for m in means:
+                rows.append(f"{cat}/{cat}_1_2_{frame},{cat},{cat}_1,2,{true:.3f},{m},{true + rng.normal(0, 20):.3f}")
+    (run / "predictions.csv").write_text("\n".join(rows) + "\n")
+    return run
+
+
+@pytest.fixture
+def seed_runs(tmp_path):
+    """Three seeds of one setting, two seeds of another normalisation, and one run on its own."""
+    rng = np.random.default_rng(7)
+    root = tmp_path / "runs"
+    root.mkdir()
+    means = {}
+    specs = [("c0", 0, {}), ("c1", 1, {}), ("c2", 2, {}), ("n0", 0, {"kernels_normalize": "none"}),
+             ("n1", 1, {"kernels_normalize": "none"}), ("x0", 0, {"regression_alpha": 0.1})]
+    for name, seed, settings in specs:
+        means[name] = {"MKR": float(rng.uniform(50, 80)), "MKL-F": float(rng.uniform(50, 80))}
+        if name != "c2":  # gsGB in two of the three seeds only
+            means[name]["gsGB"] = float(rng.uniform(40, 60))
+        _fake_run(root, name, seed, means[name], **settings)
+    return root, means
+
+
+def _spread(values):
+    v = np.array(values)
+    return {"n": len(v), "mean": v.mean(), "std": v.std(ddof=1), "min": v.min(), "max": v.max()}
+
+
+def test_seed_spread_per_group_and_method(seed_runs):
+    root, means = seed_runs
+    runs = [compare.load_run(p) for p in compare.find_runs([root])]
+    comp = compare.compare_runs(runs, n_boot=50)
+    assert comp["settings"]["seed"] == [0, 1, 2, 0, 1, 0]
+    # x0 (another alpha) has no second seed; n0, n1 (another normalize) are a group of their own
+    assert [g["runs"] for g in comp["seeds"]] == [["c0", "c1", "c2"], ["n0", "n1"]]
+    assert [g["seeds"] for g in comp["seeds"]] == [[0, 1, 2], [0, 1]]
+    assert comp["seeds"][0]["settings"] == {"kernels.normalize": "cosine", "regression.alpha": 0.01}
+    assert comp["seeds"][1]["settings"] == {"kernels.normalize": "none", "regression.alpha": 0.01}
+    for g in comp["seeds"]:
+        assert list(g["methods"]) == [m for m in comp["methods"] if m in g["methods"]]  # table order
+        for m, got in g["methods"].items():
+            want = _spread([means[r][m] for r in g["runs"] if m in means[r]])
+            assert got["n"] == want["n"]
+            for f in ("mean", "std", "min", "max"):
+                assert got[f] == pytest.approx(want[f], rel=1e-12)
+    assert comp["seeds"][0]["methods"]["gsGB"]["n"] == 2  # c2 has no gsGB
+
+
+def test_seed_spread_in_markdown_and_csv(seed_runs, tmp_path):
+    root, means = seed_runs
+    out = tmp_path / "cmp"
+    assert compare.main([str(root), "--out", str(out), "--n-boot", "50"]) == 0
+    md = (out / "compare.md").read_text()
+    assert "### Across seeds" in md
+    want = _spread([means[r]["MKR"] for r in ("c0", "c1", "c2")])
+    row = (f"| c0, c1, c2 | 0, 1, 2 | cosine | 0.01 | MKR | 3 | {want['mean']:.2f} | {want['std']:.2f} | "
+           f"{want['min']:.2f} | {want['max']:.2f} |")
+    assert row in md
+    rows = list(csv.DictReader(open(out / "compare_seeds.csv")))
+    assert [(r["runs"], r["method"]) for r in rows] == [
+        ("c0, c1, c2", "gsGB"), ("c0, c1, c2", "MKR"), ("c0, c1, c2", "MKL-F"),
+        ("n0, n1", "gsGB"), ("n0, n1", "MKR"), ("n0, n1", "MKL-F")]
+    mkr = rows[1]
+    assert mkr["kernels.normalize"] == "cosine" and mkr["seeds"] == "0, 1, 2" and mkr["n"] == "3"
+    for f in ("mean", "std", "min", "max"):
+        assert float(mkr[f]) == pytest.approx(want[f], rel=1e-12)
+
+
+def test_no_seed_group_without_two_runs_of_one_setting(sweep, tmp_path):
+    comp = compare.compare_runs([compare.load_run(sweep / "a"), compare.load_run(sweep / "b")], n_boot=20)
+    assert comp["seeds"] == []  # two runs, two alphas: no spread
+    assert "Across seeds" not in compare.format_compare_markdown(comp)
+    assert seeds.format_seeds_csv([]) == "runs,seeds,method,n,mean,std,min,max\r\n"
+
+
+def test_seed_groups_ignore_bookkeeping_keys():
+    cfgs = [{"seed": 0, "out": "x", "progress": True, "data": {"cache_dir": "p"}, "a": {"b": 1}},
+            {"seed": 1, "out": "y", "progress": False, "data": {"cache_dir": "q"}, "a": {"b": 1}},
+            {"seed": 2, "out": "z", "a": {"b": 2}},
+            {"out": "w", "a": {"b": 1}}]  # an older run without seed: None
+    assert seeds.seed_groups(cfgs) == [[0, 1, 3]]

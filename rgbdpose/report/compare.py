@@ -18,9 +18,12 @@ same images) or a run (``--baseline RUN_DIR``, or the run's folder name: each me
 same method in that run, paired by test image, i.e. by the frame name ``<instance>_<video>_<frame>``,
 so two renders of the same scenes pair up). Without ``--baseline`` the first run is the baseline.
 
-It writes ``compare.md``, ``compare.csv`` and ``compare.png`` (mean accuracy against the swept
-value, one line per method, the intervals as bands) into ``--out`` (default: the folder given,
-or the runs' common parent folder).
+Runs whose configs differ only in ``seed`` form a seed group; per group and method the spread of
+the mean accuracy over the seeds (:mod:`rgbdpose.report.seeds`) follows the table.
+
+It writes ``compare.md``, ``compare.csv``, ``compare_seeds.csv`` (the seed groups) and
+``compare.png`` (mean accuracy against the swept value, one line per method, the intervals as
+bands) into ``--out`` (default: the folder given, or the runs' common parent folder).
 """
 
 from __future__ import annotations
@@ -43,14 +46,11 @@ from rgbdpose.atomic import write_text
 from rgbdpose.metrics import PredictionTable, paired_bootstrap, read_predictions
 
 from .canvas import method_color, new_figure, save_figure
+from .seeds import changed_settings, format_seeds_csv, format_seeds_markdown, seed_groups, seed_spread
 from .table import load_metrics, method_label, ordered_methods
 
 __all__ = ["Run", "find_runs", "changed_settings", "compare_runs", "format_compare_markdown",
            "format_compare_csv", "compare_plot", "main"]
-
-#: Config keys that differ between any two runs without changing what they measure (every
-#: cached stage is keyed by its settings, so the cache folder does not change a result).
-_IGNORED_KEYS = ("out", "progress", "data.cache_dir")
 
 
 @dataclass
@@ -107,27 +107,6 @@ def load_run(path: Path) -> Run:
     return Run(path, load_metrics(path / "metrics.json"), config, read_predictions(path))
 
 
-def _flatten(d, prefix: str = "") -> dict:
-    out = {}
-    for k, v in d.items():
-        key = f"{prefix}{k}"
-        if isinstance(v, dict):
-            out.update(_flatten(v, key + "."))
-        else:
-            out[key] = v
-    return out
-
-
-def changed_settings(configs: Sequence[dict]) -> dict[str, list]:
-    """Dotted config keys whose values differ between the runs -> the value of each run.
-
-    A key missing from a run's config (an older run) counts as the value ``None``.
-    """
-    flat = [_flatten(c) for c in configs]
-    keys = sorted({k for f in flat for k in f} - set(_IGNORED_KEYS))
-    return {k: [f.get(k) for f in flat] for k in keys if len({repr(f.get(k)) for f in flat}) > 1}
-
-
 def _frame_keys(table: PredictionTable) -> np.ndarray:
     """The frame name of each test image (its path's last part), which pairs images across renders."""
     return np.array([p.replace("\\", "/").rsplit("/", 1)[-1] for p in table.paths])
@@ -169,7 +148,9 @@ def compare_runs(runs: Sequence[Run], baseline: str | None = None, n_boot: int =
         ``median`` and ``mean`` are those of the run's ``metrics.json``; the interval of the
         mean and the difference (method − baseline, on the paired test images) come from the
         bootstrap; the baseline itself (the method, or every method of the baseline run) and a
-        method absent from the baseline run have no difference (None).
+        method absent from the baseline run have no difference (None). ``"seeds"`` holds the
+        spread over seeds of each group of runs that differ only in ``seed``
+        (:func:`rgbdpose.report.seeds.seed_spread`; empty without such runs).
     """
     runs = list(runs)
     if not runs:
@@ -203,8 +184,10 @@ def compare_runs(runs: Sequence[Run], baseline: str | None = None, n_boot: int =
         rows.append({"name": r.name, "path": str(r.path), "settings": {k: v[i] for k, v in settings.items()},
                      "methods": per})
     base_name = base if kind == "method" else base.name
+    groups = seed_groups([r.config for r in runs])
     return {"baseline": {"kind": kind, "name": base_name}, "settings": settings, "methods": methods,
-            "runs": rows, "n_boot": int(n_boot), "level": float(level)}
+            "runs": rows, "seeds": seed_spread(runs, groups, settings, methods), "n_boot": int(n_boot),
+            "level": float(level)}
 
 
 def _num(v, digits: int = 2, sign: bool = False) -> str:
@@ -218,7 +201,10 @@ def _value(v) -> str:
 
 
 def format_compare_markdown(comp: dict, digits: int = 2) -> str:
-    """The comparison as Markdown: one row per run; per method ``median / mean [interval]`` and ``Δ [interval]``."""
+    """The comparison as Markdown: one row per run; per method ``median / mean [interval]`` and ``Δ [interval]``.
+
+    With seed groups in ``comp["seeds"]``, the "Across seeds" table follows.
+    """
     pct = round(100 * comp["level"])
     base = comp["baseline"]
     against = f"method {base['name']} in the same run" if base["kind"] == "method" else f"run {base['name']}, same method"
@@ -245,7 +231,8 @@ def format_compare_markdown(comp: dict, digits: int = 2) -> str:
               f"then test images within each) of the mean, and Δ is the mean difference from the baseline "
               f"({against}) on the paired test images, with its interval. An interval of Δ that excludes 0 "
               f"is a significant difference at that level.*\n")
-    return "\n".join(lines) + "\n" + legend
+    seeds = format_seeds_markdown(comp.get("seeds") or [], digits)
+    return "\n".join(lines) + "\n" + legend + ("\n" + seeds if seeds else "")
 
 
 _CSV_FIELDS = ("median", "mean", "low", "high", "diff", "diff_low", "diff_high", "n_paired")
@@ -325,7 +312,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("runs", nargs="+", help="run folders, or folders above them")
     ap.add_argument("--baseline", default=None, help="a method key (e.g. gsGB) or a run (folder or its name); "
                                                      "default: the first run")
-    ap.add_argument("--out", default=None, help="where compare.md, compare.csv and compare.png go")
+    ap.add_argument("--out", default=None, help="where compare.md, compare.csv, compare_seeds.csv and compare.png go")
     ap.add_argument("--n-boot", type=int, default=2000, help="bootstrap replicates")
     ap.add_argument("--seed", type=int, default=0, help="bootstrap seed")
     a = ap.parse_args(argv)
@@ -340,9 +327,10 @@ def main(argv: list[str] | None = None) -> int:
     md = format_compare_markdown(comp)
     write_text(out / "compare.md", md)
     write_text(out / "compare.csv", format_compare_csv(comp))
+    write_text(out / "compare_seeds.csv", format_seeds_csv(comp["seeds"]))
     fig = compare_plot(comp, out / "compare.png")
     print(md)
-    print(f"wrote {out / 'compare.md'}, {out / 'compare.csv'}, {fig}")
+    print(f"wrote {out / 'compare.md'}, {out / 'compare.csv'}, {out / 'compare_seeds.csv'}, {fig}")
     return 0
 
 
