@@ -394,6 +394,37 @@ def test_tensorboard_hparams_from_metrics_json(tmp_path):
         TensorBoardLogger(tmp_path / "b").log_hparams({"a": 1}, {"acc": "high"})
 
 
+def test_tensorboard_hparams_of_two_differing_runs_have_the_same_columns(tmp_path):
+    # The HParams dashboard takes its columns (names and types) from the first run it reads:
+    # two runs that differ in settings, methods included, must log the same keys, each of one type.
+    from pathlib import Path
+
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    from rgbdpose.config import load_config
+    from rgbdpose.experiment.reporting import hparams
+
+    default = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
+    overrides = {"a": [], "b": ["methods=[mkr]", "embedding.gb_dim=auto", "embedding.dhog_pose_prior=null",
+                              "kernels.normalize=none", "kernels.set_kernel=rff", "seed=3"]}
+    sessions, experiments = {}, {}
+    for name, over in overrides.items():
+        with TensorBoardLogger(tmp_path / name / "tb") as tb:
+            tb.log_hparams(hparams(load_config(default, over)), {"hparam/MKR/mean": 60.0})
+        content = _accumulator(tmp_path / name / "tb").PluginTagToContent("hparams")
+        parse = plugin_data_pb2.HParamsPluginData.FromString
+        sessions[name] = dict(parse(content["_hparams_/session_start_info"]).session_start_info.hparams)
+        experiments[name] = [(h.name, h.type) for h in parse(content["_hparams_/experiment"]).experiment.hparam_infos]
+    a, b = sessions["a"], sessions["b"]
+    assert set(a) == set(b) and {"methods", "normalize", "gb_dim", "set_kernel", "seed"} <= set(a)
+    assert {k: a[k].WhichOneof("kind") for k in a} == {k: b[k].WhichOneof("kind") for k in b}
+    assert experiments["a"] == experiments["b"]
+    assert (a["gb_dim"].string_value, b["gb_dim"].string_value) == ("100", "auto")
+    assert (a["dhog_pose_prior"].string_value, b["dhog_pose_prior"].string_value) == ("False", "None")
+    assert (a["methods"].string_value, b["methods"].string_value) == ("dhog,gsgb,mkr,mkl-f,mkl-m,mkl-learned", "mkr")
+    assert (a["seed"].number_value, b["seed"].number_value) == (0, 3)
+
+
 def test_tensorboard_projector(tmp_path):
     g = torch.Generator().manual_seed(0)
     n = 10

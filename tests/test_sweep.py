@@ -72,6 +72,8 @@ def test_two_run_sweep_makes_two_run_folders_that_differ_in_the_swept_setting(sw
         assert Path(cfg["out"]) == Path("sweep") / str(num)  # out is the run's own folder
         assert f"kernels.normalize={value}" in yaml.safe_load((run / ".hydra" / "overrides.yaml").read_text())
         assert hparams(run / "tb")["normalize"] == value  # one TensorBoard root: sweep/
+    # every run logs the same hparam columns (TensorBoard takes them from the first run it reads)
+    assert hparams(root / "0" / "tb").keys() == hparams(root / "1" / "tb").keys()
     a, b = means(root / "0"), means(root / "1")
     assert a["dHOG"] == b["dHOG"]  # the depth kernel alone is the same kernel under both settings
     assert a["MKR"] != b["MKR"]  # the combination is not

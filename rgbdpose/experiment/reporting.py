@@ -35,22 +35,30 @@ def write_reports(run_dir: Path, results: list[GroupResult], metrics: dict, cfg:
 
 
 def hparams(cfg: DictConfig) -> dict:
-    """The run's row of TensorBoard's hparams table."""
+    """The run's row of TensorBoard's hparams table: the same keys, each of one type, in every run.
+
+    TensorBoard's HParams dashboard takes its columns, with their types, from the first run it
+    reads, so every run logs this one fixed list, whatever it sweeps, with a value for each key.
+    A setting that may be a number or a word (``gb_dim``: 100 or ``"auto"``; ``dhog_pose_prior``:
+    a bool or None) is always logged as a string, so that its column has one type.
+    """
     return {
         "methods": ",".join(cfg.methods),
-        "normalize": cfg.kernels.normalize,
-        "heldout": cfg.regression.heldout,
+        "normalize": str(cfg.kernels.normalize),
+        "heldout": str(cfg.regression.heldout),
         "alpha": float(cfg.regression.alpha),
         "pose_prior": bool(cfg.embedding.pose_prior),
-        "gb_dim": cfg.embedding.gb_dim,  # an int, or "auto"
-        "dhog_dim": cfg.embedding.dhog_dim,
-        "knn": cfg.embedding.knn,
-        "set_kernel": cfg.kernels.set_kernel,
-        "select": cfg.regression.select,
-        "train_rows": cfg.kernels.train_rows,
-        "depth_features": cfg.kernels.depth_features,
+        "gb_dim": str(cfg.embedding.gb_dim),
+        "dhog_dim": str(cfg.embedding.dhog_dim),
+        "knn": str(cfg.embedding.knn),
+        "set_kernel": str(cfg.kernels.set_kernel),
+        "rff_frequencies": int(cfg.kernels.rff_frequencies),
+        "select": str(cfg.regression.select),
+        "train_rows": str(cfg.kernels.train_rows),
+        "depth_features": str(cfg.kernels.depth_features),
         "dhog_pose_prior": str(cfg.embedding.dhog_pose_prior),
-        "model_level": cfg.data.model_level,
+        "model_level": str(cfg.data.model_level),
+        "rgb_degradation": str(cfg.data.turntable.rgb_degradation),
         "seed": int(cfg.seed),
     }
 

@@ -191,6 +191,10 @@ class TensorBoardLogger:
 
         Unlike ``SummaryWriter.add_hparams`` this writes into the logger's own folder (no
         sub-run), so every run folder is one row when TensorBoard is pointed at ``runs/``.
+        Each run carries its own experiment summary (the column list), and the HParams
+        dashboard uses the first one it reads: runs meant to be viewed together should log
+        the same hparam keys, each with values of one type (as
+        :func:`rgbdpose.experiment.reporting.hparams` does), and the same metric names.
 
         Args:
             hparams: name -> value; values other than bool/number/str are logged as ``str(v)``.
