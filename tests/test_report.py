@@ -402,19 +402,26 @@ def test_tensorboard_hparams_of_two_differing_runs_have_the_same_columns(tmp_pat
     from tensorboard.plugins.hparams import plugin_data_pb2
 
     from rgbdpose.config import load_config
-    from rgbdpose.experiment.reporting import hparams
+    from rgbdpose.experiment.reporting import hparams, metric_columns
 
     default = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
     overrides = {"a": [], "b": ["methods=[mkr]", "embedding.gb_dim=auto", "embedding.dhog_pose_prior=null",
                               "kernels.normalize=none", "kernels.set_kernel=rff", "seed=3"]}
-    sessions, experiments = {}, {}
+    logged = {"a": {"hparam/MKR/mean": 60.0, "hparam/gsGB/mean": 70.0}, "b": {"hparam/MKR/mean": 61.0}}
+    sessions, experiments, metric_names = {}, {}, {}
     for name, over in overrides.items():
         with TensorBoardLogger(tmp_path / name / "tb") as tb:
-            tb.log_hparams(hparams(load_config(default, over)), {"hparam/MKR/mean": 60.0})
-        content = _accumulator(tmp_path / name / "tb").PluginTagToContent("hparams")
+            tb.log_hparams(hparams(load_config(default, over)), logged[name], columns=metric_columns())
+        acc = _accumulator(tmp_path / name / "tb")
+        content = acc.PluginTagToContent("hparams")
         parse = plugin_data_pb2.HParamsPluginData.FromString
         sessions[name] = dict(parse(content["_hparams_/session_start_info"]).session_start_info.hparams)
-        experiments[name] = [(h.name, h.type) for h in parse(content["_hparams_/experiment"]).experiment.hparam_infos]
+        exp = parse(content["_hparams_/experiment"]).experiment
+        experiments[name] = [(h.name, h.type) for h in exp.hparam_infos]
+        metric_names[name] = [m.name.tag for m in exp.metric_infos]
+        assert set(acc.Tags()["scalars"]) == set(logged[name])  # only the metrics it has are written
+    # the same metric columns in both, though run b has no gsGB: every registry method's mean is one
+    assert metric_names["a"] == metric_names["b"] and {"hparam/gsGB/mean", "hparam/MKL-F/minus_gsGB"} <= set(metric_names["a"])
     a, b = sessions["a"], sessions["b"]
     assert set(a) == set(b) and {"methods", "normalize", "gb_dim", "set_kernel", "seed"} <= set(a)
     assert {k: a[k].WhichOneof("kind") for k in a} == {k: b[k].WhichOneof("kind") for k in b}

@@ -74,6 +74,19 @@ def selected_hparams(metrics: dict) -> dict:
     return out
 
 
+def metric_columns() -> list[str]:
+    """Every hparams metric a run may log, for every method of the registry: the same column
+    list in every run, whatever its methods (TensorBoard takes it from the first run it reads)."""
+    cols = []
+    for m in REGISTRY:
+        cols.append(f"hparam/{m.key}/mean")
+        if m.kernels:
+            cols += [f"hparam/{m.key}/{name}" for name in ("alpha", "rgb_scale", "depth_scale")]
+        if len(m.kernels) == 2:
+            cols.append(f"hparam/{m.key}/minus_gsGB")
+    return cols
+
+
 def _kernel_names(key: str) -> tuple[str, ...]:
     m = by_key(key)
     return m.kernels if m is not None and m.kernels else ("rgb", "depth")
@@ -90,7 +103,7 @@ def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict) 
         for tag, path in figs.items():
             tb.log_figure(f"figures/{tag}", path)
         hm = {f"hparam/{k}/mean": v["mean"] for k, v in metrics["methods"].items()}
-        tb.log_hparams(hparams(cfg), {**hm, **selected_hparams(metrics)})
+        tb.log_hparams(hparams(cfg), {**hm, **selected_hparams(metrics)}, columns=metric_columns())
         for group, stats in (metrics.get("kernel_stats") or {}).items():
             for kernel, st in stats.items():  # train/test scale or mismatch shows as a gap between the pairs
                 for name in ("mean", "std"):

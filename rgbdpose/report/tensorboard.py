@@ -185,7 +185,8 @@ class TensorBoardLogger:
 
     # -- hparams -------------------------------------------------------------------------------
     def log_hparams(
-        self, hparams: Mapping[str, Any], metrics: Mapping[str, Any], step: int = 0
+        self, hparams: Mapping[str, Any], metrics: Mapping[str, Any], step: int = 0,
+        columns: Sequence[str] = (),
     ) -> dict[str, float]:
         """Log one hparams-plugin session (a row of the ablation table) into this run.
 
@@ -194,13 +195,16 @@ class TensorBoardLogger:
         Each run carries its own experiment summary (the column list), and the HParams
         dashboard uses the first one it reads: runs meant to be viewed together should log
         the same hparam keys, each with values of one type (as
-        :func:`rgbdpose.experiment.reporting.hparams` does), and the same metric names.
+        :func:`rgbdpose.experiment.reporting.hparams` does), and list the same metric
+        columns (``columns``: every metric any of them may log).
 
         Args:
             hparams: name -> value; values other than bool/number/str are logged as ``str(v)``.
             metrics: a flat ``{name: number}``, or a ``metrics.json`` dict (with ``"methods"``),
                 which is flattened to ``hparam/<method>/median|mean|std``.
             step: global step.
+            columns: metric names the column list holds besides those in ``metrics`` (a run
+                without that metric shows an empty cell).
 
         Returns:
             The flat metric dict written.
@@ -220,7 +224,8 @@ class TensorBoardLogger:
         if not flat:
             raise ValueError("expected at least one finite metric for the hparams table, got none")
         hp = {str(k): _hparam_value(v) for k, v in hparams.items()}
-        exp, ssi, sei = _hparams_summary(hp, flat)
+        # the experiment summary lists the columns; the values are the scalars written below
+        exp, ssi, sei = _hparams_summary(hp, {**dict.fromkeys(columns, 0.0), **flat})
         fw = self.writer._get_file_writer()
         for summ in (exp, ssi, sei):
             fw.add_summary(summ, step)
