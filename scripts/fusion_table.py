@@ -4,20 +4,53 @@ One row per run: mean pose accuracy per method, the kernel statistics that show 
 mismatch (mean off-diagonal G on training rows / test rows), each fused method's difference from
 gsGB with its paired bootstrap 95 % interval (from metrics.json), and the test-video oracle.
 
-    python scripts/fusion_table.py runs/ablation-fusion [ROW ...]
+    python scripts/fusion_table.py runs/ablation-fusion [ROW ...] [--json DEST]
+
+With ``--json DEST`` the rows' metrics (methods, significance, oracle, chosen hyperparameters,
+kernel statistics, protocol, run provenance) are also kept in one file, written atomically.
 """
 
 import json
+import os
 import sys
+import tempfile
 from pathlib import Path
 
 METHODS = ["dHOG", "gsGB", "MKR", "MKL-F", "MKL-M", "MKL-avg", "MKL-learned"]
 FUSED = ["MKR", "MKL-F", "MKL-M"]
 
 
+KEPT = ("methods", "significance", "oracle", "hyperparameters", "kernel_stats", "protocol", "run")
+
+
+def write_json(root: Path, names: list[str], dest: Path) -> None:
+    """The kept metrics of every finished row, as ``{row: {...}}``, written atomically to ``dest``."""
+    rows = {}
+    for name in names:
+        path = root / name / "metrics.json"
+        if path.is_file():
+            m = json.loads(path.read_text())
+            rows[name] = {k: m[k] for k in KEPT if k in m}
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=dest.parent, prefix=f".{dest.name}.")
+    with os.fdopen(fd, "w") as f:
+        json.dump(rows, f, indent=1)
+    os.replace(tmp, dest)
+
+
 def main() -> None:
-    root = Path(sys.argv[1])
-    names = sys.argv[2:] or sorted(p.parent.name for p in root.glob("*/metrics.json"))
+    args = sys.argv[1:]
+    dest = None
+    if "--json" in args:
+        i = args.index("--json")
+        if i + 1 >= len(args):
+            sys.exit("--json needs a destination file")
+        dest = Path(args[i + 1])
+        del args[i : i + 2]
+    if not args:
+        sys.exit(__doc__)
+    root = Path(args[0])
+    names = args[1:] or sorted(p.parent.name for p in root.glob("*/metrics.json"))
     head = ["row", *METHODS, "G train/test", *[f"{m} − gsGB [95%]" for m in FUSED], "oracle"]
     print("| " + " | ".join(head) + " |")
     print("| " + " | ".join(["---"] + ["---:"] * (len(head) - 1)) + " |")
@@ -43,6 +76,8 @@ def main() -> None:
         o = m.get("oracle")
         cells.append(f"{o['mean']:.2f}" if o else "")
         print("| " + " | ".join(cells) + " |")
+    if dest is not None:
+        write_json(root, names, dest)
 
 
 if __name__ == "__main__":
