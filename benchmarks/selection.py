@@ -38,7 +38,7 @@ from rgbdpose.pipeline import ImageKernels, PoseRegressor  # noqa: E402
 from rgbdpose.regression import angles_to_targets, grouped_heldout_residuals  # noqa: E402
 from rgbdpose.regression.heldout import ridge_path_predictions  # noqa: E402
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings  # noqa: E402
-from rgbdpose.regressor import DEFAULT_ALPHA_GRID  # noqa: E402
+from rgbdpose.regression.settings import DEFAULT_ALPHA_GRID  # noqa: E402
 
 METHODS = ("dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned")
 
