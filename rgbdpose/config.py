@@ -100,7 +100,7 @@ def _validate(cfg: DictConfig) -> None:
             "rgbd-dataset/ folder): add data.root=/path/to/rgbd-dataset"
         )
     try:  # every stage's settings are built once here, so each checks its own values
-        from_config(Config, cfg)
+        settings(cfg)
     except SettingsError as e:
         raise ConfigError(str(e)) from None
     if cfg.embedding.knn == "approx" and importlib.util.find_spec("faiss") is None:

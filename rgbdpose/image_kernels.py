@@ -31,9 +31,9 @@ from torch import Tensor
 
 from rgbdpose.kernels import median_heuristic, normalize_kernel, set_kernel, set_kernel_diag
 from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_map
-from rgbdpose.settings import choices, positive, positive_int, positive_list, setting, to_dict, validate
+from rgbdpose.settings import positive, positive_int, positive_list, setting, to_dict, validate
 
-__all__ = ["KernelSettings", "ImageKernels", "NORMALIZATIONS", "SET_KERNELS"]
+__all__ = ["KernelSettings", "ImageKernels"]
 
 
 def _scales(v) -> str | None:
@@ -80,10 +80,6 @@ class KernelSettings:
 
     def to_dict(self) -> dict:
         return to_dict(self)
-
-
-NORMALIZATIONS = choices(KernelSettings, "normalize")
-SET_KERNELS = choices(KernelSettings, "set_kernel")
 
 
 def _off_diagonal_stats(k: Tensor, square: bool) -> dict:

@@ -28,12 +28,11 @@ from rgbdpose.embedding import GlobalEmbedding, LocalFeatureEmbedding
 from rgbdpose.embedding.settings import PAPER_DIMS, EmbeddingSettings
 from rgbdpose.errors import NotFittedError
 from rgbdpose.features import dhog, geometric_blur, scale_radii, select_keypoints, sift_descriptors
-from rgbdpose.features.settings import LOCAL_DESCRIPTORS, FeatureSettings
+from rgbdpose.features.settings import FeatureSettings
 from rgbdpose.profiling import stage
 
 __all__ = [
     "FeatureSettings",
-    "LOCAL_DESCRIPTORS",
     "EmbeddingSettings",
     "FeatureSet",
     "compute_features",

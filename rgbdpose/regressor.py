@@ -34,7 +34,8 @@ from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angl
 from rgbdpose.regression.heldout import heldout_groups, path_angular_error, ridge_path_predictions
 from rgbdpose.regression.learned import learn_hyperparameters
 from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
-from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
+from rgbdpose.regression.settings import RegressionSettings
+from rgbdpose.settings import from_config
 
 __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "eta_sweep"]
 
@@ -267,7 +268,7 @@ class PoseRegressor:
     def from_state(cls, state: dict) -> "PoseRegressor":
         params = state["params"]
         settings = params["settings"] if "settings" in params else _flat_params(params)
-        obj = cls(params["method"], _regression_settings(settings), seed=params.get("seed", 0))
+        obj = cls(params["method"], from_config(RegressionSettings, settings), seed=params.get("seed", 0))
         h = state["hyperparameters"]
         obj.alpha_, obj.rgb_scale_, obj.depth_scale_ = h["alpha"], h["rgb_scale"], h["depth_scale"]
         obj.weights_ = None if h["weights"] is None else torch.tensor(h["weights"], dtype=torch.float64)
@@ -277,12 +278,6 @@ class PoseRegressor:
         reg_cls = {"multi-kernel-ridge": MultiKernelRidge, "nearest-pose": NearestPose}.get(spec(obj.method).regressor, KernelRidge)
         obj.regressor_ = reg_cls.from_state(state["regressor"])
         return obj
-
-
-def _regression_settings(d: dict) -> RegressionSettings:
-    d = dict(d)
-    d["learned"] = LearnedSettings(**d.get("learned", {}))
-    return RegressionSettings(**d)
 
 
 def _flat_params(p: dict) -> dict:

@@ -28,6 +28,8 @@ import typing
 from dataclasses import MISSING, Field, field
 from typing import Any, Callable, Literal, Optional, Union
 
+from omegaconf import OmegaConf
+
 __all__ = [
     "SettingsError",
     "setting",
@@ -215,9 +217,7 @@ def _from_plain(cls: type, values: dict) -> Any:
 
 def from_config(cls: type, node: Any, **extra: Any) -> Any:
     """The settings object of ``cls`` from a config section (a DictConfig or a dict), plus ``extra``."""
-    if hasattr(node, "_get_node"):  # a DictConfig: resolved to plain containers first
-        from omegaconf import OmegaConf
-
+    if OmegaConf.is_config(node):
         node = OmegaConf.to_container(node, resolve=True)
     return _from_plain(cls, {**dict(node), **extra})
 

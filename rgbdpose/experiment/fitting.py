@@ -23,8 +23,7 @@ from .inputs import check_finite, cnn_inputs, feature_description, load_features
 from .results import GroupResult, Labels, Sweep
 
 __all__ = ["GroupFit", "Caches", "embedding_settings", "kernel_settings", "regression_settings", "build_regressor",
-           "kernel_weights",
-           "fit_kernel_methods", "fit_cnn", "process_group"]
+           "kernel_weights", "fit_kernel_methods", "fit_cnn", "process_group"]
 
 
 @dataclass

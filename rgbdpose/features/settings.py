@@ -9,9 +9,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
-from rgbdpose.settings import choices, positive_int, setting, to_dict, validate
+from rgbdpose.settings import positive_int, setting, to_dict, validate
 
-__all__ = ["FeatureSettings", "LOCAL_DESCRIPTORS"]
+__all__ = ["FeatureSettings"]
 
 
 @dataclass(frozen=True)
@@ -43,7 +43,3 @@ class FeatureSettings:
 
     def to_dict(self) -> dict:
         return to_dict(self)
-
-
-#: The choices of ``features.local``.
-LOCAL_DESCRIPTORS = choices(FeatureSettings, "local")

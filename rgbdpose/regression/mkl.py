@@ -302,5 +302,5 @@ CLOSED_FORM_WEIGHTS: dict[str, Callable[..., Tensor]] = {
     "average": lambda ks, V, alpha, groups, seed: average_weights(ks, V),
     "f-measure": lambda ks, V, alpha, groups, seed: f_measure_weights(ks, V),
     "centered-alignment": lambda ks, V, alpha, groups, seed: centered_alignment_weights(ks, V),
-    "m-measure": lambda ks, V, alpha, groups, seed: _m_measure(ks, V, alpha, groups, seed),
+    "m-measure": _m_measure,
 }

@@ -13,7 +13,7 @@ import numpy as np
 
 from rgbdpose.settings import choices, positive, positive_int, positive_list, setting, to_dict, validate
 
-__all__ = ["DEFAULT_ALPHA_GRID", "LearnedSettings", "RegressionSettings", "SELECTION_MODES", "HELDOUT_SCHEMES"]
+__all__ = ["DEFAULT_ALPHA_GRID", "LearnedSettings", "RegressionSettings", "HELDOUT_SCHEMES"]
 
 #: λ relative to the mean diagonal of the regularised kernel: 1e-4 ... 10, 3 values a decade.
 DEFAULT_ALPHA_GRID = tuple(float(x) for x in np.logspace(-4, 1, 16))
@@ -58,6 +58,5 @@ class RegressionSettings:
         return to_dict(self)
 
 
-#: The choices of ``regression.select`` and ``regression.heldout``.
-SELECTION_MODES = choices(RegressionSettings, "select")
+#: The choices of ``regression.heldout`` (also checked by the held-out helpers).
 HELDOUT_SCHEMES = choices(RegressionSettings, "heldout")
