@@ -154,18 +154,22 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
     gammas = _gammas(sigma, ya)
     ya_, yb_ = _masked(ya, va), _masked(yb, vb)
     ybf = yb_.reshape(b * k2, -1)
-    wb = vb.to(ya.dtype)  # (B, K2)
+    nb2 = ybf.square().sum(-1)
+    wa = va.to(ya.dtype)
+    wb = vb.to(ya.dtype)[:, :, None]  # (B, K2, 1)
     na = va.sum(-1).to(ya.dtype)
     nb = vb.sum(-1).to(ya.dtype)
-    rows = []
+    ksum = ya.new_zeros(len(gammas), a, b)
     for s in range(0, a, chunk_size):
-        yc = ya_[s : s + chunk_size]
-        c = yc.shape[0]
-        d2 = _sq_dist(yc.reshape(c * k, -1), ybf).reshape(c, k, b, k2)
-        wa = va[s : s + chunk_size].to(ya.dtype)
-        # Masked sums: invalid features of either side weigh 0.
-        rows.append(torch.stack([torch.einsum("ikjl,ik,jl->ij", torch.exp(-d2 * g), wa, wb) for g in gammas]))
-    ksum = torch.cat(rows, dim=1) if rows else ya.new_zeros(len(gammas), 0, b)
+        ycf = ya_[s : s + chunk_size].reshape(-1, ya.shape[-1])
+        c = ycf.shape[0] // k
+        # |a|^2 + |b|^2 - 2 a.b in place: one (c K, B K2) block, no temporaries of its size
+        d2 = torch.addmm(nb2[None, :], ycf, ybf.T, alpha=-2.0).add_(ycf.square().sum(-1)[:, None]).clamp_(min=0.0)
+        for gi, g in enumerate(gammas):
+            e = torch.exp(d2 * (-g)).view(c * k, b, k2).transpose(0, 1)  # (B, c K, K2)
+            # masked sums as two batched products: over the features of b, then of a
+            r = torch.bmm(e, wb).view(b, c, k).transpose(0, 1)  # (c, B, K)
+            ksum[gi, s : s + c] = torch.bmm(r, wa[s : s + c, :, None]).squeeze(-1)
     denom = na[:, None] * nb[None, :]
     out = torch.where(denom > 0, ksum / denom.clamp(min=1.0), torch.zeros((), dtype=ya.dtype, device=ya.device))
     return out if grid else out[0]
