@@ -88,42 +88,42 @@ def _off_diagonal_stats(k: Tensor, square: bool) -> dict:
 
 
 class ImageKernels:
-    """K and G of one category: training kernels at a grid of scales, test kernels on demand.
+    """K and G of one category: training kernels at any bandwidth scale, test kernels on demand.
 
     Args:
         embedding: a fitted :class:`rgbdpose.pipeline.CategoryEmbedding`.
         train: the category's training :class:`rgbdpose.pipeline.FeatureSet`.
         settings: :class:`KernelSettings`.
 
-    Every method of a category shares one instance (the set kernel costs O(n² K² d)).
-    ``test(features, rgb_scale, depth_scale)`` memoises the test-vs-train kernels of the last
-    feature set it saw, at every grid scale.
+    Every method of a category shares one instance (the set kernel costs O(n² K² d)). The
+    visual kernel is exact at every scale: the grid's scales are computed in one pass at
+    construction, any other scale (a bracketing search's extension, a learned value) in one
+    more pass when first asked for, and kept. ``test(features, rgb_scale, depth_scale)``
+    memoises the test-vs-train kernels of the last feature set it saw, at every scale asked.
     """
 
     def __init__(self, embedding, train, settings: KernelSettings = KernelSettings(), *, _state: dict | None = None):
         self.embedding = embedding
         self.settings = settings
         self.train_valid = train.valid if train is not None else _state["train_valid"]
-        self.rgb_nodes = torch.tensor(settings.nodes("rgb"), dtype=torch.float64)
-        self.depth_nodes = torch.tensor(settings.nodes("depth"), dtype=torch.float64)
+        self.depth_grid = tuple(settings.nodes("depth"))
+        self._rgb: dict[float, tuple[Tensor | None, Tensor]] = {}  # scale -> (raw K (n, n) or None, diag (n,))
         self._memo = None
         if _state is not None:
             self._load(_state)
             return
         Y, Z = self._train_coordinates(train)
+        self._Y, self._Z = Y, Z
         self.sigma_rgb = float(median_heuristic(Y, self.train_valid))
         self.sigma_depth = float(median_heuristic(Z))
         if settings.set_kernel == "rff":
             self._rff_frequencies(Y)
             mu = rff_mean_map(Y, self.train_valid, self.frequencies)
             self.mean_map = mu
-            raw = (mu @ mu.T)[None]
+            self._rgb[float(settings.rgb_bandwidth_scale)] = ((mu @ mu.T).double(), mu.square().sum(1).double())
         else:
-            raw = set_kernel(Y, self.train_valid, Y, self.train_valid, self.sigma_rgb * self.rgb_nodes.to(Y.dtype))
-        self.raw_K = raw.double()  # (S, n, n)
-        self.diag_K = torch.diagonal(self.raw_K, dim1=-2, dim2=-1).clone()  # (S, n)
+            self.add_rgb_scales(settings.nodes("rgb"))
         self.sq_dist_Z = torch.cdist(Z.double(), Z.double()).square()
-        self._Y, self._Z = Y, Z
 
     # ------------------------------------------------------------------ coordinates
     def _train_coordinates(self, train) -> tuple[Tensor, Tensor]:
@@ -147,27 +147,48 @@ class ImageKernels:
         self.frequencies = orthogonal_frequencies(Y.shape[-1], int(s.rff_frequencies), self.sigma_rgb * s.rgb_bandwidth_scale,
                                                   seed=int(s.seed), dtype=Y.dtype, device=Y.device)
 
-    # ------------------------------------------------------------------ bandwidth interpolation
-    @staticmethod
-    def _interp(nodes: Tensor, stack: Tensor, scale) -> Tensor:
-        """``stack`` (S, ...) at ``scale``: exact on a node, linear in log-scale between nodes."""
-        if nodes.numel() == 1:
-            if not isinstance(scale, Tensor) and not math.isclose(float(scale), float(nodes[0]), rel_tol=1e-9):
-                raise ValueError(f"the rgb kernel exists only at scale {float(nodes[0])}, got {float(scale)}")
-            return stack[0]
-        x = torch.log(scale if isinstance(scale, Tensor) else torch.tensor(float(scale), dtype=torch.float64))
-        x = x.to(torch.float64)
-        ln = torch.log(nodes).to(x.device)
-        lo_bound, hi_bound = float(ln[0]), float(ln[-1])
-        if float(x.detach()) < lo_bound - 1e-9 or float(x.detach()) > hi_bound + 1e-9:
-            raise ValueError(
-                f"rgb bandwidth scale {float(torch.exp(x.detach())):.4g} is outside the computed grid "
-                f"[{float(nodes[0]):.4g}, {float(nodes[-1]):.4g}]"
-            )
-        x = x.clamp(lo_bound, hi_bound)
-        i = int(torch.searchsorted(ln, x.detach().reshape(1), right=True).clamp(1, ln.numel() - 1))
-        t = (x - ln[i - 1]) / (ln[i] - ln[i - 1])
-        return (1 - t) * stack[i - 1] + t * stack[i]
+    # ------------------------------------------------------------------ scales
+    @property
+    def rgb_nodes(self) -> Tensor:
+        """The scales at which the visual kernel has been computed, sorted."""
+        return torch.tensor(sorted(self._rgb), dtype=torch.float64)
+
+    @property
+    def depth_nodes(self) -> Tensor:
+        """The depth scales a grid search considers (G itself is exact at any scale)."""
+        return torch.tensor(sorted(self.depth_grid), dtype=torch.float64)
+
+    def add_depth_scales(self, scales) -> None:
+        """Widen the depth grid (nothing to compute: G is a closed form at any scale)."""
+        self.depth_grid = tuple(sorted(set(self.depth_grid) | {float(x) for x in scales}))
+
+    def _check_rgb_scale(self, scale: float) -> None:
+        if not (math.isfinite(scale) and scale > 0):
+            raise ValueError(f"rgb bandwidth scale must be a positive finite number, got {scale!r}")
+        if self.settings.set_kernel == "rff" and not math.isclose(scale, self.settings.rgb_bandwidth_scale, rel_tol=1e-9):
+            raise ValueError(f"the rgb kernel exists only at scale {self.settings.rgb_bandwidth_scale}, got {scale}")
+
+    def add_rgb_scales(self, scales) -> None:
+        """Compute the training visual kernel at every new scale, in one pass over the feature pairs."""
+        new = sorted({float(x) for x in scales} - set(self._rgb))
+        for x in new:
+            self._check_rgb_scale(x)
+        if not new or self.settings.set_kernel == "rff":
+            return
+        if getattr(self, "_Y", None) is None:
+            raise ValueError("these ImageKernels were rebuilt for prediction only: no training kernels")
+        Y, v = self._Y, self.train_valid
+        sig = self.sigma_rgb * torch.tensor(new, dtype=Y.dtype, device=Y.device)
+        raw = set_kernel(Y, v, Y, v, sig).double()
+        for j, x in enumerate(new):
+            self._rgb[x] = (raw[j], torch.diagonal(raw[j]).clone())
+
+    def _rgb_diag(self, scale: float) -> Tensor:
+        """Training self-similarities at ``scale`` (cheap: no pairs between images)."""
+        if scale not in self._rgb:
+            sig = self.sigma_rgb * scale
+            self._rgb[scale] = (None, set_kernel_diag(self._Y, self.train_valid, sig).double())
+        return self._rgb[scale][1]
 
     def _gamma_depth(self, depth_scale) -> Tensor:
         s = depth_scale if isinstance(depth_scale, Tensor) else torch.tensor(float(depth_scale), dtype=torch.float64)
@@ -192,16 +213,23 @@ class ImageKernels:
         row = K.mean(1, keepdim=True)
         return K - col[None, :] - row + total
 
-    def train(self, rgb_scale=None, depth_scale=None) -> tuple[Tensor, Tensor]:
-        """Normalised training kernels ``(n, n)`` at the scales (default: the fixed ones)."""
+    def _scales(self, rgb_scale, depth_scale) -> tuple[float, float]:
         s = self.settings
-        rgb_scale = s.rgb_bandwidth_scale if rgb_scale is None else rgb_scale
-        depth_scale = s.depth_bandwidth_scale if depth_scale is None else depth_scale
-        if self.raw_K is None:
+        r = float(s.rgb_bandwidth_scale if rgb_scale is None else rgb_scale)
+        d = float(s.depth_bandwidth_scale if depth_scale is None else depth_scale)
+        self._check_rgb_scale(r)
+        return r, d
+
+    def train(self, rgb_scale=None, depth_scale=None) -> tuple[Tensor, Tensor]:
+        """Normalised training kernels ``(n, n)`` at the scales (default: the fixed ones), exact at any scale."""
+        r, d = self._scales(rgb_scale, depth_scale)
+        if self._rgb.get(r, (None,))[0] is None:
+            self.add_rgb_scales([r])
+        raw, diag = self._rgb.get(r, (None, None))
+        if raw is None:
             raise ValueError("these ImageKernels were rebuilt for prediction only: no training kernels")
-        diag = self._interp(self.rgb_nodes, self.diag_K, rgb_scale)
-        K = self._normalise(self._interp(self.rgb_nodes, self.raw_K, rgb_scale), diag, diag, None, "rgb")
-        G = self._normalise(torch.exp(-self.sq_dist_Z * self._gamma_depth(depth_scale)), None, None, None, "depth")
+        K = self._normalise(raw, diag, diag, None, "rgb")
+        G = self._normalise(torch.exp(-self.sq_dist_Z * self._gamma_depth(d)), None, None, None, "depth")
         return K, G
 
     @property
@@ -212,38 +240,42 @@ class ImageKernels:
     def G(self) -> Tensor:
         return self.train()[1]
 
+    @property
+    def device(self) -> torch.device:
+        return self.train_valid.device
+
     # ------------------------------------------------------------------ test kernels
-    def _test_stack(self, features):
-        if self._memo is not None and self._memo[0] is features:
-            return self._memo[1]
-        Y, Z = self._Y, self._Z
-        Yt, Zt = self._test_coordinates(features)
-        if self.settings.set_kernel == "rff":
-            mu_t = rff_mean_map(Yt, features.valid, self.frequencies.to(Yt.device))
-            raw = (mu_t @ self.mean_map.to(Yt.device).T)[None]
-            dt = mu_t.square().sum(1)[None]
-        else:
-            sig = self.sigma_rgb * self.rgb_nodes.to(Yt.dtype)
-            raw = set_kernel(Yt, features.valid, Y, self.train_valid, sig)
-            dt = set_kernel_diag(Yt, features.valid, sig)
-        out = (raw.double(), dt.double(), torch.cdist(Zt.double(), Z.double().to(Zt.device)).square())
-        self._memo = (features, out)  # holding `features` keeps its id from being reused
-        return out
+    def _test_rows(self, features, scales) -> tuple[dict, Tensor]:
+        """The raw test-vs-train visual kernels and test diagonals at ``scales``, and the depth distances."""
+        if self._memo is None or self._memo[0] is not features:
+            Yt, Zt = self._test_coordinates(features)
+            d2 = torch.cdist(Zt.double(), self._Z.double().to(Zt.device)).square()
+            self._memo = (features, {}, d2, Yt)  # holding `features` keeps its id from being reused
+        _, rows, d2, Yt = self._memo
+        new = sorted({float(x) for x in scales} - set(rows))
+        if new:
+            if self.settings.set_kernel == "rff":
+                mu_t = rff_mean_map(Yt, features.valid, self.frequencies.to(Yt.device))
+                rows[new[0]] = ((mu_t @ self.mean_map.to(Yt.device).T).double(), mu_t.square().sum(1).double())
+            else:
+                sig = self.sigma_rgb * torch.tensor(new, dtype=Yt.dtype, device=Yt.device)
+                raw = set_kernel(Yt, features.valid, self._Y.to(Yt.device), self.train_valid, sig).double()
+                dt = set_kernel_diag(Yt, features.valid, sig).double()
+                for j, x in enumerate(new):
+                    rows[x] = (raw[j], dt[j])
+        return rows, d2
 
     def test(self, features, rgb_scale=None, depth_scale=None) -> tuple[Tensor, Tensor]:
         """Normalised test-vs-train kernels ``(m, n)`` at the scales (default: the fixed ones)."""
-        s = self.settings
-        rgb_scale = s.rgb_bandwidth_scale if rgb_scale is None else rgb_scale
-        depth_scale = s.depth_bandwidth_scale if depth_scale is None else depth_scale
-        raw, dt, d2 = self._test_stack(features)
-        rawKt = self._interp(self.rgb_nodes, raw, rgb_scale)
-        dt_ = self._interp(self.rgb_nodes, dt, rgb_scale)
-        diag = self._interp(self.rgb_nodes, self.diag_K, rgb_scale).to(rawKt.device)
+        r, d = self._scales(rgb_scale, depth_scale)
+        rows, d2 = self._test_rows(features, [r])
+        rawKt, dt = rows[r]
+        diag = self._rgb_diag(r).to(rawKt.device)
         K_train = G_train = None
         if self.settings.normalize == "center":
-            K_train, G_train = self.train(rgb_scale, depth_scale)
-        Kt = self._normalise(rawKt, dt_, diag, K_train, "rgb")
-        Gt = torch.exp(-d2 * self._gamma_depth(depth_scale).to(d2.device))
+            K_train, G_train = self.train(r, d)
+        Kt = self._normalise(rawKt, dt, diag, K_train, "rgb")
+        Gt = torch.exp(-d2 * self._gamma_depth(d).to(d2.device))
         Gt = self._normalise(Gt, None, None, G_train, "depth")
         return Kt, Gt
 
@@ -260,20 +292,22 @@ class ImageKernels:
 
     def to_state(self) -> dict:
         """What prediction needs (no training kernel): coordinates, bandwidths, diagonals; plain types."""
+        scales = sorted(self._rgb)
         state = {
             "settings": self.settings.to_dict(),
             "sigma_rgb": self.sigma_rgb,
             "sigma_depth": self.sigma_depth,
             "train_valid": self.train_valid.cpu(),
-            "diag_K": self.diag_K.cpu(),
+            "rgb_scales": scales,
+            "diag_K": torch.stack([self._rgb[x][1] for x in scales]).cpu(),
         }
         # the coordinates only when the embedding cannot give them back (it is saved beside this)
         if self.settings.train_rows != "in-sample":
             state["Y"] = self._Y.cpu()
         if self.settings.train_rows != "in-sample" or self.settings.depth_features != "embedding":
             state["Z"] = self._Z.cpu()
-        if self.settings.normalize == "center" and self.raw_K is not None:
-            state["raw_K"] = self.raw_K.cpu()
+        if self.settings.normalize == "center" and all(self._rgb[x][0] is not None for x in scales):
+            state["raw_K"] = torch.stack([self._rgb[x][0] for x in scales]).cpu()
             state["sq_dist_Z"] = self.sq_dist_Z.cpu()
         return state
 
@@ -282,8 +316,11 @@ class ImageKernels:
         self.sigma_depth = float(state["sigma_depth"])
         Y, Z = self.embedding.train_embeddings()
         self._Y, self._Z = state.get("Y", Y), state.get("Z", Z)
-        self.diag_K = state["diag_K"]
-        self.raw_K = state.get("raw_K")
+        # states before on-demand scales stored the diagonals at the settings' nodes
+        scales = state.get("rgb_scales", list(self.settings.nodes("rgb")))
+        raw = state.get("raw_K")
+        for j, x in enumerate(scales):
+            self._rgb[float(x)] = (None if raw is None else raw[j], state["diag_K"][j])
         self.sq_dist_Z = state.get("sq_dist_Z")
         if self.settings.set_kernel == "rff":
             self._rff_frequencies(self._Y)
@@ -294,3 +331,61 @@ class ImageKernels:
         settings = dict(state["settings"])
         settings["scale_grid"] = tuple(settings["scale_grid"])
         return cls(embedding, None, KernelSettings(**settings), _state=state)
+
+
+class FoldKernels:
+    """The kernels of a grouped held-out scheme, one entry per fold.
+
+    A held-out error is only an estimate of the test error if a held-out image reaches the
+    kernels the way a test image does. With ``refit`` folds (the default) each fold has its
+    own embedding, fitted on the fold's training images alone, its own kernel stage (bandwidths
+    from the median heuristic of those images), and its held-out images embedded out of sample
+    like the test video: no held-out label reaches its kernel rows (the local graph's
+    pose prior uses the fold's training poses only). ``shared`` folds slice the kernels of the
+    whole training set instead: the earlier behaviour, kept as an ablation; the held-out rows
+    then come from an embedding that saw their images and, with the pose prior, their poses.
+
+    Args:
+        folds: per fold ``(train index, held-out index, kernels, held-out features)``, where
+            ``kernels`` is the fold's :class:`ImageKernels` and ``held-out features`` the
+            fold's held-out :class:`rgbdpose.pipeline.FeatureSet` (None for shared folds).
+        full: the :class:`ImageKernels` of the whole training set (shared folds slice it;
+            ``refit`` folds use it only to be extended in step).
+    """
+
+    def __init__(self, folds: list, full: ImageKernels, mode: str):
+        self.folds = folds
+        self.full = full
+        self.mode = mode
+
+    @classmethod
+    def shared(cls, kernels: ImageKernels, groups: Tensor) -> "FoldKernels":
+        from rgbdpose.regression.heldout import heldout_folds
+
+        return cls([(tr, ho, None, None) for tr, ho in heldout_folds(groups)], kernels, "shared")
+
+    def add_rgb_scales(self, scales) -> None:
+        self.full.add_rgb_scales(scales)
+        for _, _, kern, feats in self.folds:
+            if kern is not None:
+                kern.add_rgb_scales(scales)
+                kern._test_rows(feats, scales)
+
+    def add_depth_scales(self, scales) -> None:
+        self.full.add_depth_scales(scales)
+        for _, _, kern, _ in self.folds:
+            if kern is not None:
+                kern.add_depth_scales(scales)
+
+    def pairs(self, rgb_scale, depth_scale) -> list[tuple[Tensor, Tensor, list[Tensor], list[Tensor]]]:
+        """Per fold ``(train index, held-out index, [K_tr, G_tr], [K_ho, G_ho])`` at the scales."""
+        out = []
+        if self.mode == "shared":
+            K, G = self.full.train(rgb_scale, depth_scale)
+            for tr, ho, _, _ in self.folds:
+                tr, ho = tr.to(K.device), ho.to(K.device)
+                out.append((tr, ho, [K[tr][:, tr], G[tr][:, tr]], [K[ho][:, tr], G[ho][:, tr]]))
+            return out
+        for tr, ho, kern, feats in self.folds:
+            out.append((tr, ho, list(kern.train(rgb_scale, depth_scale)), list(kern.test(feats, rgb_scale, depth_scale))))
+        return out

@@ -29,9 +29,11 @@ import numpy as np
 import torch
 
 from rgbdpose.errors import NotFittedError
+from rgbdpose.image_kernels import FoldKernels
 from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
-from rgbdpose.regression.heldout import heldout_groups, path_angular_error, ridge_path_predictions
+from rgbdpose.regression.heldout import (fold_path_predictions, heldout_groups, path_angular_error,
+                                         ridge_path_predictions)
 from rgbdpose.regression.learned import learn_hyperparameters
 from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
 from rgbdpose.regression.settings import RegressionSettings
@@ -40,15 +42,61 @@ from rgbdpose.settings import from_config
 __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "eta_sweep"]
 
 
-def _closed_form_weights(method: str, K, G, V, alpha: float, groups) -> torch.Tensor:
+#: Documented hard limits of a bracketing search: an axis is widened geometrically (λ by a
+#: decade of its grid's spacing, a scale by a factor 2) while its best value sits on an edge, up
+#: to these bounds. λ is relative to the mean diagonal of the regularised kernel.
+SEARCH_LIMITS = {"alpha_rel": (1e-8, 1e4), "scale": (2.0**-6, 2.0**6)}
+
+
+def _fold_combine(pairs, weights) -> list:
+    """Per-fold ``(tr, ho, K_tr, K_ho)`` of the weighted kernel sum."""
+    w = weights.to(torch.float64)
+    return [(tr, ho, combine_kernels(ktr, w.to(ktr[0])), combine_kernels(kho, w.to(kho[0]))) for tr, ho, ktr, kho in pairs]
+
+
+def _fold_single(pairs, m: int) -> list:
+    return [(tr, ho, ktr[m], kho[m]) for tr, ho, ktr, kho in pairs]
+
+
+def _fold_mkr(pairs) -> list:
+    """MKR's effective kernel on each fold: M Mᵀ with M = [K | G] on the fold's training columns."""
+    out = []
+    for tr, ho, ktr, kho in pairs:
+        M_tr, M_ho = torch.cat(ktr, 1), torch.cat(kho, 1)
+        out.append((tr, ho, M_tr @ M_tr.T, M_ho @ M_tr.T))
+    return out
+
+
+def _path(full, folds, V, alphas) -> torch.Tensor:
+    """Held-out predictions ``(L, n, t)``: exact leave-one-out on ``full`` when ``folds`` is None."""
+    if folds is None:
+        return ridge_path_predictions(full, V, alphas, None)
+    return fold_path_predictions(folds, V, alphas)
+
+
+def _m_measure(K, G, pairs, V, alphas_of) -> tuple[torch.Tensor, torch.Tensor]:
+    """M-measure weights ``(L, 2)`` at every λ of the grid (Qiu & Lane 2009: η_m ∝ Σ_h M_h − M_m, with
+    M_m the held-out MSE of kernel m alone), and the MSEs."""
+    mse = []
+    for m, k in enumerate((K, G)):
+        pred = _path(k, None if pairs is None else _fold_single(pairs, m), V, alphas_of(k))
+        mse.append((pred - V).pow(2).sum(-1).mean(-1))
+    mse = torch.stack(mse, 1)
+    return m_measure_from_mse(mse), mse
+
+
+def _closed_form_weights(method: str, K, G, V, alpha: float, pairs) -> torch.Tensor:
     """The (rgb, depth) weights of a method whose weighting is fixed or closed-form
-    (``rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS``; groups None = exact leave-one-out)."""
+    (``rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS``). The M-measure's held-out errors come from
+    the folds (``pairs`` None: exact leave-one-out)."""
     weighting = spec(method).weighting
     if weighting == "fixed":
         return torch.tensor(FIXED_WEIGHTS[method], dtype=torch.float64)
+    if weighting == "m-measure":
+        return _m_measure(K, G, pairs, V, lambda k: [alpha])[0][0]
     if weighting not in CLOSED_FORM_WEIGHTS:
         raise ValueError(f"{method!r} has no closed-form weights (its weighting is {weighting!r})")
-    return CLOSED_FORM_WEIGHTS[weighting]([K, G], V, alpha, groups, 0)
+    return CLOSED_FORM_WEIGHTS[weighting]([K, G], V, alpha, None, 0)
 
 
 def _mkr_effective(K, G) -> torch.Tensor:
@@ -57,19 +105,22 @@ def _mkr_effective(K, G) -> torch.Tensor:
     return M @ M.T
 
 
-def _mkr_fold(K, G):
-    """MKR's effective kernel on a held-out fit: M Mᵀ with M = [K | G] on the fold's training columns."""
-
-    def fold(tr, ho):
-        M_tr = torch.cat([K[tr][:, tr], G[tr][:, tr]], 1)
-        M_ho = torch.cat([K[ho][:, tr], G[ho][:, tr]], 1)
-        return M_tr @ M_tr.T, M_ho @ M_tr.T
-
-    return fold
-
-
 def _mean_diag(K) -> float:
     return float(torch.diagonal(K).mean().clamp_min(1e-12))
+
+
+def _widen(values: list, best, lo: float, hi: float, factor: float, count: int) -> list | None:
+    """``values`` widened beyond ``best`` when it is an edge (``count`` steps of ``factor``), or None."""
+    v = sorted(values)
+    if best == v[0] and v[0] / factor >= lo * (1 - 1e-9):
+        return [v[0] / factor**k for k in range(count, 0, -1) if v[0] / factor**k >= lo * (1 - 1e-9)] + v
+    if best == v[-1] and v[-1] * factor <= hi * (1 + 1e-9):
+        return v + [v[-1] * factor**k for k in range(1, count + 1) if v[-1] * factor**k <= hi * (1 + 1e-9)]
+    return None
+
+
+def _on_edge(values, best) -> bool:
+    return len(values) > 1 and (best == min(values) or best == max(values))
 
 
 class PoseRegressor:
@@ -106,60 +157,88 @@ class PoseRegressor:
             raise ValueError(f"unknown method {self.method!r}; choose from {', '.join(KERNEL_METHODS)}")
 
     # ------------------------------------------------------------------ hyperparameters
-    def _candidates(self, kernels):
-        s = kernels.settings
-        uses = spec(self.method).kernels
-        r_nodes = [float(x) for x in kernels.rgb_nodes] if "rgb" in uses else [s.rgb_bandwidth_scale]
-        d_nodes = [float(x) for x in kernels.depth_nodes] if "depth" in uses else [s.depth_bandwidth_scale]
-        return list(itertools.product(r_nodes, d_nodes))
-
-    def _grid_search(self, kernels, V, groups) -> dict:
-        """Every (scales, λ) candidate's held-out error; the best one."""
-        rel = torch.tensor(self.settings.alpha_grid, dtype=torch.float64)
-        rows, best = [], None
-        for r, d in self._candidates(kernels):
-            K, G = kernels.train(r, d)
-            if spec(self.method).weighting == "joint":
-                eff = _mkr_effective(K, G)
-                kernel = _mkr_fold(K, G) if groups is not None else eff  # leave-one-out needs a matrix
-                err = path_angular_error(ridge_path_predictions(kernel, V, rel * _mean_diag(eff), groups), V)
-                weights = [None] * len(rel)
-            elif spec(self.method).weighting == "m-measure":
-                # M-measure weights at every λ from the two single-kernel paths (Qiu & Lane 2009:
-                # η_m ∝ Σ_h M_h − M_m), then the combined kernel's held-out error at that λ
-                mse = torch.stack([(ridge_path_predictions(k, V, rel * _mean_diag(k), groups) - V).pow(2).sum(-1).mean(-1)
-                                   for k in (K, G)], 1)  # (L, 2)
-                w_all = m_measure_from_mse(mse)
-                err, weights = [], []
-                for j, a in enumerate(rel.tolist()):
-                    Kc = combine_kernels([K, G], w_all[j].to(K.dtype))
-                    err.append(path_angular_error(ridge_path_predictions(Kc, V, [a * _mean_diag(Kc)], groups), V)[0])
-                    weights.append(w_all[j])
-                err = torch.stack(err)
-            else:
-                w = _closed_form_weights(self.method, K, G, V, self.settings.alpha, groups)
-                Kc = combine_kernels([K, G], w.to(K.dtype))
-                scale = _mean_diag(Kc)
-                err = path_angular_error(ridge_path_predictions(Kc, V, rel * scale, groups), V)
-                weights = [w] * len(rel)
+    def _candidate_errors(self, kernels, folds, V, r, d, rel) -> tuple[list, list]:
+        """Held-out errors (degrees) and weights of one scale pair at every relative λ of ``rel``."""
+        rel = torch.tensor(rel, dtype=torch.float64)
+        K, G = kernels.train(r, d)
+        pairs = None if folds is None else folds.pairs(r, d)
+        weighting = spec(self.method).weighting
+        if weighting == "joint":
+            eff = _mkr_effective(K, G)
+            err = path_angular_error(_path(eff, None if pairs is None else _fold_mkr(pairs), V, rel * _mean_diag(eff)), V)
+            return err.tolist(), [None] * len(rel)
+        if weighting == "m-measure":
+            # the weights at every λ from the two single-kernel paths, then the combined kernel's
+            # held-out error at that λ
+            w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * _mean_diag(k))
+            err = []
             for j, a in enumerate(rel.tolist()):
-                rows.append({"rgb_scale": r, "depth_scale": d, "alpha_rel": a, "heldout_error_deg": float(err[j])})
-                if best is None or float(err[j]) < best["heldout_error_deg"] - 1e-12:
-                    best = dict(rows[-1], weights=weights[j])
-        return {"best": best, "table": rows}
+                Kc = combine_kernels([K, G], w_all[j].to(K.dtype))
+                cf = None if pairs is None else _fold_combine(pairs, w_all[j])
+                err.append(float(path_angular_error(_path(Kc, cf, V, [a * _mean_diag(Kc)]), V)[0]))
+            return err, list(w_all)
+        w = _closed_form_weights(self.method, K, G, V, self.settings.alpha, pairs)
+        Kc = combine_kernels([K, G], w.to(K.dtype))
+        cf = None if pairs is None else _fold_combine(pairs, w)
+        err = path_angular_error(_path(Kc, cf, V, rel * _mean_diag(Kc)), V)
+        return err.tolist(), [w] * len(rel)
 
-    def _learn(self, kernels, V, groups, init_scales) -> None:
+    def _grid_search(self, kernels, V, folds) -> dict:
+        """Every (scales, λ) candidate's held-out error and the best one; an axis whose best value
+        is on its edge is widened (``SEARCH_LIMITS``) until the best is interior or the limit holds."""
+        s, uses = kernels.settings, spec(self.method).kernels
+        rel = list(self.settings.alpha_grid)
+        r_axis = [float(x) for x in kernels.rgb_nodes] if "rgb" in uses else [float(s.rgb_bandwidth_scale)]
+        d_axis = [float(x) for x in kernels.depth_nodes] if "depth" in uses else [float(s.depth_bandwidth_scale)]
+        (a_lo, a_hi), (s_lo, s_hi) = SEARCH_LIMITS["alpha_rel"], SEARCH_LIMITS["scale"]
+        step = (rel[-1] / rel[0]) ** (1.0 / (len(rel) - 1)) if len(rel) > 1 else 10.0
+        seen: dict = {}  # (r, d, alpha_rel) -> (error, weights)
+        for _ in range(64):
+            for r, d in itertools.product(r_axis, d_axis):
+                todo = [a for a in rel if (r, d, a) not in seen]
+                if todo:
+                    err, ws = self._candidate_errors(kernels, folds, V, r, d, todo)
+                    seen.update({(r, d, a): (e, w) for a, e, w in zip(todo, err, ws)})
+            cands = [(r, d, a) for r, d in itertools.product(r_axis, d_axis) for a in rel]
+            best = min(cands, key=lambda c: seen[c][0])  # the first of equals, in grid order
+            if not self.settings.bracket:
+                break
+            grown = False
+            wider = _widen(rel, best[2], a_lo, a_hi, step, 3)
+            if wider is not None:
+                rel, grown = wider, True
+            if "rgb" in uses and s.set_kernel != "rff":
+                wider = _widen(r_axis, best[0], s_lo, s_hi, 2.0, 1)
+                if wider is not None:
+                    (folds or kernels).add_rgb_scales(wider)
+                    r_axis, grown = wider, True
+            if "depth" in uses:
+                wider = _widen(d_axis, best[1], s_lo, s_hi, 2.0, 1)
+                if wider is not None:
+                    (folds or kernels).add_depth_scales(wider)
+                    d_axis, grown = wider, True
+            if not grown:
+                break
+        rows = [{"rgb_scale": r, "depth_scale": d, "alpha_rel": a, "heldout_error_deg": seen[(r, d, a)][0]}
+                for r, d in itertools.product(r_axis, d_axis) for a in rel]
+        edges = {"alpha": _on_edge(rel, best[2]), "rgb_scale": "rgb" in uses and _on_edge(r_axis, best[0]),
+                 "depth_scale": "depth" in uses and _on_edge(d_axis, best[1])}
+        out = {"rgb_scale": best[0], "depth_scale": best[1], "alpha_rel": best[2],
+               "heldout_error_deg": seen[best][0], "weights": seen[best][1]}
+        return {"best": out, "table": rows, "edges": edges,
+                "grid": {"alpha_rel": rel, "rgb_scale": r_axis, "depth_scale": d_axis}}
+
+    def _learn(self, kernels, V, folds, init_scales) -> None:
         s, learned = kernels.settings, self.settings.learned
-        r_lo, r_hi = float(kernels.rgb_nodes.min()), float(kernels.rgb_nodes.max())
-        d_lo, d_hi = float(kernels.depth_nodes.min()), float(kernels.depth_nodes.max())
 
         def build(scales):
-            return kernels.train(scales[0], scales[1]) if scales else kernels.train()
+            r, d = (scales[0], scales[1]) if scales else (None, None)
+            return kernels.train(r, d) if folds is None else folds.pairs(r, d)
 
         res = learn_hyperparameters(
-            build, V, groups, n_kernels=2, alpha=self.settings.alpha, scales=init_scales,
-            scale_bounds=[(r_lo, r_hi), (d_lo, d_hi)][: len(init_scales)], learn_alpha=learned.learn_alpha,
-            learn_scales=learned.learn_bandwidths and bool(init_scales), steps=learned.steps, lr=learned.lr,
+            build, V, None, n_kernels=2, alpha=self.settings.alpha, scales=init_scales,
+            learn_alpha=learned.learn_alpha, learn_scales=learned.learn_bandwidths and bool(init_scales),
+            steps=learned.steps, lr=learned.lr, folds=folds is not None,
         )  # fmt: skip
         self.weights_ = res.weights.cpu()
         self.alpha_ = res.alpha
@@ -167,37 +246,54 @@ class PoseRegressor:
         self.history_ = res.history
 
     # ------------------------------------------------------------------ fit / predict
-    def fit(self, train, kernels) -> "PoseRegressor":
+    def folds_for(self, train, kernels) -> FoldKernels | None:
+        """The shared (in-sample) folds of this method's held-out scheme, or None for leave-one-out."""
+        r = self.settings
+        groups = heldout_groups(r.heldout, train.videos, r.cv, self.seed)
+        return None if groups is None else FoldKernels.shared(kernels, groups.to(kernels.device))
+
+    def needs_folds(self) -> bool:
+        """Whether the fit reads held-out errors (a grid search, the M-measure or learned weights)."""
+        sp = spec(self.method)
+        nearest = sp.regressor == "nearest-pose"
+        return sp.weighting in ("m-measure", "learned") or (self.settings.select == "grid" and not nearest)
+
+    def fit(self, train, kernels, folds: FoldKernels | None = None) -> "PoseRegressor":
         """Choose the hyperparameters on held-out training data, then fit on all training images.
 
         Args:
             train: the category's training :class:`rgbdpose.pipeline.FeatureSet` (poses, videos).
             kernels: its :class:`rgbdpose.image_kernels.ImageKernels`.
+            folds: the held-out folds' kernels (:class:`rgbdpose.image_kernels.FoldKernels`,
+                each fold embedded on its own training part); None slices ``kernels`` instead
+                (``shared`` folds). Unused under ``heldout="loo"`` (exact leave-one-out).
         """
         self._validate()
         s, r = kernels.settings, self.settings
-        V = angles_to_targets(train.poses.double()).to(kernels.raw_K.device)
+        V = angles_to_targets(train.poses.double()).to(kernels.device)
         m = self.method
         sp = spec(m)
         nearest = sp.regressor == "nearest-pose"
-        needs_groups = sp.weighting in ("m-measure", "learned") or (r.select == "grid" and not nearest)
-        groups = heldout_groups(r.heldout, train.videos, r.cv, self.seed) if needs_groups else None
-        if groups is not None:
-            groups = groups.to(V.device)
+        if not self.needs_folds() or r.heldout == "loo":
+            folds = None
+        elif folds is None:
+            folds = self.folds_for(train, kernels)
         self.history_ = None
         self.selection_ = None
+        self.edges_ = None
         self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
         if sp.weighting == "learned":
             init = [self.rgb_scale_, self.depth_scale_] if (r.learned.learn_bandwidths and s.set_kernel != "rff") else []
             if r.select == "fixed":
                 init = []
-            self._learn(kernels, V, groups, init)
+            self._learn(kernels, V, folds, init)
             self.alpha_ = float(self.alpha_)
             self.alpha_rel_ = None
         elif r.select == "grid" and not nearest:
-            search = self._grid_search(kernels, V, groups)
+            search = self._grid_search(kernels, V, folds)
             best = search["best"]
             self.selection_ = search["table"]
+            self.edges_ = search["edges"]
             self.rgb_scale_, self.depth_scale_ = best["rgb_scale"], best["depth_scale"]
             self.alpha_rel_ = best["alpha_rel"]
             self.weights_ = None if best["weights"] is None else best["weights"].detach().double().cpu()
@@ -205,7 +301,8 @@ class PoseRegressor:
             K, G = kernels.train()
             self.alpha_rel_ = None
             joint = sp.weighting == "joint"
-            self.weights_ = None if joint else _closed_form_weights(m, K, G, V, r.alpha, groups).double().cpu()
+            pairs = None if folds is None else folds.pairs(None, None)
+            self.weights_ = None if joint else _closed_form_weights(m, K, G, V, r.alpha, pairs).double().cpu()
             self.alpha_ = r.alpha
         K, G = kernels.train(self.rgb_scale_, self.depth_scale_)
         K, G = K.detach(), G.detach()
@@ -234,6 +331,7 @@ class PoseRegressor:
             "rgb_scale": float(self.rgb_scale_),
             "depth_scale": float(self.depth_scale_),
             "weights": None if self.weights_ is None else [float(w) for w in self.weights_],
+            "on_edge": getattr(self, "edges_", None),
         }
 
     def test_kernels(self, features, kernels):
@@ -272,6 +370,7 @@ class PoseRegressor:
         h = state["hyperparameters"]
         obj.alpha_, obj.rgb_scale_, obj.depth_scale_ = h["alpha"], h["rgb_scale"], h["depth_scale"]
         obj.weights_ = None if h["weights"] is None else torch.tensor(h["weights"], dtype=torch.float64)
+        obj.edges_ = h.get("on_edge")
         obj.alpha_rel_ = state.get("alpha_rel")
         obj.history_ = state.get("history")
         obj.selection_ = None
@@ -289,30 +388,33 @@ def _flat_params(p: dict) -> dict:
 
 
 def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: RegressionSettings = RegressionSettings(),
-              *, seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
+              *, seed: int = 0, folds: FoldKernels | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Test predictions for fixed weights η = (η_rgb, 1 − η_rgb) over a grid, at the fixed scales.
 
     For each η, λ is chosen on held-out training data (``settings.select="grid"``) or fixed;
     only the *reader* of the result may look at test accuracy (the oracle of the weight-sweep
-    figure).
+    figure). The held-out errors come from ``folds`` (as in :meth:`PoseRegressor.fit`; None:
+    shared folds of ``settings.heldout``) on the relative λ grid as given.
 
     Returns:
         ``(len(eta_grid), m)`` predicted degrees, and the ``(len(eta_grid),)`` λ used.
     """
     select = settings.select
-    V = angles_to_targets(train.poses.double()).to(kernels.raw_K.device)
+    V = angles_to_targets(train.poses.double()).to(kernels.device)
     K, G = kernels.train()
     Kt, Gt = kernels.test(test)
-    groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed) if select == "grid" else None
-    if groups is not None:  # None under "loo": closed-form leave-one-out
-        groups = groups.to(V.device)
+    if select == "grid" and settings.heldout != "loo" and folds is None:
+        groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed)
+        folds = FoldKernels.shared(kernels, groups.to(V.device))
+    pairs = folds.pairs(None, None) if (select == "grid" and settings.heldout != "loo") else None
     rel = torch.tensor(settings.alpha_grid, dtype=torch.float64)
     preds, alphas = [], []
     for e in eta_grid:
         w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
         Kc = combine_kernels([K, G], w)
         if select == "grid":
-            err = path_angular_error(ridge_path_predictions(Kc, V, rel * _mean_diag(Kc), groups), V)
+            cf = None if pairs is None else _fold_combine(pairs, w)
+            err = path_angular_error(_path(Kc, cf, V, rel * _mean_diag(Kc)), V)
             a = float(rel[int(torch.argmin(err))]) * _mean_diag(Kc)
         else:
             a = settings.alpha

@@ -29,25 +29,28 @@ def test_grid_set_kernel_equals_one_pass_per_sigma():
         torch.testing.assert_close(diag[j], set_kernel_diag(y, v, s))
 
 
-def test_kernels_at_nodes_are_exact_and_interpolate_between(data):
+def test_kernels_are_exact_at_grid_nodes_and_between_them(data):
     train, test, emb = data
     kern = ImageKernels(emb, train)
     Y, Z = emb.train_embeddings()
     s_rgb, s_d = float(median_heuristic(Y, train.valid)), float(median_heuristic(Z))
-    for r in kern.rgb_nodes.tolist():
+    nodes = kern.rgb_nodes.tolist()
+    mid = (nodes[1] * nodes[2]) ** 0.5  # between two grid nodes: computed on demand, not interpolated
+    for r in nodes + [mid, 9.0]:
         K, G = kern.train(r, 0.5)
         raw = set_kernel(Y, train.valid, Y, train.valid, s_rgb * r).double()
         d = torch.diagonal(raw)
-        torch.testing.assert_close(K, normalize_kernel(raw, d, d), atol=1e-6, rtol=1e-6)
+        torch.testing.assert_close(K, normalize_kernel(raw, d, d), atol=1e-6, rtol=1e-6)  # float32 coordinates
         torch.testing.assert_close(G, rbf_kernel(Z.double(), Z.double(), s_d * 0.5), atol=1e-9, rtol=1e-9)
-    # between two nodes: the log-linear mix of the neighbours (PSD), inside their range
-    lo, hi = kern.rgb_nodes[1].item(), kern.rgb_nodes[2].item()
-    mid = (lo * hi) ** 0.5
-    raw_mid = ImageKernels._interp(kern.rgb_nodes, kern.raw_K, mid)
-    torch.testing.assert_close(raw_mid, 0.5 * (kern.raw_K[1] + kern.raw_K[2]))
-    assert torch.linalg.eigvalsh(raw_mid).min() > -1e-8
-    with pytest.raises(ValueError, match="outside"):
-        kern.train(10.0)
+    assert mid in kern.rgb_nodes.tolist() and 9.0 in kern.rgb_nodes.tolist()  # kept for the next call
+    Yt, _ = emb.transform(test)
+    Kt, _ = kern.test(test, mid)
+    raw_t = set_kernel(Yt, test.valid, Y, train.valid, s_rgb * mid).double()
+    want = normalize_kernel(raw_t, set_kernel_diag(Yt, test.valid, s_rgb * mid).double(),
+                            set_kernel_diag(Y, train.valid, s_rgb * mid).double())
+    torch.testing.assert_close(Kt, want, atol=1e-6, rtol=1e-6)
+    with pytest.raises(ValueError, match="positive"):
+        kern.train(-1.0)
 
 
 def test_normalisations(data):

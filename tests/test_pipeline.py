@@ -90,32 +90,22 @@ def test_grid_selection_is_the_heldout_argmin(data, kernels):
     np.testing.assert_allclose(targets_to_angles(ridge.predict(Kt)).numpy(), reg.predict(test, kernels), atol=1e-8)
 
 
-def test_heldout_schemes_go_through_the_regressor(data, kernels, monkeypatch):
-    """Each regression.heldout value reaches MKL-M's held-out MSE as its own scheme (loo is exact
-    leave-one-out, not 5-fold)."""
-    import rgbdpose.regression.mkl as mkl
-
-    seen = {}
-    m_measure = mkl.m_measure_weights
-
-    def spy(kernels_, V, alpha, groups, cv, seed):
-        seen["groups"], seen["cv"] = groups, cv
-        return m_measure(kernels_, V, alpha=alpha, groups=groups, cv=cv, seed=seed)
+def test_heldout_schemes_go_through_the_regressor(data, kernels):
+    """Each regression.heldout value reaches MKL-M's held-out MSE as its own scheme: with shared
+    folds the weights equal m_measure_weights on the full kernels with that scheme's groups
+    (loo: exact leave-one-out, not 5-fold)."""
+    from rgbdpose.regression import angles_to_targets, loo_residuals
+    from rgbdpose.regression.heldout import kfold_groups
+    from rgbdpose.regression.mkl import m_measure_from_mse, m_measure_weights
 
     train, _, _ = data
-    monkeypatch.setattr(mkl, "m_measure_weights", spy)
-    PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="loo")).fit(train, kernels)
-    assert seen["groups"] is None and seen["cv"] == "loo"
-    PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="cross-elevation")).fit(train, kernels)
-    assert torch.equal(seen["groups"].cpu(), train.videos.cpu())
-    PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="kfold", cv=4)).fit(train, kernels)
-    assert sorted(torch.unique(seen["groups"]).tolist()) == [0, 1, 2, 3]
-    # loo M-measure equals the M-measure of exact closed-form leave-one-out MSEs
-    from rgbdpose.regression.mkl import m_measure_from_mse
-    from rgbdpose.regression import angles_to_targets, loo_residuals
-
     K, G = kernels.train()
     V = angles_to_targets(train.poses)
+    for heldout, groups in (("cross-elevation", train.videos), ("kfold", kfold_groups(len(train), 4, 0))):
+        reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout=heldout, cv=4,
+                                                        fold_embedding="shared")).fit(train, kernels)
+        torch.testing.assert_close(reg.weights_, m_measure_weights([K, G], V, alpha=0.01, groups=groups), atol=1e-5, rtol=1e-5)
+    # loo M-measure equals the M-measure of exact closed-form leave-one-out MSEs
     mse = torch.stack([loo_residuals(k, V, 0.01).pow(2).sum(-1).mean() for k in (K, G)])
     reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="loo")).fit(train, kernels)
     torch.testing.assert_close(reg.weights_, m_measure_from_mse(mse))

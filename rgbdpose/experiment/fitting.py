@@ -13,8 +13,10 @@ from rgbdpose.cache import StageCache, cache_key
 from rgbdpose.data import RGBDObjectDataset
 from rgbdpose.errors import ExperimentError
 from rgbdpose.methods import spec
+from rgbdpose.image_kernels import FoldKernels
 from rgbdpose.pipeline import (CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, KernelSettings,
                                PoseRegressor, eta_sweep)
+from rgbdpose.regression.heldout import heldout_folds, heldout_groups
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.settings import from_config
 
@@ -96,18 +98,47 @@ def kernel_weights(reg: PoseRegressor) -> dict | None:
     return {"rgb": float(reg.weights_[0]), "depth": float(reg.weights_[1])}
 
 
-def _embed(group: str, train: FeatureSet, cfg: DictConfig, cache: StageCache, feature_key: str) -> tuple:
+def _embed(group: str, train: FeatureSet, cfg: DictConfig, cache: StageCache, feature_key: str,
+           fold: dict | None = None) -> tuple:
+    """The group's embedding (or, with ``fold``, that of a held-out fold's training part), cached."""
     settings = embedding_settings(cfg)
 
     def compute():
         return CategoryEmbedding(settings, seed=cfg.seed).fit(train).to_state()
 
     key = {"features": feature_key, "settings": _cache_settings(settings.to_dict()), "seed": cfg.seed}
-    state, reused = cache.get_or_compute(group, key, compute)
+    name = group
+    if fold is not None:
+        key["fold"] = fold
+        name = f"{group}-fold-{fold['scheme']}-{fold['label']}"
+    state, reused = cache.get_or_compute(name, key, compute)
     embedding = CategoryEmbedding.from_state(state)
     for t in embedding.train_embeddings():
-        check_finite(t, "embedding", group, train.paths)
+        check_finite(t, "embedding", name, train.paths)
     return embedding, state, reused
+
+
+def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: DictConfig, cache: StageCache,
+                 feature_key: str) -> FoldKernels | None:
+    """The held-out folds embedded like the test video (``regression.fold_embedding=refit``): per
+    fold, an embedding and kernel stage fitted on the fold's training images only, and the
+    held-out images embedded out of sample. None under ``heldout=loo`` or with shared folds (the
+    regressor then slices ``kernels``)."""
+    r = regression_settings(cfg)
+    if r.heldout == "loo" or r.fold_embedding != "refit":
+        return None
+    groups = heldout_groups(r.heldout, train.videos, r.cv, cfg.seed)
+    folds = []
+    for tr, ho in heldout_folds(groups):
+        label = int(groups[ho[0]])
+        fold = {"scheme": r.heldout, "label": label, "cv": r.cv if r.heldout == "kfold" else None}
+        part = train.subset(tr)
+        emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold)
+        kern = ImageKernels(emb, part, kernel_settings(cfg))
+        held = train.subset(ho)
+        kern.test(held)  # the held-out rows at every grid scale, now
+        folds.append((tr.to(kernels.device), ho.to(kernels.device), kern, held))
+    return FoldKernels(folds, kernels, "refit")
 
 
 def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, cfg: DictConfig, group: str):
@@ -131,10 +162,13 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
     with timer("kernels"):
         kernels = _kernels(embedding, train, test, cfg, res.group)
         res.kernel_stats = kernels.stats(test)
-    fit.kernels = kernels.to_state()
+    folds = None
+    if any(build_regressor(m, cfg).needs_folds() for m in methods):
+        with timer("folds"):
+            folds = fold_kernels(res.group, train, kernels, cfg, embed_cache, feature_key)
     for m in methods:
         with timer("fit"):
-            reg = build_regressor(m, cfg).fit(train, kernels)
+            reg = build_regressor(m, cfg).fit(train, kernels, folds)
         with timer("predict"):
             pred = reg.predict(test, kernels)
         if not np.isfinite(pred).all():
@@ -151,8 +185,9 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
     if n_sweep and n_sweep > 1:
         with timer("predict"):
             grid = np.linspace(0.0, 1.0, n_sweep)
-            pred, alphas = eta_sweep(kernels, train, test, grid, regression_settings(cfg), seed=cfg.seed)
+            pred, alphas = eta_sweep(kernels, train, test, grid, regression_settings(cfg), seed=cfg.seed, folds=folds)
             res.sweep = Sweep(eta=grid, pred=pred, alpha=alphas)
+    fit.kernels = kernels.to_state()  # after the fits: every scale a search or a learned value added
     # Image-level coordinates for the projector: the mean of each image's embedded features.
     Y = embedding.train_embeddings()[0]
     v = train.valid.unsqueeze(-1).to(Y.dtype)

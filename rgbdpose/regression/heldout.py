@@ -37,6 +37,8 @@ __all__ = [
     "heldout_residuals",
     "heldout_folds",
     "ridge_path_predictions",
+    "fold_path_predictions",
+    "fold_residuals",
     "path_angular_error",
 ]
 
@@ -144,13 +146,34 @@ def ridge_path_predictions(
         B = torch.einsum("ij,lj,jt->lit", U, inv, UtV)  # (L, n, t)
         diag = torch.einsum("ij,lj->li", U.square(), inv)  # (L, n)
         return V[None] - B / diag[..., None]
-    out = V.new_zeros(a.numel(), n, V.shape[1])
+    folds = []
     for tr, ho in heldout_folds(groups):
         tr, ho = tr.to(V.device), ho.to(V.device)
-        if callable(K):
-            K_tr, K_ho = K(tr, ho)
-        else:
-            K_tr, K_ho = K[tr][:, tr], K[ho][:, tr]
+        K_tr, K_ho = K(tr, ho) if callable(K) else (K[tr][:, tr], K[ho][:, tr])
+        folds.append((tr, ho, K_tr, K_ho))
+    return fold_path_predictions(folds, V, a)
+
+
+def fold_path_predictions(folds, V: Tensor, alphas: Sequence[float] | Tensor) -> Tensor:
+    """Held-out ridge predictions for every λ of a grid, from per-fold kernels.
+
+    Args:
+        folds: per fold ``(train index (p,), held-out index (q,), K_tr (p, p), K_ho (q, p))``;
+            the held-out indices cover the samples once. The fold's kernels may come from
+            the fold's own embedding (:class:`rgbdpose.image_kernels.FoldKernels`).
+        V: ``(n, t)`` targets.
+        alphas: ``(L,)`` ridge penalties > 0.
+
+    Returns:
+        ``(L, n, t)`` held-out predictions, in the sample order of ``V``.
+    """
+    a = torch.as_tensor(alphas, dtype=torch.float64).reshape(-1)
+    if a.numel() == 0 or not bool((a > 0).all()):
+        raise ValueError(f"expected a non-empty grid of alphas > 0, got {a.tolist()}")
+    V = V.to(torch.float64)
+    a = a.to(V.device)
+    out = V.new_zeros(a.numel(), V.shape[0], V.shape[1])
+    for tr, ho, K_tr, K_ho in folds:
         K_tr, K_ho = K_tr.to(torch.float64), K_ho.to(torch.float64)
         if a.numel() == 1:  # one λ: a Cholesky solve is cheaper than the eigendecomposition
             L = torch.linalg.cholesky(K_tr + a[0] * torch.eye(K_tr.shape[0], dtype=K_tr.dtype, device=K_tr.device))
@@ -160,6 +183,22 @@ def ridge_path_predictions(
         inv = 1.0 / (s[None, :] + a[:, None])
         out[:, ho] = torch.einsum("qj,lj,jt->lqt", K_ho @ U, inv, U.T @ V[tr])
     return out
+
+
+def fold_residuals(folds, V: Tensor, alpha: Tensor | float) -> Tensor:
+    """Held-out residuals ``v_i − v̂_i`` from per-fold kernels ``(tr, ho, K_tr, K_ho)``, in sample order.
+
+    Differentiable in the fold kernels and a tensor ``alpha`` (the loss of learned MKL).
+    """
+    V = V.to(torch.float64)
+    res = V.new_zeros(V.shape)
+    parts, order = [], []
+    for tr, ho, K_tr, K_ho in folds:
+        A = K_tr + alpha * torch.eye(K_tr.shape[0], dtype=K_tr.dtype, device=K_tr.device)
+        parts.append(V[ho] - K_ho @ torch.linalg.solve(A, V[tr]))
+        order.append(ho)
+    res = torch.cat(parts, 0)
+    return res[torch.argsort(torch.cat(order))]
 
 
 def path_angular_error(pred: Tensor, V: Tensor) -> Tensor:

@@ -3,8 +3,8 @@
 The objective is the held-out MSE, mean_i ‖v_i − v̂_i‖², of kernel ridge on Σ_m η_m K_m(σ_m)
 (the cross-elevation scheme by default, see :mod:`rgbdpose.regression.heldout`; why, in
 docs/method.md §6). The parameters are unconstrained (gpytorch style): η = softmax(logits) on
-the simplex, λ = exp(log λ) and each bandwidth scale = exp(log scale), clamped to the range in
-which the kernel stage can build its kernel.
+the simplex, λ = exp(log λ) and each bandwidth scale = exp(log scale), with no bound: the
+kernel stage builds exact kernels at any scale (:func:`rgbdpose.kernels.exact_set_kernel`).
 
 * :func:`learn_hyperparameters` takes the kernels from a builder ``build(scales) -> [K_1, ...,
   K_P]`` that is differentiable in the scales, so it needs nothing of how the kernels are made.
@@ -23,7 +23,7 @@ from torch import Tensor
 
 from rgbdpose.profiling import stage
 
-from .heldout import heldout_residuals
+from .heldout import fold_residuals, heldout_residuals
 from .mkl import CLOSED_FORM_WEIGHTS, simplex_logits
 from .validation import check_kernels_and_targets, working_dtype
 
@@ -105,35 +105,38 @@ def learn_hyperparameters(
     n_kernels: int,
     alpha: float = 1e-2,
     scales: Sequence[float] = (),
-    scale_bounds: Sequence[tuple[float, float]] = (),
     learn_alpha: bool = True,
     learn_scales: bool = True,
     steps: int = 300,
     lr: float = 0.05,
     max_lr_drops: int = 3,
     init_weights: Tensor | None = None,
+    folds: bool = False,
 ) -> LearnedHyperparameters:
     """Adam on the held-out MSE over (η, log λ, log scales).
 
     Args:
-        build: maps a list of scalar scale tensors to P training kernels ``(n, n)``.
+        build: maps a list of scalar scale tensors to P training kernels ``(n, n)``, or with
+            ``folds`` to per-fold ``(train index, held-out index, [P K_tr], [P K_ho])`` (the
+            kernels of :class:`rgbdpose.image_kernels.FoldKernels`).
         targets: ``(n, 2)`` unit-circle targets.
-        groups: held-out groups (None = closed-form leave-one-out).
+        groups: held-out groups of the full kernels (None = closed-form leave-one-out); unused
+            with ``folds``.
         n_kernels: P.
         alpha: the initial λ.
-        scales: initial bandwidth scales (one per entry ``build`` takes).
-        scale_bounds: ``(low, high)`` per scale; the scale is clamped into it.
+        scales: initial bandwidth scales (one per entry ``build`` takes), learned as log-scales
+            with no bound: ``build`` must give kernels that are exact and differentiable at any
+            positive scale.
         learn_alpha, learn_scales: which of λ and the scales are learned (η always is).
         steps, lr: Adam steps and learning rate.
         max_lr_drops: on a non-finite loss the step is undone and the lr drops 10×, this often.
         init_weights: ``(P,)`` non-negative starting η (uniform when None).
+        folds: ``build`` returns fold kernels (see ``build``).
 
     Returns:
         :class:`LearnedHyperparameters`.
     """
     _check_schedule(steps, lr, alpha)
-    if len(scale_bounds) != len(scales):
-        raise ValueError(f"expected one (low, high) bound per scale, got {len(scale_bounds)} for {len(scales)}")
     V = targets.detach().to(torch.float64)
     dev = V.device
     if init_weights is None:
@@ -143,7 +146,6 @@ def learn_hyperparameters(
     logits.requires_grad_(True)
     log_alpha = torch.tensor(math.log(alpha), dtype=torch.float64, device=dev, requires_grad=learn_alpha)
     log_scales = [torch.tensor(math.log(s), dtype=torch.float64, device=dev, requires_grad=learn_scales) for s in scales]
-    bounds = [(math.log(lo), math.log(hi)) for lo, hi in scale_bounds]
     params = [logits] + ([log_alpha] if learn_alpha else []) + (log_scales if learn_scales else [])
 
     def current_alpha() -> Tensor:
@@ -151,12 +153,17 @@ def learn_hyperparameters(
         return log_alpha.exp() if learn_alpha else torch.tensor(float(alpha), dtype=torch.float64, device=dev)
 
     def current_scales() -> list[Tensor]:
-        return [x.clamp(lo, hi).exp() for x, (lo, hi) in zip(log_scales, bounds)]
+        return [x.exp() for x in log_scales]
+
+    def combine(ks) -> Tensor:
+        return torch.einsum("p,pmn->mn", torch.softmax(logits, 0), torch.stack(list(ks)).to(torch.float64))
 
     def loss_fn() -> Tensor:
-        ks = build(current_scales())
-        K = torch.einsum("p,pmn->mn", torch.softmax(logits, 0), torch.stack(list(ks)).to(torch.float64))
-        return heldout_residuals(K, V, current_alpha(), groups).pow(2).sum(-1).mean()
+        built = build(current_scales())
+        if folds:
+            pairs = [(tr, ho, combine(ktr), combine(kho)) for tr, ho, ktr, kho in built]
+            return fold_residuals(pairs, V, current_alpha()).pow(2).sum(-1).mean()
+        return heldout_residuals(combine(built), V, current_alpha(), groups).pow(2).sum(-1).mean()
 
     history: dict[str, list] = {"loss": [], "weights": [], "alpha": [], "scales": [], "lr": []}
 

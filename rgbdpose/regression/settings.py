@@ -48,6 +48,15 @@ class RegressionSettings:
     #: training elevation, score the other) | loo (exact leave-one-out) | kfold (cv folds).
     heldout: Literal["cross-elevation", "loo", "kfold"] = "cross-elevation"
     cv: int = setting(5, check=positive_int)
+    #: refit: each held-out fold gets its own embedding and kernels, fitted on the fold's
+    #: training images, and its held-out images are embedded out of sample like the test
+    #: video; shared: the held-out rows are sliced from the whole training set's kernels
+    #: (the earlier behaviour: the embedding saw the held-out images and, with the pose
+    #: prior, their poses). Unused under heldout=loo.
+    fold_embedding: Literal["refit", "shared"] = "refit"
+    #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
+    #: edge, up to documented hard limits (rgbdpose.regressor.SEARCH_LIMITS).
+    bracket: bool = True
     learned: LearnedSettings = field(default_factory=LearnedSettings)
 
     def __post_init__(self) -> None:
