@@ -107,7 +107,8 @@ def _check_sigmas(sigma) -> Tensor | float:
 
 def _gammas(sigma, ref: Tensor) -> Tensor:
     """``(S,)`` values 1 / 2σ² for a scalar or a 1-D grid of bandwidths."""
-    s = sigma if isinstance(sigma, Tensor) else torch.tensor(float(sigma))
+    # A float goes straight to ref's dtype: a float32 detour would round sigma (2e-8 relative).
+    s = sigma if isinstance(sigma, Tensor) else torch.tensor(float(sigma), dtype=ref.dtype)
     s = s.to(dtype=ref.dtype, device=ref.device).reshape(-1)
     return 1.0 / (2.0 * s * s)
 
