@@ -1,0 +1,188 @@
+"""The mean-map set kernel with an exact, memory-light gradient (for learning its bandwidth).
+
+The kernel is the inner product of two empirical kernel mean embeddings (Gretton et al. 2012,
+"A kernel two-sample test", JMLR 13; Muandet et al. 2017, "Kernel mean embedding of
+distributions: a review and beyond", Found. Trends ML 10): with ``gamma = 1 / 2 sigma^2``,
+
+    K_ab = 1/(n_a n_b) sum_{i valid in a} sum_{j valid in b} exp(-gamma d_ij^2),
+    d_ij^2 = ||y_i^a - y_j^b||^2.
+
+:func:`rgbdpose.kernels.image.set_kernel` gives the same values, but plain autograd through
+it keeps every ``(chunk, K, B, K2)`` block of pair terms until ``backward``: for a category
+(n = 300-600 images, K = 45 features) that is many gigabytes. :func:`exact_set_kernel` is a
+``torch.autograd.Function`` that keeps only ``(A, B)`` tensors besides its inputs:
+
+* bandwidth: ``dK_ab/dgamma = -S_ab`` with ``S_ab = 1/(n_a n_b) sum_ij d_ij^2 exp(-gamma d_ij^2)``,
+  which the forward pass accumulates next to ``K``; with ``dgamma/dsigma = -1/sigma^3`` this
+  gives ``dK_ab/dsigma = S_ab / sigma^3``, exactly, from the one saved ``(A, B)`` tensor;
+* features: ``backward`` recomputes the pair terms chunk by chunk. With
+  ``W_{i,bj} = g_ab / (n_a n_b) * exp(-gamma d_ij^2) * (-2 gamma)`` (``g`` the incoming
+  gradient), ``dL/dy_i^a = sum_{b,j} W (y_i^a - y_j^b)`` and
+  ``dL/dy_j^b = sum_{a,i} W (y_j^b - y_i^a)``.
+
+Invalid (padded) features weigh 0 in both passes and get a zero gradient; they are replaced by
+zeros with ``torch.where`` first, so NaN/Inf padding never reaches a sum. An image with no valid
+feature has similarity 0 and gets zero gradient.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import Tensor
+from torch.autograd.function import once_differentiable
+
+from rgbdpose.kernels.image import _check_sets, _check_sigma, _masked, _sq_dist, set_kernel_diag
+from rgbdpose.profiling import stage
+
+__all__ = ["exact_set_kernel", "exact_set_kernel_diag"]
+
+#: Elements of one chunk's ``(chunk, K, B, K2)`` block of pair terms (the same bound as
+#: ``set_kernel``'s default); forward holds about two such blocks at a time, backward three.
+CHUNK_ELEMENTS = 1 << 24
+
+
+def default_chunk_size(k: int, b: int, k2: int) -> int:
+    """Images of ``ya`` per chunk so that one ``(chunk, K, B, K2)`` block has about 2^24 elements."""
+    return max(1, CHUNK_ELEMENTS // max(1, k * b * k2))
+
+
+def _inverse_counts(va: Tensor, vb: Tensor, dtype: torch.dtype) -> Tensor:
+    """``(A, B)`` values ``1 / (n_a n_b)``, 0 where an image has no valid feature."""
+    denom = va.sum(-1).to(dtype)[:, None] * vb.sum(-1).to(dtype)[None, :]
+    return torch.where(denom > 0, 1.0 / denom.clamp(min=1.0), torch.zeros((), dtype=dtype, device=denom.device))
+
+
+class _ExactSetKernel(torch.autograd.Function):
+    """``K`` of the mean-map set kernel; saves the inputs and ``S`` only (see the module docstring)."""
+
+    @staticmethod
+    def forward(ctx, ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma: Tensor, chunk_size: int) -> Tensor:
+        a, k = ya.shape[:2]
+        b, k2 = yb.shape[:2]
+        gamma = 1.0 / (2.0 * sigma * sigma)
+        ya_, ybf = _masked(ya, va), _masked(yb, vb).reshape(b * k2, -1)
+        wb = vb.to(ya.dtype)
+        want_s = ctx.needs_input_grad[4]
+        ksum = ya.new_zeros(a, b)
+        ssum = ya.new_zeros(a, b) if want_s else None
+        for s in range(0, a, chunk_size):
+            yc = ya_[s : s + chunk_size]
+            c = yc.shape[0]
+            wa = va[s : s + chunk_size].to(ya.dtype)
+            d2 = _sq_dist(yc.reshape(c * k, -1), ybf).reshape(c, k, b, k2)
+            e = torch.exp(d2 * -gamma)
+            # Masked sums: invalid features of either side weigh 0 (their values are zeros, not NaN).
+            ksum[s : s + c] = torch.einsum("ikjl,ik,jl->ij", e, wa, wb)
+            if want_s:
+                ssum[s : s + c] = torch.einsum("ikjl,ik,jl->ij", d2.mul_(e), wa, wb)
+            del d2, e
+        inv = _inverse_counts(va, vb, ya.dtype)
+        ctx.chunk_size = chunk_size
+        ctx.save_for_backward(ya, va, yb, vb, sigma, ssum * inv if want_s else None)
+        return ksum * inv
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad: Tensor):
+        ya, va, yb, vb, sigma, s_ab = ctx.saved_tensors
+        need_ya, _, need_yb, _, need_sigma, _ = ctx.needs_input_grad
+        grad_ya = grad_yb = grad_sigma = None
+        if need_sigma:
+            # dK/dgamma = -S and dgamma/dsigma = -1/sigma^3.
+            grad_sigma = ((grad * s_ab).sum() / sigma**3).reshape(sigma.shape)
+        if need_ya or need_yb:
+            a, k = ya.shape[:2]
+            b, k2 = yb.shape[:2]
+            gamma = 1.0 / (2.0 * sigma * sigma)
+            ya_, ybf = _masked(ya, va), _masked(yb, vb).reshape(b * k2, -1)
+            wb = vb.to(ya.dtype)
+            # g_ab / (n_a n_b) (-2 gamma): the pair weights' factor per image pair, 0 for empty images.
+            coef = grad * _inverse_counts(va, vb, ya.dtype) * (-2.0 * gamma)
+            grad_ya = torch.zeros_like(ya) if need_ya else None
+            grad_ybf = torch.zeros_like(ybf) if need_yb else None
+            for s in range(0, a, ctx.chunk_size):
+                yc = ya_[s : s + ctx.chunk_size]
+                c = yc.shape[0]
+                ycf = yc.reshape(c * k, -1)
+                wa = va[s : s + c].to(ya.dtype)
+                w = _sq_dist(ycf, ybf).reshape(c, k, b, k2)
+                w.mul_(-gamma).exp_()  # the pair terms, in place: one block per chunk
+                w.mul_(coef[s : s + c, None, :, None]).mul_(wa[:, :, None, None]).mul_(wb)
+                w = w.reshape(c * k, b * k2)
+                if need_ya:
+                    grad_ya[s : s + c] = (ycf * w.sum(1, keepdim=True) - w @ ybf).reshape(c, k, -1)
+                if need_yb:
+                    grad_ybf += ybf * w.sum(0)[:, None] - w.T @ ycf
+                del w
+            if need_yb:
+                grad_yb = grad_ybf.reshape(yb.shape)
+        return grad_ya, None, grad_yb, None, grad_sigma, None
+
+
+@stage("set_kernel")
+def exact_set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size: int | None = None) -> Tensor:
+    """Mean-map set kernel whose gradient (features and bandwidth) is exact and memory-light.
+
+    Same values as :func:`rgbdpose.kernels.image.set_kernel` at one bandwidth. Memory is
+    ``O(A B)`` saved for ``backward`` plus one chunk's block of pair terms while a pass runs;
+    ``backward`` recomputes the pair terms for the feature gradients (about twice the forward's
+    cost) and needs none for the bandwidth's. ``ya`` and ``yb`` may be the same tensor (a
+    training kernel); autograd then adds both gradients. Not twice differentiable.
+
+    Args:
+        ya: ``(A, K, d)`` embedded features of the first images, float32 or float64.
+        va: ``(A, K)`` bool validity.
+        yb: ``(B, K2, d)``, the same dtype and device as ``ya``.
+        vb: ``(B, K2)`` bool.
+        sigma: bandwidth, a positive float or a one-element tensor (learnable if it requires
+            grad; its gradient comes back in its own dtype and shape).
+        chunk_size: images of ``ya`` per chunk; default bounds one ``(chunk, K, B, K2)``
+            block to about 2^24 elements.
+
+    Returns:
+        ``(A, B)`` in ``ya``'s dtype, on its device.
+
+    Example:
+        >>> y = torch.randn(3, 4, 2, dtype=torch.float64); v = torch.ones(3, 4, dtype=torch.bool)
+        >>> s = torch.tensor(1.0, dtype=torch.float64, requires_grad=True)
+        >>> exact_set_kernel(y, v, y, v, s).sum().backward(); s.grad.shape
+        torch.Size([])
+    """
+    _check_sets(ya, va, "ya")
+    _check_sets(yb, vb, "yb")
+    if not ya.dtype.is_floating_point or yb.dtype != ya.dtype or yb.device != ya.device:
+        raise ValueError(f"expected ya and yb floating point of one dtype and device, got {ya.dtype} on {ya.device} "
+                         f"and {yb.dtype} on {yb.device}")
+    if ya.shape[-1] != yb.shape[-1]:
+        raise ValueError(f"expected ya and yb with the same d, got {ya.shape[-1]} and {yb.shape[-1]}")
+    if va.device != ya.device or vb.device != ya.device:
+        raise ValueError(f"expected the masks on {ya.device}, got {va.device} and {vb.device}")
+    _check_sigma(sigma)
+    if chunk_size is None:
+        chunk_size = default_chunk_size(ya.shape[1], yb.shape[0], yb.shape[1])
+    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
+        raise ValueError(f"expected chunk_size as an int >= 1, got {chunk_size!r}")
+    if isinstance(sigma, Tensor):
+        s = sigma.to(dtype=ya.dtype, device=ya.device).reshape(())  # differentiable: the cast's grad goes back
+    else:
+        s = torch.tensor(float(sigma), dtype=ya.dtype, device=ya.device)
+    return _ExactSetKernel.apply(ya, va, yb, vb, s, chunk_size)
+
+
+def exact_set_kernel_diag(y: Tensor, v: Tensor, sigma) -> Tensor:
+    """Self-similarities ``K(X_a, X_a)`` at one bandwidth, differentiable in ``y`` and ``sigma``.
+
+    Only ``(A, K, K)`` pair terms, so plain autograd through
+    :func:`rgbdpose.kernels.image.set_kernel_diag` is small enough; this wrapper only insists
+    on one bandwidth (a one-element tensor is made 0-d, so it is not read as a grid).
+
+    Args:
+        y: ``(A, K, d)``.
+        v: ``(A, K)`` bool.
+        sigma: bandwidth, a positive float or a one-element tensor.
+
+    Returns:
+        ``(A,)``; 0 for an image without valid features.
+    """
+    _check_sigma(sigma)
+    return set_kernel_diag(y, v, sigma.reshape(()) if isinstance(sigma, Tensor) else sigma)
