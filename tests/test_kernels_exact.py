@@ -1,0 +1,253 @@
+"""Tests of rgbdpose.kernels.exact: values against set_kernel and a loop reference, gradients
+against gradcheck, finite differences and plain autograd through set_kernel, saved memory."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+from scipy.spatial.distance import cdist
+
+from rgbdpose.image_kernels import ImageKernels
+from rgbdpose.kernels import exact_set_kernel, exact_set_kernel_diag, set_kernel, set_kernel_diag
+
+
+def sets(a=5, k=6, d=3, seed=0, dtype=torch.float64, empty=()):
+    """Random sets with about 30 % invalid features; images in ``empty`` have none valid."""
+    g = torch.Generator().manual_seed(seed)
+    y = torch.randn(a, k, d, generator=g, dtype=dtype)
+    v = torch.rand(a, k, generator=g) > 0.3
+    v[:, 0] = True
+    for i in empty:
+        v[i] = False
+    return y, v
+
+
+def poisoned(y, v):
+    """``y`` with NaN/Inf in every invalid feature (padding that must never leak)."""
+    y = y.clone()
+    y[~v] = float("nan")
+    if (~v).any():
+        y[(~v).nonzero()[0, 0], (~v).nonzero()[0, 1], 0] = float("inf")
+    return y
+
+
+def ref_set_kernel(ya, va, yb, vb, sigma):
+    out = np.zeros((len(ya), len(yb)))
+    for i in range(len(ya)):
+        for j in range(len(yb)):
+            a, b = ya[i][va[i]].numpy(), yb[j][vb[j]].numpy()
+            if len(a) and len(b):
+                out[i, j] = np.exp(-cdist(a, b, "sqeuclidean") / (2 * sigma**2)).mean()
+    return out
+
+
+def leaf(x):
+    return x.detach().clone().requires_grad_(True)
+
+
+# ---------------------------------------------------------------------------- values
+def test_forward_equals_set_kernel_and_loop_reference():
+    ya, va = sets(a=5, k=6, seed=1, empty=(3,))
+    yb, vb = sets(a=4, k=8, seed=2, empty=(0,))
+    ref = ref_set_kernel(ya, va, yb, vb, 0.9)
+    for chunk in (None, 1, 2, 7):
+        out = exact_set_kernel(poisoned(ya, va), va, poisoned(yb, vb), vb, 0.9, chunk_size=chunk)
+        assert out.shape == (5, 4) and out.dtype == torch.float64
+        assert torch.isfinite(out).all()
+        torch.testing.assert_close(out, set_kernel(ya, va, yb, vb, 0.9), rtol=0, atol=1e-12)
+        np.testing.assert_allclose(out.numpy(), ref, rtol=0, atol=1e-12)
+    assert (out[3] == 0).all() and (out[:, 0] == 0).all()
+
+
+def test_forward_with_grad_equals_no_grad_and_keeps_float32():
+    ya, va = sets(seed=3, dtype=torch.float32)
+    s = torch.tensor(1.2, requires_grad=True)
+    with_grad = exact_set_kernel(leaf(ya), va, ya, va, s)
+    assert with_grad.dtype == torch.float32 and with_grad.requires_grad
+    with torch.no_grad():
+        plain = exact_set_kernel(ya, va, ya, va, 1.2)
+    torch.testing.assert_close(with_grad.detach(), plain, rtol=0, atol=0)
+    torch.testing.assert_close(plain, set_kernel(ya, va, ya, va, 1.2), rtol=1e-6, atol=1e-7)
+
+
+def test_sigma_forms_give_one_value_and_grads_in_sigma_own_dtype_and_shape():
+    ya, va = sets(a=3, seed=4)
+    ref = exact_set_kernel(ya, va, ya, va, 0.75)
+    for s in (torch.tensor(0.75, dtype=torch.float64), torch.tensor([0.75], dtype=torch.float64)):
+        s = s.requires_grad_(True)
+        out = exact_set_kernel(ya, va, ya, va, s)
+        torch.testing.assert_close(out, ref, rtol=0, atol=0)
+        out.sum().backward()
+        assert s.grad.shape == s.shape and s.grad.dtype == s.dtype
+    s32 = torch.tensor(0.75, requires_grad=True)  # float32 sigma, float64 features
+    exact_set_kernel(ya, va, ya, va, s32).sum().backward()
+    assert s32.grad.dtype == torch.float32 and torch.isfinite(s32.grad)
+
+
+@pytest.mark.parametrize(
+    "call, match",
+    [
+        (lambda y, v: exact_set_kernel(y, v, y, v, torch.tensor([1.0, 2.0])), "scalar"),
+        (lambda y, v: exact_set_kernel(y, v, y, v, -1.0), "positive"),
+        (lambda y, v: exact_set_kernel(y, v, y.float(), v, 1.0), "one dtype"),
+        (lambda y, v: exact_set_kernel(y, v, y[..., :2], v, 1.0), "same d"),
+        (lambda y, v: exact_set_kernel(y, v, y, v, 1.0, chunk_size=0), "chunk_size"),
+        (lambda y, v: exact_set_kernel(y[0], v, y, v, 1.0), r"\(A, K, d\)"),
+        (lambda y, v: exact_set_kernel_diag(y, v, torch.tensor([1.0, 2.0])), "scalar"),
+    ],
+)
+def test_bad_input_raises(call, match):
+    y, v = sets(a=3, seed=5)
+    with pytest.raises(ValueError, match=match):
+        call(y, v)
+
+
+# ---------------------------------------------------------------------------- gradients
+def test_gradcheck_sigma_ya_yb_with_invalid_features_and_empty_images():
+    ya, va = sets(a=3, k=5, d=3, seed=6, empty=(1,))
+    yb, vb = sets(a=4, k=5, d=3, seed=7, empty=(2,))
+    s = torch.tensor(0.9, dtype=torch.float64, requires_grad=True)
+    for chunk in (None, 2):
+        assert torch.autograd.gradcheck(
+            lambda a, b, s: exact_set_kernel(a, va, b, vb, s, chunk_size=chunk), (leaf(ya), leaf(yb), s)
+        )
+    # one input at a time too (the others need no grad)
+    assert torch.autograd.gradcheck(lambda s: exact_set_kernel(ya, va, yb, vb, s), (s,))
+    assert torch.autograd.gradcheck(lambda a: exact_set_kernel(a, va, yb, vb, 0.9), (leaf(ya),))
+    assert torch.autograd.gradcheck(lambda b: exact_set_kernel(ya, va, b, vb, 0.9), (leaf(yb),))
+
+
+def test_gradcheck_when_ya_is_yb():
+    y, v = sets(a=4, k=5, d=3, seed=8, empty=(3,))
+    s = torch.tensor(1.1, dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda y, s: exact_set_kernel(y, v, y, v, s), (leaf(y), s))
+
+
+def test_grads_equal_plain_autograd_through_set_kernel():
+    """An independent reference: autograd of set_kernel (keeps all pair blocks; fine when small)."""
+    y, v = sets(a=6, k=7, d=4, seed=9, empty=(2,))
+    yb, vb = sets(a=5, k=4, d=4, seed=10)
+    w = torch.randn(6, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(0))
+    wb = torch.randn(6, 5, dtype=torch.float64, generator=torch.Generator().manual_seed(1))
+    grads = []
+    for fn in (exact_set_kernel, set_kernel):
+        y_, yb_ = leaf(y), leaf(yb)
+        s = torch.tensor(0.8, dtype=torch.float64, requires_grad=True)
+        loss = (w * fn(y_, v, y_, v, s)).sum() + (wb * fn(y_, v, yb_, vb, s)).sum()
+        grads.append(torch.autograd.grad(loss, (y_, yb_, s)))
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+def test_nan_padding_gets_zero_grad_and_never_leaks():
+    ya, va = sets(a=4, k=6, seed=11, empty=(1,))
+    yb, vb = sets(a=3, k=5, seed=12)
+    clean, dirty = (leaf(ya), leaf(yb)), (leaf(poisoned(ya, va)), leaf(poisoned(yb, vb)))
+    out = []
+    for a, b in (clean, dirty):
+        s = torch.tensor(0.7, dtype=torch.float64, requires_grad=True)
+        exact_set_kernel(a, va, b, vb, s).sum().backward()
+        out.append((a.grad, b.grad, s.grad))
+    for g_clean, g_dirty in zip(*out):
+        assert torch.isfinite(g_dirty).all()
+        torch.testing.assert_close(g_dirty, g_clean, rtol=0, atol=0)
+    ga, gb, _ = out[1]
+    assert (ga[~va] == 0).all() and (gb[~vb] == 0).all()
+    assert (ga[1] == 0).all()  # the image without valid features
+    assert ga[va].abs().sum() > 0 and gb[vb].abs().sum() > 0
+
+
+def test_chunk_size_one_gives_the_default_chunk_gradients():
+    ya, va = sets(a=7, k=5, d=4, seed=13, empty=(4,))
+    yb, vb = sets(a=6, k=6, d=4, seed=14)
+    w = torch.randn(7, 6, dtype=torch.float64, generator=torch.Generator().manual_seed(2))
+    grads = []
+    for chunk in (None, 1):
+        a, b = leaf(ya), leaf(yb)
+        s = torch.tensor(1.3, dtype=torch.float64, requires_grad=True)
+        grads.append(torch.autograd.grad((w * exact_set_kernel(a, va, b, vb, s, chunk_size=chunk)).sum(), (a, b, s)))
+    for g_default, g_one in zip(*grads):
+        torch.testing.assert_close(g_one, g_default, rtol=1e-13, atol=1e-14)
+
+
+def _log_scale_grad(y, v, sigma0, scale, nodes=None, stack=None):
+    """dL/dlog(scale) of L = sum K at sigma = sigma0 * scale: exact, or through _interp on nodes."""
+    t = torch.tensor(scale, dtype=torch.float64, requires_grad=True)
+    if nodes is None:
+        k = exact_set_kernel(y, v, y, v, sigma0 * t)
+    else:
+        k = ImageKernels._interp(nodes, stack, t)
+    (g,) = torch.autograd.grad(k.sum(), t)
+    return float(g) * scale
+
+
+def test_sigma_grad_is_the_finite_difference_not_the_interpolation_secant():
+    y, v = sets(a=8, k=6, d=3, seed=0)
+    sigma0, h = 1.0, 1e-5
+    nodes = torch.tensor([0.5, 0.75, 1.0, 1.5, 2.0], dtype=torch.float64)
+    stack = set_kernel(y, v, y, v, sigma0 * nodes)
+
+    def fd(scale):  # central difference in log scale of the plain kernel
+        hi, lo = (set_kernel(y, v, y, v, sigma0 * scale * math.exp(e)).sum() for e in (h, -h))
+        return float(hi - lo) / (2 * h)
+
+    for scale in (0.6, 0.8, 0.9, 1.0, 1.2):
+        exact, interp, ref = _log_scale_grad(y, v, sigma0, scale), _log_scale_grad(y, v, sigma0, scale, nodes, stack), fd(scale)
+        assert exact == pytest.approx(ref, rel=1e-8)
+        if scale in (0.6, 0.9, 1.0):  # the secant is off by 4-17 % here
+            assert abs(interp - ref) > 0.03 * abs(ref)
+    # Between two nodes the interpolation's slope is one constant; the true slope is not.
+    assert _log_scale_grad(y, v, sigma0, 0.8, nodes, stack) == pytest.approx(_log_scale_grad(y, v, sigma0, 0.9, nodes, stack))
+    assert abs(_log_scale_grad(y, v, sigma0, 0.8) - _log_scale_grad(y, v, sigma0, 0.9)) > 0.05 * abs(fd(0.9))
+
+
+# ---------------------------------------------------------------------------- memory
+def _saved_numels(fn):
+    """Numel of every tensor autograd saves while ``fn()`` builds its graph, and the graph's output."""
+    sizes = []
+
+    def pack(t):
+        sizes.append(t.numel())
+        return t
+
+    with torch.autograd.graph.saved_tensors_hooks(pack, lambda t: t):
+        out = fn()
+    return sizes, out
+
+
+def test_saves_only_inputs_and_an_a_by_b_tensor():
+    a, k, b, k2, d = 6, 7, 5, 8, 4
+    ya, va = sets(a=a, k=k, d=d, seed=15)
+    yb, vb = sets(a=b, k=k2, d=d, seed=16)
+    ya, yb = leaf(ya), leaf(yb)
+    s = torch.tensor(0.9, dtype=torch.float64, requires_grad=True)
+    block = a * k * b * k2
+    inputs = ya.numel() + va.numel() + yb.numel() + vb.numel() + 1
+    sizes, out = _saved_numels(lambda: exact_set_kernel(ya, va, yb, vb, s, chunk_size=2))
+    assert a * b in sizes and ya.numel() in sizes  # the hooks see what ctx saves: S and the inputs
+    assert max(sizes) < block
+    assert sum(sizes) <= inputs + a * b + 8  # S, plus a few scalars of the sigma cast
+    out.sum().backward()  # the saved tensors suffice for every gradient
+    assert ya.grad is not None and yb.grad is not None and s.grad is not None
+    # The check can see pair blocks: plain autograd through set_kernel saves them.
+    sizes_plain, _ = _saved_numels(lambda: set_kernel(ya, va, yb, vb, s, chunk_size=2))
+    assert max(sizes_plain) >= 2 * k * b * k2 and sum(sizes_plain) > 2 * block
+
+
+# ---------------------------------------------------------------------------- diagonal
+def test_diag_equals_kernel_diagonal_and_gradchecks():
+    y, v = sets(a=4, k=5, d=3, seed=17, empty=(2,))
+    s = torch.tensor([0.9], dtype=torch.float64, requires_grad=True)  # one element, not a grid
+    diag = exact_set_kernel_diag(poisoned(y, v), v, s)
+    assert diag.shape == (4,) and torch.isfinite(diag).all() and diag[2] == 0
+    torch.testing.assert_close(diag, torch.diagonal(exact_set_kernel(y, v, y, v, s)), rtol=0, atol=1e-13)
+    torch.testing.assert_close(diag, set_kernel_diag(y, v, 0.9))
+    assert torch.autograd.gradcheck(lambda y, s: exact_set_kernel_diag(y, v, s), (leaf(y), leaf(s)))
+    # its gradients are those of the full kernel's diagonal
+    grads = []
+    for fn in (lambda y, s: exact_set_kernel_diag(y, v, s), lambda y, s: torch.diagonal(exact_set_kernel(y, v, y, v, s))):
+        y_, s_ = leaf(y), leaf(s)
+        grads.append(torch.autograd.grad(fn(y_, s_).sum(), (y_, s_)))
+    for a, b in zip(*grads):
+        torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
