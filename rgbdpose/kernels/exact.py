@@ -31,7 +31,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from rgbdpose.kernels.image import _check_sets, _check_sigma, _masked, _sq_dist, set_kernel_diag
+from rgbdpose.kernels.image import _check_sets, _check_sigma, _masked, set_kernel_diag
 from rgbdpose.profiling import stage
 
 __all__ = ["exact_set_kernel", "exact_set_kernel_diag"]
@@ -44,6 +44,13 @@ CHUNK_ELEMENTS = 1 << 24
 def default_chunk_size(k: int, b: int, k2: int) -> int:
     """Images of ``ya`` per chunk so that one ``(chunk, K, B, K2)`` block has about 2^24 elements."""
     return max(1, CHUNK_ELEMENTS // max(1, k * b * k2))
+
+
+def _pair_sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
+    """``(M, N)`` squared distances of rows ``a`` ``(M, d)`` and ``b`` ``(N, d)`` (``b_sq`` their
+    squared norms), clamped at 0: ``_sq_dist``'s expansion, built in place in one block."""
+    d2 = torch.addmm(b_sq[None, :], a, b.T, beta=1.0, alpha=-2.0)
+    return d2.add_(a.square().sum(-1)[:, None]).clamp_(min=0.0)
 
 
 def _inverse_counts(va: Tensor, vb: Tensor, dtype: torch.dtype) -> Tensor:
@@ -61,6 +68,7 @@ class _ExactSetKernel(torch.autograd.Function):
         b, k2 = yb.shape[:2]
         gamma = 1.0 / (2.0 * sigma * sigma)
         ya_, ybf = _masked(ya, va), _masked(yb, vb).reshape(b * k2, -1)
+        yb_sq = ybf.square().sum(-1)
         wb = vb.to(ya.dtype)
         want_s = ctx.needs_input_grad[4]
         ksum = ya.new_zeros(a, b)
@@ -69,12 +77,12 @@ class _ExactSetKernel(torch.autograd.Function):
             yc = ya_[s : s + chunk_size]
             c = yc.shape[0]
             wa = va[s : s + chunk_size].to(ya.dtype)
-            d2 = _sq_dist(yc.reshape(c * k, -1), ybf).reshape(c, k, b, k2)
-            e = torch.exp(d2 * -gamma)
+            d2 = _pair_sq_dist(yc.reshape(c * k, -1), ybf, yb_sq).reshape(c, k, b, k2)
             # Masked sums: invalid features of either side weigh 0 (their values are zeros, not NaN).
-            ksum[s : s + c] = torch.einsum("ikjl,ik,jl->ij", e, wa, wb)
+            e = torch.mul(d2, -gamma).exp_().mul_(wb)
+            ksum[s : s + c] = torch.einsum("ikj,ik->ij", e.sum(-1), wa)
             if want_s:
-                ssum[s : s + c] = torch.einsum("ikjl,ik,jl->ij", d2.mul_(e), wa, wb)
+                ssum[s : s + c] = torch.einsum("ikj,ik->ij", d2.mul_(e).sum(-1), wa)
             del d2, e
         inv = _inverse_counts(va, vb, ya.dtype)
         ctx.chunk_size = chunk_size
@@ -95,6 +103,7 @@ class _ExactSetKernel(torch.autograd.Function):
             b, k2 = yb.shape[:2]
             gamma = 1.0 / (2.0 * sigma * sigma)
             ya_, ybf = _masked(ya, va), _masked(yb, vb).reshape(b * k2, -1)
+            yb_sq = ybf.square().sum(-1)
             wb = vb.to(ya.dtype)
             # g_ab / (n_a n_b) (-2 gamma): the pair weights' factor per image pair, 0 for empty images.
             coef = grad * _inverse_counts(va, vb, ya.dtype) * (-2.0 * gamma)
@@ -105,9 +114,9 @@ class _ExactSetKernel(torch.autograd.Function):
                 c = yc.shape[0]
                 ycf = yc.reshape(c * k, -1)
                 wa = va[s : s + c].to(ya.dtype)
-                w = _sq_dist(ycf, ybf).reshape(c, k, b, k2)
+                w = _pair_sq_dist(ycf, ybf, yb_sq).reshape(c, k, b, k2)
                 w.mul_(-gamma).exp_()  # the pair terms, in place: one block per chunk
-                w.mul_(coef[s : s + c, None, :, None]).mul_(wa[:, :, None, None]).mul_(wb)
+                w.mul_((coef[s : s + c, None, :] * wa[:, :, None])[..., None]).mul_(wb)
                 w = w.reshape(c * k, b * k2)
                 if need_ya:
                     grad_ya[s : s + c] = (ycf * w.sum(1, keepdim=True) - w @ ybf).reshape(c, k, -1)
