@@ -67,7 +67,10 @@ def test_forward_with_grad_equals_no_grad_and_keeps_float32():
     assert with_grad.dtype == torch.float32 and with_grad.requires_grad
     with torch.no_grad():
         plain = exact_set_kernel(ya, va, ya, va, 1.2)
+        plain_learnable = exact_set_kernel(ya, va, ya, va, s)
+    assert not plain_learnable.requires_grad
     torch.testing.assert_close(with_grad.detach(), plain, rtol=0, atol=0)
+    torch.testing.assert_close(plain_learnable, plain, rtol=0, atol=0)
     torch.testing.assert_close(plain, set_kernel(ya, va, ya, va, 1.2), rtol=1e-6, atol=1e-7)
 
 
@@ -244,6 +247,9 @@ def test_diag_equals_kernel_diagonal_and_gradchecks():
     torch.testing.assert_close(diag, torch.diagonal(exact_set_kernel(y, v, y, v, s)), rtol=0, atol=1e-13)
     torch.testing.assert_close(diag, set_kernel_diag(y, v, 0.9))
     assert torch.autograd.gradcheck(lambda y, s: exact_set_kernel_diag(y, v, s), (leaf(y), leaf(s)))
+    y_dirty = leaf(poisoned(y, v))
+    exact_set_kernel_diag(y_dirty, v, s).sum().backward()
+    assert torch.isfinite(y_dirty.grad).all() and (y_dirty.grad[~v] == 0).all()
     # its gradients are those of the full kernel's diagonal
     grads = []
     for fn in (lambda y, s: exact_set_kernel_diag(y, v, s), lambda y, s: torch.diagonal(exact_set_kernel(y, v, y, v, s))):

@@ -37,7 +37,7 @@ from rgbdpose.profiling import stage
 __all__ = ["exact_set_kernel", "exact_set_kernel_diag"]
 
 #: Elements of one chunk's ``(chunk, K, B, K2)`` block of pair terms (the same bound as
-#: ``set_kernel``'s default); forward holds about two such blocks at a time, backward three.
+#: ``set_kernel``'s default); forward holds two such blocks at a time, backward one.
 CHUNK_ELEMENTS = 1 << 24
 
 
@@ -175,6 +175,8 @@ def exact_set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chun
         s = sigma.to(dtype=ya.dtype, device=ya.device).reshape(())  # differentiable: the cast's grad goes back
     else:
         s = torch.tensor(float(sigma), dtype=ya.dtype, device=ya.device)
+    if not torch.is_grad_enabled():
+        s = s.detach()  # no graph will be built: the forward need not accumulate S
     return _ExactSetKernel.apply(ya, va, yb, vb, s, chunk_size)
 
 
