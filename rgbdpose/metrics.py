@@ -32,11 +32,15 @@ from rgbdpose.angles import circular_distance
 from rgbdpose.methods import REGISTRY
 
 __all__ = [
+    "COLLAPSE_MARGIN",
     "FUSED_METHODS",
+    "SINGLE_KERNEL_METHODS",
     "PredictionTable",
     "angular_error",
+    "collapse_flags",
     "compare_to_baseline",
     "paired_bootstrap",
+    "per_category_means",
     "pose_accuracy",
     "read_predictions",
     "summarize",
@@ -45,6 +49,13 @@ __all__ = [
 #: ``metrics.json`` keys of the methods that regress on both the visual and the depth kernel
 #: (read from the method registry; the nearest-pose baselines are not fusion methods).
 FUSED_METHODS = tuple(m.key for m in REGISTRY if m.kernels == ("rgb", "depth") and m.regressor != "nearest-pose")
+#: kernel -> ``metrics.json`` key of the ridge on that one kernel (``depth``: dHOG, ``rgb``:
+#: gsGB), from the registry; the nearest-pose baselines are left out.
+SINGLE_KERNEL_METHODS: dict[str, str] = {
+    m.kernels[0]: m.key for m in REGISTRY if len(m.kernels) == 1 and m.regressor == "kernel-ridge"
+}
+#: Points below the worse single kernel at which :func:`collapse_flags` flags a fused method.
+COLLAPSE_MARGIN = 2.0
 
 
 def angular_error(pred_deg, true_deg, symmetry: int | Sequence[int] = 1) -> np.ndarray:
@@ -329,3 +340,64 @@ def read_predictions(run_dir: str | os.PathLike) -> PredictionTable:
             raise ValueError(f"{p}: method {m} predicts {len(per)} of the {n} images")
         pred_deg[m] = np.array([per[i] for i in range(n)])
     return PredictionTable(np.array(list(index)), np.array(cats), np.array(trues), pred_deg)
+
+
+def per_category_means(methods: Mapping[str, Mapping]) -> dict[str, dict[str, float]]:
+    """method -> category -> per-category mean accuracy, from ``metrics["methods"]``
+    (a method or category without a ``mean`` is left out)."""
+    out: dict[str, dict[str, float]] = {}
+    for key, s in methods.items():
+        cats = {c: float(v["mean"]) for c, v in (s.get("per_category") or {}).items() if v.get("mean") is not None}
+        if cats:
+            out[key] = cats
+    return out
+
+
+def collapse_flags(per_category_mean: Mapping[str, Mapping[str, float]], margin: float = COLLAPSE_MARGIN) -> dict:
+    """Flag the fused methods that end far below the worse of their two single kernels.
+
+    A fused method (:data:`FUSED_METHODS`) whose per-category mean accuracy is more than
+    ``margin`` points below ``min(dHOG, gsGB)`` of that category has collapsed: a combination of
+    two kernels should not do much worse than either alone, so this is a defect symptom, not a
+    result. The check needs both single-kernel methods (:data:`SINGLE_KERNEL_METHODS`); without
+    them, or without a fused method, nothing is flagged and ``note`` says why.
+
+    Args:
+        per_category_mean: method key -> category -> mean accuracy in percent
+            (:func:`per_category_means` of ``metrics["methods"]``).
+        margin: points below the worse single kernel that a fused method may fall, >= 0.
+
+    Returns:
+        ``{"margin": margin, "flags": [{"category", "method", "accuracy", "worse_single",
+        "worse_single_method", "gap"}], "n_flagged": N}`` (``gap`` = worse single − accuracy),
+        flags by category, then in registry order; plus ``"note"`` when nothing was checked.
+
+    Example:
+        >>> r = collapse_flags({"dHOG": {"mug": 75.3}, "gsGB": {"mug": 71.7}, "MKL-F": {"mug": 52.7}})
+        >>> r["n_flagged"], r["flags"][0]["worse_single_method"], round(r["flags"][0]["gap"], 1)
+        (1, 'gsGB', 19.0)
+    """
+    margin = float(margin)
+    if not (margin >= 0.0 and np.isfinite(margin)):
+        raise ValueError(f"margin must be a finite number >= 0, got {margin!r}")
+    out: dict = {"margin": margin, "flags": [], "n_flagged": 0}
+    singles = [SINGLE_KERNEL_METHODS[k] for k in ("depth", "rgb")]
+    missing = [k for k in singles if not per_category_mean.get(k)]
+    if missing:
+        out["note"] = f"not checked: needs both {' and '.join(singles)}, {' and '.join(missing)} did not run"
+        return out
+    fused = [k for k in FUSED_METHODS if per_category_mean.get(k)]
+    if not fused:
+        out["note"] = "not checked: no fused method ran"
+        return out
+    depth, rgb = (per_category_mean[k] for k in singles)
+    for cat in sorted(set(depth) & set(rgb)):
+        worse_method = min(singles, key=lambda k: per_category_mean[k][cat])
+        worse = float(per_category_mean[worse_method][cat])
+        for key in fused:
+            acc = per_category_mean[key].get(cat)
+            if acc is not None and worse - float(acc) > margin:
+                out["flags"].append({"category": cat, "method": key, "accuracy": float(acc), "worse_single": worse,
+                                     "worse_single_method": worse_method, "gap": worse - float(acc)})
+    out["n_flagged"] = len(out["flags"])
+    return out

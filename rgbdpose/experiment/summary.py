@@ -9,7 +9,15 @@ import numpy as np
 from omegaconf import DictConfig
 
 from rgbdpose.methods import spec
-from rgbdpose.metrics import FUSED_METHODS, PredictionTable, compare_to_baseline, pose_accuracy, summarize
+from rgbdpose.metrics import (
+    FUSED_METHODS,
+    PredictionTable,
+    collapse_flags,
+    compare_to_baseline,
+    per_category_means,
+    pose_accuracy,
+    summarize,
+)
 
 from .results import GroupResult
 
@@ -26,6 +34,9 @@ NOTES = {
     "kernel_stats": "off-diagonal mean/std/min/max of the training kernels K, G and of the test rows",
     "significance": "per fused method: mean accuracy difference from gsGB with a paired two-level bootstrap "
     "95% interval (categories, then test images within categories)",
+    "collapse": "guard against collapsed fusion: per category, each fused method whose mean accuracy is more "
+    "than margin points below the worse of dHOG and gsGB in that category (gap = worse single - accuracy); "
+    "a defect symptom, not a result. Not checked (a note says why) unless both single kernels ran",
 }
 
 
@@ -114,6 +125,7 @@ def compute_metrics(
             "model_level": cfg.data.model_level,
         },
         "timing_s": timing,
+        "collapse": collapse_flags(per_category_means(methods)),
         "notes": dict(NOTES),
     }
     if run is not None:

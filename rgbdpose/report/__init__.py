@@ -9,6 +9,7 @@ from .charts import learning_curve_plot, per_category_bar_chart, polar_predictio
 from .pose_arrows import POSE_COLORS, pose_arrow_grid
 from .table import (
     PAPER_TABLE1,
+    format_collapse,
     format_markdown_table,
     format_selection,
     format_table,
@@ -24,6 +25,7 @@ __all__ = [
     "PAPER_TABLE1",
     "TensorBoardLogger",
     "flatten_metrics",
+    "format_collapse",
     "format_markdown_table",
     "format_selection",
     "format_table",

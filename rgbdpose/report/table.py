@@ -27,6 +27,7 @@ from rgbdpose.methods import LABELS, TABLE_ORDER
 __all__ = [
     "METHOD_ORDER",
     "METHOD_LABELS",
+    "format_collapse",
     "format_selection",
     "PAPER_TABLE1",
     "PAPER_CAPTION",
@@ -257,11 +258,40 @@ def format_table(
     proto = _protocol_line(metrics)
     if proto:
         out += textwrap.wrap(proto, width, break_on_hyphens=False)
+    collapse = format_collapse(metrics, digits)
+    if collapse:
+        out += textwrap.wrap(collapse, width, break_on_hyphens=False, subsequent_indent="  ")
     if paper:
         out.append("")
         out.append(PAPER_CAPTION)
         out += _text_grid(header[:4], [list(r) for r in PAPER_TABLE1])
     return "\n".join(out)
+
+
+def format_collapse(metrics: Mapping[str, Any], digits: int = 2) -> str | None:
+    """One line on ``metrics["collapse"]`` (:func:`rgbdpose.metrics.collapse_flags`), or None
+    when the metrics have no such section.
+
+    Example:
+        >>> c = {"margin": 2.0, "n_flagged": 1, "flags": [{"category": "mug", "method": "MKL-F",
+        ...      "accuracy": 52.7, "worse_single": 71.7, "worse_single_method": "gsGB", "gap": 19.0}]}
+        >>> print(format_collapse({"collapse": c}))
+        collapse guard: 1 flagged (fused more than 2.0 points below the worse single kernel): mug MKL-F 52.70 vs gsGB 71.70
+    """
+    c = metrics.get("collapse")
+    if not isinstance(c, Mapping):
+        return None
+    margin = float(c.get("margin", 0.0))
+    if c.get("note"):
+        return f"collapse guard: {c['note']}"
+    flags = c.get("flags") or []
+    if not flags:
+        return (f"collapse guard: no fused method more than {margin} points below the worse single kernel "
+                "in any category")
+    items = "; ".join(f"{f['category']} {f['method']} {float(f['accuracy']):.{digits}f} vs "
+                      f"{f['worse_single_method']} {float(f['worse_single']):.{digits}f}" for f in flags)
+    return (f"collapse guard: {len(flags)} flagged (fused more than {margin} points below the worse single "
+            f"kernel): {items}")
 
 
 def _md_row(cells: Sequence[str]) -> str:

@@ -6,6 +6,8 @@ Tags written (``<m>`` is a method key such as ``MKL-F``):
   ``metrics/<m>/symmetry_aware_median`` and ``.../symmetry_aware_mean``; with
   ``per_category=True`` also ``per_category/<m>/<cat>`` (the per-category mean).
 - ``metrics/table`` (text): the Markdown results table.
+- ``metrics/collapse`` (text), when the metrics have a ``collapse`` section: the number of
+  collapsed fused methods (``n_flagged``) and the collapse-guard line of the printed table.
 - ``<tag>/loss`` and ``<tag>/eta_<kernel>`` per step, from a learned-MKL history.
 - any image tag given to :meth:`TensorBoardLogger.log_figure`.
 - the hparams plugin session (hyperparameters and ``hparam/...`` metrics), in this same run.
@@ -29,7 +31,7 @@ from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams as _hparams_summary
 
 from .charts import history_arrays, weight_names
-from .table import format_markdown_table, load_metrics
+from .table import format_collapse, format_markdown_table, load_metrics
 
 __all__ = ["TensorBoardLogger", "flatten_metrics"]
 
@@ -112,6 +114,9 @@ class TensorBoardLogger:
             per_category: also log ``per_category/<method>/<cat>`` (per-category mean).
             table: also log the Markdown table as text under ``metrics/table``.
 
+        A ``collapse`` section (:func:`rgbdpose.metrics.collapse_flags`) is logged as text under
+        ``metrics/collapse``: ``n_flagged = N`` and the guard's line.
+
         Returns:
             The flat dict of scalars written.
         """
@@ -126,6 +131,10 @@ class TensorBoardLogger:
                         self.writer.add_scalar(f"per_category/{m}/{cat}", float(c["mean"]), step)
         if table:
             self.writer.add_text("metrics/table", format_markdown_table(metrics), step)
+        collapse = format_collapse(metrics)
+        if collapse:
+            n = int(metrics["collapse"].get("n_flagged", 0))
+            self.writer.add_text("metrics/collapse", f"n_flagged = {n}\n\n{collapse}", step)
         return flat
 
     def log_learning(
