@@ -8,6 +8,7 @@ always gives the same object. Numpy only; the renderer is :mod:`rgbdpose.data.sc
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import zlib
@@ -15,7 +16,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Part", "ObjectSpec", "CATEGORY_SYMMETRY", "DEFAULT_CATEGORIES", "PALETTE", "make_instance", "to_rgba"]
+__all__ = ["Part", "ObjectSpec", "CATEGORY_SYMMETRY", "DEFAULT_CATEGORIES", "PALETTE", "make_instance", "to_rgba",
+           "make_textureless"]
 
 # Category -> n-fold rotational symmetry about the vertical axis (1 none, 0 continuous).
 CATEGORY_SYMMETRY: dict[str, int] = {
@@ -55,6 +57,8 @@ class Part:
         euler: roll, pitch, yaw (rad) of the part in the object frame.
         rgba: colour (multiplies the mesh texture, if any).
         mesh: mesh path relative to ``pybullet_data.getDataPath()``.
+        texture: False = a mesh's own texture (the duck's) is replaced by plain white, so
+            the part has the uniform colour ``rgba`` (the "hard" set's textureless objects).
     """
 
     kind: str
@@ -63,6 +67,7 @@ class Part:
     euler: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rgba: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)
     mesh: str | None = None
+    texture: bool = True
 
 
 @dataclass(frozen=True)
@@ -274,8 +279,25 @@ def _key(name: str) -> int:
     return zlib.crc32(name.encode("utf8"))
 
 
-def make_instance(category: str, instance: int, seed: int) -> ObjectSpec:
-    """The deterministic description of instance ``instance`` (1-based) of ``category``."""
+def make_textureless(spec: ObjectSpec) -> ObjectSpec:
+    """The same object in one uniform colour: every part takes the colour of the part with the
+    largest bounding box (the body), and mesh textures are switched off. Shapes, symmetry and
+    reference yaw are unchanged, so the textureless set has the same instances and labels.
+
+    Labels, logos, stickers, wheels and handles in a second colour disappear with it: the
+    yaw of such an object is then told by its geometry (and shading) alone.
+    """
+    vol = [float(np.prod(np.ptp(_part_points(p_), axis=0))) for p_ in spec.parts]
+    rgba = spec.parts[int(np.argmax(vol))].rgba
+    parts = tuple(dataclasses.replace(p_, rgba=rgba, texture=False) for p_ in spec.parts)
+    return dataclasses.replace(spec, parts=parts)
+
+
+def make_instance(category: str, instance: int, seed: int, textureless: bool = False) -> ObjectSpec:
+    """The deterministic description of instance ``instance`` (1-based) of ``category``.
+
+    ``textureless``: the same instance in one uniform colour (:func:`make_textureless`).
+    """
     if category not in CATEGORY_SYMMETRY:
         raise ValueError(f"unknown category {category!r}; expected one of {sorted(CATEGORY_SYMMETRY)}")
     rng = np.random.default_rng([seed, _key(category), instance])
@@ -284,4 +306,5 @@ def make_instance(category: str, instance: int, seed: int) -> ObjectSpec:
     pts = np.concatenate([_part_points(p_) for p_ in parts])
     lo, hi = pts.min(0), pts.max(0)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
-    return ObjectSpec(category, instance, parts, CATEGORY_SYMMETRY[category], ref, corners)
+    spec = ObjectSpec(category, instance, parts, CATEGORY_SYMMETRY[category], ref, corners)
+    return make_textureless(spec) if textureless else spec

@@ -59,6 +59,13 @@ def _wood_texture(path: str, size: int = 256) -> None:
     Image.fromarray(np.clip(img, 0, 255).astype(np.uint8)).save(path)
 
 
+def _plain_texture(path: str, size: int = 4) -> None:
+    """A plain white texture (PNG at ``path``): a part then shows its ``rgba`` alone."""
+    from PIL import Image
+
+    Image.fromarray(np.full((size, size, 3), 255, np.uint8)).save(path)
+
+
 class SceneRenderer:
     """One pybullet DIRECT connection that renders crops of a turntable scene.
 
@@ -79,6 +86,8 @@ class SceneRenderer:
         self._tmp = tempfile.mkdtemp(prefix="rgbdpose-tex-")
         self._wood = os.path.join(self._tmp, "wood.png")
         _wood_texture(self._wood)
+        self._white = os.path.join(self._tmp, "white.png")  # replaces a mesh texture (Part.texture = False)
+        _plain_texture(self._white)
         self.object_ids: list[int] = []
         self.spec: ObjectSpec | None = None
 
@@ -113,7 +122,11 @@ class SceneRenderer:
             vs = p.createVisualShape(p.GEOM_MESH, fileName=fn, meshScale=list(part.dims), **kw)
         else:
             raise ValueError(f"unknown part kind {part.kind!r}")
-        return p.createMultiBody(baseMass=0, baseVisualShapeIndex=vs, physicsClientId=cid)
+        bid = p.createMultiBody(baseMass=0, baseVisualShapeIndex=vs, physicsClientId=cid)
+        if not part.texture:
+            tex = p.loadTexture(self._white, physicsClientId=cid)
+            p.changeVisualShape(bid, -1, textureUniqueId=tex, physicsClientId=cid)
+        return bid
 
     def load_table(self) -> None:
         """Reset the scene to a wood-textured table and a grey turntable disk."""

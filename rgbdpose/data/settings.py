@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, Optional, Tuple
 
-from rgbdpose.data.turntable_settings import RGB_DEGRADATIONS, TurntableSettings
+from rgbdpose.data.turntable_settings import RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings, hard_variant
 from rgbdpose.settings import positive_int, setting, validate
 
 _RENDER = TurntableSettings()
@@ -33,6 +33,12 @@ class EmbeddedSetSettings:
     #: exposure and white-balance drift, Bayer sampling, shot + read noise) and partial
     #: occluders in some frames (see docs/data.md). Rendered and cached as a separate set.
     rgb_degradation: Literal[RGB_DEGRADATIONS] = _RENDER.rgb_degradation
+    #: default: the set above; hard: the same instances and poses, textureless (one colour per
+    #: object), a 160×120 sensor (small crops), the kinect colour camera with twice its per-video
+    #: drift and noise, a per-video noise gain, no occluders, noisier depth (HARD_OVERRIDES,
+    #: docs/data.md). It sets its own colour camera, so rgb_degradation makes no difference to it.
+    #: Rendered and cached as a separate set.
+    variant: Literal[TURNTABLE_VARIANTS] = "default"
 
     def __post_init__(self) -> None:
         validate(self, "data.turntable")
@@ -42,7 +48,8 @@ class EmbeddedSetSettings:
         kw = {k: getattr(self, k) for k in ("instances_per_category", "views_per_video", "seed", "rgb_degradation")}
         if self.categories is not None:
             kw["categories"] = tuple(self.categories)
-        return TurntableSettings(**kw)
+        settings = TurntableSettings(**kw)
+        return hard_variant(settings) if self.variant == "hard" else settings
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ dataset after its every-5th-frame subsampling. ``pose.txt`` is the object's yaw
 Command line::
 
     python -m rgbdpose.data.turntable --out DIR [--views N] [--seed S] [--instances K] [--workers W]
-                                      [--rgb-degradation none|kinect]
+                                      [--rgb-degradation none|kinect] [--variant default|hard]
 
 ``rgb_degradation = "kinect"`` renders the same scenes (same poses, crops and depth noise)
 through a Kinect v1 colour camera model (:class:`rgbdpose.data.colour_camera.KinectRGB`: blur,
@@ -28,6 +28,10 @@ exposure and white-balance drift per video, Bayer sampling, shot and read noise)
 partial occluders in front of the object in some frames (:class:`rgbdpose.data.occluders.Occluders`,
 real geometry, so in the depth map as well). ``"none"`` is the clean set; the degradation
 settings are then left out of its cache key and settings.json.
+
+``variant = "hard"`` (:func:`rgbdpose.data.turntable_settings.hard_variant`) renders the same
+instances and poses textureless (one uniform colour per object), through a 160×120 sensor, with
+a stronger per-video colour drift and noise and noisier depth; it too is its own cached set.
 
 The settings and their cache key are :mod:`rgbdpose.data.turntable_settings`, the scene and
 its renderer :mod:`rgbdpose.data.scene`, the contact sheets :mod:`rgbdpose.data.contact_sheet`;
@@ -53,11 +57,12 @@ from .contact_sheet import write_comparison_sheet, write_contact_sheet
 from .objects import CATEGORY_SYMMETRY, make_instance
 from .occluders import occluder_candidates
 from .scene import SceneRenderer
-from .turntable_settings import RENDERER_VERSION, RGB_DEGRADATIONS, TurntableSettings
+from .turntable_settings import (HARD_OVERRIDES, RENDERER_VERSION, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
+                                 hard_variant)
 
 # The settings and the contact sheets are re-exported, so this module is the set's one entry point.
-__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "ensure_turntable", "render_turntable",
-           "write_contact_sheet", "write_comparison_sheet", "dataset_dir"]
+__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "TURNTABLE_VARIANTS", "hard_variant",
+           "ensure_turntable", "render_turntable", "write_contact_sheet", "write_comparison_sheet", "dataset_dir"]
 
 
 def dataset_dir(cache_dir: str | os.PathLike, settings: TurntableSettings) -> Path:
@@ -88,7 +93,7 @@ def _render_task(args) -> tuple[int, dict[str, float]]:
     if r is None:  # in-process use
         _worker_init(st.supersample, st.shadows)
         r = _RENDERER
-    spec = make_instance(category, instance, st.seed)
+    spec = make_instance(category, instance, st.seed, textureless=st.textureless)
     r.load_object(spec)
     cam = st.camera(category, instance, video)
     noise = st.sensor()
@@ -99,6 +104,11 @@ def _render_task(args) -> tuple[int, dict[str, float]]:
     kinect = st.rgb_degradation == "kinect"
     if kinect:
         exposure, wb = st.recording_gains(category, instance, video)
+        colour_camera = st.kinect_rgb
+        if st.video_noise_ev > 0:  # this video's analog gain
+            g = st.recording_noise_gain(category, instance, video)
+            colour_camera = dataclasses.replace(colour_camera, shot_noise=colour_camera.shot_noise * g,
+                                                read_noise=colour_camera.read_noise * g)
     hidden = {}
     for frame, pose in st.poses(category, instance, video):
         rng = np.random.default_rng([st.seed, cat_key, instance, video, frame])
@@ -112,7 +122,7 @@ def _render_task(args) -> tuple[int, dict[str, float]]:
 
             def camera_model(rgb, loc, gain=gain, rgb_rng=rgb_rng):
                 phase = ((loc[0] - 1) % 2, (loc[1] - 1) % 2)
-                return degrade_rgb(rgb, st.kinect_rgb, rgb_rng, exposure=gain, wb=wb, phase=phase)
+                return degrade_rgb(rgb, colour_camera, rgb_rng, exposure=gain, wb=wb, phase=phase)
 
             extra = dict(rgb_model=camera_model, occluders=occluder_candidates(spec, cam, st.occluders, occ_rng),
                          coverage=(st.occluders.coverage_min, st.occluders.coverage_max))
@@ -226,15 +236,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=d.seed)
     ap.add_argument("--instances", type=int, default=d.instances_per_category)
     ap.add_argument("--categories", nargs="+", default=list(d.categories), choices=sorted(CATEGORY_SYMMETRY))
-    ap.add_argument("--hole-rate", type=float, default=d.hole_rate)
+    ap.add_argument("--hole-rate", type=float, default=None,
+                    help=f"depth hole fraction (default {d.hole_rate}; the hard variant's {HARD_OVERRIDES['hole_rate']})")
     ap.add_argument("--rgb-degradation", default=d.rgb_degradation, choices=RGB_DEGRADATIONS,
                     help="kinect: Kinect v1 colour camera model and partial occluders")
+    ap.add_argument("--variant", default="default", choices=TURNTABLE_VARIANTS,
+                    help="hard: textureless objects, 160x120 frames, stronger colour drift and noise, noisier depth")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     st = dataclasses.replace(d, views_per_video=a.views, seed=a.seed, instances_per_category=a.instances,
-                             categories=tuple(a.categories), hole_rate=a.hole_rate,
-                             rgb_degradation=a.rgb_degradation)
+                             categories=tuple(a.categories), rgb_degradation=a.rgb_degradation)
+    if a.variant == "hard":
+        st = hard_variant(st)
+    if a.hole_rate is not None:
+        st = dataclasses.replace(st, hole_rate=a.hole_rate)
     t0 = time.perf_counter()
     root = ensure_turntable(a.out, st, workers=a.workers, progress=not a.no_progress)
     sheet = write_contact_sheet(root, root.parent / "contact_sheet.png")

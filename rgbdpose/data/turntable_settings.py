@@ -22,7 +22,8 @@ from .objects import CATEGORY_SYMMETRY, DEFAULT_CATEGORIES
 from .occluders import Occluders
 from .sensor import SensorNoise
 
-__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS"]
+__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "TURNTABLE_VARIANTS", "HARD_KINECT_RGB",
+           "HARD_OVERRIDES", "hard_variant"]
 
 #: Bump when the renderer's output changes for the same settings (it is part of the cache key).
 RENDERER_VERSION = "1"
@@ -33,6 +34,9 @@ RGB_DEGRADATIONS = ("none", "kinect")
 #: key and settings.json) when ``rgb_degradation = "none"``, so a clean set's key does not
 #: depend on them.
 _DEGRADATION_FIELDS = ("rgb_degradation", "kinect_rgb", "occluders")
+#: Settings that only the "hard" variant moves, with their defaults: left out of ``to_dict`` (the
+#: cache key, settings.json) while at the default, so the clean and kinect sets keep their keys.
+_VARIANT_FIELDS = {"textureless": False, "video_noise_ev": 0.0}
 _SENSOR = SensorNoise()
 
 
@@ -61,6 +65,13 @@ class TurntableSettings:
         noise_coef, disparity_subpixel, baseline_m, edge_threshold_m,
             edge_dropout, hole_rate, hole_sigma_px, max_range_m: the depth sensor
             model (see :class:`rgbdpose.data.sensor.SensorNoise`).
+        rgb_degradation, kinect_rgb, occluders: the colour camera model ("kinect") and the
+            partial occluders of the degraded set.
+        textureless: every object in one uniform colour, no mesh texture
+            (:func:`rgbdpose.data.objects.make_textureless`).
+        video_noise_ev: (kinect only) half-range, in EV, of a per-video gain 2**U(±ev) of the
+            colour camera's noise: shot-noise variance and read-noise std × gain, as an analog
+            gain does; 0 = the same noise in every video.
     """
 
     categories: tuple[str, ...] = DEFAULT_CATEGORIES
@@ -97,6 +108,8 @@ class TurntableSettings:
     rgb_degradation: str = "none"
     kinect_rgb: KinectRGB = KinectRGB()
     occluders: Occluders = Occluders()
+    textureless: bool = False
+    video_noise_ev: float = 0.0
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.categories if c not in CATEGORY_SYMMETRY]
@@ -112,6 +125,8 @@ class TurntableSettings:
             raise ValueError(f"rgb_degradation must be one of {', '.join(RGB_DEGRADATIONS)}, got {self.rgb_degradation!r}")
         if not isinstance(self.kinect_rgb, KinectRGB) or not isinstance(self.occluders, Occluders):
             raise TypeError("kinect_rgb must be a KinectRGB and occluders an Occluders")
+        if not (np.isfinite(self.video_noise_ev) and self.video_noise_ev >= 0):
+            raise ValueError(f"video_noise_ev must be a finite number >= 0, got {self.video_noise_ev!r}")
 
     def sensor(self) -> SensorNoise:
         """The depth sensor model these settings describe."""
@@ -121,6 +136,9 @@ class TurntableSettings:
         d = dataclasses.asdict(self)
         if self.rgb_degradation == "none":
             for k in _DEGRADATION_FIELDS:
+                del d[k]
+        for k, default in _VARIANT_FIELDS.items():
+            if d[k] == default:
                 del d[k]
 
         def plain(v):
@@ -161,6 +179,13 @@ class TurntableSettings:
         rng = np.random.default_rng([self.seed, zlib.crc32(category.encode()), instance, video, 13])
         return recording_gains(self.kinect_rgb, rng)
 
+    def recording_noise_gain(self, category: str, instance: int, video: int) -> float:
+        """The colour camera's noise gain of one video (1 when ``video_noise_ev`` = 0)."""
+        if self.video_noise_ev == 0:
+            return 1.0
+        rng = np.random.default_rng([self.seed, zlib.crc32(category.encode()), instance, video, 23])
+        return float(2.0 ** rng.uniform(-self.video_noise_ev, self.video_noise_ev))
+
     def camera(self, category: str, instance: int, video: int) -> Camera:
         """The camera of one video (elevation by video, seeded distance jitter)."""
         el = self.elevations_deg[list(self.videos).index(video)]
@@ -168,3 +193,39 @@ class TurntableSettings:
         dist = self.camera_distance_m + rng.uniform(-1, 1) * self.camera_distance_jitter_m
         return camera_for(el, dist, self.target_height_m, f=self.focal_px, cx=self.cx, cy=self.cy,
                           width=self.width, height=self.height, near=self.near_m, far=self.far_m)
+
+
+# -- the "hard" variant -----------------------------------------------------------------------
+#: Values of ``data.turntable.variant``.
+TURNTABLE_VARIANTS = ("default", "hard")
+
+#: The hard set's colour camera: the "kinect" model with twice the per-video exposure and
+#: white-balance drift, 1.4× its shot- and 1.5× its read-noise std (before the per-video
+#: noise gain, ``video_noise_ev``), and about half its blur in pixels (the
+#: 160×120 frame's pixels are 4× larger; supersample = 4 box-filters each over the
+#: 640×480 frame's pixels). [recon] Chosen to be hard, not measured.
+HARD_KINECT_RGB = KinectRGB(defocus_sigma_px=0.4, motion_blur_px=0.5, exposure_ev=2.0 / 3.0, exposure_flicker=0.03,
+                            wb_sigma=0.16, shot_noise=4e-3, read_noise=4.5e-3, bayer=True)
+
+#: What ``hard_variant`` sets (everything else, the seed, categories, poses and geometry
+#: included, stays as given): textureless objects; a 160×120 sensor (focal and principal point
+#: / 4, so crops are ~4× smaller: 15-50 px); the kinect colour camera with
+#: :data:`HARD_KINECT_RGB` and a per-video noise gain 2**U(±1); no occluders; noisier depth
+#: (2× axial noise, 5 % holes in smaller blobs). Two depth constants are per pixel and are
+#: scaled to keep their 640×480 meaning: the disparity step stays 1/8 px of the 640-px IR
+#: camera (4 × 8 sub-pixel steps of the 160-px frame), and the discontinuity threshold, a
+#: depth span over a 3×3 window whose pixels are now 4× wider, is 4 × 2 cm (at 2 cm, a third
+#: of the object's pixels are dropped as edges).
+HARD_OVERRIDES: dict = dict(
+    textureless=True,
+    width=160, height=120, focal_px=_SENSOR.focal_px / 4, cx=80.0, cy=60.0,
+    supersample=4, crop_margin_px=2,
+    rgb_degradation="kinect", kinect_rgb=HARD_KINECT_RGB, occluders=Occluders(prob=0.0), video_noise_ev=1.0,
+    noise_coef=2 * _SENSOR.noise_coef, disparity_subpixel=4 * _SENSOR.disparity_subpixel,
+    hole_rate=0.05, hole_sigma_px=1.0, edge_threshold_m=4 * _SENSOR.edge_threshold_m,
+)
+
+
+def hard_variant(settings: TurntableSettings = TurntableSettings()) -> TurntableSettings:
+    """The "hard" variant of ``settings`` (:data:`HARD_OVERRIDES`); cached under its own key."""
+    return dataclasses.replace(settings, **HARD_OVERRIDES)
