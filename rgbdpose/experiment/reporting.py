@@ -59,6 +59,7 @@ def hparams(cfg: DictConfig) -> dict:
         "dhog_pose_prior": str(cfg.embedding.dhog_pose_prior),
         "model_level": str(cfg.data.model_level),
         "rgb_degradation": str(cfg.data.turntable.rgb_degradation),
+        "turntable_variant": str(cfg.data.turntable.variant),
         "seed": int(cfg.seed),
     }
 
