@@ -29,7 +29,8 @@ from typing import Literal, Tuple
 import torch
 from torch import Tensor
 
-from rgbdpose.kernels import median_heuristic, normalize_kernel, set_kernel, set_kernel_diag
+from rgbdpose.kernels import (exact_set_kernel, exact_set_kernel_diag, median_heuristic, normalize_kernel, set_kernel,
+                              set_kernel_diag)
 from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_map
 from rgbdpose.settings import positive, positive_int, positive_list, setting, to_dict, validate
 
@@ -213,19 +214,41 @@ class ImageKernels:
         row = K.mean(1, keepdim=True)
         return K - col[None, :] - row + total
 
-    def _scales(self, rgb_scale, depth_scale) -> tuple[float, float]:
+    def _scales(self, rgb_scale, depth_scale):
+        """The scales as floats, or as given where a tensor asks for a gradient."""
         s = self.settings
-        r = float(s.rgb_bandwidth_scale if rgb_scale is None else rgb_scale)
-        d = float(s.depth_bandwidth_scale if depth_scale is None else depth_scale)
-        self._check_rgb_scale(r)
+        r = s.rgb_bandwidth_scale if rgb_scale is None else rgb_scale
+        d = s.depth_bandwidth_scale if depth_scale is None else depth_scale
+        if not (isinstance(r, Tensor) and r.requires_grad):
+            r = float(r)
+            self._check_rgb_scale(r)
+        elif s.set_kernel == "rff":
+            raise ValueError("the rff visual kernel has no bandwidth gradient (its frequencies are drawn for one scale)")
+        if not (isinstance(d, Tensor) and d.requires_grad):
+            d = float(d)
         return r, d
 
+    def _exact_rgb(self, Ya, va, scale: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """Raw visual kernel of ``Ya`` against the training sets, differentiable in ``scale``
+        (:func:`rgbdpose.kernels.exact_set_kernel`), with both sides' self-similarities."""
+        sig = self.sigma_rgb * scale.to(self._Y.dtype)
+        raw = exact_set_kernel(Ya, va, self._Y.to(Ya.device), self.train_valid, sig).double()
+        d_rows = exact_set_kernel_diag(Ya, va, sig).double()
+        d_cols = exact_set_kernel_diag(self._Y, self.train_valid, sig).double().to(Ya.device)
+        return raw, d_rows, d_cols
+
     def train(self, rgb_scale=None, depth_scale=None) -> tuple[Tensor, Tensor]:
-        """Normalised training kernels ``(n, n)`` at the scales (default: the fixed ones), exact at any scale."""
+        """Normalised training kernels ``(n, n)`` at the scales (default: the fixed ones), exact at
+        any scale; a scale given as a tensor that requires grad gives kernels differentiable in it
+        (the visual one through :func:`rgbdpose.kernels.exact_set_kernel`)."""
         r, d = self._scales(rgb_scale, depth_scale)
-        if self._rgb.get(r, (None,))[0] is None:
-            self.add_rgb_scales([r])
-        raw, diag = self._rgb.get(r, (None, None))
+        if isinstance(r, Tensor):
+            raw, diag, _ = self._exact_rgb(self._Y, self.train_valid, r)
+            self._rgb[float(r.detach())] = (raw.detach(), diag.detach())
+        else:
+            if self._rgb.get(r, (None,))[0] is None:
+                self.add_rgb_scales([r])
+            raw, diag = self._rgb.get(r, (None, None))
         if raw is None:
             raise ValueError("these ImageKernels were rebuilt for prediction only: no training kernels")
         K = self._normalise(raw, diag, diag, None, "rgb")
@@ -266,11 +289,16 @@ class ImageKernels:
         return rows, d2
 
     def test(self, features, rgb_scale=None, depth_scale=None) -> tuple[Tensor, Tensor]:
-        """Normalised test-vs-train kernels ``(m, n)`` at the scales (default: the fixed ones)."""
+        """Normalised test-vs-train kernels ``(m, n)`` at the scales (default: the fixed ones);
+        differentiable in a scale given as a tensor that requires grad, as in :meth:`train`."""
         r, d = self._scales(rgb_scale, depth_scale)
-        rows, d2 = self._test_rows(features, [r])
-        rawKt, dt = rows[r]
-        diag = self._rgb_diag(r).to(rawKt.device)
+        if isinstance(r, Tensor):
+            rows, d2 = self._test_rows(features, [])
+            rawKt, dt, diag = self._exact_rgb(self._memo[3], features.valid, r)
+        else:
+            rows, d2 = self._test_rows(features, [r])
+            rawKt, dt = rows[r]
+            diag = self._rgb_diag(r).to(rawKt.device)
         K_train = G_train = None
         if self.settings.normalize == "center":
             K_train, G_train = self.train(r, d)

@@ -23,6 +23,7 @@ kernel construction and the ridge solve.
 from __future__ import annotations
 
 import itertools
+import math
 from typing import Sequence
 
 import numpy as np
@@ -32,8 +33,8 @@ from rgbdpose.errors import NotFittedError
 from rgbdpose.image_kernels import FoldKernels
 from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
-from rgbdpose.regression.heldout import (fold_path_predictions, heldout_groups, path_angular_error,
-                                         ridge_path_predictions)
+from rgbdpose.regression.heldout import (fold_path_predictions, fold_residuals, heldout_groups, heldout_residuals,
+                                         path_angular_error, ridge_path_predictions)
 from rgbdpose.regression.learned import learn_hyperparameters
 from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
 from rgbdpose.regression.settings import RegressionSettings
@@ -121,6 +122,85 @@ def _widen(values: list, best, lo: float, hi: float, factor: float, count: int) 
 
 def _on_edge(values, best) -> bool:
     return len(values) > 1 and (best == min(values) or best == max(values))
+
+
+def _heldout_loss(built_rgb, built_depth, weights, alpha, V, on_folds: bool) -> torch.Tensor:
+    """Learned MKL's held-out MSE from the visual kernels of ``built_rgb`` and the depth kernels of
+    ``built_depth`` (both as :meth:`ImageKernels.train` or :meth:`FoldKernels.pairs` return them)."""
+    w = weights.to(torch.float64)
+    if not on_folds:
+        K = w[0] * built_rgb[0] + w[1] * built_depth[1]
+        return heldout_residuals(K, V, alpha, None).pow(2).sum(-1).mean()
+    pairs = [(tr, ho, w[0] * kr[0] + w[1] * kd[1], w[0] * hr[0] + w[1] * hd[1])
+             for (tr, ho, kr, hr), (_, _, kd, hd) in zip(built_rgb, built_depth)]
+    return fold_residuals(pairs, V, alpha).pow(2).sum(-1).mean()
+
+
+def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learned):
+    """The visual log-scale u of learned MKL, by a secant search on the exact dL/du.
+
+    L(u) is the held-out loss after the inner Adam run over (η, log λ, log depth scale) at u.
+    At that run's end the inner parameters are stationary, so dL/du is the partial derivative
+    (the envelope theorem), computed exactly through :func:`rgbdpose.kernels.exact_set_kernel`
+    (its dK/dσ comes with the forward pass). One visual-kernel pass per evaluation: u steps by
+    log 2 downhill until the derivative changes sign (a bracket; the only limit is
+    ``SEARCH_LIMITS["scale"]``, reported if reached), then regula falsi inside the bracket, at
+    most ``learned.scale_evaluations`` evaluations in all. The evaluation with the lowest loss wins.
+    """
+    lo, hi = (math.log(x) for x in SEARCH_LIMITS["scale"])
+    evals = []
+
+    def evaluate(u):
+        r = torch.tensor(math.exp(u), dtype=torch.float64, requires_grad=True)
+        built_rgb = kernels_at(r, None)  # the exact visual kernels, with their graph to r
+        prev = min(evals, key=lambda e: e["loss"]) if evals else None
+        res = inner(math.exp(u), prev["result"].scales[0] if prev else init_scales[1],
+                    prev["result"].alpha if prev else alpha0, prev["result"].weights if prev else None,
+                    learned.steps if prev is None else max(1, learned.steps // 2))
+        d = torch.tensor(res.scales[0], dtype=torch.float64)
+        loss = _heldout_loss(built_rgb, kernels_at(math.exp(u), d), res.weights, torch.tensor(res.alpha), V, on_folds)
+        (g,) = torch.autograd.grad(loss, r)
+        e = {"u": u, "rgb_scale": math.exp(u), "loss": float(loss.detach()), "grad_u": float(g) * math.exp(u),
+             "result": res, "on_limit": u <= lo + 1e-9 or u >= hi - 1e-9}
+        evals.append(e)
+        return e
+
+    a = evaluate(math.log(init_scales[0]))
+    budget = max(1, learned.scale_evaluations)
+    b, step = None, math.log(2.0)
+    while len(evals) < budget and abs(a["grad_u"]) > 0:
+        u = min(hi, max(lo, a["u"] - math.copysign(step, a["grad_u"])))
+        if u == a["u"]:
+            break  # at a documented limit
+        c = evaluate(u)
+        if math.copysign(1, c["grad_u"]) != math.copysign(1, a["grad_u"]):
+            b = c
+            break
+        a = c
+    side = 0
+    while b is not None and len(evals) < budget:
+        # regula falsi on dL/du = 0 between a and b, with the Illinois halving against stagnation
+        ga, gb = a["grad_u"], b["grad_u"]
+        u = (a["u"] * gb - b["u"] * ga) / (gb - ga)
+        if abs(u - a["u"]) < 0.02 or abs(u - b["u"]) < 0.02:
+            break
+        c = evaluate(u)
+        if math.copysign(1, c["grad_u"]) == math.copysign(1, ga):
+            a, side = c, side - 1
+            if side < -1:
+                b = dict(b, grad_u=b["grad_u"] / 2)
+        else:
+            b, side = c, side + 1
+            if side > 1:
+                a = dict(a, grad_u=a["grad_u"] / 2)
+    best = min(evals, key=lambda e: e["loss"])
+    history = {k: [] for k in ("loss", "weights", "alpha", "scales", "lr")}
+    for e in evals:
+        for k in ("loss", "weights", "alpha", "lr"):
+            history[k] += e["result"].history[k]
+        history["scales"] += [[e["rgb_scale"], x[0]] for x in e["result"].history["scales"]]
+    history["rgb_search"] = [{k: e[k] for k in ("rgb_scale", "loss", "grad_u")} for e in evals]
+    return best, history
 
 
 class PoseRegressor:
@@ -229,21 +309,32 @@ class PoseRegressor:
                 "grid": {"alpha_rel": rel, "rgb_scale": r_axis, "depth_scale": d_axis}}
 
     def _learn(self, kernels, V, folds, init_scales) -> None:
+        """Learned MKL: η, λ and the depth scale by Adam on the held-out loss; the visual scale by a
+        bracketing secant search on the exact derivative of that loss (see :func:`_learn_rgb_scale`)."""
         s, learned = kernels.settings, self.settings.learned
 
-        def build(scales):
-            r, d = (scales[0], scales[1]) if scales else (None, None)
+        def kernels_at(r, d):
             return kernels.train(r, d) if folds is None else folds.pairs(r, d)
 
-        res = learn_hyperparameters(
-            build, V, None, n_kernels=2, alpha=self.settings.alpha, scales=init_scales,
-            learn_alpha=learned.learn_alpha, learn_scales=learned.learn_bandwidths and bool(init_scales),
-            steps=learned.steps, lr=learned.lr, folds=folds is not None,
-        )  # fmt: skip
-        self.weights_ = res.weights.cpu()
-        self.alpha_ = res.alpha
-        self.rgb_scale_, self.depth_scale_ = res.scales if res.scales else (s.rgb_bandwidth_scale, s.depth_bandwidth_scale)
-        self.history_ = res.history
+        def inner(r, d0, alpha0, weights0, steps):
+            return learn_hyperparameters(
+                lambda sc: kernels_at(r, sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
+                scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
+                steps=steps, lr=learned.lr, folds=folds is not None, init_weights=weights0,
+            )  # fmt: skip
+
+        if not init_scales:
+            res = inner(None, s.depth_bandwidth_scale, self.settings.alpha, None, learned.steps)
+            self.weights_, self.alpha_, self.history_ = res.weights.cpu(), res.alpha, res.history
+            self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
+            return
+        best, history = _learn_rgb_scale(kernels_at, inner, V, folds is not None, init_scales, self.settings.alpha,
+                                         learned)
+        self.weights_ = best["result"].weights.cpu()
+        self.alpha_ = best["result"].alpha
+        self.rgb_scale_, self.depth_scale_ = best["rgb_scale"], best["result"].scales[0]
+        self.history_ = history
+        self.edges_ = {"alpha": False, "rgb_scale": best["on_limit"], "depth_scale": False}
 
     # ------------------------------------------------------------------ fit / predict
     def folds_for(self, train, kernels) -> FoldKernels | None:
@@ -294,6 +385,7 @@ class PoseRegressor:
             best = search["best"]
             self.selection_ = search["table"]
             self.edges_ = search["edges"]
+            self.search_grid_ = search["grid"]
             self.rgb_scale_, self.depth_scale_ = best["rgb_scale"], best["depth_scale"]
             self.alpha_rel_ = best["alpha_rel"]
             self.weights_ = None if best["weights"] is None else best["weights"].detach().double().cpu()

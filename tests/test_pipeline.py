@@ -79,7 +79,9 @@ def test_grid_selection_is_the_heldout_argmin(data, kernels):
     train, test, _ = data
     reg = PoseRegressor("gsgb").fit(train, kernels)
     table = reg.selection_
-    assert len(table) == len(kernels.rgb_nodes) * len(reg.settings.alpha_grid)
+    grid = reg.search_grid_  # the final axes, after any widening of an edge
+    assert len(table) == len(grid["rgb_scale"]) * len(grid["alpha_rel"])
+    assert set(reg.settings.alpha_grid) <= set(grid["alpha_rel"])
     best = min(table, key=lambda r: r["heldout_error_deg"])
     assert (reg.rgb_scale_, reg.alpha_rel_) == (best["rgb_scale"], best["alpha_rel"])
     from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles

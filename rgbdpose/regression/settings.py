@@ -28,6 +28,9 @@ class LearnedSettings:
     #: Learn λ and the two bandwidth scales with η (by gradient on the held-out loss).
     learn_alpha: bool = True
     learn_bandwidths: bool = True
+    #: Evaluations of the exact visual kernel in the search of its scale (each one pass over
+    #: the feature pairs, and one Adam run of `steps` (the first) or `steps` / 2 (the others)).
+    scale_evaluations: int = setting(5, check=positive_int)
 
     def __post_init__(self) -> None:
         validate(self, "regression.learned")

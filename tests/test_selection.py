@@ -1,0 +1,141 @@
+"""Honest selection: held-out folds embedded like the test, searches that bracket their optimum,
+and the visual bandwidth of learned MKL found by its exact gradient."""
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from rgbdpose.image_kernels import FoldKernels
+from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, PoseRegressor
+from rgbdpose.regression import angles_to_targets
+from rgbdpose.regression.heldout import fold_residuals, heldout_folds
+from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
+from rgbdpose.regressor import SEARCH_LIMITS, _widen
+from tests.test_pipeline import EMB, synthetic
+
+PRIOR = dict(EMB, pose_prior=True, sigma_theta=30.0)
+
+
+@pytest.fixture(scope="module")
+def train():
+    p = np.arange(0, 360, 12.0)
+    return FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 4, [4] * len(p), 1)])
+
+
+def _refit_folds(train, settings=EmbeddingSettings(**PRIOR)):
+    folds = []
+    for tr, ho in heldout_folds(train.videos):
+        part = train.subset(tr)
+        kern = ImageKernels(CategoryEmbedding(settings).fit(part), part)
+        folds.append((tr, ho, kern, train.subset(ho)))
+    full = ImageKernels(CategoryEmbedding(settings).fit(train), train)
+    return FoldKernels(folds, full, "refit")
+
+
+def _with_poses(fs: FeatureSet, idx, poses) -> FeatureSet:
+    out = fs.subset(torch.arange(len(fs)))
+    out.poses = out.poses.clone()
+    out.poses[idx] = torch.as_tensor(poses, dtype=torch.float64)
+    return out
+
+
+def test_refit_folds_do_not_see_heldout_labels_and_shared_folds_do(train):
+    """With the pose prior on, the held-out rows of a refit fold do not change when the held-out
+    images' poses change (they are embedded out of sample, like a test image); the rows sliced
+    from the whole training set's kernels do (its embedding used those poses)."""
+    ho = torch.nonzero(train.videos == 4).flatten()
+    g = torch.Generator().manual_seed(0)
+    moved = _with_poses(train, ho, train.poses[ho][torch.randperm(len(ho), generator=g)])
+    settings = EmbeddingSettings(**PRIOR)
+    refit = [_refit_folds(t, settings).pairs(1.0, 1.0) for t in (train, moved)]
+    # the fold that holds out video 4: its held-out rows, K and G
+    for m in (0, 1):
+        torch.testing.assert_close(refit[0][1][3][m], refit[1][1][3][m], atol=0, rtol=0)
+    shared = [FoldKernels.shared(ImageKernels(CategoryEmbedding(settings).fit(t), t), t.videos).pairs(1.0, 1.0)
+              for t in (train, moved)]
+    assert (shared[0][1][3][0] - shared[1][1][3][0]).abs().max() > 1e-3
+
+
+def test_refit_fold_rows_are_the_fold_embeddings_out_of_sample_kernels(train):
+    folds = _refit_folds(train)
+    for (tr, ho, (Ktr, Gtr), (Kho, Gho)), (_, _, kern, held) in zip(folds.pairs(0.5, 2.0), folds.folds):
+        emb = kern.embedding
+        Yt, Zt = emb.transform(held)
+        Y, Z = emb.train_embeddings()
+        from rgbdpose.kernels import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag
+
+        sig = float(median_heuristic(Y, train.valid[tr])) * 0.5
+        raw = set_kernel(Yt, held.valid, Y, train.valid[tr], sig).double()
+        want = normalize_kernel(raw, set_kernel_diag(Yt, held.valid, sig).double(),
+                                set_kernel_diag(Y, train.valid[tr], sig).double())
+        torch.testing.assert_close(Kho, want, atol=1e-6, rtol=1e-6)
+        torch.testing.assert_close(Gho, rbf_kernel(Zt.double(), Z.double(), float(median_heuristic(Z)) * 2.0),
+                                   atol=1e-9, rtol=1e-9)
+        assert Ktr.shape == (len(tr), len(tr)) and Kho.shape == (len(ho), len(tr))
+
+
+def test_fold_residuals_equal_a_direct_ridge_fit():
+    g = torch.Generator().manual_seed(3)
+    X = torch.randn(12, 3, generator=g, dtype=torch.float64)
+    K = X @ X.T + torch.eye(12, dtype=torch.float64)
+    V = torch.randn(12, 2, generator=g, dtype=torch.float64)
+    groups = torch.arange(12) % 3
+    folds = [(tr, ho, K[tr][:, tr], K[ho][:, tr]) for tr, ho in heldout_folds(groups)]
+    res = fold_residuals(folds, V, 0.3)
+    for tr, ho in heldout_folds(groups):
+        B = torch.linalg.solve(K[tr][:, tr] + 0.3 * torch.eye(len(tr), dtype=torch.float64), V[tr])
+        torch.testing.assert_close(res[ho], V[ho] - K[ho][:, tr] @ B)
+
+
+def test_widen_extends_an_edge_and_stops_at_the_limit():
+    assert _widen([1.0, 2.0, 4.0], 1.0, 0.1, 100.0, 2.0, 1) == [0.5, 1.0, 2.0, 4.0]
+    assert _widen([1.0, 2.0, 4.0], 4.0, 0.1, 100.0, 2.0, 2) == [1.0, 2.0, 4.0, 8.0, 16.0]
+    assert _widen([1.0, 2.0, 4.0], 2.0, 0.1, 100.0, 2.0, 1) is None  # interior: nothing to do
+    assert _widen([1.0, 2.0, 4.0], 4.0, 0.1, 4.0, 2.0, 1) is None  # at the hard limit
+
+
+def test_grid_search_brackets_an_optimum_outside_the_first_grid(train):
+    """A λ grid that stops above the held-out optimum is widened until the choice is interior, and
+    the choice equals the argmin of a dense reference search over λ at the chosen scale."""
+    kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train), train)
+    high = tuple(float(x) for x in np.logspace(0, 1, 4))  # 1 ... 10: far too much ridge here
+    reg = PoseRegressor("gsgb", RegressionSettings(alpha_grid=high, fold_embedding="shared")).fit(train, kern)
+    assert reg.alpha_rel_ < 1.0 and not reg.edges_["alpha"]
+    grid = reg.search_grid_["alpha_rel"]
+    assert min(grid) < reg.alpha_rel_ < max(grid)
+    fixed = PoseRegressor("gsgb", RegressionSettings(alpha_grid=high, bracket=False, fold_embedding="shared"))
+    fixed.fit(train, kern)
+    assert fixed.edges_["alpha"] and fixed.alpha_rel_ == 1.0  # the unwidened search ends on its edge
+    best = min((r for r in reg.selection_ if r["rgb_scale"] == reg.rgb_scale_), key=lambda r: r["heldout_error_deg"])
+    assert best["alpha_rel"] == reg.alpha_rel_
+
+
+def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train):
+    """With nothing else learned (one Adam step of lr 1e-12: η, λ and the depth scale stay), learned MKL's
+    visual scale is a search on the exact dL/du: it lands at the minimum of the held-out loss
+    over a dense reference grid of scales, between the grid's nodes, and not on a bound."""
+    emb = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
+    kern = ImageKernels(emb, train)
+    learned = LearnedSettings(steps=1, lr=1e-12, learn_alpha=False, scale_evaluations=12)  # inner parameters stay
+    reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, fold_embedding="shared", learned=learned))
+    reg.fit(train, kern)
+    V = angles_to_targets(train.poses.double())
+    folds = FoldKernels.shared(kern, train.videos)
+
+    def loss(r):
+        pairs = [(tr, ho, 0.5 * k[0] + 0.5 * k[1], 0.5 * h[0] + 0.5 * h[1]) for tr, ho, k, h in folds.pairs(r, 1.0)]
+        return float(fold_residuals(pairs, V, 0.05).pow(2).sum(-1).mean())
+
+    dense = np.exp(np.linspace(math.log(0.1), math.log(8.0), 81))
+    values = [loss(r) for r in dense]
+    ref = dense[int(np.argmin(values))]
+    assert 0 < np.argmin(values) < len(dense) - 1, "the reference optimum must be interior"
+    assert abs(math.log(reg.rgb_scale_ / ref)) < math.log(dense[1] / dense[0]) * 1.5
+    assert loss(reg.rgb_scale_) <= min(values) * (1 + 1e-3)  # the search stops when a step is under 0.02 in log-scale
+    nodes = [0.25, 0.5, 1.0, 2.0, 4.0]
+    assert min(abs(math.log(reg.rgb_scale_ / n)) for n in nodes) > 0.05, "the optimum of this set is off the grid"
+    assert not reg.edges_["rgb_scale"]
+    lo, hi = SEARCH_LIMITS["scale"]
+    assert lo < reg.rgb_scale_ < hi
