@@ -21,7 +21,7 @@ from rgbdpose.metrics import (
 
 from .results import GroupResult
 
-__all__ = ["compute_metrics", "weight_sweep", "significance"]
+__all__ = ["compute_metrics", "weight_sweep", "significance", "selection_edges"]
 
 NOTES = {
     "accuracy": "per image 100*(1 - delta/180), delta the angular error in degrees",
@@ -32,12 +32,38 @@ NOTES = {
     "chosen on the training videos only (regression.select)",
     "oracle": "best fixed eta_rgb per group chosen on the TEST video: an upper bound, not a method",
     "kernel_stats": "off-diagonal mean/std/min/max of the training kernels K, G and of the test rows",
+    "selection_edges": "chosen values (lambda, scales) on an edge of their final search axis, per method; an "
+    "edge is widened until the optimum is interior or a hard limit (rgbdpose.regressor.SEARCH_LIMITS) holds",
     "significance": "per fused method: mean accuracy difference from gsGB with a paired two-level bootstrap "
     "95% interval (categories, then test images within categories)",
     "collapse": "guard against collapsed fusion: per category, each fused method whose mean accuracy is more "
     "than margin points below the worse of dHOG and gsGB in that category (gap = worse single - accuracy); "
     "a defect symptom, not a result. Not checked (a note says why) unless both single kernels ran",
 }
+
+
+def selection_edges(hyper: dict) -> dict:
+    """How many chosen values sit on an edge of their final search axis, per method and axis.
+
+    A grid-searched λ or scale counts when the fit recorded ``on_edge`` for it (the search widens
+    an edge until the optimum is interior or a hard limit holds, so an edge here is a limit); a
+    learned visual scale counts when its search stopped on ``SEARCH_LIMITS``.
+    """
+    per_method, edge, total = {}, 0, 0
+    for key, per_group in hyper.items():
+        counts = {}
+        for h in per_group.values():
+            for axis, on in (h.get("on_edge") or {}).items():
+                if on is None:
+                    continue
+                c = counts.setdefault(axis, [0, 0])
+                c[0] += int(bool(on))
+                c[1] += 1
+        if counts:
+            per_method[key] = {axis: {"on_edge": c[0], "of": c[1]} for axis, c in counts.items()}
+            edge += sum(c[0] for c in counts.values())
+            total += sum(c[1] for c in counts.values())
+    return {"per_method": per_method, "on_edge": edge, "of": total, "fraction": edge / total if total else 0.0}
 
 
 def significance(results: list[GroupResult], n_boot: int = 2000, seed: int = 0) -> dict:
@@ -116,6 +142,7 @@ def compute_metrics(
         "methods": methods,
         "weights": dict(weights),
         "hyperparameters": dict(hyper),
+        "selection_edges": selection_edges(hyper),
         "kernel_stats": {r.group: r.kernel_stats for r in results if r.kernel_stats},
         "protocol": {
             "train_videos": list(cfg.data.train_videos),

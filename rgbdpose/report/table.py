@@ -354,14 +354,15 @@ def format_selection(metrics: Mapping[str, Any] | str | os.PathLike, digits: int
         >>> m = {"methods": {"MKR": {"median": 85.0, "mean": 74.5, "std_over_categories": 13.0}}, "hyperparameters": {"MKR": {"a": {"alpha": 0.1, "rgb_scale": 1.0,
         ...      "depth_scale": 2.0, "weights": None}}}, "significance": {"MKR": {"diff": -1.0, "low": -2.0, "high": -0.5}}}
         >>> print(format_selection(m).splitlines()[-1])
-        MKR (RGB+D)     0.1          1            2        –  -1.00 [-2.00, -0.50] *
+        MKR (RGB+D)     0.1          1            2        –        –  -1.00 [-2.00, -0.50] *
     """
     metrics = load_metrics(metrics)
     hyper = metrics.get("hyperparameters") or {}
     if not hyper:
         return ""
     sig = metrics.get("significance") or {}
-    header = ["Method", "lambda", "rgb scale", "depth scale", "eta_rgb", "mean - gsGB [95% CI]"]
+    header = ["Method", "lambda", "rgb scale", "depth scale", "eta_rgb", "on edge", "mean - gsGB [95% CI]"]
+    edges = (metrics.get("selection_edges") or {}).get("per_method", {})
     rows = []
     for key in [k for k in ordered_methods(metrics["methods"]) if k in hyper]:
         vals = list(hyper[key].values())
@@ -370,9 +371,16 @@ def format_selection(metrics: Mapping[str, Any] | str | os.PathLike, digits: int
         d = sig.get(key)
         diff = "–" if d is None else (f"{d['diff']:.{digits}f} [{d['low']:.{digits}f}, {d['high']:.{digits}f}]"
                                       + (" *" if d["low"] > 0 or d["high"] < 0 else ""))
+        e = edges.get(key, {})
+        on = sum(v["on_edge"] for v in e.values())
         rows.append([method_label(key), f"{med('alpha'):.3g}", f"{med('rgb_scale'):.3g}", f"{med('depth_scale'):.3g}",
-                     f"{np.median(eta):.2f}" if eta else "–", diff])
+                     f"{np.median(eta):.2f}" if eta else "–", f"{on}/{sum(v['of'] for v in e.values())}" if e else "–",
+                     diff])
     out = ["Chosen on the training videos (median over categories)"] + _text_grid(header, rows)
+    total = metrics.get("selection_edges")
+    if total and total.get("of"):
+        out.append(f"On an edge of the final search axis: {total['on_edge']} of {total['of']} chosen values "
+                   f"({100 * total['fraction']:.1f} %; an edge is widened until a hard limit holds)")
     oracle = metrics.get("oracle")
     if oracle:
         out.append(f"Oracle (eta_rgb per category chosen on the TEST video, an upper bound, not a method): "

@@ -131,6 +131,12 @@ class TensorBoardLogger:
                         self.writer.add_scalar(f"per_category/{m}/{cat}", float(c["mean"]), step)
         if table:
             self.writer.add_text("metrics/table", format_markdown_table(metrics), step)
+        edges = metrics.get("selection_edges")
+        if edges and edges.get("of"):
+            lines = [f"{k}: " + ", ".join(f"{a} {v['on_edge']}/{v['of']}" for a, v in e.items())
+                     for k, e in edges["per_method"].items()]
+            self.writer.add_text("metrics/selection_edges", f"on an edge: {edges['on_edge']} of {edges['of']}\n\n"
+                                 + "\n\n".join(lines), step)
         collapse = format_collapse(metrics)
         if collapse:
             n = int(metrics["collapse"].get("n_flagged", 0))
