@@ -139,3 +139,15 @@ def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train):
     assert not reg.edges_["rgb_scale"]
     lo, hi = SEARCH_LIMITS["scale"]
     assert lo < reg.rgb_scale_ < hi
+
+
+def test_selection_edges_counts_each_axis_of_each_group():
+    from rgbdpose.experiment.summary import selection_edges
+
+    hyper = {"gsGB": {"a": {"on_edge": {"alpha": True, "rgb_scale": False, "depth_scale": False}},
+                      "b": {"on_edge": {"alpha": False, "rgb_scale": True, "depth_scale": False}}},
+             "MKR": {"a": {"on_edge": None}}}
+    out = selection_edges(hyper)
+    assert out["per_method"]["gsGB"]["alpha"] == {"on_edge": 1, "of": 2}
+    assert out["per_method"]["gsGB"]["rgb_scale"] == {"on_edge": 1, "of": 2}
+    assert "MKR" not in out["per_method"] and (out["on_edge"], out["of"]) == (2, 6)
