@@ -23,7 +23,7 @@ import os
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal, Optional, Tuple
+from typing import Any, Literal, Optional, Tuple
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
@@ -64,6 +64,12 @@ def _methods(v) -> str | None:
     return f"names unknown method {unknown[0]!r}; choose from {', '.join(METHOD_NAMES)}" if unknown else None
 
 
+def _threads(v) -> str | None:
+    if v is None or v == "auto" or (isinstance(v, int) and not isinstance(v, bool) and v > 0):
+        return None
+    return "must be null (torch's choice), 'auto' (the CPUs this process may run on) or a positive integer"
+
+
 @dataclass(frozen=True)
 class Config:
     """A run: the methods, where it writes, and every stage's settings (each defined in its stage)."""
@@ -76,6 +82,11 @@ class Config:
     device: Literal["auto", "cpu", "cuda"] = "auto"
     seed: int = 0
     deterministic: bool = False
+    #: torch's CPU threads per process, set once at run start (rgbdpose.experiment.environment
+    #: .apply_threads): null = leave torch's choice (under torchrun: CPUs / processes per node),
+    #: "auto" = the CPUs in this process's affinity (divided by the processes per node under
+    #: torchrun), or a number. On a machine shared with other CPU-bound work use 1.
+    threads: Any = setting(None, check=_threads)
     progress: bool = True
     data: DataSettings = field(default_factory=DataSettings)
     features: FeatureSettings = field(default_factory=FeatureSettings)

@@ -8,18 +8,30 @@ not depend on the number of processes.
 
 The backend is gloo on CPU and nccl on CUDA (each process then uses ``cuda:LOCAL_RANK``).
 On CPU each process is given ``cores // local_world_size`` intra-op threads, so that N
-processes do not oversubscribe the machine.
+processes do not oversubscribe the machine (the run's ``threads`` setting overrides this).
+
+Every rank leaves the group together (:meth:`DistContext.close`: a barrier, then
+``destroy_process_group``) right after the gather of the results, before rank 0 writes
+anything: a rank that tears its side down while another still holds the group open can
+take the job down with SIGABRT. A collective waits at most :data:`TIMEOUT` for the other
+ranks; a rank that fails exits, which closes its connections, so the others' next
+collective fails too (and torchrun stops the remaining workers).
 """
 
 from __future__ import annotations
 
 import os
 from dataclasses import dataclass
+from datetime import timedelta
 
 import torch
 import torch.distributed as dist
 
-__all__ = ["DistContext", "assign_groups"]
+__all__ = ["DistContext", "assign_groups", "TIMEOUT"]
+
+#: How long a collective (the gather waits for the slowest rank's whole share of the fit)
+#: may wait for the other ranks before it fails: torch's own default, written out.
+TIMEOUT = timedelta(minutes=30)
 
 
 @dataclass
@@ -28,6 +40,8 @@ class DistContext:
     world_size: int = 1
     local_rank: int = 0
     initialized: bool = False
+    #: The processes on this node (torchrun's LOCAL_WORLD_SIZE).
+    local_world_size: int = 1
 
     @property
     def is_main(self) -> bool:
@@ -49,8 +63,8 @@ class DistContext:
             backend = "gloo"
             torch.set_num_threads(max(1, (os.cpu_count() or 1) // local_world))
         if not dist.is_initialized():
-            dist.init_process_group(backend=backend)
-        return cls(rank=rank, world_size=world, local_rank=local_rank, initialized=True)
+            dist.init_process_group(backend=backend, timeout=TIMEOUT)
+        return cls(rank=rank, world_size=world, local_rank=local_rank, initialized=True, local_world_size=local_world)
 
     def device_for(self, device: torch.device) -> torch.device:
         if device.type == "cuda" and self.initialized:
@@ -77,8 +91,12 @@ class DistContext:
         return box[0]
 
     def close(self) -> None:
+        """Leave the process group, every rank together: call it on all ranks after the last
+        collective (a barrier, then ``destroy_process_group``). Later calls do nothing."""
         if self.initialized and dist.is_initialized():
+            dist.barrier()
             dist.destroy_process_group()
+        self.initialized = False
 
 
 def assign_groups(sizes: dict[str, int], world_size: int) -> list[list[str]]:

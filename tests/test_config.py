@@ -34,6 +34,11 @@ def test_yaml_file_then_override(tmp_path):
         ("features.sift_patch=0", "features.sift_patch"),
         ("seed", "key=value"),
         ("data.turntable.rgb_degradation=jpeg", "rgb_degradation"),
+        ("threads=0", "threads"),
+        ("threads=-2", "threads"),
+        ("threads=1.5", "threads"),
+        ("threads=many", "threads"),
+        ("threads=true", "threads"),
     ],
 )
 def test_bad_values_are_named(override, words):
@@ -121,3 +126,16 @@ def test_approximate_knn_without_faiss_is_one_clear_line(monkeypatch):
         load_config(None, ["embedding.knn=approx"])
     assert "\n" not in str(e.value)
     load_config(None, ["embedding.knn=exact"])  # the exact search needs no faiss
+
+
+@pytest.mark.parametrize("value, expected", [("null", None), ("1", 1), ("3", 3), ("auto", "auto")])
+def test_threads_values(value, expected):
+    assert load_config(None, [f"threads={value}"]).threads == expected
+    assert load_config(None).threads is None  # the default: torch's own choice
+
+
+def test_bad_threads_is_one_line_naming_the_key():
+    with pytest.raises(ConfigError) as e:
+        load_config(None, ["threads=0"])
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith("threads ") and "'auto'" in msg and "got 0" in msg

@@ -216,18 +216,130 @@ def test_killed_run_resumes_from_cache(cache_dir, tmp_path, first_run):
     _approx(_methods(out / "metrics.json"), _methods(first_run / "metrics.json"))
 
 
-def test_torchrun_two_gloo_processes_match_single_process(first_run, cache_dir, tmp_path):
-    out = tmp_path / "dist"
+def _torchrun(cache_dir, out, extra=()):
+    """train.py under torchrun, two gloo processes on the tiny set."""
     args = [
         sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", "train.py",
-        *SMALL, f"data.cache_dir={cache_dir}", f"out={out}", "report.figures=false", "device=cpu",
+        *SMALL, f"data.cache_dir={cache_dir}", f"out={out}", "report.figures=false", "device=cpu", *extra,
     ]
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=300, env=env)
+    return subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=300, env=env)
+
+
+def test_torchrun_two_gloo_processes_match_single_process(first_run, cache_dir, tmp_path):
+    out = tmp_path / "dist"
+    done = _torchrun(cache_dir, out)
     assert done.returncode == 0, (done.stdout[-2000:], done.stderr[-2000:])
     m = json.loads((out / "metrics.json").read_text())
-    assert m["run"]["processes"] == 2
+    assert m["run"]["processes"] == 2 and m["run"]["threads"] >= 1
     _approx(_methods(out / "metrics.json"), _methods(first_run / "metrics.json"))
+
+
+@pytest.fixture
+def busy_cpu():
+    """A CPU-bound process beside the test (a shared machine), killed afterwards."""
+    p = subprocess.Popen([sys.executable, "-c", "while True: pass"])
+    yield p
+    p.kill()
+    p.wait(timeout=10)
+
+
+def _torchrun_repeatedly(times, first_run, cache_dir, tmp_path):
+    """Every run exits 0 and matches the single-process run. Runs after the first reuse the
+    finished groups of one folder: what is repeated is the start, the gather, leaving the
+    process group, and rank 0's writing of the results and TensorBoard after the others left."""
+    out = tmp_path / "dist"
+    expected = _methods(first_run / "metrics.json")
+    for i in range(times):
+        done = _torchrun(cache_dir, out)
+        assert done.returncode == 0, (i, done.stdout[-2000:], done.stderr[-2000:])
+        _approx(_methods(out / "metrics.json"), expected)
+
+
+def test_torchrun_exits_cleanly_beside_a_busy_cpu(busy_cpu, first_run, cache_dir, tmp_path):
+    _torchrun_repeatedly(3, first_run, cache_dir, tmp_path)
+
+
+@pytest.mark.slow
+def test_torchrun_exits_cleanly_beside_a_busy_cpu_10_times(busy_cpu, first_run, cache_dir, tmp_path):
+    _torchrun_repeatedly(10, first_run, cache_dir, tmp_path)
+
+
+_FAILING_RANK = """
+import torch
+from rgbdpose.distributed import DistContext
+
+ctx = DistContext.from_env(torch.device("cpu"))
+if ctx.rank == 1:
+    raise RuntimeError("rank 1 fails before the gather")
+ctx.gather({"rank": ctx.rank})
+ctx.close()
+"""
+
+
+def test_torchrun_a_failing_rank_does_not_hang_the_others(tmp_path):
+    script = tmp_path / "failing_rank.py"
+    script.write_text(_FAILING_RANK)
+    args = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2", str(script)]
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": str(REPO)}
+    t0 = time.time()
+    done = subprocess.run(args, cwd=REPO, capture_output=True, text=True, timeout=120, env=env)
+    assert done.returncode != 0 and "rank 1 fails before the gather" in done.stderr, done.stderr[-2000:]
+    assert time.time() - t0 < 120
+
+
+def test_threads_are_applied_at_run_start_printed_and_restored(monkeypatch, tmp_path):
+    import rgbdpose.experiment.runner as runner
+
+    monkeypatch.setattr(runner, "resolve_data_root", lambda cfg, timer, progress: tmp_path)
+    before = torch.get_num_threads()
+    try:
+        for value, expected in ((1, 1), (3, 3), ("auto", len(os.sched_getaffinity(0)))):
+            lines = []
+            cfg = load_config(None, [f"threads={value}", f"out={tmp_path / 'run'}", "progress=false"])
+            run = runner._start(cfg, lines.append)
+            assert torch.get_num_threads() == expected == run.threads
+            assert f"{expected} thread(s) each" in lines[0]
+        torch.set_num_threads(2)
+        runner._start(load_config(None, [f"out={tmp_path / 'run'}"]), lambda *_: None)
+        assert torch.get_num_threads() == 2  # null leaves torch's setting alone
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_run_training_gives_the_thread_count_back(monkeypatch, tmp_path):
+    import rgbdpose.experiment.runner as runner
+
+    class Stop(Exception):
+        pass
+
+    def stop(cfg, root):
+        seen.append(torch.get_num_threads())
+        raise Stop
+
+    seen = []
+    monkeypatch.setattr(runner, "resolve_data_root", lambda cfg, timer, progress: tmp_path)
+    monkeypatch.setattr(runner, "open_datasets", stop)
+    before = torch.get_num_threads()
+    try:
+        torch.set_num_threads(2)
+        with pytest.raises(Stop):
+            run_training(load_config(None, ["threads=1", f"out={tmp_path / 'run'}"]), echo=lambda *_: None)
+        assert seen == [1] and torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(before)
+
+
+def test_threads_auto_follows_the_affinity_mask(monkeypatch):
+    from rgbdpose.experiment import environment
+
+    monkeypatch.setattr(environment.os, "sched_getaffinity", lambda pid: {0, 3, 5}, raising=False)
+    assert environment.resolve_threads("auto") == 3
+    assert environment.resolve_threads("auto", local_world=2) == 1  # shared among torchrun's processes
+    monkeypatch.delattr(environment.os, "sched_getaffinity")
+    monkeypatch.setattr(environment.os, "cpu_count", lambda: 6)
+    assert environment.resolve_threads("auto") == 6
+    assert environment.machine_info("abc", torch.device("cpu"), 1, 4)["threads"] == 4
 
 
 def test_baselines_in_the_same_table(cache_dir, tmp_path):

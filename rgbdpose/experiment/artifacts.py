@@ -39,9 +39,9 @@ CHECKPOINT_VERSION = 2  # 2: the kernel stage saves its own state; per-method hy
 
 
 def result_key(cfg: DictConfig) -> str:
-    """Hash of every setting that changes a group's results (not out, progress, report)."""
+    """Hash of every setting that changes a group's results (not out, progress, report, device, threads)."""
     d = OmegaConf.to_container(cfg, resolve=True)
-    for k in ("out", "progress", "report", "device"):
+    for k in ("out", "progress", "report", "device", "threads"):
         d.pop(k, None)
     d["versions"] = [FEATURES_VERSION, EMBEDDING_VERSION, CHECKPOINT_VERSION]
     return cache_key(d)

@@ -8,6 +8,7 @@ import logging
 from pathlib import Path
 from typing import Callable
 
+import torch
 from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
@@ -20,7 +21,7 @@ from rgbdpose.methods import spec
 from rgbdpose.pipeline import CategoryEmbedding, FeatureSet, ImageKernels, PoseRegressor
 
 from .artifacts import FEATURES_VERSION, eval_dir, load_checkpoint, write_results
-from .environment import Timer, resolve_device
+from .environment import Timer, apply_threads, resolve_device
 from .fitting import kernel_weights
 from .inputs import cnn_inputs, eval_groups, load_features, open_dataset, resolve_data_root
 from .results import GroupResult, Labels
@@ -73,12 +74,20 @@ def run_evaluation(run_dir: Path, cfg: DictConfig, echo: Callable[[str], None] =
     Returns:
         The evaluation's metrics dict.
     """
-    run_dir = Path(run_dir)
+    threads_before = torch.get_num_threads()
+    try:
+        return _evaluate(Path(run_dir), cfg, echo)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _evaluate(run_dir: Path, cfg: DictConfig, echo: Callable[[str], None]) -> dict:
     model_dir = run_dir / "models"
     if not model_dir.is_dir():
         raise ExperimentError(f"{run_dir} holds no models/ folder: is it a finished train.py run?")
     timer = Timer()
     device = resolve_device(cfg.device)
+    apply_threads(cfg.threads)
     root = resolve_data_root(cfg, timer, cfg.progress)
     test_ds = open_dataset(cfg, root, cfg.data.test_videos)
     if len(test_ds) == 0:

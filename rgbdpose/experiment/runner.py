@@ -24,7 +24,7 @@ from rgbdpose.profiling import profile_trace
 from rgbdpose.report.table import format_selection
 
 from .artifacts import EMBEDDING_VERSION, FEATURES_VERSION, load_finished, result_key, save_group, write_results
-from .environment import Timer, git_commit, machine_info, resolve_device
+from .environment import Timer, apply_threads, git_commit, machine_info, resolve_device
 from .fitting import Caches, process_group
 from .inputs import open_datasets, resolve_data_root, split_groups
 from .reporting import write_reports
@@ -44,11 +44,13 @@ class _Run:
     commit: str
     timer: Timer
     echo: Callable[[str], None]
+    threads: int
     root: Path | None = None
 
 
 def _start(cfg: DictConfig, echo: Callable[[str], None]) -> _Run:
-    """Seeds, processes, the run folder with its config, and the data root (rendered by rank 0)."""
+    """Seeds, processes, torch's threads, the run folder with its config, and the data root
+    (rendered by rank 0)."""
     check_protocol(cfg)
     torch.manual_seed(cfg.seed)
     np.random.seed(cfg.seed)
@@ -56,13 +58,15 @@ def _start(cfg: DictConfig, echo: Callable[[str], None]) -> _Run:
         torch.use_deterministic_algorithms(True, warn_only=True)
     ctx = DistContext.from_env(resolve_device(cfg.device))
     device = ctx.device_for(resolve_device(cfg.device))
+    threads = apply_threads(cfg.threads, ctx.local_world_size)
     if not ctx.is_main:
         echo = lambda *_: None  # noqa: E731 - only rank 0 talks
     run_dir = Path(ctx.broadcast(str(Path(cfg.out) if cfg.out is not None else default_run_dir())))
-    run = _Run(cfg, ctx, device, run_dir, git_commit(), Timer(), echo)
+    run = _Run(cfg, ctx, device, run_dir, git_commit(), Timer(), echo, threads)
     if ctx.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
-        echo(f"rgbdpose run {run_dir} (commit {run.commit}, device {device}, {ctx.world_size} process(es))")
+        echo(f"rgbdpose run {run_dir} (commit {run.commit}, device {device}, {ctx.world_size} process(es), "
+             f"{threads} thread(s) each)")
         echo(to_yaml(cfg))
         write_text(run_dir / "config.yaml", to_yaml(cfg))
         run.root = resolve_data_root(cfg, run.timer, cfg.progress)
@@ -109,8 +113,17 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
     """Fit and evaluate every requested method; returns the run folder.
 
     Under ``torchrun`` each process fits its share of the groups and rank 0 writes the
-    results (see :mod:`rgbdpose.distributed`).
+    results (see :mod:`rgbdpose.distributed`). A ``threads`` setting is undone when the run
+    returns (torch's intra-op threads; the inter-op pool stays as set).
     """
+    threads_before = torch.get_num_threads()
+    try:
+        return _train(cfg, echo)
+    finally:
+        torch.set_num_threads(threads_before)
+
+
+def _train(cfg: DictConfig, echo: Callable[[str], None]) -> Path:
     t_start = time.perf_counter()
     run = _start(cfg, echo)
     train_ds, test_ds = open_datasets(cfg, run.root)
@@ -124,8 +137,8 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
     )
     results, reused = _fit_groups(run, groups, train_ds, test_ds)
     gathered = run.ctx.gather({"results": results, "timing": dict(run.timer.seconds), "reused": reused})
+    run.ctx.close()  # the last collective: every rank leaves the group now, before rank 0 writes
     if not run.ctx.is_main:
-        run.ctx.close()
         return run.run_dir
     results, reused, stage_s = _merge(gathered)
     run.echo(
@@ -135,12 +148,11 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
     timing = {k: round(v, 3) for k, v in stage_s.items()}
     timing["total"] = round(time.perf_counter() - t_start, 3)
     metrics = compute_metrics(results, cfg, symmetry, len(train_ds), len(test_ds), timing,
-                              run=machine_info(run.commit, run.device, run.ctx.world_size))
+                              run=machine_info(run.commit, run.device, run.ctx.world_size, run.threads))
     write_results(run.run_dir, results, metrics)
     selection = format_selection(metrics)
     if selection:  # the chosen values beside the settings that produced them, as YAML comments
         comment = "\n".join("# " + line for line in selection.splitlines())
         write_text(run.run_dir / "config.yaml", to_yaml(cfg) + "\n" + comment + "\n")
     write_reports(run.run_dir, results, metrics, cfg, train_ds, test_ds, run.echo)
-    run.ctx.close()
     return run.run_dir
