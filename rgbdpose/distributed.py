@@ -13,9 +13,9 @@ processes do not oversubscribe the machine (the run's ``threads`` setting overri
 Every rank leaves the group together (:meth:`DistContext.close`: a barrier, then
 ``destroy_process_group``) right after the gather of the results, before rank 0 writes
 anything: a rank that tears its side down while another still holds the group open can
-take the job down with SIGABRT. A collective waits at most :data:`TIMEOUT` for the other
-ranks; a rank that fails exits, which closes its connections, so the others' next
-collective fails too (and torchrun stops the remaining workers).
+take the job down with SIGABRT. A rank that fails exits with an error, and torchrun then
+stops the remaining workers; any collective waits at most :data:`TIMEOUT` for the other
+ranks in any case.
 """
 
 from __future__ import annotations
