@@ -7,6 +7,7 @@ from .eigenmaps import DisconnectedGraphWarning, check_affinity, deterministic_s
 from .estimators import GlobalEmbedding, LocalFeatureEmbedding, NotFittedError
 from .graph import knn_search, local_feature_graph, symmetrize_edges
 from .out_of_sample import embed_out_of_sample
+from .subspace import subspace_eigh
 
 __all__ = [
     "DisconnectedGraphWarning",
@@ -19,5 +20,6 @@ __all__ = [
     "knn_search",
     "laplacian_eigenmaps",
     "local_feature_graph",
+    "subspace_eigh",
     "symmetrize_edges",
 ]
