@@ -9,7 +9,7 @@ import torch
 from scipy.spatial.distance import cdist
 
 from rgbdpose.image_kernels import ImageKernels
-from rgbdpose.kernels import exact_set_kernel, exact_set_kernel_diag, set_kernel, set_kernel_diag
+from rgbdpose.kernels import exact_set_kernel, exact_set_kernel_ard, exact_set_kernel_diag, set_kernel, set_kernel_diag
 
 
 def sets(a=5, k=6, d=3, seed=0, dtype=torch.float64, empty=()):
@@ -257,3 +257,95 @@ def test_diag_equals_kernel_diagonal_and_gradchecks():
         grads.append(torch.autograd.grad(fn(y_, s_).sum(), (y_, s_)))
     for a, b in zip(*grads):
         torch.testing.assert_close(a, b, rtol=1e-10, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------- ARD
+def ref_set_kernel_ard(ya, va, yb, vb, sigmas):
+    """A loop over image pairs and feature pairs, per-dimension bandwidths, in numpy."""
+    s = np.asarray(sigmas, dtype=np.float64)
+    out = np.zeros((len(ya), len(yb)))
+    for i in range(len(ya)):
+        for j in range(len(yb)):
+            a, b = ya[i][va[i]].numpy(), yb[j][vb[j]].numpy()
+            if len(a) and len(b):
+                terms = [np.exp(-0.5 * np.sum(((p - q) / s) ** 2)) for p in a for q in b]
+                out[i, j] = np.mean(terms)
+    return out
+
+
+def test_ard_forward_equals_loop_reference():
+    ya, va = sets(a=5, k=6, d=3, seed=21, empty=(3,))
+    yb, vb = sets(a=4, k=7, d=3, seed=22, empty=(1,))
+    sig = [0.5, 1.3, 2.2]
+    ref = ref_set_kernel_ard(ya, va, yb, vb, sig)
+    for chunk in (None, 1, 3):
+        out = exact_set_kernel_ard(poisoned(ya, va), va, poisoned(yb, vb), vb,
+                                   torch.tensor(sig, dtype=torch.float64), chunk_size=chunk)
+        assert out.shape == (5, 4) and out.dtype == torch.float64
+        np.testing.assert_allclose(out.numpy(), ref, rtol=0, atol=1e-12)
+    # A sequence of floats is accepted too.
+    np.testing.assert_allclose(exact_set_kernel_ard(ya, va, yb, vb, sig).numpy(), ref, rtol=0, atol=1e-12)
+
+
+def test_ard_with_equal_sigmas_is_the_scalar_kernel():
+    ya, va = sets(a=4, k=5, d=3, seed=23)
+    yb, vb = sets(a=3, k=6, d=3, seed=24)
+    s_ard = torch.full((3,), 0.8, dtype=torch.float64, requires_grad=True)
+    s = torch.tensor(0.8, dtype=torch.float64, requires_grad=True)
+    k_ard = exact_set_kernel_ard(ya, va, yb, vb, s_ard)
+    k = exact_set_kernel(ya, va, yb, vb, s)
+    torch.testing.assert_close(k_ard, k, rtol=0, atol=1e-13)
+    w = torch.randn(4, 3, dtype=torch.float64)
+    (w * k_ard).sum().backward()
+    (w * k).sum().backward()
+    # d/ds K(s, s, s) = sum_c dK/dsigma_c at equal bandwidths.
+    torch.testing.assert_close(s_ard.grad.sum(), s.grad, rtol=1e-10, atol=1e-13)
+
+
+def test_ard_gradcheck_sigmas_and_features():
+    ya, va = sets(a=3, k=4, d=3, seed=25, empty=(2,))
+    yb, vb = sets(a=3, k=5, d=3, seed=26)
+    sig = torch.tensor([0.7, 1.1, 1.6], dtype=torch.float64, requires_grad=True)
+    assert torch.autograd.gradcheck(lambda s: exact_set_kernel_ard(ya, va, yb, vb, s, chunk_size=2), (sig,))
+    assert torch.autograd.gradcheck(
+        lambda a, b, s: exact_set_kernel_ard(a, va, b, vb, s, chunk_size=2), (leaf(ya), leaf(yb), sig))
+    # A training kernel (yb is ya): scaled once, both gradients added.
+    assert torch.autograd.gradcheck(lambda a, s: exact_set_kernel_ard(a, va, a, va, s), (leaf(ya), sig))
+
+
+def test_ard_nan_padding_never_reaches_the_sigma_gradient():
+    ya, va = sets(a=4, k=6, d=3, seed=27)
+    yb, vb = sets(a=3, k=5, d=3, seed=28)
+    sig = torch.tensor([0.7, 1.1, 1.6], dtype=torch.float64, requires_grad=True)
+    exact_set_kernel_ard(poisoned(ya, va), va, poisoned(yb, vb), vb, sig).sum().backward()
+    g_poisoned = sig.grad.clone()
+    sig.grad = None
+    exact_set_kernel_ard(ya, va, yb, vb, sig).sum().backward()
+    assert torch.isfinite(g_poisoned).all()
+    torch.testing.assert_close(g_poisoned, sig.grad, rtol=0, atol=1e-13)
+
+
+@pytest.mark.parametrize("sig,match", [
+    ([1.0, 1.0], "shape \\(3,\\)"),
+    ([1.0, 0.0, 1.0], "positive finite"),
+    ([1.0, float("nan"), 1.0], "positive finite"),
+    ([[1.0, 1.0, 1.0]], "shape \\(3,\\)"),
+])
+def test_ard_bad_sigmas_raise(sig, match):
+    y, v = sets(a=2, k=3, d=3, seed=29)
+    with pytest.raises(ValueError, match=match):
+        exact_set_kernel_ard(y, v, y, v, torch.tensor(sig, dtype=torch.float64))
+
+
+def test_ard_saves_no_pair_block():
+    a, k, b, k2, d = 6, 7, 5, 8, 4
+    ya, va = sets(a=a, k=k, d=d, seed=30)
+    yb, vb = sets(a=b, k=k2, d=d, seed=31)
+    ya, yb = leaf(ya), leaf(yb)
+    sig = torch.tensor([0.7, 1.1, 1.6, 0.9], dtype=torch.float64, requires_grad=True)
+    sizes, out = _saved_numels(lambda: exact_set_kernel_ard(ya, va, yb, vb, sig, chunk_size=2))
+    inputs = ya.numel() + va.numel() + yb.numel() + vb.numel()
+    assert max(sizes) < a * k * b * k2
+    assert sum(sizes) <= 3 * inputs + 4 * d + 8  # masked and scaled features, masks, sigmas
+    out.sum().backward()
+    assert ya.grad is not None and yb.grad is not None and sig.grad is not None

@@ -20,6 +20,13 @@ it keeps every ``(chunk, K, B, K2)`` block of pair terms until ``backward``: for
   gradient), ``dL/dy_i^a = sum_{b,j} W (y_i^a - y_j^b)`` and
   ``dL/dy_j^b = sum_{a,i} W (y_j^b - y_i^a)``.
 
+:func:`exact_set_kernel_ard` gives every feature dimension its own bandwidth (automatic
+relevance determination, Neal 1996 "Bayesian Learning for Neural Networks"; Rasmussen &
+Williams 2006, "Gaussian Processes for Machine Learning", eq. 5.2): ``d_ij^2 =
+sum_c (y_ic - y_jc)^2 / sigma_c^2``. That is the distance of the scaled features ``y / sigma``,
+so it calls :func:`exact_set_kernel` at ``sigma = 1`` on them; the chain rule through the
+division is exact, ``dL/dsigma_c = -sum_i (dL/dz_ic) y_ic / sigma_c^2`` with ``z = y / sigma``.
+
 Invalid (padded) features weigh 0 in both passes and get a zero gradient; they are replaced by
 zeros with ``torch.where`` first, so NaN/Inf padding never reaches a sum. An image with no valid
 feature has similarity 0 and gets zero gradient.
@@ -34,7 +41,7 @@ from torch.autograd.function import once_differentiable
 from rgbdpose.kernels.image import _check_sets, _check_sigma, _masked, set_kernel_diag
 from rgbdpose.profiling import stage
 
-__all__ = ["exact_set_kernel", "exact_set_kernel_diag"]
+__all__ = ["exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag"]
 
 #: Elements of one chunk's ``(chunk, K, B, K2)`` block of pair terms (the same bound as
 #: ``set_kernel``'s default); forward holds two such blocks at a time, backward one.
@@ -178,6 +185,65 @@ def exact_set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chun
     if not torch.is_grad_enabled():
         s = s.detach()  # no graph will be built: the forward need not accumulate S
     return _ExactSetKernel.apply(ya, va, yb, vb, s, chunk_size)
+
+
+def _check_ard_sigmas(sigmas, d: int, ref: Tensor) -> Tensor:
+    """``(d,)`` bandwidths in ``ref``'s dtype and device (differentiable cast), checked > 0."""
+    if not isinstance(sigmas, Tensor):
+        sigmas = torch.as_tensor(sigmas, dtype=ref.dtype)
+    if sigmas.dim() != 1 or sigmas.shape[0] != d:
+        raise ValueError(f"expected sigmas of shape ({d},), one bandwidth per feature dimension, "
+                         f"got {tuple(sigmas.shape)}")
+    if not bool(torch.isfinite(sigmas).all()) or not bool((sigmas > 0).all()):
+        raise ValueError(f"expected positive finite sigmas, got {sigmas.tolist()}")
+    return sigmas.to(dtype=ref.dtype, device=ref.device)
+
+
+def exact_set_kernel_ard(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigmas,
+                         chunk_size: int | None = None) -> Tensor:
+    """Mean-map set kernel with one bandwidth per feature dimension (ARD), exact gradients.
+
+    ``K_ab = 1/(n_a n_b) sum_ij exp(-d_ij^2 / 2)``, ``d_ij^2 = sum_c (y_ic^a - y_jc^b)^2 /
+    sigma_c^2`` (Rasmussen & Williams 2006, eq. 5.2). With all ``sigma_c`` equal to ``s`` it
+    is :func:`exact_set_kernel` at ``s``. Computed as :func:`exact_set_kernel` at bandwidth 1 on
+    ``y / sigma``: autograd's chain rule through the division is exact. What ``backward`` keeps is
+    the masked and the scaled features, ``O(A K d + B K2 d)``, and ``sigmas``; no pair block and
+    no ``(A, B)`` tensor besides the output. The gradient in ``sigmas`` goes through the
+    feature gradient, so ``backward`` recomputes the pair terms (about twice the forward's cost),
+    unlike the scalar bandwidth's. Not twice differentiable. A building block: no method uses it
+    yet.
+
+    Args:
+        ya: ``(A, K, d)`` features, float32 or float64.
+        va: ``(A, K)`` bool validity.
+        yb: ``(B, K2, d)``, the same dtype and device; may be ``ya`` itself (with ``vb`` being
+            ``va``), which is then scaled once.
+        vb: ``(B, K2)`` bool.
+        sigmas: ``(d,)`` positive bandwidths, a tensor (learnable if it requires grad; the
+            gradient comes back in its own dtype) or a sequence of floats.
+        chunk_size: as in :func:`exact_set_kernel`.
+
+    Returns:
+        ``(A, B)`` in ``ya``'s dtype, on its device.
+
+    Example:
+        >>> y = torch.randn(3, 4, 2, dtype=torch.float64); v = torch.ones(3, 4, dtype=torch.bool)
+        >>> s = torch.tensor([1.0, 2.0], dtype=torch.float64, requires_grad=True)
+        >>> exact_set_kernel_ard(y, v, y, v, s).sum().backward(); s.grad.shape
+        torch.Size([2])
+    """
+    _check_sets(ya, va, "ya")
+    _check_sets(yb, vb, "yb")
+    if not ya.dtype.is_floating_point or yb.dtype != ya.dtype or yb.device != ya.device:
+        raise ValueError(f"expected ya and yb floating point of one dtype and device, got {ya.dtype} on {ya.device} "
+                         f"and {yb.dtype} on {yb.device}")
+    if ya.shape[-1] != yb.shape[-1]:
+        raise ValueError(f"expected ya and yb with the same d, got {ya.shape[-1]} and {yb.shape[-1]}")
+    s = _check_ard_sigmas(sigmas, ya.shape[-1], ya)
+    # Mask before dividing: NaN padding times a zero gradient would still be NaN in dL/dsigma.
+    za = _masked(ya, va) / s
+    zb = za if (yb is ya and vb is va) else _masked(yb, vb) / s
+    return exact_set_kernel(za, va, zb, vb, 1.0, chunk_size=chunk_size)
 
 
 def exact_set_kernel_diag(y: Tensor, v: Tensor, sigma) -> Tensor:
