@@ -8,7 +8,6 @@ import pytest
 import torch
 from scipy.spatial.distance import cdist
 
-from rgbdpose.image_kernels import ImageKernels
 from rgbdpose.kernels import exact_set_kernel, exact_set_kernel_ard, exact_set_kernel_diag, set_kernel, set_kernel_diag
 
 
@@ -174,13 +173,21 @@ def test_chunk_size_one_gives_the_default_chunk_gradients():
         torch.testing.assert_close(g_one, g_default, rtol=1e-13, atol=1e-14)
 
 
+def _log_linear(nodes, stack, t):
+    """The kernel stage's former bandwidth model: linear in log-scale between precomputed nodes."""
+    ln, x = torch.log(nodes), torch.log(t)
+    i = int(torch.searchsorted(ln, x.detach().reshape(1), right=True).clamp(1, ln.numel() - 1))
+    w = (x - ln[i - 1]) / (ln[i] - ln[i - 1])
+    return (1 - w) * stack[i - 1] + w * stack[i]
+
+
 def _log_scale_grad(y, v, sigma0, scale, nodes=None, stack=None):
-    """dL/dlog(scale) of L = sum K at sigma = sigma0 * scale: exact, or through _interp on nodes."""
+    """dL/dlog(scale) of L = sum K at sigma = sigma0 * scale: exact, or log-linear between nodes."""
     t = torch.tensor(scale, dtype=torch.float64, requires_grad=True)
     if nodes is None:
         k = exact_set_kernel(y, v, y, v, sigma0 * t)
     else:
-        k = ImageKernels._interp(nodes, stack, t)
+        k = _log_linear(nodes, stack, t)
     (g,) = torch.autograd.grad(k.sum(), t)
     return float(g) * scale
 
