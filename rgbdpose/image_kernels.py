@@ -275,7 +275,10 @@ class ImageKernels:
             d2 = torch.cdist(Zt.double(), self._Z.double().to(Zt.device)).square()
             self._memo = (features, {}, d2, Yt)  # holding `features` keeps its id from being reused
         _, rows, d2, Yt = self._memo
-        new = sorted({float(x) for x in scales} - set(rows))
+        # every scale the training kernel has, with the asked ones, in one pass over the pairs
+        new = sorted(({float(x) for x in scales} | set(self._rgb)) - set(rows))
+        if self.settings.set_kernel == "rff":
+            new = new[:1]
         if new:
             if self.settings.set_kernel == "rff":
                 mu_t = rff_mean_map(Yt, features.valid, self.frequencies.to(Yt.device))
