@@ -328,7 +328,7 @@ def test_tensorboard_scalars_images_hparams(tmp_path):
     hist = {"loss": [1.0, 0.5, 0.25], "weights": [[0.5, 0.5], [0.6, 0.4], [0.7, 0.3]]}
     log_dir = tmp_path / "tb"
     with TensorBoardLogger(log_dir) as tb:
-        tb.log_metrics(m, step=0, per_category=True)
+        tb.log_metrics(m, step=0, per_category=True, scalars=True)
         tb.log_learning(hist, "mkl_learned/apple")
         tb.log_figure("figures/sweep", fig_path)
         from matplotlib.figure import Figure
@@ -430,6 +430,100 @@ def test_tensorboard_hparams_of_two_differing_runs_have_the_same_columns(tmp_pat
     assert (a["dhog_pose_prior"].string_value, b["dhog_pose_prior"].string_value) == ("False", "None")
     assert (a["methods"].string_value, b["methods"].string_value) == ("dhog,gsgb,mkr,mkl-f,mkl-m,mkl-learned", "mkr")
     assert (a["seed"].number_value, b["seed"].number_value) == (0, 3)
+
+
+def test_tensorboard_metrics_are_text_not_one_point_scalars_by_default(tmp_path):
+    # A number logged once is a one-point card in the Scalars tab: by default the table goes
+    # to the Text tab and no scalar is written.
+    with TensorBoardLogger(tmp_path) as tb:
+        flat = tb.log_metrics(_metrics(), per_category=True)
+    ea = _accumulator(tmp_path)
+    assert flat["metrics/MKL-M/median"] == pytest.approx(50.125 + 20)
+    assert ea.Tags()["scalars"] == []
+    assert "metrics/table/text_summary" in ea.Tags()["tensors"]
+
+
+def test_tensorboard_learning_logs_every_learned_hyperparameter_as_a_curve(tmp_path):
+    # learned MKL's history: per step loss, weights (eta), alpha (lambda), scales [rgb, depth], lr;
+    # per evaluation of the visual-scale search: rgb_scale, loss, grad_u.
+    hist = {"loss": [1.0, 0.5, 0.25, 0.2], "weights": [[0.5, 0.5], [0.6, 0.4], [0.7, 0.3], [0.7, 0.3]],
+            "alpha": [0.1, 0.05, 0.02, 0.02], "scales": [[2.0, 1.0], [2.0, 1.5], [3.0, 1.25], [3.0, 1.2]],
+            "lr": [0.1, 0.1, 0.05, 0.05],
+            "rgb_search": [{"rgb_scale": 2.0, "loss": 0.5, "grad_u": -1.0},
+                           {"rgb_scale": 3.0, "loss": 0.2, "grad_u": 0.25}]}
+    with TensorBoardLogger(tmp_path) as tb:
+        tb.log_learning(hist, "MKL-learned/coffee_mug")
+        tb.log_learning({"loss": [3.0, 2.0]}, "CNN-RGBD/coffee_mug")  # a loss alone: one curve
+    ea = _accumulator(tmp_path)
+
+    def curve(tag):
+        ev = ea.Scalars(f"MKL-learned/coffee_mug/{tag}")
+        assert [e.step for e in ev] == list(range(len(ev)))
+        return [e.value for e in ev]
+
+    assert curve("loss") == pytest.approx(hist["loss"])
+    assert curve("eta_rgb") == pytest.approx([0.5, 0.6, 0.7, 0.7])
+    assert curve("lambda") == pytest.approx(hist["alpha"])
+    assert curve("rgb_scale") == pytest.approx([2.0, 2.0, 3.0, 3.0])
+    assert curve("depth_scale") == pytest.approx([1.0, 1.5, 1.25, 1.2])
+    assert curve("lr") == pytest.approx(hist["lr"])
+    assert curve("rgb_search/rgb_scale") == pytest.approx([2.0, 3.0])
+    assert curve("rgb_search/grad_u") == pytest.approx([-1.0, 0.25])
+    assert curve("rgb_search/loss") == pytest.approx([0.5, 0.2])
+    assert [t for t in ea.Tags()["scalars"] if t.startswith("CNN-RGBD/")] == ["CNN-RGBD/coffee_mug/loss"]
+
+
+def _experiment(log_dir):
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    content = _accumulator(log_dir).PluginTagToContent("hparams")
+    return plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"]).experiment
+
+
+def test_tensorboard_hparams_swept_keys_first_and_the_ones_shown(tmp_path):
+    # The plugin's backend sorts the hparam columns by (not differs, name) and the dashboard
+    # ticks the first five: the swept keys are marked as differing, so they are the ones shown.
+    from pathlib import Path
+
+    from tensorboard.plugins.hparams.backend_context import _sort_and_reduce_to_hparams_limit
+
+    from rgbdpose.config import load_config
+    from rgbdpose.experiment.reporting import hparam_names, hparams
+
+    default = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
+    cfg = load_config(default, ["kernels.normalize=none", "embedding.n_neighbors=7"])
+    swept = ["kernels.normalize", "embedding.n_neighbors", "seed"]
+    hp = hparams(cfg, swept)
+    assert list(hp)[:3] == ["normalize", "embedding.n_neighbors", "seed"]
+    assert (hp["normalize"], hp["embedding.n_neighbors"], hp["seed"]) == ("none", "7", 0)
+    assert set(hparams(cfg)) == set(hp) - {"embedding.n_neighbors"}  # the fixed list, not swept: as before
+    assert list(hparams(cfg))[:2] == ["methods", "normalize"]
+    assert hparam_names(swept) == ["normalize", "embedding.n_neighbors", "seed"]
+    with TensorBoardLogger(tmp_path / "a") as tb:
+        tb.log_hparams(hp, {"hparam/MKR/mean": 60.0}, differs=hparam_names(swept))
+    exp = _experiment(tmp_path / "a")
+    assert [h.name for h in exp.hparam_infos][:3] == ["normalize", "embedding.n_neighbors", "seed"]
+    assert {h.name for h in exp.hparam_infos if h.differs} == set(hparam_names(swept))
+    _sort_and_reduce_to_hparams_limit(exp)  # what the dashboard receives, in its order
+    shown = [h.name for h in exp.hparam_infos][:5]
+    assert set(hparam_names(swept)) <= set(shown) and shown[:3] == sorted(hparam_names(swept))
+    # without a sweep: the five first by name, as TensorBoard always did
+    with TensorBoardLogger(tmp_path / "b") as tb:
+        tb.log_hparams(hparams(cfg), {"hparam/MKR/mean": 60.0})
+    exp = _experiment(tmp_path / "b")
+    assert not any(h.differs for h in exp.hparam_infos)
+    with pytest.raises(ValueError, match="differs"):
+        TensorBoardLogger(tmp_path / "c").log_hparams({"a": 1}, {"m": 1.0}, differs=["b"])
+
+
+def test_metric_columns_are_those_of_the_given_methods_means_first():
+    from rgbdpose.experiment.reporting import metric_columns
+
+    cols = metric_columns(["MKR", "gsGB"])
+    assert cols[:4] == ["hparam/gsGB/mean", "hparam/MKR/mean", "hparam/gsGB/median", "hparam/MKR/median"]
+    assert {c.split("/")[1] for c in cols} == {"gsGB", "MKR"}
+    assert "hparam/MKR/minus_gsGB" in cols and "hparam/gsGB/minus_gsGB" not in cols
+    assert "hparam/dHOG/mean" in metric_columns() and len(metric_columns()) > len(cols)  # None: the registry
 
 
 def test_tensorboard_projector(tmp_path):

@@ -8,14 +8,15 @@ into one line and an exit status.
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import sys
 from pathlib import Path
 
 from .compose import (
-    DEFAULT_CONFIG, compose_all, config_file, file_content, hydra_args, job_config, job_dir, launch,
-    parse_overrides, register, sweep_jobs,
+    DEFAULT_CONFIG, SWEEP_ENV, compose_all, config_file, file_content, hydra_args, job_config, job_dir,
+    job_sweep, launch, parse_overrides, register, sweep_info, sweep_jobs, sweep_subdir,
 )
 from .errors import run_command
 
@@ -62,7 +63,11 @@ def _train_job(cfg) -> None:
     label = ""
     try:
         cfg, label = job_config(cfg)
-        experiment.run_training(cfg)
+        sweep = job_sweep()
+        if sweep:
+            experiment.run_training(cfg, sweep=sweep)
+        else:
+            experiment.run_training(cfg)
     except Exception as e:
         if label:  # the sweep goes on; run_command names this run in its report
             e.rgbdpose_where = label
@@ -91,16 +96,21 @@ def train_main(argv: list[str] | None = None) -> int:
             register(content, {"job": {"name": "train", "chdir": False}, "run": {"dir": "."}, "output_subdir": None})
             launch(_train_job, hydra_args(args, args.overrides))
             return
-        register(content, {
+        settings = {
             # Settings of where the data is and where the runs go stay out of
             # ${hydra.job.override_dirname}, for readable sweep folder names (docs/usage.md).
             "job": {"name": "train", "chdir": False,
                     "config": {"override_dirname": {"exclude_keys": ["out", "data.root", "data.cache_dir"]}}},
             "run": {"dir": base},
-            "sweep": {"dir": base, "subdir": "${hydra.job.num}"},
+            # each run folder is named by its swept overrides (kernels.normalize=none)
+            "sweep": {"dir": base, "subdir": sweep_subdir(jobs, swept) if args.multirun else "${hydra.job.num}"},
             "output_subdir": ".hydra",
-        })
-        _, hydra_cfg = compose_all(jobs, swept, args.multirun)  # every job, before any work
+        }
+        register(content, settings)
+        configs, hydra_cfg = compose_all(jobs, swept, args.multirun)  # every job, before any work
+        if args.multirun:  # every run logs the sweep's columns: its swept keys, the methods of any job
+            settings["job"]["env_set"] = {SWEEP_ENV: json.dumps(sweep_info(configs, swept))}
+            register(content, settings)
         launch(_train_job, hydra_args(args, args.overrides))
         if args.multirun and not args.cfg:
             try:  # hydra.sweep.dir=... on the command line moves the sweep

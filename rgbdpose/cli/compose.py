@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import json
 import os
+import re
 import sys
 from pathlib import Path
 from typing import Callable
@@ -19,6 +21,7 @@ from typing import Callable
 __all__ = [
     "DEFAULT_CONFIG", "config_file", "parse_overrides", "sweep_jobs", "compose_all", "writable",
     "register", "file_content", "launch", "hydra_args", "job_dir", "job_config",
+    "run_folder_name", "run_folder_names", "sweep_subdir", "sweep_info", "job_sweep", "SWEEP_ENV",
 ]
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "default.yaml"
@@ -129,6 +132,101 @@ def sweep_jobs(overrides: list[str], multirun: bool) -> tuple[list[list[str]], l
     return [list(job) for job in itertools.product(*choices.values())], swept
 
 
+def _override_key(item: str) -> str:
+    return item.split("=", 1)[0]
+
+
+def _safe(text: str) -> str:
+    """One override's ``key=value`` made a file name: list brackets and quotes dropped, commas
+    inside a value as ``+``, anything but letters, digits and ``._=+-`` as ``_``."""
+    key, _, value = text.partition("=")
+    value = re.sub(r"[\[\]()'\" ]", "", value).replace(",", "+")
+    return re.sub(r"[^A-Za-z0-9._=+-]", "_", f"{key.lstrip('+~')}={value}")
+
+
+#: The longest run-folder name, prefix included (file systems allow 255 bytes).
+MAX_NAME = 150
+
+
+def run_folder_name(job: list[str], swept: list[str], num: int = 0, width: int = 0) -> str:
+    """The run folder of one sweep job: its overrides of the swept keys, ``,``-joined, made safe.
+
+    ``width`` > 0 puts the job number first, zero-padded to ``width`` digits
+    (``0_kernels.normalize=cosine``); a job with no swept override is named by its number.
+    """
+    name = ",".join(_safe(o) for o in job if _override_key(o) in set(swept))
+    if width > 0 or not name:
+        name = f"{num:0{max(width, 1)}d}" + (f"_{name}" if name else "")
+    return name[:MAX_NAME]
+
+
+def run_folder_names(jobs: list[list[str]], swept: list[str]) -> tuple[list[str], int]:
+    """The run folders of a sweep's jobs, and the width of the job-number prefix (0: none).
+
+    Named by what differs: the swept overrides alone (``kernels.normalize=none``). The job number
+    comes first only where the names alone would not do: two jobs with one name (after making
+    them safe, or cut to ``MAX_NAME``), a job with no swept override, or names whose sorted order
+    (TensorBoard's, ``ls``'s) is not the sweep's order (``seed=10`` before ``seed=2``).
+    """
+    names = [run_folder_name(job, swept, num) for num, job in enumerate(jobs)]
+    plain = [",".join(_safe(o) for o in job if _override_key(o) in set(swept)) for job in jobs]
+    if all(plain) and len(set(names)) == len(names) and sorted(names) == names \
+            and all(len(p) <= MAX_NAME for p in plain):
+        return names, 0
+    width = len(str(max(len(jobs) - 1, 0)))
+    return [run_folder_name(job, swept, num, width) for num, job in enumerate(jobs)], width
+
+
+def _run_folder_resolver(num, task, swept, width) -> str:
+    return run_folder_name([str(o) for o in task], [str(k) for k in swept], int(num), int(width))
+
+
+def sweep_subdir(jobs: list[list[str]], swept: list[str]) -> str:
+    """``hydra.sweep.subdir`` naming each job's folder as :func:`run_folder_names` does.
+
+    Hydra resolves it in the job (a worker process under ``hydra/launcher=joblib``), from the
+    job's number and its own overrides (``hydra.overrides.task``).
+    """
+    _, width = run_folder_names(jobs, swept)
+    keys = ",".join(f"'{k}'" for k in swept)
+    return f"${{rgbdpose_run_folder:${{hydra.job.num}},${{hydra.overrides.task}},[{keys}],{width}}}"
+
+
+def _register_resolver() -> None:
+    from omegaconf import OmegaConf
+
+    if not OmegaConf.has_resolver("rgbdpose_run_folder"):
+        OmegaConf.register_new_resolver("rgbdpose_run_folder", _run_folder_resolver)
+
+
+#: The environment variable (``hydra.job.env_set``) that tells each job of a sweep about the sweep.
+SWEEP_ENV = "RGBDPOSE_SWEEP"
+
+
+def sweep_info(configs, swept: list[str]) -> dict:
+    """What every run of a sweep logs alike: the swept config keys and the methods of any job.
+
+    Returns:
+        ``{"keys": [...], "methods": [...]}``: the swept keys as config paths, in the sweep's
+        order, and the ``metrics.json`` keys of the methods any job fits, in registry order.
+    """
+    from rgbdpose.methods import REGISTRY
+
+    names = {str(m) for c in configs for m in c.methods}
+    return {"keys": [k.lstrip("+~") for k in swept], "methods": [m.key for m in REGISTRY if m.name in names]}
+
+
+def job_sweep() -> dict | None:
+    """This job's :func:`sweep_info`, passed by Hydra (``hydra.job.env_set``), or None."""
+    from hydra.core.hydra_config import HydraConfig
+
+    try:
+        raw = HydraConfig.get().job.env_set.get(SWEEP_ENV)
+    except ValueError:  # no Hydra job
+        raw = None
+    return json.loads(raw) if raw else None
+
+
 def compose_all(jobs: list[list[str]], swept: list[str], multirun: bool):
     """Compose and validate the config of every job before any work.
 
@@ -164,7 +262,7 @@ def compose_all(jobs: list[list[str]], swept: list[str], multirun: bool):
                 raise ConfigError(f"{e} ({label})" if label else str(e)) from None
     outs = {str(OmegaConf.select(c, "out")) for c in configs}
     if len(outs) > 1:
-        raise ConfigError("out cannot be swept: in a sweep it names the parent folder of the runs (<out>/<job number>)")
+        raise ConfigError("out cannot be swept: in a sweep it names the parent folder of the runs (<out>/<swept values>)")
     return configs, hydra_cfg
 
 
@@ -218,6 +316,7 @@ def launch(task: Callable, argv: list[str]) -> None:
     """Hand the command line to Hydra (``hydra.main``); its errors come back as exceptions."""
     import hydra
 
+    _register_resolver()
     app = hydra.main(version_base=HYDRA_VERSION_BASE, config_path=None, config_name=PRIMARY)(task)
     saved_argv, saved_env = sys.argv, os.environ.get("HYDRA_FULL_ERROR")
     sys.argv = [sys.argv[0], *argv]
@@ -262,3 +361,8 @@ def job_config(cfg):
     with writable(cfg):
         cfg.out = out
     return finalize_config(cfg), label
+
+
+# At import: a launcher's worker process (joblib) imports this module with the job function,
+# and resolves hydra.sweep.subdir there.
+_register_resolver()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from pathlib import Path
+from collections.abc import Sequence
 from typing import Callable
 
 import numpy as np
@@ -14,12 +15,16 @@ from rgbdpose.methods import ARROW_RGB, ARROW_RGBD, REGISTRY, by_key
 
 from .results import GroupResult
 
-__all__ = ["write_reports", "hparams", "selected_hparams"]
+__all__ = ["write_reports", "hparams", "hparam_names", "selected_hparams", "metric_columns"]
 
 
 def write_reports(run_dir: Path, results: list[GroupResult], metrics: dict, cfg: DictConfig,
-                  train_ds: RGBDObjectDataset, test_ds: RGBDObjectDataset, echo: Callable[[str], None]) -> None:
-    """Print the table; write ``figures/*.png`` and ``tb/`` as the report settings ask."""
+                  train_ds: RGBDObjectDataset, test_ds: RGBDObjectDataset, echo: Callable[[str], None],
+                  sweep: dict | None = None) -> None:
+    """Print the table; write ``figures/*.png`` and ``tb/`` as the report settings ask.
+
+    ``sweep``: the sweep's :func:`rgbdpose.cli.compose.sweep_info`, for the hparams columns.
+    """
     from rgbdpose import report
 
     echo(report.format_table(metrics))
@@ -30,38 +35,72 @@ def write_reports(run_dir: Path, results: list[GroupResult], metrics: dict, cfg:
         return
     figs = _make_figures(run_dir / "figures", results, metrics, cfg, test_ds) if cfg.report.figures else {}
     if cfg.report.tensorboard:
-        _log_tensorboard(run_dir / "tb", results, metrics, cfg, train_ds, figs)
+        _log_tensorboard(run_dir / "tb", results, metrics, cfg, train_ds, figs, sweep)
     echo(f"results in {run_dir}: metrics.json, predictions.csv, models/, figures/, tb/")
 
 
-def hparams(cfg: DictConfig) -> dict:
+#: The hparams every run logs: name -> (config path, how the value is logged).
+_HPARAMS: dict[str, tuple[str, Callable]] = {
+    "methods": ("methods", lambda v: ",".join(v)),
+    "normalize": ("kernels.normalize", str),
+    "heldout": ("regression.heldout", str),
+    "alpha": ("regression.alpha", float),
+    "pose_prior": ("embedding.pose_prior", bool),
+    "gb_dim": ("embedding.gb_dim", str),
+    "dhog_dim": ("embedding.dhog_dim", str),
+    "knn": ("embedding.knn", str),
+    "set_kernel": ("kernels.set_kernel", str),
+    "rff_frequencies": ("kernels.rff_frequencies", int),
+    "select": ("regression.select", str),
+    "train_rows": ("kernels.train_rows", str),
+    "depth_features": ("kernels.depth_features", str),
+    "dhog_pose_prior": ("embedding.dhog_pose_prior", str),
+    "model_level": ("data.model_level", str),
+    "rgb_degradation": ("data.turntable.rgb_degradation", str),
+    "turntable_variant": ("data.turntable.variant", str),
+    "seed": ("seed", int),
+}
+
+
+def _plain(v):
+    from omegaconf import ListConfig, OmegaConf
+
+    return OmegaConf.to_container(v) if isinstance(v, ListConfig) else v
+
+
+def hparams(cfg: DictConfig, swept: Sequence[str] = ()) -> dict:
     """The run's row of TensorBoard's hparams table: the same keys, each of one type, in every run.
 
     TensorBoard's HParams dashboard takes its columns, with their types, from the first run it
     reads, so every run logs this one fixed list, whatever it sweeps, with a value for each key.
     A setting that may be a number or a word (``gb_dim``: 100 or ``"auto"``; ``dhog_pose_prior``:
     a bool or None) is always logged as a string, so that its column has one type.
+
+    ``swept``: the config paths a sweep varies (``kernels.normalize``), which come first, in
+    that order (the dashboard shows the first columns); a swept path outside the fixed list is
+    added under its dotted path, as a string (``embedding.n_neighbors``).
     """
-    return {
-        "methods": ",".join(cfg.methods),
-        "normalize": str(cfg.kernels.normalize),
-        "heldout": str(cfg.regression.heldout),
-        "alpha": float(cfg.regression.alpha),
-        "pose_prior": bool(cfg.embedding.pose_prior),
-        "gb_dim": str(cfg.embedding.gb_dim),
-        "dhog_dim": str(cfg.embedding.dhog_dim),
-        "knn": str(cfg.embedding.knn),
-        "set_kernel": str(cfg.kernels.set_kernel),
-        "rff_frequencies": int(cfg.kernels.rff_frequencies),
-        "select": str(cfg.regression.select),
-        "train_rows": str(cfg.kernels.train_rows),
-        "depth_features": str(cfg.kernels.depth_features),
-        "dhog_pose_prior": str(cfg.embedding.dhog_pose_prior),
-        "model_level": str(cfg.data.model_level),
-        "rgb_degradation": str(cfg.data.turntable.rgb_degradation),
-        "turntable_variant": str(cfg.data.turntable.variant),
-        "seed": int(cfg.seed),
-    }
+    from omegaconf import OmegaConf
+
+    by_path = {path: name for name, (path, _) in _HPARAMS.items()}
+    out = {}
+    for path in swept:
+        if path in by_path:
+            name = by_path[path]
+            out[name] = _HPARAMS[name][1](_plain(OmegaConf.select(cfg, path)))
+        else:
+            v = _plain(OmegaConf.select(cfg, path, default=None))
+            out[path] = ",".join(map(str, v)) if isinstance(v, list) else str(v)
+    for name, (path, conv) in _HPARAMS.items():
+        if name not in out:
+            out[name] = conv(_plain(OmegaConf.select(cfg, path)))
+    return out
+
+
+def hparam_names(swept: Sequence[str]) -> list[str]:
+    """The hparams-table names of swept config paths (``kernels.normalize`` -> ``normalize``)."""
+    by_path = {path: name for name, (path, _) in _HPARAMS.items()}
+    return [by_path.get(p, p) for p in swept]
 
 
 def selected_hparams(metrics: dict) -> dict:
@@ -75,16 +114,22 @@ def selected_hparams(metrics: dict) -> dict:
     return out
 
 
-def metric_columns() -> list[str]:
-    """Every hparams metric a run may log, for every method of the registry: the same column
-    list in every run, whatever its methods (TensorBoard takes it from the first run it reads)."""
-    cols = []
-    for m in REGISTRY:
-        cols.append(f"hparam/{m.key}/mean")
+def metric_columns(methods: Sequence[str] | None = None) -> list[str]:
+    """The hparams metrics a run may log, for the given ``metrics.json`` keys (None: every
+    method of the registry), in registry order.
+
+    The runs of a sweep pass the methods of all its jobs (:func:`rgbdpose.cli.compose.sweep_info`),
+    so every run lists the same columns, whatever its own methods (TensorBoard takes them from
+    the first run it reads), and no column is of a method no job ran. The means come first (the
+    dashboard shows the first five metric columns), then the medians, then the chosen λ and
+    scales and the difference from gsGB.
+    """
+    specs = [m for m in REGISTRY if methods is None or m.key in set(methods)]
+    cols = [f"hparam/{m.key}/mean" for m in specs] + [f"hparam/{m.key}/median" for m in specs]
+    for m in specs:
         if m.kernels:
             cols += [f"hparam/{m.key}/{name}" for name in ("alpha", "rgb_scale", "depth_scale")]
-        if len(m.kernels) == 2:
-            cols.append(f"hparam/{m.key}/minus_gsGB")
+    cols += [f"hparam/{m.key}/minus_gsGB" for m in specs if len(m.kernels) == 2]
     return cols
 
 
@@ -93,22 +138,28 @@ def _kernel_names(key: str) -> tuple[str, ...]:
     return m.kernels if m is not None and m.kernels else ("rgb", "depth")
 
 
-def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict) -> None:
+def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict, sweep: dict | None = None) -> None:
+    """The run's events: curves as scalars; numbers logged once as HParams metrics and text."""
     from rgbdpose import report
 
+    swept = list((sweep or {}).get("keys") or [])
+    methods = (sweep or {}).get("methods") or list(metrics["methods"])
     with report.TensorBoardLogger(tb_dir) as tb:
-        tb.log_metrics(metrics)
+        tb.log_metrics(metrics)  # the table as text; its numbers are the hparams metrics below
         for r in results:
             for key, hist in r.histories.items():
                 tb.log_learning(hist, tag=f"{key}/{r.group}", kernel_names=_kernel_names(key))
         for tag, path in figs.items():
             tb.log_figure(f"figures/{tag}", path)
-        hm = {f"hparam/{k}/mean": v["mean"] for k, v in metrics["methods"].items()}
-        tb.log_hparams(hparams(cfg), {**hm, **selected_hparams(metrics)}, columns=metric_columns())
-        for group, stats in (metrics.get("kernel_stats") or {}).items():
-            for kernel, st in stats.items():  # train/test scale or mismatch shows as a gap between the pairs
-                for name in ("mean", "std"):
-                    tb.writer.add_scalar(f"kernels/{kernel}_{name}/{group}", st[name], 0)
+        hm = {f"hparam/{k}/{stat}": v[stat] for k, v in metrics["methods"].items() for stat in ("mean", "median")}
+        tb.log_hparams(hparams(cfg, swept), {**hm, **selected_hparams(metrics)},
+                       columns=metric_columns(methods), differs=hparam_names(swept))
+        stats = metrics.get("kernel_stats") or {}
+        if stats:  # train/test scale or mismatch shows as a gap between the pairs
+            rows = [f"| {group} | {kernel} | {st['mean']:.4g} | {st['std']:.4g} |"
+                    for group, per in stats.items() for kernel, st in per.items()]
+            tb.writer.add_text("kernels/stats", "| group | kernel | mean | std |\n|---|---|---|---|\n"
+                               + "\n".join(rows), 0)
         if cfg.report.projector and results and results[0].projector is not None:
             _log_projector(tb, results[0], train_ds)
 

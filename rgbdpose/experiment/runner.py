@@ -109,8 +109,11 @@ def _merge(gathered: list[dict]) -> tuple[list, dict, dict]:
     return results, reused, stage_s
 
 
-def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
+def run_training(cfg: DictConfig, echo: Callable[[str], None] = print, sweep: dict | None = None) -> Path:
     """Fit and evaluate every requested method; returns the run folder.
+
+    ``sweep``: in a sweep, :func:`rgbdpose.cli.compose.sweep_info` (the swept keys, the methods
+    of any job), which every run's TensorBoard hparams columns follow.
 
     Under ``torchrun`` each process fits its share of the groups and rank 0 writes the
     results (see :mod:`rgbdpose.distributed`). A ``threads`` setting is undone when the run
@@ -118,12 +121,12 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print) -> Path:
     """
     threads_before = torch.get_num_threads()
     try:
-        return _train(cfg, echo)
+        return _train(cfg, echo, sweep)
     finally:
         torch.set_num_threads(threads_before)
 
 
-def _train(cfg: DictConfig, echo: Callable[[str], None]) -> Path:
+def _train(cfg: DictConfig, echo: Callable[[str], None], sweep: dict | None = None) -> Path:
     t_start = time.perf_counter()
     run = _start(cfg, echo)
     train_ds, test_ds = open_datasets(cfg, run.root)
@@ -154,5 +157,5 @@ def _train(cfg: DictConfig, echo: Callable[[str], None]) -> Path:
     if selection:  # the chosen values beside the settings that produced them, as YAML comments
         comment = "\n".join("# " + line for line in selection.splitlines())
         write_text(run.run_dir / "config.yaml", to_yaml(cfg) + "\n" + comment + "\n")
-    write_reports(run.run_dir, results, metrics, cfg, train_ds, test_ds, run.echo)
+    write_reports(run.run_dir, results, metrics, cfg, train_ds, test_ds, run.echo, sweep=sweep)
     return run.run_dir

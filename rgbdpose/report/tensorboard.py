@@ -2,13 +2,15 @@
 
 Tags written (``<m>`` is a method key such as ``MKL-F``):
 
-- ``metrics/<m>/median``, ``metrics/<m>/mean``, ``metrics/<m>/std`` and, when present,
+- ``metrics/table`` (text): the Markdown results table. With ``scalars=True`` also the one-point
+  scalars ``metrics/<m>/median``, ``metrics/<m>/mean``, ``metrics/<m>/std`` and, when present,
   ``metrics/<m>/symmetry_aware_median`` and ``.../symmetry_aware_mean``; with
   ``per_category=True`` also ``per_category/<m>/<cat>`` (the per-category mean).
-- ``metrics/table`` (text): the Markdown results table.
 - ``metrics/collapse`` (text), when the metrics have a ``collapse`` section: the number of
   collapsed fused methods (``n_flagged``) and the collapse-guard line of the printed table.
-- ``<tag>/loss`` and ``<tag>/eta_<kernel>`` per step, from a learned-MKL history.
+- ``<tag>/loss``, ``<tag>/eta_<kernel>``, ``<tag>/lambda``, ``<tag>/<kernel>_scale`` and
+  ``<tag>/lr`` per step, and ``<tag>/rgb_search/{rgb_scale,loss,grad_u}`` per evaluation of the
+  visual-scale search, from a learned-MKL history.
 - any image tag given to :meth:`TensorBoardLogger.log_figure`.
 - the hparams plugin session (hyperparameters and ``hparam/...`` metrics), in this same run.
 - the embedding projector: ``projector_config.pbtxt`` and, per embedding,
@@ -59,6 +61,18 @@ def _hparam_value(v: Any) -> int | float | str | bool:
     return str(v)
 
 
+def _mark_differs(exp, names: set[str]) -> None:
+    """Set ``differs`` on those hparams of an experiment summary (in place)."""
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    value = exp.value[0]
+    data = plugin_data_pb2.HParamsPluginData.FromString(value.metadata.plugin_data.content)
+    for info in data.experiment.hparam_infos:
+        if info.name in names:
+            info.differs = True
+    value.metadata.plugin_data.content = data.SerializeToString()
+
+
 class TensorBoardLogger:
     """Writes one run's TensorBoard events into ``log_dir``; use as a context manager.
 
@@ -105,26 +119,31 @@ class TensorBoardLogger:
         *,
         per_category: bool = False,
         table: bool = True,
+        scalars: bool = False,
     ) -> dict[str, float]:
-        """Log each method's summary as scalars ``metrics/<method>/median|mean|std``.
+        """Log the results table as text; with ``scalars=True`` each method's summary as scalars.
+
+        A number logged once is a one-point card in the Scalars tab, so by default the summary
+        goes to the Text tab (the table) and, through :meth:`log_hparams`, to the HParams tab.
 
         Args:
             metrics: the ``metrics.json`` dict or its path.
             step: global step.
-            per_category: also log ``per_category/<method>/<cat>`` (per-category mean).
-            table: also log the Markdown table as text under ``metrics/table``.
+            per_category: with ``scalars``, also log ``per_category/<method>/<cat>`` (per-category mean).
+            table: log the Markdown table as text under ``metrics/table``.
+            scalars: log ``metrics/<method>/median|mean|std`` (and symmetry-aware) scalars.
 
         A ``collapse`` section (:func:`rgbdpose.metrics.collapse_flags`) is logged as text under
         ``metrics/collapse``: ``n_flagged = N`` and the guard's line.
 
         Returns:
-            The flat dict of scalars written.
+            The flat ``metrics/<method>/<stat>`` dict (written as scalars only with ``scalars``).
         """
         metrics = load_metrics(metrics)
         flat = flatten_metrics(metrics)
-        for tag, v in flat.items():
+        for tag, v in flat.items() if scalars else ():
             self.writer.add_scalar(tag, v, step)
-        if per_category:
+        if per_category and scalars:
             for m, s in metrics["methods"].items():
                 for cat, c in (s.get("per_category") or {}).items():
                     if c.get("mean") is not None:
@@ -150,24 +169,48 @@ class TensorBoardLogger:
         *,
         kernel_names: Sequence[str] = ("rgb", "depth"),
     ) -> None:
-        """Log a learned-MKL history: ``<tag>/loss`` and ``<tag>/eta_<kernel>`` at each step.
+        """Log a learned-MKL history: every learned quantity as a curve over the steps.
+
+        Tags: ``<tag>/loss``, ``<tag>/eta_<kernel>`` (the weights), ``<tag>/lambda`` (the ridge
+        λ, ``alpha``), ``<tag>/<kernel>_scale`` (the bandwidths, ``scales``), ``<tag>/lr``, each
+        at steps 0..S−1; and, per evaluation of the visual-scale search (``rgb_search``),
+        ``<tag>/rgb_search/rgb_scale``, ``.../loss`` and ``.../grad_u`` at steps 0..E−1.
 
         Args:
-            history: ``{"loss": [L], "weights": [[K], ...]}`` (either may be missing).
+            history: ``{"loss": [L], "weights": [[K], ...], "alpha": [λ], "scales": [[K], ...],
+                "lr": [...], "rgb_search": [{"rgb_scale", "loss", "grad_u"}, ...]}`` (any but
+                one of ``loss``/``weights`` may be missing).
             tag: prefix, e.g. ``"mkl_learned/mug"``.
-            kernel_names: names for the K weights (``eta_0``, ``eta_1``... when K differs).
+            kernel_names: names for the K weights and scales (``0``, ``1``... when K differs).
         """
         if not isinstance(tag, str) or not tag:
             raise ValueError(f"expected a non-empty str tag, got {tag!r}")
         loss, weights = history_arrays(history)
+        add = self.writer.add_scalar
         if loss is not None:
             for s, v in enumerate(loss):
-                self.writer.add_scalar(f"{tag}/loss", float(v), s)
+                add(f"{tag}/loss", float(v), s)
         if weights is not None:
             names = weight_names(weights.shape[1], kernel_names)
             for s, row in enumerate(weights):
                 for nm, v in zip(names, row):
-                    self.writer.add_scalar(f"{tag}/eta_{nm}", float(v), s)
+                    add(f"{tag}/eta_{nm}", float(v), s)
+        for key, name in (("alpha", "lambda"), ("lr", "lr")):
+            for s, v in enumerate(history.get(key) or ()):
+                if v is not None:
+                    add(f"{tag}/{name}", float(v), s)
+        scales = history.get("scales")
+        if scales:
+            rows = np.asarray(scales, dtype=np.float64)
+            rows = rows[:, None] if rows.ndim == 1 else rows
+            names = weight_names(rows.shape[1], kernel_names)
+            for s, row in enumerate(rows):
+                for nm, v in zip(names, row):
+                    add(f"{tag}/{nm}_scale", float(v), s)
+        for s, e in enumerate(history.get("rgb_search") or ()):
+            for k in ("rgb_scale", "loss", "grad_u"):
+                if e.get(k) is not None:
+                    add(f"{tag}/rgb_search/{k}", float(e[k]), s)
 
     # -- images --------------------------------------------------------------------------------
     def log_figure(
@@ -201,7 +244,7 @@ class TensorBoardLogger:
     # -- hparams -------------------------------------------------------------------------------
     def log_hparams(
         self, hparams: Mapping[str, Any], metrics: Mapping[str, Any], step: int = 0,
-        columns: Sequence[str] = (),
+        columns: Sequence[str] = (), differs: Sequence[str] = (),
     ) -> dict[str, float]:
         """Log one hparams-plugin session (a row of the ablation table) into this run.
 
@@ -218,8 +261,12 @@ class TensorBoardLogger:
             metrics: a flat ``{name: number}``, or a ``metrics.json`` dict (with ``"methods"``),
                 which is flattened to ``hparam/<method>/median|mean|std``.
             step: global step.
-            columns: metric names the column list holds besides those in ``metrics`` (a run
-                without that metric shows an empty cell).
+            columns: metric names the column list holds, in this order, before those of
+                ``metrics`` it lacks (a run without that metric shows an empty cell). The
+                dashboard shows the first five metric columns and hides the others.
+            differs: hparam names marked as varying between the runs (a sweep's swept keys):
+                TensorBoard lists those first, then the others by name, and the dashboard
+                ticks (shows) the first five; without any, the five first by name.
 
         Returns:
             The flat metric dict written.
@@ -241,6 +288,11 @@ class TensorBoardLogger:
         hp = {str(k): _hparam_value(v) for k, v in hparams.items()}
         # the experiment summary lists the columns; the values are the scalars written below
         exp, ssi, sei = _hparams_summary(hp, {**dict.fromkeys(columns, 0.0), **flat})
+        unknown = set(differs) - set(hp)
+        if unknown:
+            raise ValueError(f"expected differs among the hparams, got {sorted(unknown)}")
+        if differs:
+            _mark_differs(exp, set(differs))
         fw = self.writer._get_file_writer()
         for summ in (exp, ssi, sei):
             fw.add_summary(summ, step)
