@@ -77,7 +77,7 @@ class Config:
     #: Config names of rgbdpose.methods.REGISTRY; the default is its ``default`` rows.
     methods: Tuple[str, ...] = setting(DEFAULT_METHODS, check=_methods)
     #: Run folder; null = runs/<timestamp> (default_run_dir). In a sweep (train.py -m) the
-    #: parent folder of the sweep's runs, which go to <out>/<job number>.
+    #: parent folder of the sweep's runs, which go to <out>/<swept values> (kernels.normalize=none).
     out: Optional[str] = None
     device: Literal["auto", "cpu", "cuda"] = "auto"
     seed: int = 0

@@ -126,10 +126,19 @@ def test_tensorboard_holds_metrics_learning_and_figures(first_run):
     ea.Reload()
     tags = ea.Tags()
     m = json.loads((first_run / "metrics.json").read_text())
-    mean = ea.Scalars("metrics/MKL-F/mean")[0].value
+    mean = ea.Scalars("hparam/MKL-F/mean")[0].value  # an HParams metric; the table is text
     assert mean == pytest.approx(m["methods"]["MKL-F"]["mean"], rel=1e-5)
-    learn = [t for t in tags["scalars"] if t.startswith("MKL-learned/") and t.endswith("/loss")]
-    assert learn and len(ea.Scalars(learn[0])) == 20 + 1  # the initial loss, then one per step
+    assert not [t for t in tags["scalars"] if t.startswith(("metrics/", "kernels/"))]  # no one-point cards
+    assert {"metrics/table/text_summary", "kernels/stats/text_summary"} <= set(tags["tensors"])
+    learn = [t for t in tags["scalars"] if t.startswith("MKL-learned/") and t.endswith("/loss") and "rgb_search" not in t]
+    # the inner optimisations of every evaluation of the visual-scale search, one after the other
+    n = len(ea.Scalars(learn[0]))
+    assert learn and n >= 20 + 1
+    # every learned hyperparameter is a curve beside eta and the loss, per category
+    prefix = learn[0][: -len("loss")]
+    for name in ("eta_rgb", "lambda", "rgb_scale", "depth_scale", "lr"):
+        assert len(ea.Scalars(prefix + name)) == n, name
+    assert len(ea.Scalars(prefix + "rgb_search/rgb_scale")) >= 1
     assert {"figures/per_category", "figures/pose_arrows"} <= set(tags["images"])
 
 

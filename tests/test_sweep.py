@@ -48,6 +48,17 @@ def hparams(tb: Path) -> dict:
     return {k: v.string_value if v.HasField("string_value") else v.number_value for k, v in info.hparams.items()}
 
 
+def experiment(tb: Path):
+    """The experiment summary (the column list) of a run's TensorBoard HParams session."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    from tensorboard.plugins.hparams import plugin_data_pb2
+
+    ea = EventAccumulator(str(tb))
+    ea.Reload()
+    blob = ea.PluginTagToContent("hparams")["_hparams_/experiment"]
+    return plugin_data_pb2.HParamsPluginData.FromString(blob).experiment
+
+
 @pytest.fixture(scope="module")
 def sweep(tmp_path_factory, tiny_root):  # noqa: F811 - the fixture imported above
     """A two-run sweep over kernels.normalize, with a relative out= and cache in a fresh folder."""
@@ -63,18 +74,29 @@ def test_two_run_sweep_makes_two_run_folders_that_differ_in_the_swept_setting(sw
     # The working directory did not change and holds nothing but the cache and the sweep.
     assert sorted(os.listdir(cwd)) == ["cache", "sweep"]
     root = cwd / "sweep"
-    assert sorted(os.listdir(root)) == ["0", "1", "multirun.yaml"]
+    # each run folder is named by what differs: its swept override
+    assert sorted(os.listdir(root)) == ["kernels.normalize=cosine", "kernels.normalize=none", "multirun.yaml"]
     for num, value in ((0, "cosine"), (1, "none")):
-        run = root / str(num)
+        run = root / f"kernels.normalize={value}"
         assert (run / "metrics.json").is_file() and (run / "predictions.csv").is_file()
         cfg = yaml.safe_load((run / "config.yaml").read_text())
         assert cfg["kernels"]["normalize"] == value
-        assert Path(cfg["out"]) == Path("sweep") / str(num)  # out is the run's own folder
+        assert Path(cfg["out"]) == Path("sweep") / f"kernels.normalize={value}"  # out is the run's own folder
         assert f"kernels.normalize={value}" in yaml.safe_load((run / ".hydra" / "overrides.yaml").read_text())
         assert hparams(run / "tb")["normalize"] == value  # one TensorBoard root: sweep/
-    # every run logs the same hparam columns (TensorBoard takes them from the first run it reads)
-    assert hparams(root / "0" / "tb").keys() == hparams(root / "1" / "tb").keys()
-    a, b = means(root / "0"), means(root / "1")
+    cos, none = root / "kernels.normalize=cosine", root / "kernels.normalize=none"
+    # every run logs the same hparam columns (TensorBoard takes them from the first run it reads),
+    # the swept one first and marked as differing (the dashboard shows it); metric columns only
+    # of the sweep's methods
+    for run in (cos, none):
+        exp = experiment(run / "tb")
+        assert exp.hparam_infos[0].name == "normalize" and exp.hparam_infos[0].differs
+        assert [h.name for h in exp.hparam_infos if h.differs] == ["normalize"]
+        assert {m.name.tag.split("/")[1] for m in exp.metric_infos} == {"dHOG", "gsGB", "MKR"}
+        assert [m.name.tag for m in exp.metric_infos][:3] == ["hparam/dHOG/mean", "hparam/gsGB/mean", "hparam/MKR/mean"]
+    assert experiment(cos / "tb") == experiment(none / "tb")
+    assert list(hparams(cos / "tb")) == list(hparams(none / "tb"))
+    a, b = means(cos), means(none)
     assert a["dHOG"] == b["dHOG"]  # the depth kernel alone is the same kernel under both settings
     assert a["MKR"] != b["MKR"]  # the combination is not
     # One cache for the sweep: the second run reuses the first run's descriptors and embeddings.
@@ -92,8 +114,8 @@ def test_joblib_launcher_gives_the_same_runs_in_parallel(sweep, tiny_root):  # n
                  f"data.root={tiny_root}", *SWEEP_SMALL, "data.cache_dir=cache", "out=parallel")
     assert p.returncode == 0, (p.stdout[-3000:], p.stderr[-3000:])
     assert "Joblib.Parallel(n_jobs=2" in p.stderr
-    for num in (0, 1):
-        assert means(cwd / "parallel" / str(num)) == pytest.approx(means(cwd / "sweep" / str(num)), abs=1e-2)
+    for name in ("kernels.normalize=cosine", "kernels.normalize=none"):  # named in the worker processes too
+        assert means(cwd / "parallel" / name) == pytest.approx(means(cwd / "sweep" / name), abs=1e-2)
 
 
 @pytest.mark.parametrize("bad, needles", [
@@ -154,7 +176,7 @@ def test_sweep_runs_every_combination_in_order_with_one_folder_each(tmp_path, re
     rc = cli.train_main(["-m", "seed=0,1", "regression.alpha=range(1,4)", f"data.cache_dir={tmp_path}", f"out={out}"])
     assert rc == 0
     got = [(c.seed, c.regression.alpha, Path(c.out)) for c in recorder]
-    want = [(s, float(a), out / str(i)) for i, (s, a) in enumerate((s, a) for s in (0, 1) for a in (1, 2, 3))]
+    want = [(s, float(a), out / f"seed={s},regression.alpha={a}") for s in (0, 1) for a in (1, 2, 3)]
     assert got == want
     assert all(c.data.cache_dir == str(tmp_path) for c in recorder)  # one cache for every run
     # Hydra's state is cleared: a second command in the same process works.
@@ -178,7 +200,7 @@ def test_default_run_folder_is_runs_timestamp(tmp_path, recorder, monkeypatch):
     assert cli.train_main(["-m", "seed=0,1", "data.cache_dir=cache"]) == 0
     single, first, second = (Path(c.out) for c in recorder)
     assert single.parent == Path("runs") and len(single.name) == len("20261216-120000")
-    assert first.parent.parent == Path("runs") and (first.name, second.name) == ("0", "1")
+    assert first.parent.parent == Path("runs") and (first.name, second.name) == ("seed=0", "seed=1")
     assert first.parent == second.parent
     assert sorted(p.name for p in tmp_path.iterdir()) == ["runs"]  # no outputs/ or multirun/
 
@@ -191,7 +213,7 @@ def test_sweep_without_m_names_the_fix(tmp_path, recorder, capsys):
 
 def test_eval_cli_reproduces_a_sweep_run(sweep):
     cwd, _ = sweep
-    run = cwd / "sweep" / "1"
+    run = cwd / "sweep" / "kernels.normalize=none"
     before = means(run)
     p = subprocess.run([sys.executable, str(REPO / "eval.py"), "--run", str(run), "progress=false"], cwd=cwd,
                        capture_output=True, text=True, timeout=300, env={**os.environ, "MPLBACKEND": "Agg"})
@@ -211,3 +233,48 @@ def test_torchrun_ranks_above_0_write_nothing_and_refuse_sweeps(tmp_path, record
     assert list(tmp_path.iterdir()) == []  # no runs/<timestamp>/.hydra of its own
     assert cli.train_main(["-m", "seed=0,1"]) == cli.EXIT_USER_ERROR
     assert "-m cannot run under torchrun" in capsys.readouterr().err
+
+
+# -- run-folder names ---------------------------------------------------------------------------
+
+
+def test_run_folders_are_named_by_the_swept_overrides():
+    from rgbdpose.cli.compose import run_folder_name, run_folder_names, sweep_jobs
+
+    jobs, swept = sweep_jobs(["kernels.normalize=cosine,none", "seed=3", "out=x"], True)
+    assert run_folder_names(jobs, swept) == (["kernels.normalize=cosine", "kernels.normalize=none"], 0)
+    # two swept keys, in the sweep's order; the fixed ones (seed, out) are left out
+    jobs, swept = sweep_jobs(["regression.heldout=cross-elevation,loo", "kernels.normalize=cosine,none"], True)
+    names, width = run_folder_names(jobs, swept)
+    assert width == 0 and names[0] == "regression.heldout=cross-elevation,kernels.normalize=cosine"
+    assert len(set(names)) == 4
+    # a number first where the sorted names would not be in the sweep's order ...
+    jobs, swept = sweep_jobs(["kernels.normalize=none,cosine"], True)
+    assert run_folder_names(jobs, swept) == (["0_kernels.normalize=none", "1_kernels.normalize=cosine"], 1)
+    jobs, swept = sweep_jobs(["seed=range(0,11)"], True)
+    names, width = run_folder_names(jobs, swept)
+    assert width == 2 and names[:3] == ["00_seed=0", "01_seed=1", "02_seed=2"] and names[-1] == "10_seed=10"
+    assert sorted(names) == names
+    # ... or two jobs with one safe name, or a job with nothing swept
+    jobs = [["data.root=/a/b"], ["data.root=/a_b"]]
+    assert run_folder_names(jobs, ["data.root"]) == (["0_data.root=_a_b", "1_data.root=_a_b"], 1)
+    assert run_folder_names([["seed=1"]], []) == (["0"], 1)
+    # lists and odd characters made safe for the file system
+    assert run_folder_name(["methods=[mkr,gsgb]", "x.y='a b'", "+new=1"], ["methods", "x.y", "+new"]) \
+        == "methods=mkr+gsgb,x.y=ab,new=1"
+    assert run_folder_name(["a=x/y:z*"], ["a"]) == "a=x_y_z_"
+    assert run_folder_name(["seed=1"], ["seed"], 7, 3) == "007_seed=1"
+    assert len(run_folder_name([f"k={'v' * 400}"], ["k"])) <= 150
+
+
+def test_every_job_is_told_the_swept_keys_and_the_methods_of_any_job(tmp_path, monkeypatch):
+    got = []
+    monkeypatch.setattr(rgbdpose.experiment, "run_training", lambda cfg, **k: got.append((cfg, k.get("sweep"))))
+    rc = cli.train_main(["-m", "methods=[gsgb],[mkr,dhog]", "seed=2", f"data.cache_dir={tmp_path}", f"out={tmp_path / 's'}"])
+    assert rc == 0 and [list(c.methods) for c, _ in got] == [["gsgb"], ["mkr", "dhog"]]
+    assert sorted(os.listdir(tmp_path / "s")) == ["methods=gsgb", "methods=mkr+dhog", "multirun.yaml"]
+    # the same for both: the metric columns of every method any job runs, in registry order
+    assert [info for _, info in got] == [{"keys": ["methods"], "methods": ["dHOG", "gsGB", "MKR"]}] * 2
+    got.clear()  # one run without -m: no sweep
+    assert cli.train_main(["seed=1", f"data.cache_dir={tmp_path}", f"out={tmp_path / 'one'}"]) == 0
+    assert got[0][1] is None

@@ -6,7 +6,7 @@ Hydra composes the config and runs sweeps. The config is three layers, as in
 of every combination of comma-separated values (``kernels.normalize=cosine,none``), run one
 after the other, or in parallel with ``hydra/launcher=joblib``. Hydra never changes the
 working directory here, and its run folder is the run folder: ``runs/<timestamp>/`` (or
-``out=``) for one run, ``runs/<timestamp>/<job number>/`` (or ``<out>/<job number>/``) for the
+``out=``) for one run, ``runs/<timestamp>/<swept values>/`` (or ``<out>/<swept values>/``, e.g. ``kernels.normalize=none``) for the
 runs of a sweep, each with Hydra's record of its overrides in ``.hydra/``.
 
 Every job of a sweep is composed and validated before the first one starts, so a bad key or
