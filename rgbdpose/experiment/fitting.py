@@ -3,6 +3,7 @@ regressor and the CNN baseline, and the test predictions of each."""
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -133,7 +134,11 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Dict
         label = int(groups[ho[0]])
         fold = {"scheme": r.heldout, "label": label, "cv": r.cv if r.heldout == "kfold" else None}
         part = train.subset(tr)
-        emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold)
+        with warnings.catch_warnings():
+            # "auto" dimensions are capped for the fold's smaller graph too; the category's own
+            # warning (about the final model) has been given already
+            warnings.filterwarnings("ignore", message="embedding dimensions of category")
+            emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold)
         kern = ImageKernels(emb, part, kernel_settings(cfg))
         held = train.subset(ho)
         kern.test(held)  # the held-out rows at every grid scale, now
