@@ -35,7 +35,7 @@ from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import (fold_path_predictions, fold_residuals, heldout_groups, heldout_residuals,
                                          path_angular_error, ridge_path_predictions)
-from rgbdpose.regression.learned import learn_hyperparameters
+from rgbdpose.regression.learned import heldout_loss, learn_hyperparameters
 from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.settings import from_config
@@ -124,16 +124,16 @@ def _on_edge(values, best) -> bool:
     return len(values) > 1 and (best == min(values) or best == max(values))
 
 
-def _heldout_loss(built_rgb, built_depth, weights, alpha, V, on_folds: bool) -> torch.Tensor:
+def _heldout_loss(built_rgb, built_depth, weights, alpha, V, on_folds: bool, loss: str) -> torch.Tensor:
     """Learned MKL's held-out MSE from the visual kernels of ``built_rgb`` and the depth kernels of
     ``built_depth`` (both as :meth:`ImageKernels.train` or :meth:`FoldKernels.pairs` return them)."""
     w = weights.to(torch.float64)
     if not on_folds:
         K = w[0] * built_rgb[0] + w[1] * built_depth[1]
-        return heldout_residuals(K, V, alpha, None).pow(2).sum(-1).mean()
+        return heldout_loss(heldout_residuals(K, V, alpha, None), V, loss)
     pairs = [(tr, ho, w[0] * kr[0] + w[1] * kd[1], w[0] * hr[0] + w[1] * hd[1])
              for (tr, ho, kr, hr), (_, _, kd, hd) in zip(built_rgb, built_depth)]
-    return fold_residuals(pairs, V, alpha).pow(2).sum(-1).mean()
+    return heldout_loss(fold_residuals(pairs, V, alpha), V, loss)
 
 
 def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learned):
@@ -158,7 +158,8 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
                     prev["result"].alpha if prev else alpha0, prev["result"].weights if prev else None,
                     learned.steps if prev is None else max(1, learned.steps // 2))
         d = torch.tensor(res.scales[0], dtype=torch.float64)
-        loss = _heldout_loss(built_rgb, kernels_at(math.exp(u), d), res.weights, torch.tensor(res.alpha), V, on_folds)
+        loss = _heldout_loss(built_rgb, kernels_at(math.exp(u), d), res.weights, torch.tensor(res.alpha), V, on_folds,
+                             learned.loss)
         (g,) = torch.autograd.grad(loss, r)
         e = {"u": u, "rgb_scale": math.exp(u), "loss": float(loss.detach()), "grad_u": float(g) * math.exp(u),
              "result": res, "on_limit": u <= lo + 1e-9 or u >= hi - 1e-9}
@@ -320,7 +321,7 @@ class PoseRegressor:
             return learn_hyperparameters(
                 lambda sc: kernels_at(r, sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
                 scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
-                steps=steps, lr=learned.lr, folds=folds is not None, init_weights=weights0,
+                steps=steps, lr=learned.lr, folds=folds is not None, init_weights=weights0, loss=learned.loss,
             )  # fmt: skip
 
         if not init_scales:

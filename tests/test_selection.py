@@ -151,3 +151,17 @@ def test_selection_edges_counts_each_axis_of_each_group():
     assert out["per_method"]["gsGB"]["alpha"] == {"on_edge": 1, "of": 2}
     assert out["per_method"]["gsGB"]["rgb_scale"] == {"on_edge": 1, "of": 2}
     assert "MKR" not in out["per_method"] and (out["on_edge"], out["of"]) == (2, 6)
+
+
+def test_cosine_loss_is_blind_to_shrinkage_and_sees_the_angle():
+    from rgbdpose.regression.learned import heldout_loss
+
+    th = torch.tensor([0.0, 1.0, 2.5], dtype=torch.float64)
+    V = torch.stack([torch.cos(th), torch.sin(th)], 1)
+    shrunk = 0.5 * V  # the right directions, half length
+    assert float(heldout_loss(V - shrunk, V, "cosine")) == pytest.approx(0.0, abs=1e-12)
+    assert float(heldout_loss(V - shrunk, V, "mse")) == pytest.approx(0.25)
+    off = torch.stack([torch.cos(th + 0.3), torch.sin(th + 0.3)], 1)
+    assert float(heldout_loss(V - 2.0 * off, V, "cosine")) == pytest.approx(1 - math.cos(0.3))
+    with pytest.raises(ValueError, match="loss"):
+        heldout_loss(V - off, V, "l1")

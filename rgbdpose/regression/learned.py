@@ -28,6 +28,7 @@ from .mkl import CLOSED_FORM_WEIGHTS, simplex_logits
 from .validation import check_kernels_and_targets, working_dtype
 
 __all__ = [
+    "heldout_loss",
     "LearnedHyperparameters",
     "learn_hyperparameters",
     "LearnedWeights",
@@ -112,6 +113,7 @@ def learn_hyperparameters(
     max_lr_drops: int = 3,
     init_weights: Tensor | None = None,
     folds: bool = False,
+    loss: str = "mse",
 ) -> LearnedHyperparameters:
     """Adam on the held-out MSE over (η, log λ, log scales).
 
@@ -132,6 +134,7 @@ def learn_hyperparameters(
         max_lr_drops: on a non-finite loss the step is undone and the lr drops 10×, this often.
         init_weights: ``(P,)`` non-negative starting η (uniform when None).
         folds: ``build`` returns fold kernels (see ``build``).
+        loss: ``"mse"`` or ``"cosine"`` (see :func:`heldout_loss`).
 
     Returns:
         :class:`LearnedHyperparameters`.
@@ -162,8 +165,8 @@ def learn_hyperparameters(
         built = build(current_scales())
         if folds:
             pairs = [(tr, ho, combine(ktr), combine(kho)) for tr, ho, ktr, kho in built]
-            return fold_residuals(pairs, V, current_alpha()).pow(2).sum(-1).mean()
-        return heldout_residuals(combine(built), V, current_alpha(), groups).pow(2).sum(-1).mean()
+            return heldout_loss(fold_residuals(pairs, V, current_alpha()), V, loss)
+        return heldout_loss(heldout_residuals(combine(built), V, current_alpha(), groups), V, loss)
 
     history: dict[str, list] = {"loss": [], "weights": [], "alpha": [], "scales": [], "lr": []}
 
@@ -181,6 +184,23 @@ def learn_hyperparameters(
         scales=[float(s.detach()) for s in current_scales()],
         history=history,
     )
+
+
+def heldout_loss(residuals: Tensor, V: Tensor, loss: str = "mse") -> Tensor:
+    """The held-out objective from residuals ``v_i − v̂_i`` of unit-circle targets ``V``.
+
+    * ``"mse"``: mean_i ‖v_i − v̂_i‖².
+    * ``"cosine"``: mean_i (1 − cos ∠(v̂_i, v_i)) = mean_i (1 − v̂_i·v_i / ‖v̂_i‖), which, like the
+      pose error, depends on the direction of v̂ only: a ridge that shrinks its predictions
+      (a large λ) pays for it in the MSE but not in the angle.
+    """
+    if loss == "mse":
+        return residuals.pow(2).sum(-1).mean()
+    if loss == "cosine":
+        pred = V.to(residuals.dtype) - residuals
+        norm = pred.norm(dim=-1).clamp_min(torch.finfo(pred.dtype).tiny ** 0.5)
+        return (1.0 - (pred * V.to(pred.dtype)).sum(-1) / norm).mean()
+    raise ValueError(f"expected loss 'mse' or 'cosine', got {loss!r}")
 
 
 @dataclass

@@ -31,6 +31,9 @@ class LearnedSettings:
     #: Evaluations of the exact visual kernel in the search of its scale (each one pass over
     #: the feature pairs, and one Adam run of `steps` (the first) or `steps` / 2 (the others)).
     scale_evaluations: int = setting(5, check=positive_int)
+    #: The held-out objective: mse (of the unit-circle targets) or cosine (1 - cos of the
+    #: angle between prediction and target: blind to shrinkage, like the pose error).
+    loss: Literal["mse", "cosine"] = "mse"
 
     def __post_init__(self) -> None:
         validate(self, "regression.learned")
