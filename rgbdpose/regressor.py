@@ -375,9 +375,9 @@ class PoseRegressor:
         self.edges_ = None
         self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
         if sp.weighting == "learned":
+            # learned MKL learns what regression.learned says under either selection mode (select
+            # governs how the other methods choose); its scales start at the fixed ones
             init = [self.rgb_scale_, self.depth_scale_] if (r.learned.learn_bandwidths and s.set_kernel != "rff") else []
-            if r.select == "fixed":
-                init = []
             self._learn(kernels, V, folds, init)
             self.alpha_ = float(self.alpha_)
             self.alpha_rel_ = None

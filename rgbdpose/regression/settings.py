@@ -33,7 +33,7 @@ class LearnedSettings:
     scale_evaluations: int = setting(5, check=positive_int)
     #: The held-out objective: mse (of the unit-circle targets) or cosine (1 - cos of the
     #: angle between prediction and target: blind to shrinkage, like the pose error).
-    loss: Literal["mse", "cosine"] = "mse"
+    loss: Literal["mse", "cosine"] = "cosine"
 
     def __post_init__(self) -> None:
         validate(self, "regression.learned")
