@@ -200,7 +200,10 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
         for k in ("loss", "weights", "alpha", "lr"):
             history[k] += e["result"].history[k]
         history["scales"] += [[e["rgb_scale"], x[0]] for x in e["result"].history["scales"]]
-    history["rgb_search"] = [{k: e[k] for k in ("rgb_scale", "loss", "grad_u")} for e in evals]
+    starts = [0]
+    for e in evals[:-1]:
+        starts.append(starts[-1] + len(e["result"].history["loss"]))
+    history["rgb_search"] = [dict({k: e[k] for k in ("rgb_scale", "loss", "grad_u")}, start=st) for e, st in zip(evals, starts)]
     return best, history
 
 

@@ -259,6 +259,7 @@ def learning_curve_plot(
             log_loss = bool(np.all(loss > 0) and loss.max() > 10 * loss.min())
         if log_loss:
             ax.set_yscale("log")
+        _mark_scale_evaluations(ax, history)
         ax.set_xlabel("step")
         ax.set_ylabel("loss")
         ax.set_title("learned MKL: objective", fontsize=10)
@@ -270,6 +271,7 @@ def learning_curve_plot(
             ax.plot(np.arange(weights.shape[0]), weights[:, j], lw=1.6, label=f"η_{nm}",
                     color=colors.get(nm, SPARE_COLORS[j % len(SPARE_COLORS)]))
         ax.set_ylim(-0.02, 1.02)
+        _mark_scale_evaluations(ax, history)
         ax.set_xlabel("step")
         ax.set_ylabel("kernel weight η")
         ax.set_title("learned MKL: kernel weights", fontsize=10)
@@ -279,6 +281,18 @@ def learning_curve_plot(
         fig.suptitle(title)
     fig.tight_layout()
     return save_figure(fig, path, dpi=dpi)
+
+
+def _mark_scale_evaluations(ax, history: Mapping[str, Any]) -> None:
+    """A dotted line where each evaluation of the visual-scale search starts its Adam run, labelled
+    with that scale (learned MKL's ``history["rgb_search"]``; nothing when absent)."""
+    search = history.get("rgb_search") or []
+    for e in search:
+        if "start" not in e:
+            return
+        ax.axvline(e["start"], color="0.6", lw=0.8, ls=":")
+        ax.text(e["start"], 1.0, f" s={e['rgb_scale']:.2g}", transform=ax.get_xaxis_transform(), fontsize=7,
+                va="top", ha="left", color="0.35")
 
 
 def weight_names(k: int, kernel_names: Sequence[str]) -> list[str]:
