@@ -53,6 +53,10 @@ def _approx(a, b, tol=1e-2):
         assert set(a) == set(b)
         for k in a:
             _approx(a[k], b[k], tol)
+    elif isinstance(a, (tuple, list)):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            _approx(x, y, tol)
     elif isinstance(a, (int, float)):
         assert a == pytest.approx(b, abs=tol)
     else:
