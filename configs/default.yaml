@@ -8,14 +8,14 @@ data:
   cache_dir: data_cache
   train_videos: [1, 4]
   test_videos: [2]
-  crop_size: 128
+  crop_size: 96
 embedding:
   gb_dim: 100
   dhog_dim: 75
   pose_prior: true
   sigma_theta: 30.0
 kernels:
-  normalize: cosine
+  normalize: none
 regression:
   alpha: 0.01
   heldout: cross-elevation

@@ -48,7 +48,7 @@ class KernelSettings:
 
     #: cosine: K_ij / sqrt(K_ii K_jj) before combining; none: raw values; trace: K / mean diag;
     #: center: cosine, then centring in feature space (both kernels).
-    normalize: Literal["cosine", "none", "trace", "center"] = "cosine"
+    normalize: Literal["cosine", "none", "trace", "center"] = "none"
     #: Bandwidths are the median heuristic times these factors (the fixed values; with
     #: regression.select=grid each method chooses among scale_grid on held-out training data).
     rgb_bandwidth_scale: float = setting(1.0, check=positive)

@@ -112,7 +112,7 @@ def test_fusion_settings_are_checked(override, message):
 
 def test_fusion_settings_defaults():
     cfg = load_config(None, [])
-    assert cfg.regression.select == "grid" and cfg.kernels.train_rows == "in-sample"
+    assert cfg.regression.select == "fixed" and cfg.kernels.train_rows == "in-sample"
     assert cfg.kernels.depth_features == "embedding" and cfg.embedding.dhog_pose_prior is False
     assert list(cfg.kernels.scale_grid) == [0.25, 0.5, 1.0, 2.0, 4.0]
 

@@ -6,7 +6,7 @@ import torch
 
 from rgbdpose.kernels import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag
 from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, KernelSettings
-from tests.test_pipeline import EMB, synthetic
+from tests.test_pipeline import COSINE, EMB, synthetic
 
 
 @pytest.fixture(scope="module")
@@ -31,7 +31,7 @@ def test_grid_set_kernel_equals_one_pass_per_sigma():
 
 def test_kernels_are_exact_at_grid_nodes_and_between_them(data):
     train, test, emb = data
-    kern = ImageKernels(emb, train)
+    kern = ImageKernels(emb, train, COSINE)
     Y, Z = emb.train_embeddings()
     s_rgb, s_d = float(median_heuristic(Y, train.valid)), float(median_heuristic(Z))
     nodes = kern.rgb_nodes.tolist()
@@ -55,7 +55,7 @@ def test_kernels_are_exact_at_grid_nodes_and_between_them(data):
 
 def test_normalisations(data):
     train, test, emb = data
-    cos = ImageKernels(emb, train)
+    cos = ImageKernels(emb, train, COSINE)
     K, _ = cos.train()
     torch.testing.assert_close(torch.diagonal(K), torch.ones(len(train), dtype=torch.float64))
     tr = ImageKernels(emb, train, KernelSettings(normalize="trace"))
@@ -79,7 +79,7 @@ def test_normalisations(data):
 
 def test_leave_self_out_rows_and_raw_depth(data):
     train, test, emb = data
-    oos = ImageKernels(emb, train, KernelSettings(train_rows="out-of-sample"))
+    oos = ImageKernels(emb, train, KernelSettings(normalize="cosine", train_rows="out-of-sample"))
     Yo, Zo = emb.transform_leave_one_out(train)
     Y, Z = emb.train_embeddings()
     assert Yo.shape == Y.shape and Zo.shape == Z.shape
@@ -103,7 +103,7 @@ def test_leave_self_out_rows_and_raw_depth(data):
                               alpha=loc.alpha)
     torch.testing.assert_close(Yo[3:4], one)
     assert oos.K.shape == (len(train), len(train))
-    raw = ImageKernels(emb, train, KernelSettings(depth_features="raw"))
+    raw = ImageKernels(emb, train, KernelSettings(normalize="cosine", depth_features="raw"))
     s = float(median_heuristic(train.dhog))
     torch.testing.assert_close(raw.G, rbf_kernel(train.dhog.double(), train.dhog.double(), s), atol=1e-9, rtol=1e-9)
     assert raw.test(test)[1].shape == (len(test), len(train))
@@ -111,7 +111,7 @@ def test_leave_self_out_rows_and_raw_depth(data):
 
 def test_stats_report_off_diagonal_values(data):
     train, test, emb = data
-    kern = ImageKernels(emb, train)
+    kern = ImageKernels(emb, train, COSINE)
     st = kern.stats(test)
     K = kern.K
     off = K[~torch.eye(len(train), dtype=torch.bool)]

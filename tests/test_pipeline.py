@@ -13,7 +13,11 @@ from rgbdpose.pipeline import (
 )
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 
-EMB = dict(gb_dim=8, dhog_dim=6, n_neighbors=6, sigma_x=0.2)
+# The synthetic descriptors are unit vectors on a small graph: the median feature bandwidth and
+# the 20-neighbour dHOG map suit them (the run's defaults are tuned for real crops)
+EMB = dict(gb_dim=8, dhog_dim=6, n_neighbors=6, sigma_x=0.2, sigma_f="median", dhog_oos_neighbors=20)
+#: The mechanism tests below use cosine-normalised kernels (unit diagonal: λ relative = λ).
+COSINE = KernelSettings(normalize="cosine")
 
 
 def synthetic(poses, videos, seed, K=10, F=16, D=24, noise=0.05):
@@ -55,7 +59,7 @@ def data():
 @pytest.fixture(scope="module")
 def kernels(data):
     train, _, emb = data
-    return ImageKernels(emb, train)
+    return ImageKernels(emb, train, COSINE)
 
 
 @pytest.mark.parametrize("select", ["grid", "fixed"])
@@ -77,7 +81,7 @@ def test_grid_selection_is_the_heldout_argmin(data, kernels):
     """The chosen (scales, λ) has the smallest held-out error of the searched table, and refitting
     gsGB by hand at those values gives the same predictions."""
     train, test, _ = data
-    reg = PoseRegressor("gsgb").fit(train, kernels)
+    reg = PoseRegressor("gsgb", RegressionSettings(select="grid")).fit(train, kernels)
     table = reg.selection_
     grid = reg.search_grid_  # the final axes, after any widening of an edge
     assert len(table) == len(grid["rgb_scale"]) * len(grid["alpha_rel"])
@@ -171,7 +175,7 @@ def test_errors(data, kernels):
     one_video = train.subset(torch.nonzero(train.videos == 1).flatten())
     emb1 = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(one_video)
     with pytest.raises(ValueError, match="cross-elevation"):
-        PoseRegressor("mkl-m").fit(one_video, ImageKernels(emb1, one_video))
+        PoseRegressor("mkl-m").fit(one_video, ImageKernels(emb1, one_video, COSINE))
     with pytest.raises(ValueError, match="dhog_dim"):
         CategoryEmbedding(EmbeddingSettings(**{**EMB, "dhog_dim": 500})).fit(train)
     with pytest.raises(ValueError, match="normalize"):
@@ -181,7 +185,7 @@ def test_errors(data, kernels):
 
 def test_rff_set_kernel_tracks_the_exact_one_and_round_trips(data, kernels):
     train, test, emb = data
-    rff = ImageKernels(emb, train, KernelSettings(set_kernel="rff", rff_frequencies=4096))
+    rff = ImageKernels(emb, train, KernelSettings(normalize="cosine", set_kernel="rff", rff_frequencies=4096))
     assert (rff.K - kernels.K).abs().mean() < 0.01
     (kt_e, _), (kt_r, _) = kernels.test(test), rff.test(test)
     assert (kt_r - kt_e).abs().mean() < 0.01
@@ -224,7 +228,7 @@ def test_sift_local_descriptor_through_the_same_stages():
     emb = CategoryEmbedding(EmbeddingSettings(gb_dim=6, dhog_dim=4, n_neighbors=4)).fit(sift)
     y, _ = emb.train_embeddings()
     assert y.shape == (12, 12, 6) and emb.local_.train_features_.shape[1] == SIFT_DIM
-    kernels = ImageKernels(emb, sift)
+    kernels = ImageKernels(emb, sift, COSINE)
     pred = PoseRegressor("mkr").fit(sift, kernels).predict(sift, kernels)
     assert pred.shape == (12,) and np.isfinite(pred).all()
     with pytest.raises(ValueError, match="features.local"):

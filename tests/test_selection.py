@@ -11,9 +11,10 @@ from rgbdpose.image_kernels import FoldKernels
 from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, PoseRegressor
 from rgbdpose.regression import angles_to_targets
 from rgbdpose.regression.heldout import fold_residuals, heldout_folds
+from rgbdpose.regression.learned import heldout_loss
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 from rgbdpose.regressor import SEARCH_LIMITS, _widen
-from tests.test_pipeline import EMB, synthetic
+from tests.test_pipeline import COSINE, EMB, synthetic
 
 PRIOR = dict(EMB, pose_prior=True, sigma_theta=30.0)
 
@@ -28,9 +29,9 @@ def _refit_folds(train, settings=EmbeddingSettings(**PRIOR)):
     folds = []
     for tr, ho in heldout_folds(train.videos):
         part = train.subset(tr)
-        kern = ImageKernels(CategoryEmbedding(settings).fit(part), part)
+        kern = ImageKernels(CategoryEmbedding(settings).fit(part), part, COSINE)
         folds.append((tr, ho, kern, train.subset(ho)))
-    full = ImageKernels(CategoryEmbedding(settings).fit(train), train)
+    full = ImageKernels(CategoryEmbedding(settings).fit(train), train, COSINE)
     return FoldKernels(folds, full, "refit")
 
 
@@ -53,7 +54,7 @@ def test_refit_folds_do_not_see_heldout_labels_and_shared_folds_do(train):
     # the fold that holds out video 4: its held-out rows, K and G
     for m in (0, 1):
         torch.testing.assert_close(refit[0][1][3][m], refit[1][1][3][m], atol=0, rtol=0)
-    shared = [FoldKernels.shared(ImageKernels(CategoryEmbedding(settings).fit(t), t), t.videos).pairs(1.0, 1.0)
+    shared = [FoldKernels.shared(ImageKernels(CategoryEmbedding(settings).fit(t), t, COSINE), t.videos).pairs(1.0, 1.0)
               for t in (train, moved)]
     assert (shared[0][1][3][0] - shared[1][1][3][0]).abs().max() > 1e-3
 
@@ -99,13 +100,13 @@ def test_widen_extends_an_edge_and_stops_at_the_limit():
 def test_grid_search_brackets_an_optimum_outside_the_first_grid(train):
     """A λ grid that stops above the held-out optimum is widened until the choice is interior, and
     the choice equals the argmin of a dense reference search over λ at the chosen scale."""
-    kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train), train)
+    kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train), train, COSINE)
     high = tuple(float(x) for x in np.logspace(0, 1, 4))  # 1 ... 10: far too much ridge here
-    reg = PoseRegressor("gsgb", RegressionSettings(alpha_grid=high, fold_embedding="shared")).fit(train, kern)
+    reg = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high, fold_embedding="shared")).fit(train, kern)
     assert reg.alpha_rel_ < 1.0 and not reg.edges_["alpha"]
     grid = reg.search_grid_["alpha_rel"]
     assert min(grid) < reg.alpha_rel_ < max(grid)
-    fixed = PoseRegressor("gsgb", RegressionSettings(alpha_grid=high, bracket=False, fold_embedding="shared"))
+    fixed = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high, bracket=False, fold_embedding="shared"))
     fixed.fit(train, kern)
     assert fixed.edges_["alpha"] and fixed.alpha_rel_ == 1.0  # the unwidened search ends on its edge
     best = min((r for r in reg.selection_ if r["rgb_scale"] == reg.rgb_scale_), key=lambda r: r["heldout_error_deg"])
@@ -117,7 +118,7 @@ def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train):
     visual scale is a search on the exact dL/du: it lands at the minimum of the held-out loss
     over a dense reference grid of scales, between the grid's nodes, and not on a bound."""
     emb = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
-    kern = ImageKernels(emb, train)
+    kern = ImageKernels(emb, train, COSINE)
     learned = LearnedSettings(steps=1, lr=1e-12, learn_alpha=False, scale_evaluations=12)  # inner parameters stay
     reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, fold_embedding="shared", learned=learned))
     reg.fit(train, kern)
@@ -126,7 +127,7 @@ def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train):
 
     def loss(r):
         pairs = [(tr, ho, 0.5 * k[0] + 0.5 * k[1], 0.5 * h[0] + 0.5 * h[1]) for tr, ho, k, h in folds.pairs(r, 1.0)]
-        return float(fold_residuals(pairs, V, 0.05).pow(2).sum(-1).mean())
+        return float(heldout_loss(fold_residuals(pairs, V, 0.05), V, learned.loss))
 
     dense = np.exp(np.linspace(math.log(0.1), math.log(8.0), 81))
     values = [loss(r) for r in dense]

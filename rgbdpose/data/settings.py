@@ -71,7 +71,7 @@ class DataSettings:
     #: Skip damaged frames with a warning instead of stopping.
     skip_bad: bool = False
     #: Crops are letterboxed to crop_size × crop_size before feature extraction.
-    crop_size: int = setting(128, check=positive_int)
+    crop_size: int = setting(96, check=positive_int)
     #: Fit one model per category (the paper) or per instance.
     model_level: Literal["category", "instance"] = "category"
     turntable: EmbeddedSetSettings = field(default_factory=EmbeddedSetSettings)

@@ -28,9 +28,9 @@ class EmbeddingSettings:
     gb_dim: Any = setting(100, check=positive_or("auto", integer=True))
     dhog_dim: Any = setting(75, check=positive_or("auto", integer=True))
     #: Spatial affinity bandwidth, in crop-normalised coordinates ([0, 1]).
-    sigma_x: float = setting(0.1, check=positive)
+    sigma_x: float = setting(0.25, check=positive)
     #: Feature affinity bandwidth: a number, or "median" (median kNN distance).
-    sigma_f: Any = setting("median", check=positive_or("median"))
+    sigma_f: Any = setting(1.1, check=positive_or("median"))
     n_neighbors: int = setting(10, check=positive_int)
     #: Weight of the intra-image spatial affinity against the inter-image feature affinity.
     alpha: float = 1.0
@@ -47,7 +47,7 @@ class EmbeddingSettings:
     #: training images (null = all). Over all of them the mean shrinks test points to the
     #: centre of the embedding; 20 raised dHOG-only accuracy from 57.1 to 61.0 % on the
     #: embedded set (docs/embedding.md).
-    dhog_oos_neighbors: Optional[int] = 20
+    dhog_oos_neighbors: Optional[int] = None
     #: Between-image neighbour search of the local graph: exact (brute force, O(M^2) in the
     #: M local features) or approx (a faiss HNSW index, about O(M log M), needs
     #: `pip install 'rgbdpose[fast]'`; recall 0.996 against exact on a protocol-sized

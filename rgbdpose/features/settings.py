@@ -25,7 +25,7 @@ class FeatureSettings:
     gb_alpha: float = 0.5
     gb_beta: float = 1.0
     #: Crop size at which Berg's radii (0, 4, 8, 16, 32, 50) px apply; scaled for crop_size.
-    gb_reference_size: int = 160
+    gb_reference_size: int = 96
     #: The dHOG grid (cells x cells) and its orientation bins (the paper's 9 x 9).
     dhog_cells: int = setting(9, check=positive_int)
     dhog_orientations: int = setting(9, check=positive_int)

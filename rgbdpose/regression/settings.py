@@ -46,7 +46,7 @@ class RegressionSettings:
     #: grid: every method chooses λ (relative to its kernel's mean diagonal, from alpha_grid)
     #: and the bandwidth scales of its kernels on the held-out training error; fixed: λ = alpha
     #: and the fixed bandwidth scales for every method (the earlier protocol).
-    select: Literal["grid", "fixed"] = "grid"
+    select: Literal["grid", "fixed"] = "fixed"
     alpha_grid: Tuple[float, ...] = setting(DEFAULT_ALPHA_GRID, check=positive_list)
     #: Ridge penalty λ with select=fixed, and the start of learned MKL's λ.
     alpha: float = setting(0.01, check=positive)
