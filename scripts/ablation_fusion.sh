@@ -2,8 +2,10 @@
 # The fusion ablation table (docs/fusion.md): one run per row on the embedded set, then one
 # comparison (medians, means, paired-bootstrap intervals) with report.compare.
 #   bash scripts/ablation_fusion.sh [OUT_DIR] [extra overrides...]
-# Rows share the descriptor and embedding caches; the learned weights run only in the rows
-# about them (held-out scheme, fixed lambda), to keep the table under an hour on 2 cores.
+# Rows share the descriptor and embedding caches; MKL-learned runs only in the defaults row (its
+# exact-kernel bandwidth search is the slowest fit). Rows are ordered by what they ask: the
+# settings the 2026-12-18 default changed, one at a time; the selection schemes; the fusion
+# questions of docs/fusion.md.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 OUT=${1:-runs/ablation-fusion}
@@ -22,20 +24,21 @@ run() {  # name, overrides...
 }
 mkdir -p "$OUT"
 run defaults
-run oos-train-rows kernels.train_rows=out-of-sample "$FAST"
+# the settings the new default changed (docs/selection.md), one at a time back to the old value
+run normalize-cosine kernels.normalize=cosine "$FAST"
+run dhog-oos-20 embedding.dhog_oos_neighbors=20 "$FAST"
+run crop-128 data.crop_size=128 features.gb_reference_size=160 "$FAST"
+run sigma-old embedding.sigma_x=0.1 embedding.sigma_f=median "$FAST"
+# the selection schemes
+run grid-refit regression.select=grid "$FAST"
+run grid-shared regression.select=grid regression.fold_embedding=shared regression.bracket=false "$FAST"
+# the fusion questions of docs/fusion.md
 run depth-prior embedding.dhog_pose_prior=true "$FAST"
 run raw-dhog kernels.depth_features=raw "$FAST"
-run dense-dhog-oos embedding.dhog_oos_neighbors=null "$FAST"
-run fixed-lambda regression.select=fixed
-run normalize-none kernels.normalize=none "$FAST"
-run normalize-center kernels.normalize=center "$FAST"
-run dhog-dim-20 embedding.dhog_dim=20 "$FAST"
-run kinect-rgb --config configs/ablation/kinect_rgb.yaml "$FAST"
-run heldout-loo regression.heldout=loo "methods=[gsgb,mkl-m,mkl-learned]"
-run per-instance data.model_level=instance "$FAST"
 run no-pose-prior embedding.pose_prior=false "$FAST"
-run dhog-dim-10 embedding.dhog_dim=10 "$FAST"
-run dhog-dim-40 embedding.dhog_dim=40 "$FAST"
-run normalize-trace kernels.normalize=trace "$FAST"
+run oos-train-rows kernels.train_rows=out-of-sample "$FAST"
+run per-instance data.model_level=instance "$FAST"
+run kinect-rgb --config configs/ablation/kinect_rgb.yaml "$FAST"
+run hard --config configs/ablation/hard.yaml "$FAST"
 for d in "$OUT"/*/; do [ -f "$d/metrics.json" ] || { echo "rows still running; compare later with:"; echo "  $PY -m rgbdpose.report.compare $OUT/*/ --baseline $OUT/defaults --out $OUT"; exit 0; }; done
 "$PY" -m rgbdpose.report.compare "$OUT"/*/ --baseline "$OUT/defaults" --out "$OUT"
