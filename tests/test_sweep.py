@@ -163,7 +163,7 @@ def recorder(monkeypatch):
 
     def fake_run_training(cfg, *a, **k):
         calls.append(cfg)
-        if cfg.kernels.normalize == "none":
+        if cfg.kernels.normalize == "trace":  # a setting no default uses: this job fails
             raise ValueError("embedding.dhog_dim=500 must be smaller than the number of training images")
         return Path(cfg.out)
 
@@ -185,9 +185,9 @@ def test_sweep_runs_every_combination_in_order_with_one_folder_each(tmp_path, re
 
 
 def test_a_failed_run_does_not_stop_the_sweep_and_is_named(tmp_path, recorder, capsys):
-    rc = cli.train_main(["-m", "kernels.normalize=none,cosine", f"data.cache_dir={tmp_path}", f"out={tmp_path / 's'}"])
+    rc = cli.train_main(["-m", "kernels.normalize=trace,cosine", f"data.cache_dir={tmp_path}", f"out={tmp_path / 's'}"])
     assert rc == cli.EXIT_USER_ERROR
-    assert [c.kernels.normalize for c in recorder] == ["none", "cosine"]  # the second still ran
+    assert [c.kernels.normalize for c in recorder] == ["trace", "cosine"]  # the second still ran
     err = capsys.readouterr().err
     errors = [ln for ln in err.splitlines() if ln.startswith("error: ")]
     assert len(errors) == 1 and "dhog_dim=500" in errors[0] and "sweep run #0" in errors[0], err
