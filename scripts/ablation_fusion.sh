@@ -13,15 +13,7 @@ shift || true
 PY=${PYTHON:-.venv/bin/python}
 BASE=(progress=false report.figures=false report.projector=false "$@")
 FAST="methods=[dhog,gsgb,mkr,mkl-f,mkl-m,mkl-avg]"
-run() {  # name, overrides...
-  local name=$1; shift
-  if [ -f "$OUT/$name/metrics.json" ]; then echo "== $name: done"; return; fi
-  # a claim, so that two copies of this script share the rows (e.g. one per core)
-  mkdir "$OUT/.claim-$name" 2>/dev/null || { echo "== $name: taken by another copy"; return; }
-  echo "== $name: $*"
-  # the row's own arguments first (a --config FILE among them), then the shared ones
-  "$PY" train.py "$@" out="$OUT/$name" "${BASE[@]}" > "$OUT/$name.log" 2>&1 || { echo "!! $name failed (see $OUT/$name.log)"; return 0; }
-}
+source scripts/rows.sh
 mkdir -p "$OUT"
 run defaults
 # the settings the new default changed (docs/selection.md), one at a time back to the old value

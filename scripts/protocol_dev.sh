@@ -10,19 +10,19 @@ cd "$(dirname "$0")/.."
 OUT=${1:-runs/protocol-dev}
 shift || true
 PY=${PYTHON:-.venv/bin/python}
-BASE=(data.turntable.seed=1 progress=false report.figures=false report.projector=false report.weight_sweep_points=0
-      "methods=[dhog,gsgb,mkr,mkl-f,mkl-m,mkl-avg,mkl-learned]" "$@")
-run() {  # name, overrides...
-  local name=$1; shift
-  if [ -f "$OUT/$name/metrics.json" ]; then echo "== $name: done"; return; fi
-  mkdir "$OUT/.claim-$name" 2>/dev/null || { echo "== $name: taken by another copy"; return; }
-  echo "== $name: $*"
-  "$PY" train.py "$@" out="$OUT/$name" "${BASE[@]}" > "$OUT/$name.log" 2>&1 || { echo "!! $name failed (see $OUT/$name.log)"; return 0; }
-}
+BASE=(data.turntable.seed=1 progress=false report.figures=false report.projector=false report.weight_sweep_points=0 "$@")
+ALL="methods=[dhog,gsgb,mkr,mkl-f,mkl-m,mkl-avg,mkl-learned]"
+FAST="methods=[dhog,gsgb,mkr,mkl-f,mkl-m,mkl-avg]"
+source scripts/rows.sh
 mkdir -p "$OUT"
-run fixed regression.select=fixed
-run xelev-refit regression.heldout=cross-elevation regression.fold_embedding=refit
-run xelev-shared regression.heldout=cross-elevation regression.fold_embedding=shared
-run kfold-refit regression.heldout=kfold regression.fold_embedding=refit
-run loo regression.heldout=loo
-run xelev-refit-nobracket regression.heldout=cross-elevation regression.fold_embedding=refit regression.bracket=false
+# The rows of docs/selection.md. The protocol rows ran at the settings before 2026-12-18 (OLD) and
+# with learned MKL's MSE objective of then (its scale search in the grid rows only); the 5-fold row
+# without MKL-learned (its exact search on five fold embeddings was too slow for the session).
+OLD=(kernels.normalize=cosine embedding.dhog_oos_neighbors=20 embedding.sigma_x=0.1 embedding.sigma_f=median
+     data.crop_size=128 features.gb_reference_size=160 regression.learned.loss=mse)
+run fixed "${OLD[@]}" regression.select=fixed "$ALL"
+run xelev-refit "${OLD[@]}" regression.select=grid regression.heldout=cross-elevation regression.fold_embedding=refit "$ALL"
+run xelev-shared "${OLD[@]}" regression.select=grid regression.heldout=cross-elevation regression.fold_embedding=shared "$ALL"
+run kfold-refit "${OLD[@]}" regression.select=grid regression.heldout=kfold regression.fold_embedding=refit "$FAST"
+run fixed-config regression.heldout=kfold regression.fold_embedding=shared "$FAST"
+run new-default "$ALL"

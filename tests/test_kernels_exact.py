@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 import torch
-from scipy.spatial.distance import cdist
 
 from rgbdpose.kernels import exact_set_kernel, exact_set_kernel_ard, exact_set_kernel_diag, set_kernel, set_kernel_diag
+from tests.reference import ref_set_kernel
 
 
 def sets(a=5, k=6, d=3, seed=0, dtype=torch.float64, empty=()):
@@ -29,16 +29,6 @@ def poisoned(y, v):
     if (~v).any():
         y[(~v).nonzero()[0, 0], (~v).nonzero()[0, 1], 0] = float("inf")
     return y
-
-
-def ref_set_kernel(ya, va, yb, vb, sigma):
-    out = np.zeros((len(ya), len(yb)))
-    for i in range(len(ya)):
-        for j in range(len(yb)):
-            a, b = ya[i][va[i]].numpy(), yb[j][vb[j]].numpy()
-            if len(a) and len(b):
-                out[i, j] = np.exp(-cdist(a, b, "sqeuclidean") / (2 * sigma**2)).mean()
-    return out
 
 
 def leaf(x):

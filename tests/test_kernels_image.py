@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 import torch
-from scipy.spatial.distance import cdist, pdist
+from scipy.spatial.distance import pdist
 from sklearn.metrics.pairwise import rbf_kernel as sk_rbf
 
 from rgbdpose.kernels.image import (
@@ -13,6 +13,7 @@ from rgbdpose.kernels.image import (
     set_kernel,
     set_kernel_diag,
 )
+from tests.reference import ref_set_kernel
 
 
 def sets(a=5, k=6, d=3, seed=0):
@@ -21,16 +22,6 @@ def sets(a=5, k=6, d=3, seed=0):
     v = torch.rand(a, k, generator=g) > 0.3
     v[:, 0] = True
     return y, v
-
-
-def ref_set_kernel(ya, va, yb, vb, sigma):
-    out = np.zeros((len(ya), len(yb)))
-    for i in range(len(ya)):
-        for j in range(len(yb)):
-            a, b = ya[i][va[i]].numpy(), yb[j][vb[j]].numpy()
-            if len(a) and len(b):
-                out[i, j] = np.exp(-cdist(a, b, "sqeuclidean") / (2 * sigma**2)).mean()
-    return out
 
 
 def test_rbf_matches_sklearn():

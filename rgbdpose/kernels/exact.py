@@ -60,6 +60,17 @@ def _pair_sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
     return d2.add_(a.square().sum(-1)[:, None]).clamp_(min=0.0)
 
 
+def _check_pair(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> None:
+    """Two feature sets with their masks, floating point of one dtype and device and one d."""
+    _check_sets(ya, va, "ya")
+    _check_sets(yb, vb, "yb")
+    if not ya.dtype.is_floating_point or yb.dtype != ya.dtype or yb.device != ya.device:
+        raise ValueError(f"expected ya and yb floating point of one dtype and device, got {ya.dtype} on {ya.device} "
+                         f"and {yb.dtype} on {yb.device}")
+    if ya.shape[-1] != yb.shape[-1]:
+        raise ValueError(f"expected ya and yb with the same d, got {ya.shape[-1]} and {yb.shape[-1]}")
+
+
 def _inverse_counts(va: Tensor, vb: Tensor, dtype: torch.dtype) -> Tensor:
     """``(A, B)`` values ``1 / (n_a n_b)``, 0 where an image has no valid feature."""
     denom = va.sum(-1).to(dtype)[:, None] * vb.sum(-1).to(dtype)[None, :]
@@ -164,13 +175,7 @@ def exact_set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chun
         >>> exact_set_kernel(y, v, y, v, s).sum().backward(); s.grad.shape
         torch.Size([])
     """
-    _check_sets(ya, va, "ya")
-    _check_sets(yb, vb, "yb")
-    if not ya.dtype.is_floating_point or yb.dtype != ya.dtype or yb.device != ya.device:
-        raise ValueError(f"expected ya and yb floating point of one dtype and device, got {ya.dtype} on {ya.device} "
-                         f"and {yb.dtype} on {yb.device}")
-    if ya.shape[-1] != yb.shape[-1]:
-        raise ValueError(f"expected ya and yb with the same d, got {ya.shape[-1]} and {yb.shape[-1]}")
+    _check_pair(ya, va, yb, vb)
     if va.device != ya.device or vb.device != ya.device:
         raise ValueError(f"expected the masks on {ya.device}, got {va.device} and {vb.device}")
     _check_sigma(sigma)
@@ -232,13 +237,7 @@ def exact_set_kernel_ard(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigmas,
         >>> exact_set_kernel_ard(y, v, y, v, s).sum().backward(); s.grad.shape
         torch.Size([2])
     """
-    _check_sets(ya, va, "ya")
-    _check_sets(yb, vb, "yb")
-    if not ya.dtype.is_floating_point or yb.dtype != ya.dtype or yb.device != ya.device:
-        raise ValueError(f"expected ya and yb floating point of one dtype and device, got {ya.dtype} on {ya.device} "
-                         f"and {yb.dtype} on {yb.device}")
-    if ya.shape[-1] != yb.shape[-1]:
-        raise ValueError(f"expected ya and yb with the same d, got {ya.shape[-1]} and {yb.shape[-1]}")
+    _check_pair(ya, va, yb, vb)
     s = _check_ard_sigmas(sigmas, ya.shape[-1], ya)
     # Mask before dividing: NaN padding times a zero gradient would still be NaN in dL/dsigma.
     za = _masked(ya, va) / s

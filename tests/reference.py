@@ -1,0 +1,15 @@
+"""Slow, obvious reference implementations that several test modules compare against."""
+
+import numpy as np
+from scipy.spatial.distance import cdist
+
+
+def ref_set_kernel(ya, va, yb, vb, sigma):
+    """The mean-map set kernel by a loop over image pairs (scipy distances), valid features only."""
+    out = np.zeros((len(ya), len(yb)))
+    for i in range(len(ya)):
+        for j in range(len(yb)):
+            a, b = ya[i][va[i]].numpy(), yb[j][vb[j]].numpy()
+            if len(a) and len(b):
+                out[i, j] = np.exp(-cdist(a, b, "sqeuclidean") / (2 * sigma**2)).mean()
+    return out
