@@ -268,13 +268,17 @@ class ImageKernels:
         return self.train_valid.device
 
     # ------------------------------------------------------------------ test kernels
-    def _test_rows(self, features, scales) -> tuple[dict, Tensor]:
-        """The raw test-vs-train visual kernels and test diagonals at ``scales``, and the depth distances."""
+    def _test_memo(self, features) -> tuple[dict, Tensor, Tensor]:
+        """The memo of ``features``: its raw visual rows by scale, depth distances and coordinates."""
         if self._memo is None or self._memo[0] is not features:
             Yt, Zt = self._test_coordinates(features)
             d2 = torch.cdist(Zt.double(), self._Z.double().to(Zt.device)).square()
             self._memo = (features, {}, d2, Yt)  # holding `features` keeps its id from being reused
-        _, rows, d2, Yt = self._memo
+        return self._memo[1:]
+
+    def _test_rows(self, features, scales) -> tuple[dict, Tensor]:
+        """The raw test-vs-train visual kernels and test diagonals at ``scales``, and the depth distances."""
+        rows, d2, Yt = self._test_memo(features)
         # every scale the training kernel has, with the asked ones, in one pass over the pairs
         new = sorted(({float(x) for x in scales} | set(self._rgb)) - set(rows))
         if self.settings.set_kernel == "rff":
@@ -296,8 +300,11 @@ class ImageKernels:
         differentiable in a scale given as a tensor that requires grad, as in :meth:`train`."""
         r, d = self._scales(rgb_scale, depth_scale)
         if isinstance(r, Tensor):
-            rows, d2 = self._test_rows(features, [])
-            rawKt, dt, diag = self._exact_rgb(self._memo[3], features.valid, r)
+            rows, d2, Yt = self._test_memo(features)
+            rawKt, dt, diag = self._exact_rgb(Yt, features.valid, r)
+            # the values are those of the plain pass at float(r): kept, so a later call at that
+            # scale without a gradient (learned MKL's inner run) does not compute them again
+            rows.setdefault(float(r.detach()), (rawKt.detach(), dt.detach()))
         else:
             rows, d2 = self._test_rows(features, [r])
             rawKt, dt = rows[r]

@@ -131,3 +131,26 @@ def test_dhog_pose_prior_is_its_own_switch(data):
     torch.testing.assert_close(off.global_.embedding_, plain.embedding_)
     assert not torch.allclose(on.global_.embedding_.abs(), off.global_.embedding_.abs(), atol=1e-3)
     torch.testing.assert_close(off.local_.embedding_, on.local_.embedding_)  # the local prior is untouched
+
+
+def test_a_differentiable_test_pass_is_kept_for_the_plain_call(data, monkeypatch):
+    """test() at a scale given as a tensor that asks for a gradient keeps its rows: a later plain
+    call at that scale (learned MKL's inner run) reuses them instead of a second pass, and they
+    equal a fresh kernel stage's rows at that scale."""
+    import rgbdpose.image_kernels as ik
+
+    train, test, emb = data
+    kern = ImageKernels(emb, train, COSINE)
+    kern.test(test)  # the memo of `test` at the fixed scale
+    r = torch.tensor(1.7, dtype=torch.float64, requires_grad=True)
+    Kt_grad, _ = kern.test(test, r)
+    assert Kt_grad.requires_grad
+    calls = []
+    real = ik.set_kernel
+    monkeypatch.setattr(ik, "set_kernel", lambda *a, **k: calls.append(1) or real(*a, **k))
+    Kt, _ = kern.test(test, 1.7)
+    assert calls == []  # no second pass over the feature pairs
+    monkeypatch.setattr(ik, "set_kernel", real)
+    fresh, _ = ImageKernels(emb, train, COSINE).test(test, 1.7)
+    torch.testing.assert_close(Kt, fresh, atol=1e-6, rtol=1e-6)
+    torch.testing.assert_close(Kt, Kt_grad.detach(), atol=0, rtol=0)
