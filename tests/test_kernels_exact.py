@@ -55,8 +55,9 @@ def test_forward_with_grad_equals_no_grad_and_keeps_float32():
     with_grad = exact_set_kernel(leaf(ya), va, ya, va, s)
     assert with_grad.dtype == torch.float32 and with_grad.requires_grad
     with torch.no_grad():
-        plain = exact_set_kernel(ya, va, ya, va, 1.2)
-        plain_learnable = exact_set_kernel(ya, va, ya, va, s)
+        # ``leaf(ya)`` is another tensor than ``ya``: the full (not the symmetric) pass, as above
+        plain = exact_set_kernel(ya.clone(), va, ya, va, 1.2)
+        plain_learnable = exact_set_kernel(ya.clone(), va, ya, va, s)
     assert not plain_learnable.requires_grad
     torch.testing.assert_close(with_grad.detach(), plain, rtol=0, atol=0)
     torch.testing.assert_close(plain_learnable, plain, rtol=0, atol=0)
@@ -346,3 +347,25 @@ def test_ard_saves_no_pair_block():
     assert sum(sizes) <= 3 * inputs + 4 * d + 8  # masked and scaled features, masks, sigmas
     out.sum().backward()
     assert ya.grad is not None and yb.grad is not None and sig.grad is not None
+
+
+@pytest.mark.parametrize("chunk", [None, 2, 3])
+def test_a_set_against_itself_computes_the_upper_blocks_only(chunk):
+    """Given the same tensors twice (a training kernel), both set kernels compute the blocks on
+    and above the diagonal and mirror them: the result equals the full pass of a copy to float
+    rounding, is exactly symmetric, and the bandwidth gradient is that of the full pass."""
+    ya, va = sets(a=7, seed=5, dtype=torch.float32, empty=(4,))
+    sig = torch.tensor([0.6, 1.3])
+    half = set_kernel(ya, va, ya, va, sig, chunk_size=chunk)
+    full = set_kernel(ya, va, ya.clone(), va.clone(), sig, chunk_size=chunk)
+    torch.testing.assert_close(half, full, rtol=1e-6, atol=1e-7)
+    assert torch.equal(half, half.transpose(-1, -2))
+    s = torch.tensor(0.9, requires_grad=True)
+    k_half = exact_set_kernel(ya, va, ya, va, s, chunk_size=chunk)
+    k_full = exact_set_kernel(ya, va, ya.clone(), va.clone(), s, chunk_size=chunk)
+    assert torch.equal(k_half, k_half.T)
+    torch.testing.assert_close(k_half, k_full, rtol=1e-6, atol=1e-7)
+    w = torch.rand(7, 7, generator=torch.Generator().manual_seed(1))
+    (g_half,) = torch.autograd.grad((k_half * w).sum(), s)
+    (g_full,) = torch.autograd.grad((k_full * w).sum(), s)
+    torch.testing.assert_close(g_half, g_full, rtol=1e-5, atol=1e-7)

@@ -38,7 +38,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from rgbdpose.kernels.image import _check_sets, _check_sigma, _masked, set_kernel_diag
+from rgbdpose.kernels.image import _check_sets, _check_sigma, _masked, mirror_upper, set_kernel_diag, symmetric_pair
 from rgbdpose.profiling import stage
 
 __all__ = ["exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag"]
@@ -91,17 +91,22 @@ class _ExactSetKernel(torch.autograd.Function):
         want_s = ctx.needs_input_grad[4]
         ksum = ya.new_zeros(a, b)
         ssum = ya.new_zeros(a, b) if want_s else None
+        sym = symmetric_pair(ya, va, yb, vb)
         for s in range(0, a, chunk_size):
             yc = ya_[s : s + chunk_size]
             c = yc.shape[0]
+            j = s if sym else 0  # a training kernel: the columns from the chunk's diagonal on
             wa = va[s : s + chunk_size].to(ya.dtype)
-            d2 = _pair_sq_dist(yc.reshape(c * k, -1), ybf, yb_sq).reshape(c, k, b, k2)
+            d2 = _pair_sq_dist(yc.reshape(c * k, -1), ybf[j * k2 :], yb_sq[j * k2 :]).reshape(c, k, b - j, k2)
             # Masked sums: invalid features of either side weigh 0 (their values are zeros, not NaN).
-            e = torch.mul(d2, -gamma).exp_().mul_(wb)
-            ksum[s : s + c] = torch.einsum("ikj,ik->ij", e.sum(-1), wa)
+            e = torch.mul(d2, -gamma).exp_().mul_(wb[j:])
+            ksum[s : s + c, j:] = torch.einsum("ikj,ik->ij", e.sum(-1), wa)
             if want_s:
-                ssum[s : s + c] = torch.einsum("ikj,ik->ij", d2.mul_(e).sum(-1), wa)
+                ssum[s : s + c, j:] = torch.einsum("ikj,ik->ij", d2.mul_(e).sum(-1), wa)
             del d2, e
+        if sym:
+            ksum = mirror_upper(ksum)
+            ssum = mirror_upper(ssum) if want_s else None
         inv = _inverse_counts(va, vb, ya.dtype)
         ctx.chunk_size = chunk_size
         ctx.save_for_backward(ya, va, yb, vb, sigma, ssum * inv if want_s else None)

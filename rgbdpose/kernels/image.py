@@ -113,6 +113,17 @@ def _gammas(sigma, ref: Tensor) -> Tensor:
     return 1.0 / (2.0 * s * s)
 
 
+def symmetric_pair(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> bool:
+    """Whether a set-kernel call compares a feature set with itself (the same tensors): its
+    kernel is then symmetric and only the blocks on and above the diagonal are computed."""
+    return ya is yb and va is vb
+
+
+def mirror_upper(k: Tensor) -> Tensor:
+    """``(..., A, A)`` with the strict lower triangle replaced by the transposed upper one."""
+    return torch.triu(k) + torch.triu(k, 1).transpose(-1, -2)
+
+
 @stage("set_kernel")
 def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size: int | None = None) -> Tensor:
     """Mean-map set kernel between images, over valid features only.
@@ -134,7 +145,9 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
             ``(chunk, K, B, K2)`` block to about 2^24 elements.
 
     Returns:
-        ``(A, B)``, or ``(S, A, B)`` for a 1-D ``sigma``.
+        ``(A, B)``, or ``(S, A, B)`` for a 1-D ``sigma``. Given the same tensors twice (``yb is
+        ya`` and ``vb is va``, a training kernel) only the blocks on and above the diagonal are
+        computed, about half the pairs, and the result is exactly symmetric.
 
     Example:
         >>> y = torch.zeros(2, 3, 4); v = torch.ones(2, 3, dtype=torch.bool)
@@ -161,16 +174,22 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
     na = va.sum(-1).to(ya.dtype)
     nb = vb.sum(-1).to(ya.dtype)
     ksum = ya.new_zeros(len(gammas), a, b)
+    sym = symmetric_pair(ya, va, yb, vb)
     for s in range(0, a, chunk_size):
         ycf = ya_[s : s + chunk_size].reshape(-1, ya.shape[-1])
         c = ycf.shape[0] // k
+        j = s if sym else 0  # a training kernel: the columns from the chunk's diagonal on
+        bj = b - j
         # |a|^2 + |b|^2 - 2 a.b in place: one (c K, B K2) block, no temporaries of its size
-        d2 = torch.addmm(nb2[None, :], ycf, ybf.T, alpha=-2.0).add_(ycf.square().sum(-1)[:, None]).clamp_(min=0.0)
+        d2 = torch.addmm(nb2[None, j * k2 :], ycf, ybf[j * k2 :].T, alpha=-2.0)
+        d2.add_(ycf.square().sum(-1)[:, None]).clamp_(min=0.0)
         for gi, g in enumerate(gammas):
-            e = torch.exp(d2 * (-g)).view(c * k, b, k2).transpose(0, 1)  # (B, c K, K2)
+            e = torch.exp(d2 * (-g)).view(c * k, bj, k2).transpose(0, 1)  # (B - j, c K, K2)
             # masked sums as two batched products: over the features of b, then of a
-            r = torch.bmm(e, wb).view(b, c, k).transpose(0, 1)  # (c, B, K)
-            ksum[gi, s : s + c] = torch.bmm(r, wa[s : s + c, :, None]).squeeze(-1)
+            r = torch.bmm(e, wb[j:]).view(bj, c, k).transpose(0, 1)  # (c, B - j, K)
+            ksum[gi, s : s + c, j:] = torch.bmm(r, wa[s : s + c, :, None]).squeeze(-1)
+    if sym:
+        ksum = mirror_upper(ksum)
     denom = na[:, None] * nb[None, :]
     out = torch.where(denom > 0, ksum / denom.clamp(min=1.0), torch.zeros((), dtype=ya.dtype, device=ya.device))
     return out if grid else out[0]
