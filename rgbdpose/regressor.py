@@ -143,9 +143,11 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
     At that run's end the inner parameters are stationary, so dL/du is the partial derivative
     (the envelope theorem), computed exactly through :func:`rgbdpose.kernels.exact_set_kernel`
     (its dK/dσ comes with the forward pass). One visual-kernel pass per evaluation: u steps by
-    log 2 downhill until the derivative changes sign (a bracket; the only limit is
-    ``SEARCH_LIMITS["scale"]``, reported if reached), then regula falsi inside the bracket, at
-    most ``learned.scale_evaluations`` evaluations in all. The evaluation with the lowest loss wins.
+    log 2 downhill, the step doubling each time, until the derivative changes sign (a bracket; the
+    only limit is ``SEARCH_LIMITS["scale"]``, reported if reached), then regula falsi inside the
+    bracket, at most ``learned.scale_evaluations`` evaluations in all. The evaluation with the
+    lowest loss wins; one found before any bracket, at the outermost scale visited, is reported
+    as on an edge (the budget, not an optimum, ended the search).
     """
     lo, hi = (math.log(x) for x in SEARCH_LIMITS["scale"])
     evals = []
@@ -177,7 +179,7 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
         if math.copysign(1, c["grad_u"]) != math.copysign(1, a["grad_u"]):
             b = c
             break
-        a = c
+        a, step = c, 2.0 * step  # the steps grow (s x2, x4, x16, ...): a bracket in few passes
     side = 0
     while b is not None and len(evals) < budget:
         # regula falsi on dL/du = 0 between a and b, with the Illinois halving against stagnation
@@ -195,6 +197,11 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
             if side > 1:
                 a = dict(a, grad_u=a["grad_u"] / 2)
     best = min(evals, key=lambda e: e["loss"])
+    # Without a bracket the search stopped on its budget while the derivative still pointed
+    # outward: when the best evaluation is the outermost one, the optimum may lie beyond it, so
+    # the value is reported as on an edge (like a limit), not as a choice.
+    outer = max(evals, key=lambda e: -math.copysign(1, evals[0]["grad_u"]) * e["u"])
+    best["unbracketed"] = b is None and abs(evals[-1]["grad_u"]) > 0 and best is outer
     history = {k: [] for k in ("loss", "weights", "alpha", "scales", "lr")}
     for e in evals:
         for k in ("loss", "weights", "alpha", "lr"):
@@ -338,7 +345,7 @@ class PoseRegressor:
         self.alpha_ = best["result"].alpha
         self.rgb_scale_, self.depth_scale_ = best["rgb_scale"], best["result"].scales[0]
         self.history_ = history
-        self.edges_ = {"alpha": False, "rgb_scale": best["on_limit"], "depth_scale": False}
+        self.edges_ = {"alpha": False, "rgb_scale": best["on_limit"] or best["unbracketed"], "depth_scale": False}
 
     # ------------------------------------------------------------------ fit / predict
     def folds_for(self, train, kernels) -> FoldKernels | None:

@@ -30,6 +30,9 @@ run raw-dhog kernels.depth_features=raw "$FAST"
 run no-pose-prior embedding.pose_prior=false "$FAST"
 run oos-train-rows kernels.train_rows=out-of-sample "$FAST"
 run per-instance data.model_level=instance "$FAST"
+# is the fusion gain depth information or the regularisation of a near-constant kernel? G made
+# constant (a depth bandwidth 10^4 times the median heuristic: G = 1 to 1e-8)
+run depth-constant kernels.depth_bandwidth_scale=10000 "$FAST"
 run kinect-rgb --config configs/ablation/kinect_rgb.yaml "$FAST"
 run hard --config configs/ablation/hard.yaml "$FAST"
 for d in "$OUT"/*/; do [ -f "$d/metrics.json" ] || { echo "rows still running; compare later with:"; echo "  $PY -m rgbdpose.report.compare $OUT/*/ --baseline $OUT/defaults --out $OUT"; exit 0; }; done

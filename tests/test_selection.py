@@ -2,6 +2,7 @@
 and the visual bandwidth of learned MKL found by its exact gradient."""
 
 import math
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -166,3 +167,26 @@ def test_cosine_loss_is_blind_to_shrinkage_and_sees_the_angle():
     assert float(heldout_loss(V - 2.0 * off, V, "cosine")) == pytest.approx(1 - math.cos(0.3))
     with pytest.raises(ValueError, match="loss"):
         heldout_loss(V - off, V, "l1")
+
+
+def test_learned_visual_scale_out_of_budget_is_reported_on_an_edge(train):
+    """A search that ends on its evaluation budget before the derivative changes sign, at its
+    outermost scale, does not call that scale a choice: it is reported on an edge."""
+    emb = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
+    kern = ImageKernels(emb, train, COSINE)
+    for budget, flagged in ((1, True), (12, False)):
+        learned = LearnedSettings(steps=1, lr=1e-12, learn_alpha=False, scale_evaluations=budget)
+        reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, fold_embedding="shared", learned=learned))
+        reg.fit(train, kern)
+        search = reg.history_["rgb_search"]
+        assert len(search) <= budget
+        assert reg.edges_["rgb_scale"] is flagged
+        assert reg.hyperparameters()["on_edge"]["rgb_scale"] is flagged
+    # from far above this set's optimum the steps downhill grow: s / 2, / 4, / 16, ...
+    far = ImageKernels(emb, train, replace(COSINE, rgb_bandwidth_scale=30.0))
+    learned = LearnedSettings(steps=1, lr=1e-12, learn_alpha=False, scale_evaluations=12)
+    reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, fold_embedding="shared", learned=learned))
+    search = reg.fit(train, far).history_["rgb_search"]
+    steps = np.diff(np.log([e["rgb_scale"] for e in search]))[:3]
+    np.testing.assert_allclose(steps, -math.log(2.0) * np.array([1.0, 2.0, 4.0]), rtol=1e-9)
+    assert not reg.edges_["rgb_scale"]
