@@ -138,7 +138,12 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Dict
             # "auto" dimensions are capped for the fold's smaller graph too; the category's own
             # warning (about the final model) has been given already
             warnings.filterwarnings("ignore", message="embedding dimensions of category")
-            emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold)
+            try:
+                emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold)
+            except ValueError as err:
+                raise ExperimentError(
+                    f"the held-out fold {label} of {group} ({r.heldout}: its embedding is fitted on {len(tr)} "
+                    f"training images of the {len(train)}): {err}") from err
         kern = ImageKernels(emb, part, kernel_settings(cfg))
         held = train.subset(ho)
         kern.test(held)  # the held-out rows at every grid scale, now
