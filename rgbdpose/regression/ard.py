@@ -48,10 +48,9 @@ from rgbdpose.kernels.ard import ard_rbf_kernel
 from rgbdpose.settings import validate
 
 from .circular import angles_to_targets, targets_to_angles
-from .early_stopping import GuardSettings, guarded_descent, sector_monitor_mask
+from .early_stopping import GuardSettings, check_monitor, guarded_descent, sector_monitor_mask, split_loss
 from .estimators import KernelRidge
 from .heldout import fold_residuals
-from .learned import heldout_loss
 from .mkl import simplex_logits
 
 __all__ = [
@@ -232,14 +231,6 @@ def ard_fold_pairs(folds: Sequence[FoldCoordinates], rgb_log_scales: Tensor, dep
     return out
 
 
-def _split_loss(residuals: Tensor, V: Tensor, monitor: Tensor | None, loss: str) -> tuple[Tensor, Tensor | None]:
-    """The objective on the non-monitor images and the monitor loss (None without a monitor)."""
-    if monitor is None:
-        return heldout_loss(residuals, V, loss), None
-    m = monitor.to(residuals.device)
-    return heldout_loss(residuals[~m], V[~m], loss), heldout_loss(residuals[m].detach(), V[m], loss)
-
-
 def ard_objective(folds: Sequence[FoldCoordinates], targets: Tensor, weights: Tensor, alpha: Tensor | float,
                   rgb_log_scales: Tensor, depth_log_scales: Tensor, *, normalize: str = "none", loss: str = "cosine",
                   monitor: Tensor | None = None) -> tuple[Tensor, Tensor | None]:
@@ -263,20 +254,11 @@ def ard_objective(folds: Sequence[FoldCoordinates], targets: Tensor, weights: Te
     """
     V = targets.to(torch.float64)
     dev = V.device
-    _check_monitor(monitor, V.shape[0])
+    check_monitor(monitor, V.shape[0])
     pairs = [(tr.to(dev), ho.to(dev), weights[0] * ktr[0].to(dev) + weights[1] * ktr[1].to(dev),
               weights[0] * kho[0].to(dev) + weights[1] * kho[1].to(dev))
              for tr, ho, ktr, kho in ard_fold_pairs(folds, rgb_log_scales, depth_log_scales, normalize)]
-    return _split_loss(fold_residuals(pairs, V, alpha), V, monitor, loss)
-
-
-def _check_monitor(monitor: Tensor | None, n: int) -> None:
-    if monitor is None:
-        return
-    if monitor.shape != (n,) or monitor.dtype != torch.bool:
-        raise ValueError(f"expected monitor as a bool tensor of shape ({n},), got {monitor.dtype} {tuple(monitor.shape)}")
-    if bool(monitor.all()) or not bool(monitor.any()):
-        raise ValueError("expected a monitor split with images on both sides, got all or none")
+    return split_loss(fold_residuals(pairs, V, alpha), V, monitor, loss)
 
 
 def learn_ard(folds: Sequence[FoldCoordinates], targets: Tensor, *, start: ARDStart = ARDStart(),
@@ -297,7 +279,7 @@ def learn_ard(folds: Sequence[FoldCoordinates], targets: Tensor, *, start: ARDSt
     if not folds:
         raise ValueError("expected at least one held-out fold")
     V = targets.detach().to(torch.float64)
-    _check_monitor(monitor, V.shape[0])
+    check_monitor(monitor, V.shape[0])
     g = settings.guard
     dev = V.device
     dv, dz = folds[0].train.y.shape[-1], folds[0].train.z.shape[-1]

@@ -30,9 +30,9 @@ from torch import Tensor
 
 from rgbdpose.settings import positive, positive_int, setting, validate
 
-from .learned import _descend
+from .learned import _descend, heldout_loss
 
-__all__ = ["GuardSettings", "sector_monitor_mask", "guarded_descent", "GuardedResult"]
+__all__ = ["GuardSettings", "sector_monitor_mask", "check_monitor", "split_loss", "guarded_descent", "GuardedResult"]
 
 
 def _patience(v) -> str | None:
@@ -91,6 +91,27 @@ def sector_monitor_mask(poses: Tensor, n_sectors: int = 8, offset: float = 0.0) 
     p = torch.as_tensor(poses, dtype=torch.float64)
     sector = torch.floor(torch.remainder(p - float(offset), 360.0) / (360.0 / n_sectors)).long()
     return (sector % 2) == 1
+
+
+def check_monitor(monitor: Tensor | None, n: int) -> None:
+    """A monitor mask is None or ``(n,)`` bool with images on both sides."""
+    if monitor is None:
+        return
+    if monitor.shape != (n,) or monitor.dtype != torch.bool:
+        raise ValueError(f"expected monitor as a bool tensor of shape ({n},), got {monitor.dtype} {tuple(monitor.shape)}")
+    if bool(monitor.all()) or not bool(monitor.any()):
+        raise ValueError("expected a monitor split with images on both sides, got all or none")
+
+
+def split_loss(residuals: Tensor, V: Tensor, monitor: Tensor | None, loss: str) -> tuple[Tensor, Tensor | None]:
+    """The held-out loss over the images outside ``monitor`` (the objective) and, detached, inside it.
+
+    Without a monitor: the loss over every image, and None.
+    """
+    if monitor is None:
+        return heldout_loss(residuals, V, loss), None
+    m = monitor.to(residuals.device)
+    return heldout_loss(residuals[~m], V[~m], loss), heldout_loss(residuals[m].detach(), V[m], loss)
 
 
 @dataclass
