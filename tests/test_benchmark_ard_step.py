@@ -1,16 +1,12 @@
 """Smoke test of benchmarks/ard_step.py: its --smoke run completes and writes its JSON."""
 
-import importlib.util
 import json
-from pathlib import Path
 
-REPO = Path(__file__).resolve().parents[1]
+from tests.reference import load_benchmark
 
 
 def test_smoke_run_writes_rows(tmp_path):
-    spec = importlib.util.spec_from_file_location("ard_step", REPO / "benchmarks" / "ard_step.py")
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = load_benchmark("ard_step")
     out = tmp_path / "ard_step.json"
     bench.main(["--smoke", "--out", str(out)])
     rows = json.loads(out.read_text())["rows"]

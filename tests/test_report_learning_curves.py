@@ -8,7 +8,7 @@ from rgbdpose.regression.ard import ARDSettings, learn_ard
 from rgbdpose.regression.circular import angles_to_targets
 from rgbdpose.regression.early_stopping import GuardSettings, sector_monitor_mask
 from rgbdpose.report.learning_curves import log_guarded_history
-from test_regression_ard import problem, two_folds
+from tests.test_regression_ard import problem, two_folds
 
 
 def test_ard_history_reads_back(tmp_path):
