@@ -8,7 +8,7 @@ import torch
 
 from rgbdpose.kernels import median_heuristic, rbf_kernel, set_kernel
 from rgbdpose.regression.ard import (ARDPoseRegressor, ARDSettings, ARDStart, Coordinates, FoldCoordinates,
-                                     ard_kernels, ard_objective, learn_ard)
+                                     ard_fold_pairs, ard_kernels, ard_objective, learn_ard)
 from rgbdpose.regression.circular import angles_to_targets
 from rgbdpose.regression.early_stopping import GuardSettings, sector_monitor_mask
 from rgbdpose.regression.learned import heldout_loss
@@ -189,3 +189,42 @@ def test_bad_monitor():
         learn_ard(two_folds(y, v, z), angles_to_targets(theta), monitor=torch.zeros(8, dtype=torch.bool))
     with pytest.raises(ValueError, match="bool tensor of shape"):
         learn_ard(two_folds(y, v, z), angles_to_targets(theta), monitor=torch.zeros(7, dtype=torch.bool))
+
+
+def test_coordinates_of_the_kernel_stage_give_its_kernels_at_the_start():
+    """Read out of ImageKernels / FoldKernels, the ARD kernels at equal log-scales are the stage's own."""
+    from rgbdpose.image_kernels import FoldKernels
+    from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels
+    from rgbdpose.regression.ard import coordinates_of, fold_coordinates_of, query_coordinates_of
+    from rgbdpose.regression.heldout import heldout_folds
+    from tests.test_pipeline import COSINE, EMB, synthetic
+
+    p = np.arange(0, 360, 30.0)
+    train = FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 3, [4] * len(p), 1)])
+    test = synthetic(p + 5, [2] * len(p), 2)
+    kernels = ImageKernels(CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train), train, COSINE)
+    r, d = 1.5, 0.7
+    u = lambda c: torch.full((c.y.shape[-1],), math.log(r), dtype=torch.float64)  # noqa: E731
+    w = lambda c: torch.full((c.z.shape[-1],), math.log(d), dtype=torch.float64)  # noqa: E731
+
+    tol = dict(rtol=1e-5, atol=1e-6)  # float32 coordinates: y / s at 1 against y at s differ by rounding
+    full = coordinates_of(kernels)
+    for got, want in zip(ard_kernels(full, u(full), w(full), normalize="cosine"), kernels.train(r, d)):
+        torch.testing.assert_close(got, want.double(), **tol)
+    got_t = ard_kernels(full, u(full), w(full), query_coordinates_of(kernels, test), normalize="cosine")
+    for got, want in zip(got_t, kernels.test(test, r, d)):
+        torch.testing.assert_close(got, want.double(), **tol)
+
+    refit = []
+    for tr, ho in heldout_folds(train.videos):
+        part = train.subset(tr)
+        kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**EMB)).fit(part), part, COSINE)
+        refit.append((tr, ho, kern, train.subset(ho)))
+    for fk in (FoldKernels(refit, kernels, "refit"), FoldKernels.shared(kernels, train.videos)):
+        coords = fold_coordinates_of(fk)
+        c0 = coords[0].train
+        mine = ard_fold_pairs(coords, u(c0), w(c0), normalize="cosine")
+        for (tr, ho, ktr, kho), (tr2, ho2, ktr2, kho2) in zip(mine, fk.pairs(r, d)):
+            assert torch.equal(tr, tr2) and torch.equal(ho, ho2)
+            for a, b in zip(ktr + kho, ktr2 + kho2):
+                torch.testing.assert_close(a, b.double(), **tol)

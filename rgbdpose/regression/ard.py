@@ -29,7 +29,7 @@ set's embedding are the c-th Laplacian eigenvectors of two different graphs. The
 relevances transfer from the folds to the final fit by index; with ``fold_embedding="shared"``
 (the folds sliced from the whole set's coordinates) the dimensions are the same ones.
 
-Wiring: :func:`coordinates_of`, :func:`test_coordinates_of` and :func:`fold_coordinates_of` read
+Wiring: :func:`coordinates_of`, :func:`query_coordinates_of` and :func:`fold_coordinates_of` read
 the coordinates out of the kernel stage's objects; :class:`ARDPoseRegressor` is the estimator.
 """
 
@@ -65,7 +65,7 @@ __all__ = [
     "learn_ard",
     "ARDPoseRegressor",
     "coordinates_of",
-    "test_coordinates_of",
+    "query_coordinates_of",
     "fold_coordinates_of",
 ]
 
@@ -320,7 +320,7 @@ class ARDPoseRegressor:
     Example:
         >>> reg = ARDPoseRegressor().fit(fold_coordinates_of(folds), coordinates_of(kernels),
         ...                              train.poses, ARDStart.from_regressor(mkl_learned))  # doctest: +SKIP
-        >>> degrees = reg.predict(test_coordinates_of(kernels, test_features))               # doctest: +SKIP
+        >>> degrees = reg.predict(query_coordinates_of(kernels, test_features))               # doctest: +SKIP
     """
 
     def __init__(self, settings: ARDSettings = ARDSettings()):
@@ -371,8 +371,8 @@ def coordinates_of(kernels) -> Coordinates:
     return Coordinates(kernels._Y, kernels.train_valid, kernels._Z, float(kernels.sigma_rgb), float(kernels.sigma_depth))
 
 
-def test_coordinates_of(kernels, features) -> Coordinates:
-    """The :class:`Coordinates` of test images, embedded by the stage's embedding like its test rows."""
+def query_coordinates_of(kernels, features) -> Coordinates:
+    """The :class:`Coordinates` of new (held-out or test) images, embedded like the stage's test rows."""
     y, z = kernels._test_coordinates(features)
     return Coordinates(y, features.valid, z)
 
@@ -386,6 +386,6 @@ def fold_coordinates_of(fold_kernels) -> list[FoldCoordinates]:
             ho_c = Coordinates(full.y[ho], full.valid[ho], full.z[ho])
             tr_c = Coordinates(full.y[tr], full.valid[tr], full.z[tr], full.sigma_rgb, full.sigma_depth)
         else:
-            tr_c, ho_c = coordinates_of(kern), test_coordinates_of(kern, feats)
+            tr_c, ho_c = coordinates_of(kern), query_coordinates_of(kern, feats)
         out.append(FoldCoordinates(tr, ho, tr_c, ho_c))
     return out
