@@ -48,6 +48,11 @@ __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSetti
 #: to these bounds. λ is relative to the mean diagonal of the regularised kernel.
 SEARCH_LIMITS = {"alpha_rel": (1e-8, 1e4), "scale": (2.0**-6, 2.0**6)}
 
+#: Learned MKL's visual-scale search stops where |dL/du| <= this times the loss: the loss is
+#: stationary in u (a step of log 2 would change it by under about 0.01 %), which is also
+#: where a kernel of weight ~0 leaves it (a flat loss is not walked to a limit).
+STATIONARY_RTOL = 1e-4
+
 
 def _fold_combine(pairs, weights) -> list:
     """Per-fold ``(tr, ho, K_tr, K_ho)`` of the weighted kernel sum."""
@@ -145,8 +150,8 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
     (its dK/dσ comes with the forward pass). One visual-kernel pass per evaluation: u steps by
     log 2 downhill, the step doubling each time, until the derivative changes sign (a bracket; the
     only limit is ``SEARCH_LIMITS["scale"]``, reported if reached), then regula falsi inside the
-    bracket, at most ``learned.scale_evaluations`` evaluations in all. The evaluation with the
-    lowest loss wins; one found before any bracket, at the outermost scale visited, is reported
+    bracket, at most ``learned.scale_evaluations`` evaluations in all, ending early where the
+    loss is stationary (``STATIONARY_RTOL``). The evaluation with the lowest loss wins; one found before any bracket, at the outermost scale visited, is reported
     as on an edge (the budget, not an optimum, ended the search).
     """
     lo, hi = (math.log(x) for x in SEARCH_LIMITS["scale"])
@@ -168,10 +173,13 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
         evals.append(e)
         return e
 
+    def stationary(e) -> bool:
+        return abs(e["grad_u"]) <= STATIONARY_RTOL * abs(e["loss"])
+
     a = evaluate(math.log(init_scales[0]))
     budget = max(1, learned.scale_evaluations)
     b, step = None, math.log(2.0)
-    while len(evals) < budget and abs(a["grad_u"]) > 0:
+    while len(evals) < budget and not stationary(a):
         u = min(hi, max(lo, a["u"] - math.copysign(step, a["grad_u"])))
         if u == a["u"]:
             break  # at a documented limit
@@ -188,6 +196,8 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
         if abs(u - a["u"]) < 0.02 or abs(u - b["u"]) < 0.02:
             break
         c = evaluate(u)
+        if stationary(c):
+            break
         if math.copysign(1, c["grad_u"]) == math.copysign(1, ga):
             a, side = c, side - 1
             if side < -1:
@@ -201,7 +211,7 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
     # outward: when the best evaluation is the outermost one, the optimum may lie beyond it, so
     # the value is reported as on an edge (like a limit), not as a choice.
     outer = max(evals, key=lambda e: -math.copysign(1, evals[0]["grad_u"]) * e["u"])
-    best["unbracketed"] = b is None and abs(evals[-1]["grad_u"]) > 0 and best is outer
+    best["unbracketed"] = b is None and not stationary(evals[-1]) and best is outer
     history = {k: [] for k in ("loss", "weights", "alpha", "scales", "lr")}
     for e in evals:
         for k in ("loss", "weights", "alpha", "lr"):

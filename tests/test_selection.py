@@ -190,3 +190,25 @@ def test_learned_visual_scale_out_of_budget_is_reported_on_an_edge(train):
     steps = np.diff(np.log([e["rgb_scale"] for e in search]))[:3]
     np.testing.assert_allclose(steps, -math.log(2.0) * np.array([1.0, 2.0, 4.0]), rtol=1e-9)
     assert not reg.edges_["rgb_scale"]
+
+
+def test_learned_visual_scale_stops_where_the_loss_is_flat(train):
+    """A visual kernel of learned weight ~0 (1e-9; food box in the default run: 7e-8) leaves the
+    loss flat in its scale: the search stops at its first evaluation (|dL/du| is tiny, not 0)
+    instead of walking to the limit, and the value is not reported on an edge."""
+    emb = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
+    kern = ImageKernels(emb, train, COSINE)
+    folds = FoldKernels.shared(kern, train.videos)
+    V = angles_to_targets(train.poses.double())
+    from rgbdpose.regression.learned import LearnedHyperparameters
+    from rgbdpose.regressor import _learn_rgb_scale
+
+    def inner(r, d0, alpha0, weights0, steps):  # the inner run ends with all weight on depth
+        return LearnedHyperparameters(weights=torch.tensor([1e-9, 1.0 - 1e-9], dtype=torch.float64), alpha=0.05,
+                                      scales=[1.0], history={"loss": [0.0], "weights": [[0.0, 1.0]], "alpha": [0.05],
+                                                                       "scales": [[1.0]], "lr": [0.05]})
+
+    best, history = _learn_rgb_scale(folds.pairs, inner, V, True, [1.0, 1.0], 0.05, LearnedSettings(scale_evaluations=5))
+    assert [e["rgb_scale"] for e in history["rgb_search"]] == [1.0]
+    assert history["rgb_search"][0]["grad_u"] != 0.0
+    assert not best["unbracketed"] and not best["on_limit"]
