@@ -38,9 +38,12 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 from protocol_scale import CATEGORY, Recorder, atomic_write_json, load_features, uptime  # noqa: E402
 
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, ensure_turntable  # noqa: E402
+from rgbdpose.embedding.category import CategoryEmbedding  # noqa: E402
 from rgbdpose.embedding.knn import approximate_knn, knn_recall, knn_search  # noqa: E402
-from rgbdpose.metrics import angular_error, pose_accuracy  # noqa: E402
-from rgbdpose.pipeline import CategoryEmbedding, ImageKernels, KernelSettings, PoseRegressor  # noqa: E402
+from rgbdpose.evaluation.metrics import angular_error, pose_accuracy  # noqa: E402
+from rgbdpose.kernels.settings import KernelSettings  # noqa: E402
+from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
+from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 
 #: (label, settings of approximate_knn) of every search compared with the exact one. The
 #: random-projection trees this replaced were measured against faiss at commit c5c8ce0

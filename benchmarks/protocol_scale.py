@@ -63,12 +63,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, collate, ensure_turntable  # noqa: E402
-from rgbdpose.metrics import angular_error  # noqa: E402
-from rgbdpose.pipeline import (  # noqa: E402
-    CategoryEmbedding, EmbeddingSettings, FeatureSet, FeatureSettings, ImageKernels, KernelSettings, PoseRegressor,
-    compute_features,
-)
+from rgbdpose.embedding.category import CategoryEmbedding  # noqa: E402
+from rgbdpose.embedding.settings import EmbeddingSettings  # noqa: E402
+from rgbdpose.evaluation.metrics import angular_error  # noqa: E402
+from rgbdpose.features.descriptors import FeatureSet, compute_features  # noqa: E402
+from rgbdpose.features.settings import FeatureSettings  # noqa: E402
+from rgbdpose.kernels.settings import KernelSettings  # noqa: E402
+from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
 from rgbdpose.profiling import StageClock  # noqa: E402
+from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 
 METHODS = ("dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned")
 CATEGORY = "coffee_mug"

@@ -27,18 +27,18 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rgbdpose.atomic import write_json  # noqa: E402
-from rgbdpose.config import load_config  # noqa: E402
-from rgbdpose.experiment.fitting import kernel_settings  # noqa: E402
-from rgbdpose.experiment.inputs import feature_description, load_features, open_datasets, resolve_data_root, split_groups  # noqa: E402
-from rgbdpose.experiment.environment import Timer  # noqa: E402
 from rgbdpose.cache import StageCache, cache_key  # noqa: E402
+from rgbdpose.config import load_config  # noqa: E402
 from rgbdpose.experiment.artifacts import EMBEDDING_VERSION, FEATURES_VERSION  # noqa: E402
+from rgbdpose.experiment.environment import Timer  # noqa: E402
+from rgbdpose.experiment.fitting import kernel_settings  # noqa: E402
 from rgbdpose.experiment.fitting import _embed  # noqa: E402
-from rgbdpose.pipeline import ImageKernels, PoseRegressor  # noqa: E402
+from rgbdpose.experiment.inputs import feature_description, load_features, open_datasets, resolve_data_root, split_groups  # noqa: E402
+from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
 from rgbdpose.regression import angles_to_targets, grouped_heldout_residuals  # noqa: E402
 from rgbdpose.regression.heldout import ridge_path_predictions  # noqa: E402
-from rgbdpose.regression.settings import LearnedSettings, RegressionSettings  # noqa: E402
-from rgbdpose.regression.settings import DEFAULT_ALPHA_GRID  # noqa: E402
+from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
+from rgbdpose.regression.settings import DEFAULT_ALPHA_GRID, LearnedSettings, RegressionSettings  # noqa: E402
 
 METHODS = ("dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned")
 

@@ -21,22 +21,22 @@ import difflib
 import importlib.util
 import os
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal, Optional, Tuple
 
 from omegaconf import DictConfig, OmegaConf
 from omegaconf.errors import ConfigAttributeError, ConfigKeyError, OmegaConfBaseException
 
-from rgbdpose.baselines.cnn.training import CNNBaselineSettings
+from rgbdpose.baselines.cnn.settings import CNNBaselineSettings
 from rgbdpose.data.settings import DataSettings
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.features.settings import FeatureSettings
-from rgbdpose.image_kernels import KernelSettings
+from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.methods import DEFAULT_METHODS, METHOD_NAMES
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.report.settings import ReportSettings
-from rgbdpose.settings import SettingsError, from_config, schema_of, setting, validate
+from rgbdpose.settings import SettingsError, from_config, schema_instance, schema_of, setting, validate
 
 __all__ = [
     "ConfigError",
@@ -49,6 +49,7 @@ __all__ = [
     "SCHEMA_NAME",
     "default_run_dir",
     "check_protocol",
+    "to_container",
     "to_yaml",
 ]
 
@@ -98,6 +99,8 @@ class Config:
 
     def __post_init__(self) -> None:
         validate(self, "")
+        if self.kernels.seed != self.seed:  # the random frequencies follow the run's seed
+            object.__setattr__(self, "kernels", replace(self.kernels, seed=self.seed))
 
 
 def _schema() -> DictConfig:
@@ -162,7 +165,7 @@ def finalize_config(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
-def load_config(path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> DictConfig:
+def load_config(path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> Config:
     """Load the schema defaults, then the YAML file, then ``key=value`` overrides.
 
     This is the Python API (OmegaConf dotlist overrides). ``train.py`` and ``eval.py``
@@ -174,7 +177,7 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
         overrides: dotted ``key=value`` strings, e.g. ``["methods=[mkl-f]", "seed=1"]``.
 
     Returns:
-        A validated, read-only ``DictConfig``.
+        The run's typed :class:`Config` (what :mod:`rgbdpose.experiment` takes).
 
     Raises:
         ConfigError: a missing file, an unknown key, a wrong type or a bad value, named.
@@ -198,7 +201,7 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
             cfg = OmegaConf.merge(cfg, load())
         except OmegaConfBaseException as e:
             raise explain_config_error(e, where) from None
-    return finalize_config(cfg)
+    return settings(finalize_config(cfg))
 
 
 #: Name of the schema in Hydra's ConfigStore; the command line's primary config lists it first.
@@ -221,7 +224,7 @@ def default_run_dir() -> Path:
     return Path("runs") / time.strftime("%Y%m%d-%H%M%S")
 
 
-def check_protocol(cfg: DictConfig) -> None:
+def check_protocol(cfg: Config) -> None:
     """Training and test videos must not overlap (checked by train.py; eval.py may score any video)."""
     if set(cfg.data.train_videos) & set(cfg.data.test_videos):
         raise ConfigError(
@@ -231,9 +234,16 @@ def check_protocol(cfg: DictConfig) -> None:
 
 
 def settings(cfg: DictConfig) -> Config:
-    """The run's settings objects (each stage's frozen dataclass) from a finalized config."""
+    """The run's typed config (each stage's frozen dataclass) from a finalized ``DictConfig``: built
+    once, where the config is composed, and passed down from there."""
     return from_config(Config, cfg)
 
 
-def to_yaml(cfg: DictConfig) -> str:
-    return OmegaConf.to_yaml(cfg, resolve=True)
+def to_container(config: Config) -> dict:
+    """The config keys of a run config as plain types (tuples as lists), as OmegaConf would give them."""
+    return OmegaConf.to_container(OmegaConf.structured(schema_instance(config)))
+
+
+def to_yaml(config: Config) -> str:
+    """The run config as YAML (``config.yaml`` of a run folder; loads back with :func:`load_config`)."""
+    return OmegaConf.to_yaml(OmegaConf.structured(schema_instance(config)))

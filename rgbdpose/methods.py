@@ -129,7 +129,7 @@ def by_key(key: str) -> MethodSpec | None:
 METHOD_NAMES: tuple[str, ...] = tuple(_BY_NAME)
 #: What ``methods`` defaults to.
 DEFAULT_METHODS: tuple[str, ...] = tuple(m.name for m in REGISTRY if m.default)
-#: The methods :class:`rgbdpose.pipeline.PoseRegressor` fits (everything on the image kernels).
+#: The methods :class:`rgbdpose.regression.pose.PoseRegressor` fits (everything on the image kernels).
 KERNEL_METHODS: tuple[str, ...] = tuple(m.name for m in REGISTRY if m.kernels)
 #: (rgb, depth) weights of the fixed-weight methods.
 FIXED_WEIGHTS: dict[str, tuple[float, float]] = {m.name: m.fixed_weights for m in REGISTRY if m.weighting == "fixed"}

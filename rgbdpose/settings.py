@@ -3,7 +3,7 @@
 Each stage declares its settings once, as a frozen dataclass in its own package
 (:class:`rgbdpose.features.settings.FeatureSettings`,
 :class:`rgbdpose.embedding.settings.EmbeddingSettings`,
-:class:`rgbdpose.image_kernels.KernelSettings`,
+:class:`rgbdpose.kernels.settings.KernelSettings`,
 :class:`rgbdpose.regression.settings.RegressionSettings`, ...). A field's type gives its
 allowed values (``Literal[...]`` for a choice), and :func:`setting` attaches a value check
 (:func:`positive`, :func:`positive_or`, ...) to the fields a type cannot describe. From these
@@ -41,6 +41,7 @@ __all__ = [
     "validate",
     "choices",
     "schema_of",
+    "schema_instance",
     "from_config",
     "to_dict",
 ]
@@ -166,19 +167,19 @@ def _schema_type(tp: Any) -> Any:
 def _schema_default(f: Field) -> Field:
     default = f.default_factory() if f.default_factory is not MISSING else f.default
     if dataclasses.is_dataclass(default):
-        return field(default_factory=functools.partial(_schema_instance, default))
+        return field(default_factory=functools.partial(schema_instance, default))
     if isinstance(default, (tuple, list)):
         return field(default_factory=functools.partial(list, default))
     return field(default=default)
 
 
-def _schema_instance(value: Any) -> Any:
+def schema_instance(value: Any) -> Any:
     """The schema instance of a settings object (its config fields, nested schemas too)."""
     schema = schema_of(type(value))
     kw = {}
     for f in dataclasses.fields(schema):
         v = getattr(value, f.name)
-        kw[f.name] = _schema_instance(v) if dataclasses.is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
+        kw[f.name] = schema_instance(v) if dataclasses.is_dataclass(v) else (list(v) if isinstance(v, tuple) else v)
     return schema(**kw)
 
 
@@ -216,7 +217,7 @@ def _from_plain(cls: type, values: dict) -> Any:
 
 
 def from_config(cls: type, node: Any, **extra: Any) -> Any:
-    """The settings object of ``cls`` from a config section (a DictConfig or a dict), plus ``extra``."""
+    """The settings object of ``cls`` from a config section (an OmegaConf node or a dict), plus ``extra``."""
     if OmegaConf.is_config(node):
         node = OmegaConf.to_container(node, resolve=True)
     return _from_plain(cls, {**dict(node), **extra})

@@ -8,10 +8,10 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from rgbdpose.baselines.cnn import training as cnn_training
 from rgbdpose.baselines import CNNSettings, PoseCNN, RGBDAugmentation, from_state, lr_sweep, predict_cnn
 from rgbdpose.baselines import prepare_rgbd, to_state, train_cnn
-from rgbdpose.metrics import angular_error
+from rgbdpose.baselines.cnn import training as cnn_training
+from rgbdpose.evaluation.metrics import angular_error
 
 
 def _rotate(img: torch.Tensor, deg: torch.Tensor) -> torch.Tensor:

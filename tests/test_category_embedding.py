@@ -5,7 +5,9 @@ import warnings
 import pytest
 import torch
 
-from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet
+from rgbdpose.embedding.category import CategoryEmbedding
+from rgbdpose.embedding.settings import EmbeddingSettings
+from rgbdpose.features.descriptors import FeatureSet
 
 SMALL = dict(n_neighbors=3, sigma_x=0.2)
 

@@ -17,20 +17,9 @@ import torch
 import rgbdpose.experiment
 from rgbdpose import cli
 from rgbdpose.data import TurntableSettings, ensure_turntable
+from tests.cli_helpers import SMALL, assert_user_error
 
 REPO = Path(__file__).resolve().parent.parent
-SMALL = [
-    "embedding.gb_dim=8", "embedding.dhog_dim=4", "embedding.n_neighbors=5", "regression.learned.steps=10",
-    "report.figures=false", "report.tensorboard=false", "methods=[dhog,gsgb]", "progress=false",
-    "features.n_keypoints=20", "embedding.solver=eigh", "report.weight_sweep_points=0", "report.projector=false",
-]
-
-
-@pytest.fixture(scope="session")
-def tiny_root(tmp_path_factory):
-    cache = tmp_path_factory.mktemp("turntable")
-    settings = TurntableSettings(categories=("coffee_mug", "ball"), instances_per_category=1, views_per_video=6)
-    return Path(ensure_turntable(cache, settings, workers=1, progress=False))
 
 
 @pytest.fixture
@@ -50,16 +39,6 @@ def train(tmp_path, *args, timeout=120):
                        env={**__import__("os").environ, "MPLBACKEND": "Agg"})
     return p
 
-
-def assert_user_error(p, *needles, code=2):
-    err = p.stderr
-    assert p.returncode == code, (p.returncode, err[-2000:])
-    assert "Traceback" not in err, err[-2000:]
-    lines = [ln for ln in err.splitlines() if ln.startswith("error: ")]
-    assert len(lines) == 1, err[-2000:]
-    for n in needles:
-        assert n in lines[0], (n, lines[0])
-    return lines[0]
 
 
 def test_washington_config_without_root(tmp_path):

@@ -388,19 +388,19 @@ def test_cache_keys_change_only_for_sift_and_the_approximate_search(tmp_path):
     """The merge of faiss and SIFT keeps every older feature and exact-search embedding key:
     the new settings join a key only when they change what is cached."""
     from rgbdpose.cache import cache_key
-    from rgbdpose.experiment.fitting import _cache_settings, embedding_settings
-    from rgbdpose.experiment.inputs import _feature_key_settings, feature_settings
+    from rgbdpose.experiment.fitting import _cache_settings
+    from rgbdpose.experiment.inputs import _feature_key_settings
 
     # The fields of FeatureSettings before features.local / sift_patch existed (main at 85566ce).
     old_fields = {"batch_size", "dhog_block_norm", "dhog_cells", "dhog_orientations", "gb_alpha", "gb_beta",
                   "gb_reference_size", "min_distance", "n_keypoints"}
-    gb = _feature_key_settings(feature_settings(_cfg(tmp_path, tmp_path / "o")))
+    gb = _feature_key_settings(_cfg(tmp_path, tmp_path / "o").features)
     assert set(gb) == old_fields
-    assert _feature_key_settings(feature_settings(_cfg(tmp_path, tmp_path / "o", ["features.sift_patch=24"]))) == gb
-    sift = _feature_key_settings(feature_settings(_cfg(tmp_path, tmp_path / "o", ["features.local=sift"])))
+    assert _feature_key_settings(_cfg(tmp_path, tmp_path / "o", ["features.sift_patch=24"]).features) == gb
+    sift = _feature_key_settings(_cfg(tmp_path, tmp_path / "o", ["features.local=sift"]).features)
     assert sift == {**gb, "local": "sift", "sift_patch": 40}
 
-    exact = embedding_settings(_cfg(tmp_path, tmp_path / "o")).to_dict()
+    exact = _cfg(tmp_path, tmp_path / "o").embedding.to_dict()
     assert exact["knn"] == "exact" and "knn_backend" not in _cache_settings(exact)
     assert _cache_settings(exact) == {k: v for k, v in exact.items() if not (k == "dhog_pose_prior" and v is None)}
     approx = {**exact, "knn": "approx"}

@@ -4,17 +4,17 @@ import numpy as np
 import pytest
 import torch
 
+from rgbdpose.embedding.category import CategoryEmbedding
+from rgbdpose.embedding.settings import EmbeddingSettings
+from rgbdpose.features.descriptors import FeatureSet
 from rgbdpose.kernels import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag
-from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, KernelSettings
-from tests.test_pipeline import COSINE, EMB, synthetic
+from rgbdpose.kernels.settings import KernelSettings
+from rgbdpose.kernels.stage import ImageKernels
 
 
 @pytest.fixture(scope="module")
-def data():
-    p = np.arange(0, 360, 15.0)
-    train = FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 3, [4] * len(p), 1)])
-    test = synthetic(p + 5, [2] * len(p), 2)
-    return train, test, CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
+def data(synthetic_split):
+    return synthetic_split
 
 
 def test_grid_set_kernel_equals_one_pass_per_sigma():
@@ -29,9 +29,9 @@ def test_grid_set_kernel_equals_one_pass_per_sigma():
         torch.testing.assert_close(diag[j], set_kernel_diag(y, v, s))
 
 
-def test_kernels_are_exact_at_grid_nodes_and_between_them(data):
+def test_kernels_are_exact_at_grid_nodes_and_between_them(data, cosine):
     train, test, emb = data
-    kern = ImageKernels(emb, train, COSINE)
+    kern = ImageKernels(emb, train, cosine)
     Y, Z = emb.train_embeddings()
     s_rgb, s_d = float(median_heuristic(Y, train.valid)), float(median_heuristic(Z))
     nodes = kern.rgb_nodes.tolist()
@@ -53,9 +53,9 @@ def test_kernels_are_exact_at_grid_nodes_and_between_them(data):
         kern.train(-1.0)
 
 
-def test_normalisations(data):
+def test_normalisations(data, cosine):
     train, test, emb = data
-    cos = ImageKernels(emb, train, COSINE)
+    cos = ImageKernels(emb, train, cosine)
     K, _ = cos.train()
     torch.testing.assert_close(torch.diagonal(K), torch.ones(len(train), dtype=torch.float64))
     tr = ImageKernels(emb, train, KernelSettings(normalize="trace"))
@@ -109,9 +109,9 @@ def test_leave_self_out_rows_and_raw_depth(data):
     assert raw.test(test)[1].shape == (len(test), len(train))
 
 
-def test_stats_report_off_diagonal_values(data):
+def test_stats_report_off_diagonal_values(data, cosine):
     train, test, emb = data
-    kern = ImageKernels(emb, train, COSINE)
+    kern = ImageKernels(emb, train, cosine)
     st = kern.stats(test)
     K = kern.K
     off = K[~torch.eye(len(train), dtype=torch.bool)]
@@ -119,28 +119,28 @@ def test_stats_report_off_diagonal_values(data):
     assert st["K_test"]["max"] <= 1.0 + 1e-9 and set(st) == {"K", "G", "K_test", "G_test"}
 
 
-def test_dhog_pose_prior_is_its_own_switch(data):
+def test_dhog_pose_prior_is_its_own_switch(data, emb_kwargs):
     """dhog_pose_prior=False fits the depth graph without poses while the local graph keeps its
     prior; True (or None with pose_prior=True) uses them: the depth embeddings differ."""
     from rgbdpose.embedding import GlobalEmbedding
 
     train, _, _ = data
-    off = CategoryEmbedding(EmbeddingSettings(**EMB, dhog_pose_prior=False)).fit(train)
-    on = CategoryEmbedding(EmbeddingSettings(**EMB, dhog_pose_prior=None)).fit(train)
-    plain = GlobalEmbedding(n_components=EMB["dhog_dim"], oos_neighbors=20).fit(train.dhog, None)
+    off = CategoryEmbedding(EmbeddingSettings(**emb_kwargs, dhog_pose_prior=False)).fit(train)
+    on = CategoryEmbedding(EmbeddingSettings(**emb_kwargs, dhog_pose_prior=None)).fit(train)
+    plain = GlobalEmbedding(n_components=emb_kwargs["dhog_dim"], oos_neighbors=20).fit(train.dhog, None)
     torch.testing.assert_close(off.global_.embedding_, plain.embedding_)
     assert not torch.allclose(on.global_.embedding_.abs(), off.global_.embedding_.abs(), atol=1e-3)
     torch.testing.assert_close(off.local_.embedding_, on.local_.embedding_)  # the local prior is untouched
 
 
-def test_a_differentiable_test_pass_is_kept_for_the_plain_call(data, monkeypatch):
+def test_a_differentiable_test_pass_is_kept_for_the_plain_call(data, monkeypatch, cosine):
     """test() at a scale given as a tensor that asks for a gradient keeps its rows: a later plain
     call at that scale (learned MKL's inner run) reuses them instead of a second pass, and they
     equal a fresh kernel stage's rows at that scale."""
-    import rgbdpose.image_kernels as ik
+    import rgbdpose.kernels.stage as ik
 
     train, test, emb = data
-    kern = ImageKernels(emb, train, COSINE)
+    kern = ImageKernels(emb, train, cosine)
     kern.test(test)  # the memo of `test` at the fixed scale
     r = torch.tensor(1.7, dtype=torch.float64, requires_grad=True)
     Kt_grad, _ = kern.test(test, r)
@@ -151,6 +151,6 @@ def test_a_differentiable_test_pass_is_kept_for_the_plain_call(data, monkeypatch
     Kt, _ = kern.test(test, 1.7)
     assert calls == []  # no second pass over the feature pairs
     monkeypatch.setattr(ik, "set_kernel", real)
-    fresh, _ = ImageKernels(emb, train, COSINE).test(test, 1.7)
+    fresh, _ = ImageKernels(emb, train, cosine).test(test, 1.7)
     torch.testing.assert_close(Kt, fresh, atol=1e-6, rtol=1e-6)
     torch.testing.assert_close(Kt, Kt_grad.detach(), atol=0, rtol=0)

@@ -30,7 +30,6 @@ def test_table_labels_match_the_papers_table_1():
 
 
 def test_config_pipeline_table_and_figures_read_the_registry():
-    from rgbdpose import pipeline
     from rgbdpose.report import canvas, table
 
     assert list(load_config(None).methods) == [m.name for m in REGISTRY if m.default]
@@ -38,7 +37,7 @@ def test_config_pipeline_table_and_figures_read_the_registry():
         assert list(load_config(None, [f"methods=[{m.name}]"]).methods) == [m.name]
     with pytest.raises(ConfigError, match="unknown method 'mkl-x'.*mkl-ca"):
         load_config(None, ["methods=[mkl-x]"])
-    assert pipeline.KERNEL_METHODS == tuple(m.name for m in REGISTRY if m.regressor != "cnn")
+    assert methods.KERNEL_METHODS == tuple(m.name for m in REGISTRY if m.regressor != "cnn")
     assert table.ordered_methods(["NN-pose", "MKL-M", "dHOG", "CNN-RGBD"]) == ["dHOG", "MKL-M", "NN-pose", "CNN-RGBD"]
     assert table.method_label("MKL-CA") == "MKL-CA (RGB+D)" and table.method_label("NN-pose") == "NN-pose"
     assert canvas.method_color("MKL-F", 0) == "tab:green"

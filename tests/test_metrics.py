@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from rgbdpose.metrics import angular_error, pose_accuracy, summarize
+from rgbdpose.evaluation.metrics import angular_error, pose_accuracy, summarize
 
 
 def test_angular_error_wraps_around():
@@ -49,8 +49,8 @@ def test_bad_input():
 # -- paired bootstrap -------------------------------------------------------------------
 from scipy import stats
 
+from rgbdpose.evaluation.metrics import FUSED_METHODS, PredictionTable, compare_to_baseline, paired_bootstrap, read_predictions
 from rgbdpose.methods import LABELS
-from rgbdpose.metrics import FUSED_METHODS, PredictionTable, compare_to_baseline, paired_bootstrap, read_predictions
 
 
 def _two_level_data(seed=0):

@@ -6,60 +6,26 @@ import numpy as np
 import pytest
 import torch
 
-from rgbdpose.metrics import pose_accuracy
-from rgbdpose.pipeline import (
-    KERNEL_METHODS, CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, KernelSettings, NotFittedError,
-    PoseRegressor,
-)
+from rgbdpose.embedding.category import CategoryEmbedding
+from rgbdpose.embedding.settings import EmbeddingSettings
+from rgbdpose.errors import NotFittedError
+from rgbdpose.evaluation.metrics import pose_accuracy
+from rgbdpose.features.descriptors import FeatureSet
+from rgbdpose.kernels.settings import KernelSettings
+from rgbdpose.kernels.stage import ImageKernels
+from rgbdpose.methods import KERNEL_METHODS
+from rgbdpose.regression.pose import PoseRegressor
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 
-# The synthetic descriptors are unit vectors on a small graph: the median feature bandwidth and
-# the 20-neighbour dHOG map suit them (the run's defaults are tuned for real crops)
-EMB = dict(gb_dim=8, dhog_dim=6, n_neighbors=6, sigma_x=0.2, sigma_f="median", dhog_oos_neighbors=20)
-#: The mechanism tests below use cosine-normalised kernels (unit diagonal: λ relative = λ).
-COSINE = KernelSettings(normalize="cosine")
-
-
-def synthetic(poses, videos, seed, K=10, F=16, D=24, noise=0.05):
-    """Local features and locations rotate with the pose; the global descriptor too."""
-    g = torch.Generator().manual_seed(1234)  # the same "object" for every split
-    phase = torch.rand(K, generator=g) * 2 * math.pi
-    proj_f = torch.randn(4, F, generator=g, dtype=torch.float64)
-    proj_d = torch.randn(4, D, generator=g, dtype=torch.float64)
-    gn = torch.Generator().manual_seed(seed)
-    th = torch.as_tensor(poses, dtype=torch.float64)[:, None] * math.pi / 180
-    a = th + phase[None].double()
-    loc = torch.stack([0.5 + 0.3 * torch.cos(a), 0.5 + 0.2 * torch.sin(a)], -1)
-    basis = torch.stack([torch.cos(a), torch.sin(a), torch.cos(phase.double()).expand_as(a), torch.sin(phase.double()).expand_as(a)], -1)
-    gb = basis @ proj_f + noise * torch.randn(*a.shape, F, generator=gn, dtype=torch.float64)
-    gb = gb / gb.norm(dim=-1, keepdim=True)
-    t = th[:, 0]
-    gd = torch.stack([torch.cos(t), torch.sin(t), torch.cos(2 * t), torch.sin(2 * t)], -1) @ proj_d
-    gd = gd + noise * torch.randn(gd.shape, generator=gn, dtype=torch.float64)
-    n = len(poses)
-    valid = torch.ones(n, K, dtype=torch.bool)
-    valid[::7, -2:] = False  # some padded rows
-    gb[~valid] = 0
-    return FeatureSet(
-        keypoints=loc.float(), valid=valid, gb=gb.float(), dhog=gd.float(),
-        poses=torch.as_tensor(poses, dtype=torch.float64), videos=torch.as_tensor(videos),
-        categories=["obj"] * n, instances=["obj_1"] * n, paths=[f"obj_{i}" for i in range(n)],
-    )
+@pytest.fixture(scope="module")
+def data(synthetic_split):
+    return synthetic_split
 
 
 @pytest.fixture(scope="module")
-def data():
-    p = np.arange(0, 360, 10.0)
-    train = FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 3, [4] * len(p), 1)])
-    test = synthetic(p + 5, [2] * len(p), 2)
-    emb = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
-    return train, test, emb
-
-
-@pytest.fixture(scope="module")
-def kernels(data):
+def kernels(data, cosine):
     train, _, emb = data
-    return ImageKernels(emb, train, COSINE)
+    return ImageKernels(emb, train, cosine)
 
 
 @pytest.mark.parametrize("select", ["grid", "fixed"])
@@ -164,7 +130,7 @@ def test_states_of_the_keyword_era_still_load(data, kernels):
     assert CategoryEmbedding.from_state(old).settings.depth_pose_prior is True
 
 
-def test_errors(data, kernels):
+def test_errors(data, kernels, emb_kwargs, cosine):
     train, test, emb = data
     with pytest.raises(NotFittedError, match="fit"):
         PoseRegressor("mkr").predict(test, kernels)
@@ -173,11 +139,11 @@ def test_errors(data, kernels):
     with pytest.raises(ValueError, match="select"):
         RegressionSettings(select="bayes")
     one_video = train.subset(torch.nonzero(train.videos == 1).flatten())
-    emb1 = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(one_video)
+    emb1 = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(one_video)
     with pytest.raises(ValueError, match="cross-elevation"):
-        PoseRegressor("mkl-m").fit(one_video, ImageKernels(emb1, one_video, COSINE))
+        PoseRegressor("mkl-m").fit(one_video, ImageKernels(emb1, one_video, cosine))
     with pytest.raises(ValueError, match="dhog_dim"):
-        CategoryEmbedding(EmbeddingSettings(**{**EMB, "dhog_dim": 500})).fit(train)
+        CategoryEmbedding(EmbeddingSettings(**{**emb_kwargs, "dhog_dim": 500})).fit(train)
     with pytest.raises(ValueError, match="normalize"):
         KernelSettings(normalize="l2")
     assert set(KERNEL_METHODS) >= {"dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned"}
@@ -212,9 +178,10 @@ def _rendered_like_batch(n=12, size=64, seed=0):
             "path": [f"p{i}" for i in range(n)]}
 
 
-def test_sift_local_descriptor_through_the_same_stages():
+def test_sift_local_descriptor_through_the_same_stages(cosine):
     from rgbdpose.features.sift import SIFT_DIM
-    from rgbdpose.pipeline import FeatureSettings, compute_features
+    from rgbdpose.features.descriptors import compute_features
+    from rgbdpose.features.settings import FeatureSettings
 
     batch = _rendered_like_batch()
     gb = compute_features(batch, FeatureSettings(n_keypoints=12))
@@ -228,7 +195,7 @@ def test_sift_local_descriptor_through_the_same_stages():
     emb = CategoryEmbedding(EmbeddingSettings(gb_dim=6, dhog_dim=4, n_neighbors=4)).fit(sift)
     y, _ = emb.train_embeddings()
     assert y.shape == (12, 12, 6) and emb.local_.train_features_.shape[1] == SIFT_DIM
-    kernels = ImageKernels(emb, sift, COSINE)
+    kernels = ImageKernels(emb, sift, cosine)
     pred = PoseRegressor("mkr").fit(sift, kernels).predict(sift, kernels)
     assert pred.shape == (12,) and np.isfinite(pred).all()
     with pytest.raises(ValueError, match="features.local"):
@@ -239,7 +206,7 @@ def test_sift_local_descriptor_through_the_same_stages():
 def test_eta_sweep_under_every_heldout_scheme(data, kernels, heldout):
     """The weight sweep chooses λ per η with the run's held-out scheme (loo has no groups); its
     η = 1 end is a ridge on K alone at the λ that scheme picks."""
-    from rgbdpose.pipeline import eta_sweep
+    from rgbdpose.regression.pose import eta_sweep
 
     train, test, _ = data
     pred, alphas = eta_sweep(kernels, train, test, [0.0, 0.5, 1.0], RegressionSettings(heldout=heldout, cv=3))

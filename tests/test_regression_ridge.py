@@ -199,7 +199,10 @@ def test_no_warning_on_well_posed_kernel():
     K = _psd(10, 10, seed=13)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        ridge_solve(K, torch.ones(10, 1, dtype=torch.float64), 1e-3)
+        V = torch.ones(10, 1, dtype=torch.float64)
+        B = ridge_solve(K, V, 1e-3)
+    # no fallback was needed, and the solve is the ridge solution (K + λI) B = V
+    torch.testing.assert_close((K + 1e-3 * torch.eye(10, dtype=torch.float64)) @ B, V, atol=1e-9, rtol=1e-9)
 
 
 def test_ridge_solve_symmetrises_and_gradcheck():

@@ -10,8 +10,8 @@ import yaml
 from PIL import Image
 
 from rgbdpose.config import load_config
+from rgbdpose.evaluation.metrics import paired_bootstrap, read_predictions
 from rgbdpose.experiment import run_training
-from rgbdpose.metrics import paired_bootstrap, read_predictions
 from rgbdpose.report import compare, seeds
 from test_experiment import SMALL
 

@@ -7,31 +7,33 @@ import numpy as np
 import pytest
 import torch
 
-from rgbdpose.image_kernels import FoldKernels
-from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, PoseRegressor
+from rgbdpose.embedding.category import CategoryEmbedding
+from rgbdpose.embedding.settings import EmbeddingSettings
+from rgbdpose.features.descriptors import FeatureSet
+from rgbdpose.kernels.stage import FoldKernels, ImageKernels
 from rgbdpose.regression import angles_to_targets
 from rgbdpose.regression.heldout import fold_residuals, heldout_folds
 from rgbdpose.regression.learned import heldout_loss
+from rgbdpose.regression.pose import PoseRegressor
+from rgbdpose.regression.pose import _widen, SEARCH_LIMITS
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
-from rgbdpose.regressor import SEARCH_LIMITS, _widen
-from tests.test_pipeline import COSINE, EMB, synthetic
 
-PRIOR = dict(EMB, pose_prior=True, sigma_theta=30.0)
+PRIOR = dict(pose_prior=True, sigma_theta=30.0)  # added to the synthetic data's embedding settings
 
 
 @pytest.fixture(scope="module")
-def train():
+def train(synthetic):
     p = np.arange(0, 360, 12.0)
     return FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 4, [4] * len(p), 1)])
 
 
-def _refit_folds(train, settings=EmbeddingSettings(**PRIOR)):
+def _refit_folds(train, settings, cosine):
     folds = []
     for tr, ho in heldout_folds(train.videos):
         part = train.subset(tr)
-        kern = ImageKernels(CategoryEmbedding(settings).fit(part), part, COSINE)
+        kern = ImageKernels(CategoryEmbedding(settings).fit(part), part, cosine)
         folds.append((tr, ho, kern, train.subset(ho)))
-    full = ImageKernels(CategoryEmbedding(settings).fit(train), train, COSINE)
+    full = ImageKernels(CategoryEmbedding(settings).fit(train), train, cosine)
     return FoldKernels(folds, full, "refit")
 
 
@@ -42,25 +44,25 @@ def _with_poses(fs: FeatureSet, idx, poses) -> FeatureSet:
     return out
 
 
-def test_refit_folds_do_not_see_heldout_labels_and_shared_folds_do(train):
+def test_refit_folds_do_not_see_heldout_labels_and_shared_folds_do(train, emb_kwargs, cosine):
     """With the pose prior on, the held-out rows of a refit fold do not change when the held-out
     images' poses change (they are embedded out of sample, like a test image); the rows sliced
     from the whole training set's kernels do (its embedding used those poses)."""
     ho = torch.nonzero(train.videos == 4).flatten()
     g = torch.Generator().manual_seed(0)
     moved = _with_poses(train, ho, train.poses[ho][torch.randperm(len(ho), generator=g)])
-    settings = EmbeddingSettings(**PRIOR)
-    refit = [_refit_folds(t, settings).pairs(1.0, 1.0) for t in (train, moved)]
+    settings = EmbeddingSettings(**emb_kwargs, **PRIOR)
+    refit = [_refit_folds(t, settings, cosine).pairs(1.0, 1.0) for t in (train, moved)]
     # the fold that holds out video 4: its held-out rows, K and G
     for m in (0, 1):
         torch.testing.assert_close(refit[0][1][3][m], refit[1][1][3][m], atol=0, rtol=0)
-    shared = [FoldKernels.shared(ImageKernels(CategoryEmbedding(settings).fit(t), t, COSINE), t.videos).pairs(1.0, 1.0)
+    shared = [FoldKernels.shared(ImageKernels(CategoryEmbedding(settings).fit(t), t, cosine), t.videos).pairs(1.0, 1.0)
               for t in (train, moved)]
     assert (shared[0][1][3][0] - shared[1][1][3][0]).abs().max() > 1e-3
 
 
-def test_refit_fold_rows_are_the_fold_embeddings_out_of_sample_kernels(train):
-    folds = _refit_folds(train)
+def test_refit_fold_rows_are_the_fold_embeddings_out_of_sample_kernels(train, emb_kwargs, cosine):
+    folds = _refit_folds(train, EmbeddingSettings(**emb_kwargs, **PRIOR), cosine)
     for (tr, ho, (Ktr, Gtr), (Kho, Gho)), (_, _, kern, held) in zip(folds.pairs(0.5, 2.0), folds.folds):
         emb = kern.embedding
         Yt, Zt = emb.transform(held)
@@ -97,10 +99,10 @@ def test_widen_extends_an_edge_and_stops_at_the_limit():
     assert _widen([1.0, 2.0, 4.0], 4.0, 0.1, 4.0, 2.0, 1) is None  # at the hard limit
 
 
-def test_grid_search_brackets_an_optimum_outside_the_first_grid(train):
+def test_grid_search_brackets_an_optimum_outside_the_first_grid(train, emb_kwargs, cosine):
     """A λ grid that stops above the held-out optimum is widened until the choice is interior, and
     the choice equals the argmin of a dense reference search over λ at the chosen scale."""
-    kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train), train, COSINE)
+    kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train), train, cosine)
     high = tuple(float(x) for x in np.logspace(0, 1, 4))  # 1 ... 10: far too much ridge here
     reg = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high, fold_embedding="shared")).fit(train, kern)
     assert reg.alpha_rel_ < 1.0 and not reg.edges_["alpha"]
@@ -113,12 +115,12 @@ def test_grid_search_brackets_an_optimum_outside_the_first_grid(train):
     assert best["alpha_rel"] == reg.alpha_rel_
 
 
-def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train):
+def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train, emb_kwargs, cosine):
     """With nothing else learned (one Adam step of lr 1e-12: η, λ and the depth scale stay), learned MKL's
     visual scale is a search on the exact dL/du: it lands at the minimum of the held-out loss
     over a dense reference grid of scales, between the grid's nodes, and not on a bound."""
-    emb = CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train)
-    kern = ImageKernels(emb, train, COSINE)
+    emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
+    kern = ImageKernels(emb, train, cosine)
     learned = LearnedSettings(steps=1, lr=1e-12, learn_alpha=False, scale_evaluations=12)  # inner parameters stay
     reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, fold_embedding="shared", learned=learned))
     reg.fit(train, kern)

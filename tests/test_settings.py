@@ -9,9 +9,9 @@ from typing import Literal, Optional, Tuple
 import pytest
 from omegaconf import OmegaConf
 
-from rgbdpose.config import Config, ConfigError, load_config, settings
+from rgbdpose.config import Config, ConfigError, load_config, to_container
 from rgbdpose.embedding.settings import EmbeddingSettings
-from rgbdpose.image_kernels import KernelSettings
+from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.regression.settings import HELDOUT_SCHEMES, LearnedSettings, RegressionSettings
 from rgbdpose.settings import SettingsError, choices, from_config, positive, schema_of, setting, to_dict, validate
 
@@ -68,14 +68,15 @@ def test_from_config_builds_the_frozen_object_and_runs_its_checks():
 def test_the_run_config_is_the_stages_settings():
     """Every section of the loaded default config is its stage's default object, field by field:
     the defaults are written once, in the stage."""
-    assert settings(load_config()) == Config()
-    cfg = load_config(overrides=["embedding.dhog_dim=20", "regression.learned.steps=7", "kernels.normalize=none"])
-    s = settings(cfg)
+    assert load_config() == Config()
+    s = load_config(overrides=["embedding.dhog_dim=20", "regression.learned.steps=7", "kernels.normalize=none",
+                               "seed=3"])
+    assert isinstance(s, Config)
     assert s.embedding == EmbeddingSettings(dhog_dim=20)
     assert s.regression == RegressionSettings(learned=LearnedSettings(steps=7))
-    assert s.kernels == KernelSettings(normalize="none")
+    assert s.kernels == KernelSettings(normalize="none", seed=3)  # the stage's seed is the run's
     stage_fields = {f.name for f in dataclasses.fields(KernelSettings) if f.metadata.get("config", True)}
-    assert set(cfg.kernels.keys()) == stage_fields
+    assert set(to_container(s)["kernels"]) == stage_fields
 
 
 @pytest.mark.parametrize("override, message", [

@@ -15,10 +15,10 @@ from pathlib import Path
 
 import pytest
 import yaml
-from test_cli import SMALL, assert_user_error, tiny_root  # noqa: F401 - tiny_root is a fixture
 
 import rgbdpose.experiment
 from rgbdpose import cli
+from tests.cli_helpers import SMALL, assert_user_error
 
 REPO = Path(__file__).resolve().parent.parent
 # The sweep's settings: SMALL with TensorBoard on (the HParams check) and three methods.
@@ -60,7 +60,7 @@ def experiment(tb: Path):
 
 
 @pytest.fixture(scope="module")
-def sweep(tmp_path_factory, tiny_root):  # noqa: F811 - the fixture imported above
+def sweep(tmp_path_factory, tiny_root):
     """A two-run sweep over kernels.normalize, with a relative out= and cache in a fresh folder."""
     cwd = tmp_path_factory.mktemp("work")
     p = train_in(cwd, "-m", "kernels.normalize=cosine,none", f"data.root={tiny_root}", *SWEEP_SMALL,
@@ -108,7 +108,7 @@ def test_two_run_sweep_makes_two_run_folders_that_differ_in_the_swept_setting(sw
     assert "sweep: 2 runs in sweep/ (swept: kernels.normalize)" in p.stdout
 
 
-def test_joblib_launcher_gives_the_same_runs_in_parallel(sweep, tiny_root):  # noqa: F811
+def test_joblib_launcher_gives_the_same_runs_in_parallel(sweep, tiny_root):
     cwd, _ = sweep
     p = train_in(cwd, "-m", "hydra/launcher=joblib", "hydra.launcher.n_jobs=2", "kernels.normalize=cosine,none",
                  f"data.root={tiny_root}", *SWEEP_SMALL, "data.cache_dir=cache", "out=parallel")
@@ -132,7 +132,7 @@ def test_bad_sweep_value_is_one_clean_error_before_any_work(tmp_path, bad, needl
     assert os.listdir(tmp_path) == []  # no run folder, no cache, no Hydra output
 
 
-def test_old_config_spelling_runs_and_equals_hydra_spelling(tmp_path, tiny_root):  # noqa: F811
+def test_old_config_spelling_runs_and_equals_hydra_spelling(tmp_path, tiny_root):
     old = train_in(REPO, "--config", "configs/ablation/heldout_loo.yaml", "--cfg", "job", "seed=3")
     new = train_in(REPO, "--config-name", "ablation/heldout_loo", "--cfg", "job", "seed=3")
     assert old.returncode == 0 and new.returncode == 0, (old.stderr[-2000:], new.stderr[-2000:])

@@ -129,10 +129,10 @@ def _eval_job(cfg) -> None:
     """Hydra's task for eval.py: re-evaluate the run folder (Hydra's run dir)."""
     import rgbdpose.experiment as experiment
 
-    from rgbdpose.config import finalize_config
+    from rgbdpose.config import finalize_config, settings
 
     run, _ = job_dir()
-    experiment.run_evaluation(Path(run), finalize_config(cfg))
+    experiment.run_evaluation(Path(run), settings(finalize_config(cfg)))
 
 
 def eval_main(argv: list[str] | None = None) -> int:

@@ -354,13 +354,14 @@ def job_dir() -> tuple[str, str]:
 
 
 def job_config(cfg):
-    """The composed config of this job with ``out`` set to its folder, validated."""
-    from rgbdpose.config import finalize_config
+    """The typed run config of this job (:class:`rgbdpose.config.Config`), with ``out`` set to its
+    folder: the composed config validated and built once, here, for the experiment."""
+    from rgbdpose.config import finalize_config, settings
 
     out, label = job_dir()
     with writable(cfg):
         cfg.out = out
-    return finalize_config(cfg), label
+    return settings(finalize_config(cfg)), label
 
 
 # At import: a launcher's worker process (joblib) imports this module with the job function,

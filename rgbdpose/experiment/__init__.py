@@ -9,7 +9,7 @@ requested method on them, and predicts the test images. It writes into the run f
 - ``models/<group>.pt``: plain-type checkpoints (embedding + every method's regressor)
 - ``groups/<group>.pt``: a finished group's result, which a resumed run reuses
 - ``predictions.csv``: one row per test image and method
-- ``metrics.json``: the Table 1 summaries (see :mod:`rgbdpose.metrics`)
+- ``metrics.json``: the Table 1 summaries (see :mod:`rgbdpose.evaluation.metrics`)
 - ``tb/``: TensorBoard events; ``figures/``: PNGs
 
 ``run_evaluation(run_dir, cfg)`` re-predicts from the saved models without refitting, into

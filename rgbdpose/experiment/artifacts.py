@@ -9,10 +9,10 @@ import logging
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig, OmegaConf
 
 from rgbdpose.atomic import torch_save, write_json, write_text
 from rgbdpose.cache import cache_key
+from rgbdpose.config import Config, to_container
 from rgbdpose.errors import ExperimentError
 
 from .fitting import GroupFit
@@ -38,9 +38,9 @@ EMBEDDING_VERSION = "embedding-1"
 CHECKPOINT_VERSION = 2  # 2: the kernel stage saves its own state; per-method hyperparameters
 
 
-def result_key(cfg: DictConfig) -> str:
+def result_key(cfg: Config) -> str:
     """Hash of every setting that changes a group's results (not out, progress, report, device, threads)."""
-    d = OmegaConf.to_container(cfg, resolve=True)
+    d = to_container(cfg)
     for k in ("out", "progress", "report", "device", "threads"):
         d.pop(k, None)
     d["versions"] = [FEATURES_VERSION, EMBEDDING_VERSION, CHECKPOINT_VERSION]

@@ -9,16 +9,18 @@ from pathlib import Path
 from typing import Callable
 
 import torch
-from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
 from rgbdpose.atomic import write_text
 from rgbdpose.cache import StageCache
-from rgbdpose.config import to_yaml
+from rgbdpose.config import Config, to_yaml
 from rgbdpose.data import RGBDObjectDataset, load_symmetry
+from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.errors import ExperimentError
+from rgbdpose.features.descriptors import FeatureSet
+from rgbdpose.kernels.stage import ImageKernels
 from rgbdpose.methods import spec
-from rgbdpose.pipeline import CategoryEmbedding, FeatureSet, ImageKernels, PoseRegressor
+from rgbdpose.regression.pose import PoseRegressor
 
 from .artifacts import FEATURES_VERSION, eval_dir, load_checkpoint, write_results
 from .environment import Timer, apply_threads, resolve_device
@@ -32,7 +34,7 @@ __all__ = ["run_evaluation"]
 log = logging.getLogger("rgbdpose")
 
 
-def _predict_group(ckpt: dict, test: FeatureSet, test_ds: RGBDObjectDataset, idx: list[int], cfg: DictConfig,
+def _predict_group(ckpt: dict, test: FeatureSet, test_ds: RGBDObjectDataset, idx: list[int], cfg: Config,
                    device, timer: Timer, group: str) -> GroupResult:
     """Every saved method of ``cfg.methods`` on one group's test images."""
     embedding = None if ckpt.get("embedding") is None else CategoryEmbedding.from_state(ckpt["embedding"])
@@ -65,7 +67,7 @@ def _trained_n(run_dir: Path) -> int:
     return json.loads(trained.read_text()).get("protocol", {}).get("n_train", 0)
 
 
-def run_evaluation(run_dir: Path, cfg: DictConfig, echo: Callable[[str], None] = print) -> dict:
+def run_evaluation(run_dir: Path, cfg: Config, echo: Callable[[str], None] = print) -> dict:
     """Re-predict a finished run's test split (or another one) from its saved models.
 
     Writes ``config.yaml``, ``metrics.json`` and ``predictions.csv`` into
@@ -81,7 +83,7 @@ def run_evaluation(run_dir: Path, cfg: DictConfig, echo: Callable[[str], None] =
         torch.set_num_threads(threads_before)
 
 
-def _evaluate(run_dir: Path, cfg: DictConfig, echo: Callable[[str], None]) -> dict:
+def _evaluate(run_dir: Path, cfg: Config, echo: Callable[[str], None]) -> dict:
     model_dir = run_dir / "models"
     if not model_dir.is_dir():
         raise ExperimentError(f"{run_dir} holds no models/ folder: is it a finished train.py run?")

@@ -8,24 +8,24 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
 
 from rgbdpose.cache import StageCache, cache_key
+from rgbdpose.config import Config
 from rgbdpose.data import RGBDObjectDataset
+from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.errors import ExperimentError
+from rgbdpose.features.descriptors import FeatureSet
+from rgbdpose.kernels.settings import KernelSettings
+from rgbdpose.kernels.stage import FoldKernels, ImageKernels
 from rgbdpose.methods import spec
-from rgbdpose.image_kernels import FoldKernels
-from rgbdpose.pipeline import (CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels, KernelSettings,
-                               PoseRegressor, eta_sweep)
 from rgbdpose.regression.heldout import heldout_folds, heldout_groups
-from rgbdpose.regression.settings import RegressionSettings
-from rgbdpose.settings import from_config
+from rgbdpose.regression.pose import eta_sweep, PoseRegressor
 
 from .environment import Timer, group_seed
 from .inputs import check_finite, cnn_inputs, feature_description, load_features
 from .results import GroupResult, Labels, Sweep
 
-__all__ = ["GroupFit", "Caches", "embedding_settings", "kernel_settings", "regression_settings", "build_regressor",
+__all__ = ["GroupFit", "Caches", "kernel_settings", "build_regressor",
            "kernel_weights", "fit_kernel_methods", "fit_cnn", "process_group"]
 
 
@@ -55,25 +55,14 @@ class GroupFit:
     models: dict = field(default_factory=dict)
 
 
-def embedding_settings(cfg: DictConfig) -> EmbeddingSettings:
-    """The embedding stage's settings from the config's ``embedding`` section."""
-    return from_config(EmbeddingSettings, cfg.embedding)
-
-
-def kernel_settings(cfg: DictConfig) -> KernelSettings:
+def kernel_settings(cfg: Config) -> KernelSettings:
     """The kernel stage's settings; the scale grid only matters when methods select on it."""
-    settings = from_config(KernelSettings, cfg.kernels, seed=cfg.seed)
-    return settings if cfg.regression.select == "grid" else replace(settings, scale_grid=())
+    return cfg.kernels if cfg.regression.select == "grid" else replace(cfg.kernels, scale_grid=())
 
 
-def regression_settings(cfg: DictConfig) -> RegressionSettings:
-    """The regression stage's settings from the config's ``regression`` section."""
-    return from_config(RegressionSettings, cfg.regression)
-
-
-def build_regressor(method: str, cfg: DictConfig) -> PoseRegressor:
-    """An unfitted PoseRegressor of ``method`` with the config's selection and ridge settings."""
-    return PoseRegressor(method, regression_settings(cfg), seed=cfg.seed)
+def build_regressor(method: str, cfg: Config) -> PoseRegressor:
+    """An unfitted PoseRegressor of ``method`` with the run's regression settings."""
+    return PoseRegressor(method, cfg.regression, seed=cfg.seed)
 
 
 #: The approximate nearest-neighbour search behind ``embedding.knn=approx`` (faiss HNSW,
@@ -99,10 +88,10 @@ def kernel_weights(reg: PoseRegressor) -> dict | None:
     return {"rgb": float(reg.weights_[0]), "depth": float(reg.weights_[1])}
 
 
-def _embed(group: str, train: FeatureSet, cfg: DictConfig, cache: StageCache, feature_key: str,
+def _embed(group: str, train: FeatureSet, cfg: Config, cache: StageCache, feature_key: str,
            fold: dict | None = None) -> tuple:
     """The group's embedding (or, with ``fold``, that of a held-out fold's training part), cached."""
-    settings = embedding_settings(cfg)
+    settings = cfg.embedding
 
     def compute():
         return CategoryEmbedding(settings, seed=cfg.seed).fit(train).to_state()
@@ -119,13 +108,13 @@ def _embed(group: str, train: FeatureSet, cfg: DictConfig, cache: StageCache, fe
     return embedding, state, reused
 
 
-def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: DictConfig, cache: StageCache,
+def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Config, cache: StageCache,
                  feature_key: str) -> FoldKernels | None:
     """The held-out folds embedded like the test video (``regression.fold_embedding=refit``): per
     fold, an embedding and kernel stage fitted on the fold's training images only, and the
     held-out images embedded out of sample. None under ``heldout=loo`` or with shared folds (the
     regressor then slices ``kernels``)."""
-    r = regression_settings(cfg)
+    r = cfg.regression
     if r.heldout == "loo" or r.fold_embedding != "refit":
         return None
     groups = heldout_groups(r.heldout, train.videos, r.cv, cfg.seed)
@@ -146,7 +135,7 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Dict
     return FoldKernels(folds, kernels, "refit")
 
 
-def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, cfg: DictConfig, group: str):
+def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, cfg: Config, group: str):
     kernels = ImageKernels(embedding, train, kernel_settings(cfg))
     Kt, Gt = kernels.test(test)
     K, G = kernels.train()
@@ -155,7 +144,7 @@ def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, 
     return kernels
 
 
-def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: DictConfig, embed_cache: StageCache,
+def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: Config, embed_cache: StageCache,
                        feature_key: str, timer: Timer) -> bool:
     """Fit every requested kernel method of one group into ``fit``; True if the embedding was cached."""
     res = fit.result
@@ -190,7 +179,7 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
     if n_sweep and n_sweep > 1:
         with timer("predict"):
             grid = np.linspace(0.0, 1.0, n_sweep)
-            pred, alphas = eta_sweep(kernels, train, test, grid, regression_settings(cfg), seed=cfg.seed, folds=folds)
+            pred, alphas = eta_sweep(kernels, train, test, grid, cfg.regression, seed=cfg.seed, folds=folds)
             res.sweep = Sweep(eta=grid, pred=pred, alpha=alphas)
     fit.kernels = kernels.to_state()  # after the fits: every scale a search or a learned value added
     # Image-level coordinates for the projector: the mean of each image's embedded features.
@@ -201,11 +190,11 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
 
 
 def fit_cnn(fit: GroupFit, train_ds: RGBDObjectDataset, tr_idx, test_ds: RGBDObjectDataset, te_idx,
-            cfg: DictConfig, device) -> None:
+            cfg: Config, device) -> None:
     """The CNN-RGBD baseline of one group: an lr sweep across the training videos, then a fit."""
-    from rgbdpose.baselines import CNNBaselineSettings, lr_sweep, predict_cnn, to_state, train_cnn
+    from rgbdpose.baselines import lr_sweep, predict_cnn, to_state, train_cnn
 
-    c, group, name = from_config(CNNBaselineSettings, cfg.cnn), fit.result.group, "cnn-rgbd"
+    c, group, name = cfg.cnn, fit.result.group, "cnn-rgbd"
     x = cnn_inputs(train_ds, tr_idx, cfg)
     poses = np.array([train_ds.records[i].pose for i in tr_idx])
     videos = np.array([train_ds.records[i].video for i in tr_idx])
@@ -228,7 +217,7 @@ def fit_cnn(fit: GroupFit, train_ds: RGBDObjectDataset, tr_idx, test_ds: RGBDObj
 
 
 def process_group(group: str, split: tuple, train_ds: RGBDObjectDataset, test_ds: RGBDObjectDataset,
-                  cfg: DictConfig, caches: Caches, device, timer: Timer) -> GroupFit:
+                  cfg: Config, caches: Caches, device, timer: Timer) -> GroupFit:
     """Descriptors, embeddings, every method's fit and test prediction, for one group."""
     tr_idx, te_idx = split
     with timer("features"):

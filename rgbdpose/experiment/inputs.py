@@ -8,15 +8,13 @@ from collections import defaultdict
 from pathlib import Path
 
 import torch
-from omegaconf import DictConfig
 
 from rgbdpose.cache import StageCache
-from rgbdpose.config import ConfigError
+from rgbdpose.config import Config, ConfigError
 from rgbdpose.data import RGBDObjectDataset, collate, ensure_turntable
-from rgbdpose.data.settings import EmbeddedSetSettings
 from rgbdpose.errors import ExperimentError
-from rgbdpose.pipeline import FeatureSet, FeatureSettings, compute_features
-from rgbdpose.settings import from_config
+from rgbdpose.features.descriptors import FeatureSet, compute_features
+from rgbdpose.features.settings import FeatureSettings
 
 from .environment import Timer
 
@@ -27,7 +25,6 @@ __all__ = [
     "group_key",
     "split_groups",
     "eval_groups",
-    "feature_settings",
     "feature_description",
     "load_features",
     "check_finite",
@@ -37,26 +34,26 @@ __all__ = [
 log = logging.getLogger("rgbdpose")
 
 
-def resolve_data_root(cfg: DictConfig, timer: Timer, progress: bool) -> Path:
+def resolve_data_root(cfg: Config, timer: Timer, progress: bool) -> Path:
     """The dataset root: ``data.root`` if given, else the embedded set (rendered once)."""
     if cfg.data.root is not None:
         root = Path(cfg.data.root).expanduser()
         if not root.is_dir():
             raise ConfigError(f"data.root={cfg.data.root} is not a folder")
         return root
-    render = from_config(EmbeddedSetSettings, cfg.data.turntable).render_settings()
+    render = cfg.data.turntable.render_settings()
     with timer("render"):
         return Path(ensure_turntable(Path(cfg.data.cache_dir), render, progress=progress))
 
 
-def open_dataset(cfg: DictConfig, root: Path, videos) -> RGBDObjectDataset:
+def open_dataset(cfg: Config, root: Path, videos) -> RGBDObjectDataset:
     """The frames of ``videos`` under ``root``, with the config's categories and frame step."""
     d = cfg.data
     cats = list(d.categories) if d.categories is not None else None
     return RGBDObjectDataset(root, categories=cats, videos=tuple(videos), frame_step=d.frame_step, skip_bad=d.skip_bad)
 
 
-def open_datasets(cfg: DictConfig, root: Path) -> tuple[RGBDObjectDataset, RGBDObjectDataset]:
+def open_datasets(cfg: Config, root: Path) -> tuple[RGBDObjectDataset, RGBDObjectDataset]:
     """The training and test datasets of the protocol; bad frames dropped up front with skip_bad."""
     d = cfg.data
     train_ds = open_dataset(cfg, root, d.train_videos)
@@ -103,11 +100,6 @@ def eval_groups(test_ds: RGBDObjectDataset, level: str) -> dict[str, list[int]]:
     return dict(_indices_by_group(test_ds, level))
 
 
-def feature_settings(cfg: DictConfig) -> FeatureSettings:
-    """The descriptor stage's settings from the config's ``features`` section."""
-    return from_config(FeatureSettings, cfg.features)
-
-
 def _feature_key_settings(settings: FeatureSettings) -> dict:
     """The descriptor settings that key the feature cache. With the default Geometric Blur the
     later ``local`` and ``sift_patch`` settings are left out (``sift_patch`` does not change GB
@@ -118,12 +110,12 @@ def _feature_key_settings(settings: FeatureSettings) -> dict:
     return d
 
 
-def feature_description(ds: RGBDObjectDataset, idx: list[int], cfg: DictConfig) -> dict:
+def feature_description(ds: RGBDObjectDataset, idx: list[int], cfg: Config) -> dict:
     """Everything a feature set depends on: the images and the descriptor settings."""
     return {
         "root": str(Path(ds.root).resolve()),
         "images": [ds.records[i].path for i in idx],
-        "settings": _feature_key_settings(feature_settings(cfg)),
+        "settings": _feature_key_settings(cfg.features),
         "crop_size": cfg.data.crop_size,
     }
 
@@ -132,12 +124,12 @@ def load_features(
     ds: RGBDObjectDataset,
     idx: list[int],
     name: str,
-    cfg: DictConfig,
+    cfg: Config,
     cache: StageCache,
     device: torch.device,
 ) -> tuple[FeatureSet, bool]:
     """Descriptors of ``ds[idx]``, from the cache when the same images and settings made them."""
-    settings = feature_settings(cfg)
+    settings = cfg.features
 
     def compute():
         feats = []
@@ -164,7 +156,7 @@ def check_finite(t: torch.Tensor, stage: str, group: str, paths: list[str] | Non
         raise ExperimentError(f"non-finite values after the {stage} stage in {group} ({len(bad)} rows){where}")
 
 
-def cnn_inputs(ds: RGBDObjectDataset, idx: list[int], cfg: DictConfig) -> torch.Tensor:
+def cnn_inputs(ds: RGBDObjectDataset, idx: list[int], cfg: Config) -> torch.Tensor:
     """The CNN baseline's input planes (RGB, depth, holes, mask) of ``ds[idx]``."""
     from rgbdpose.baselines import prepare_rgbd
 

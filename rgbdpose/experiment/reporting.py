@@ -8,8 +8,8 @@ from typing import Callable
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
 
+from rgbdpose.config import Config, to_container
 from rgbdpose.data import RGBDObjectDataset, collate
 from rgbdpose.methods import ARROW_RGB, ARROW_RGBD, REGISTRY, by_key
 
@@ -18,7 +18,7 @@ from .results import GroupResult
 __all__ = ["write_reports", "hparams", "hparam_names", "selected_hparams", "metric_columns"]
 
 
-def write_reports(run_dir: Path, results: list[GroupResult], metrics: dict, cfg: DictConfig,
+def write_reports(run_dir: Path, results: list[GroupResult], metrics: dict, cfg: Config,
                   train_ds: RGBDObjectDataset, test_ds: RGBDObjectDataset, echo: Callable[[str], None],
                   sweep: dict | None = None) -> None:
     """Print the table; write ``figures/*.png`` and ``tb/`` as the report settings ask.
@@ -62,13 +62,16 @@ _HPARAMS: dict[str, tuple[str, Callable]] = {
 }
 
 
-def _plain(v):
-    from omegaconf import ListConfig, OmegaConf
+def _select(tree: dict, path: str, default=None):
+    """The value at a dotted ``path`` of a nested dict, or ``default``."""
+    for part in path.split("."):
+        if not isinstance(tree, dict) or part not in tree:
+            return default
+        tree = tree[part]
+    return tree
 
-    return OmegaConf.to_container(v) if isinstance(v, ListConfig) else v
 
-
-def hparams(cfg: DictConfig, swept: Sequence[str] = ()) -> dict:
+def hparams(cfg: Config, swept: Sequence[str] = ()) -> dict:
     """The run's row of TensorBoard's hparams table: the same keys, each of one type, in every run.
 
     TensorBoard's HParams dashboard takes its columns, with their types, from the first run it
@@ -80,20 +83,19 @@ def hparams(cfg: DictConfig, swept: Sequence[str] = ()) -> dict:
     that order (the dashboard shows the first columns); a swept path outside the fixed list is
     added under its dotted path, as a string (``embedding.n_neighbors``).
     """
-    from omegaconf import OmegaConf
-
+    values = to_container(cfg)
     by_path = {path: name for name, (path, _) in _HPARAMS.items()}
     out = {}
     for path in swept:
         if path in by_path:
             name = by_path[path]
-            out[name] = _HPARAMS[name][1](_plain(OmegaConf.select(cfg, path)))
+            out[name] = _HPARAMS[name][1](_select(values, path))
         else:
-            v = _plain(OmegaConf.select(cfg, path, default=None))
+            v = _select(values, path)
             out[path] = ",".join(map(str, v)) if isinstance(v, list) else str(v)
     for name, (path, conv) in _HPARAMS.items():
         if name not in out:
-            out[name] = conv(_plain(OmegaConf.select(cfg, path)))
+            out[name] = conv(_select(values, path))
     return out
 
 
@@ -208,7 +210,7 @@ def _sweep_figure(path: Path, metrics: dict) -> None:
     report.weight_sweep_plot(eta, acc, markers, path, ylabel="mean pose accuracy over test images (%)")
 
 
-def _make_figures(fig_dir: Path, results: list[GroupResult], metrics: dict, cfg: DictConfig, test_ds) -> dict:
+def _make_figures(fig_dir: Path, results: list[GroupResult], metrics: dict, cfg: Config, test_ds) -> dict:
     """Every figure of the run; returns tag -> PNG path."""
     from rgbdpose import report
 

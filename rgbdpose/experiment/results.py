@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
-from rgbdpose.pipeline import FeatureSet
+from rgbdpose.features.descriptors import FeatureSet
 
 __all__ = ["Labels", "Sweep", "GroupResult"]
 

@@ -11,12 +11,11 @@ from typing import Callable
 
 import numpy as np
 import torch
-from omegaconf import DictConfig
 from tqdm.auto import tqdm
 
 from rgbdpose.atomic import write_text
 from rgbdpose.cache import StageCache
-from rgbdpose.config import check_protocol, default_run_dir, to_yaml
+from rgbdpose.config import Config, check_protocol, default_run_dir, to_yaml
 from rgbdpose.data import load_symmetry
 from rgbdpose.distributed import DistContext, assign_groups
 from rgbdpose.errors import ExperimentError
@@ -37,7 +36,7 @@ __all__ = ["run_training"]
 class _Run:
     """What the stages of one training run share."""
 
-    cfg: DictConfig
+    cfg: Config
     ctx: DistContext
     device: torch.device
     run_dir: Path
@@ -48,7 +47,7 @@ class _Run:
     root: Path | None = None
 
 
-def _start(cfg: DictConfig, echo: Callable[[str], None]) -> _Run:
+def _start(cfg: Config, echo: Callable[[str], None]) -> _Run:
     """Seeds, processes, torch's threads, the run folder with its config, and the data root
     (rendered by rank 0)."""
     check_protocol(cfg)
@@ -109,7 +108,7 @@ def _merge(gathered: list[dict]) -> tuple[list, dict, dict]:
     return results, reused, stage_s
 
 
-def run_training(cfg: DictConfig, echo: Callable[[str], None] = print, sweep: dict | None = None) -> Path:
+def run_training(cfg: Config, echo: Callable[[str], None] = print, sweep: dict | None = None) -> Path:
     """Fit and evaluate every requested method; returns the run folder.
 
     ``sweep``: in a sweep, :func:`rgbdpose.cli.compose.sweep_info` (the swept keys, the methods
@@ -126,7 +125,7 @@ def run_training(cfg: DictConfig, echo: Callable[[str], None] = print, sweep: di
         torch.set_num_threads(threads_before)
 
 
-def _train(cfg: DictConfig, echo: Callable[[str], None], sweep: dict | None = None) -> Path:
+def _train(cfg: Config, echo: Callable[[str], None], sweep: dict | None = None) -> Path:
     t_start = time.perf_counter()
     run = _start(cfg, echo)
     train_ds, test_ds = open_datasets(cfg, run.root)

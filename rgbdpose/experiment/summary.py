@@ -6,10 +6,10 @@ from __future__ import annotations
 from collections import defaultdict
 
 import numpy as np
-from omegaconf import DictConfig
 
+from rgbdpose.config import Config
 from rgbdpose.methods import spec
-from rgbdpose.metrics import (
+from rgbdpose.evaluation.metrics import (
     FUSED_METHODS,
     PredictionTable,
     collapse_flags,
@@ -33,7 +33,7 @@ NOTES = {
     "oracle": "best fixed eta_rgb per group chosen on the TEST video: an upper bound, not a method",
     "kernel_stats": "off-diagonal mean/std/min/max of the training kernels K, G and of the test rows",
     "selection_edges": "chosen values (lambda, scales) on an edge of their final search axis, per method; an "
-    "edge is widened until the optimum is interior or a hard limit (rgbdpose.regressor.SEARCH_LIMITS) holds",
+    "edge is widened until the optimum is interior or a hard limit (rgbdpose.regression.pose.SEARCH_LIMITS) holds",
     "significance": "per fused method: mean accuracy difference from gsGB with a paired two-level bootstrap "
     "95% interval (categories, then test images within categories)",
     "collapse": "guard against collapsed fusion: per category, each fused method whose mean accuracy is more "
@@ -103,7 +103,7 @@ def weight_sweep(results: list[GroupResult]) -> tuple[dict, dict] | None:
 
 def compute_metrics(
     results: list[GroupResult],
-    cfg: DictConfig,
+    cfg: Config,
     symmetry: dict,
     n_train: int,
     n_test: int,

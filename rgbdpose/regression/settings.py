@@ -1,7 +1,7 @@
 """Settings of the regression stage: how each method's λ, bandwidth scales and weights are chosen.
 
 The only definition of these fields: ``regression:`` in the run configuration is built from
-this class (:mod:`rgbdpose.settings`), and :class:`rgbdpose.regressor.PoseRegressor` takes it.
+this class (:mod:`rgbdpose.settings`), and :class:`rgbdpose.regression.pose.PoseRegressor` takes it.
 """
 
 from __future__ import annotations
@@ -61,7 +61,7 @@ class RegressionSettings:
     #: prior, their poses). Unused under heldout=loo.
     fold_embedding: Literal["refit", "shared"] = "refit"
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
-    #: edge, up to documented hard limits (rgbdpose.regressor.SEARCH_LIMITS).
+    #: edge, up to documented hard limits (rgbdpose.regression.pose.SEARCH_LIMITS).
     bracket: bool = True
     learned: LearnedSettings = field(default_factory=LearnedSettings)
 

@@ -19,7 +19,7 @@ import torch
 from matplotlib.axes import Axes
 from matplotlib.figure import Figure
 
-from rgbdpose.metrics import angular_error
+from rgbdpose.evaluation.metrics import angular_error
 
 from .canvas import SPARE_COLORS, as_angles, method_color, new_figure, save_figure
 from .table import load_metrics, method_label, ordered_methods

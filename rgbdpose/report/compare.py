@@ -10,7 +10,7 @@ Each argument is a run folder (it holds ``metrics.json``, ``predictions.csv`` an
 For each run the table holds the settings that differ between the runs (from their
 ``config.yaml``), and per method the median and the mean of ``metrics.json``, a 95 % interval of
 the mean and the difference from the baseline with its 95 % interval. Both intervals come from the
-paired two-level bootstrap of :func:`rgbdpose.metrics.paired_bootstrap` (categories, then test
+paired two-level bootstrap of :func:`rgbdpose.evaluation.metrics.paired_bootstrap` (categories, then test
 images within them) on the run's ``predictions.csv``.
 
 The baseline is a method (``--baseline gsGB``: each method against gsGB in the same run, on the
@@ -43,7 +43,7 @@ import numpy as np
 from omegaconf import OmegaConf
 
 from rgbdpose.atomic import write_text
-from rgbdpose.metrics import PredictionTable, paired_bootstrap, read_predictions
+from rgbdpose.evaluation.metrics import PredictionTable, paired_bootstrap, read_predictions
 
 from .canvas import method_color, new_figure, save_figure
 from .seeds import changed_settings, format_seeds_csv, format_seeds_markdown, seed_groups, seed_spread

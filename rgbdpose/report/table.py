@@ -269,7 +269,7 @@ def format_table(
 
 
 def format_collapse(metrics: Mapping[str, Any], digits: int = 2) -> str | None:
-    """One line on ``metrics["collapse"]`` (:func:`rgbdpose.metrics.collapse_flags`), or None
+    """One line on ``metrics["collapse"]`` (:func:`rgbdpose.evaluation.metrics.collapse_flags`), or None
     when the metrics have no such section.
 
     Example:

@@ -133,7 +133,7 @@ class TensorBoardLogger:
             table: log the Markdown table as text under ``metrics/table``.
             scalars: log ``metrics/<method>/median|mean|std`` (and symmetry-aware) scalars.
 
-        A ``collapse`` section (:func:`rgbdpose.metrics.collapse_flags`) is logged as text under
+        A ``collapse`` section (:func:`rgbdpose.evaluation.metrics.collapse_flags`) is logged as text under
         ``metrics/collapse``: ``n_flagged = N`` and the guard's line.
 
         Returns:

@@ -17,14 +17,15 @@ Modules:
 - :mod:`.augment`: :class:`RGBDAugmentation`, yaw-preserving ``kornia.augmentation`` ops.
 - :mod:`.network`: :class:`PoseCNN`, :func:`predict_cnn` and the checkpoints
   (:func:`to_state`, :func:`from_state`).
-- :mod:`.training`: :class:`CNNSettings` (and the run's :class:`CNNBaselineSettings`),
+- :mod:`.settings`: :class:`CNNSettings` (and the run's :class:`CNNBaselineSettings`); :mod:`.training`:
   :func:`train_cnn` and :func:`lr_sweep`.
 """
 
 from .augment import RGBDAugmentation
 from .inputs import RGBD_CHANNELS, prepare_rgbd
 from .network import PoseCNN, from_state, predict_cnn, to_state
-from .training import CNNBaselineSettings, CNNSettings, lr_sweep, train_cnn
+from .settings import CNNBaselineSettings, CNNSettings
+from .training import lr_sweep, train_cnn
 
 __all__ = [
     "RGBD_CHANNELS",

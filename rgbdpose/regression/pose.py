@@ -2,7 +2,7 @@
 
 ``PoseRegressor`` follows the scikit-learn estimator contract: hyperparameters in ``__init__``
 stored as given, ``fit`` returns ``self``, fitted state ends in ``_``. It takes the category's
-:class:`rgbdpose.image_kernels.ImageKernels` (shared by every method) and never builds an
+:class:`rgbdpose.kernels.stage.ImageKernels` (shared by every method) and never builds an
 embedding or a kernel itself.
 
 Per method, with ``select="grid"`` (the default), λ and the bandwidth scales of the kernels
@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from rgbdpose.errors import NotFittedError
-from rgbdpose.image_kernels import FoldKernels
+from rgbdpose.kernels.stage import FoldKernels
 from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import (fold_path_predictions, fold_residuals, heldout_groups, heldout_residuals,
@@ -357,9 +357,9 @@ class PoseRegressor:
         """Choose the hyperparameters on held-out training data, then fit on all training images.
 
         Args:
-            train: the category's training :class:`rgbdpose.pipeline.FeatureSet` (poses, videos).
-            kernels: its :class:`rgbdpose.image_kernels.ImageKernels`.
-            folds: the held-out folds' kernels (:class:`rgbdpose.image_kernels.FoldKernels`,
+            train: the category's training :class:`rgbdpose.features.descriptors.FeatureSet` (poses, videos).
+            kernels: its :class:`rgbdpose.kernels.stage.ImageKernels`.
+            folds: the held-out folds' kernels (:class:`rgbdpose.kernels.stage.FoldKernels`,
                 each fold embedded on its own training part); None slices ``kernels`` instead
                 (``shared`` folds). Unused under ``heldout="loo"`` (exact leave-one-out).
         """

@@ -23,8 +23,6 @@ Settings the paper leaves open, each a :class:`KernelSettings` field:
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Literal, Tuple
 
 import torch
 from torch import Tensor
@@ -32,55 +30,9 @@ from torch import Tensor
 from rgbdpose.kernels import (exact_set_kernel, exact_set_kernel_diag, median_heuristic, normalize_kernel, set_kernel,
                               set_kernel_diag)
 from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_map
-from rgbdpose.settings import positive, positive_int, positive_list, setting, to_dict, validate
+from rgbdpose.kernels.settings import KernelSettings
 
-__all__ = ["KernelSettings", "ImageKernels"]
-
-
-def _scales(v) -> str | None:
-    """The scale grid may be empty (fixed scales only), else positive numbers."""
-    return None if len(v) == 0 else positive_list(v)
-
-
-@dataclass(frozen=True)
-class KernelSettings:
-    """Settings of the kernel stage (see the module docstring); ``kernels:`` in the run config."""
-
-    #: cosine: K_ij / sqrt(K_ii K_jj) before combining; none: raw values; trace: K / mean diag;
-    #: center: cosine, then centring in feature space (both kernels).
-    normalize: Literal["cosine", "none", "trace", "center"] = "none"
-    #: Bandwidths are the median heuristic times these factors (the fixed values; with
-    #: regression.select=grid each method chooses among scale_grid on held-out training data).
-    rgb_bandwidth_scale: float = setting(1.0, check=positive)
-    depth_bandwidth_scale: float = setting(1.0, check=positive)
-    #: Scales at which both kernels are computed for selection (the fixed scales are added).
-    scale_grid: Tuple[float, ...] = setting((0.25, 0.5, 1.0, 2.0, 4.0), check=_scales)
-    #: in-sample: training rows from the eigenmap itself; out-of-sample: every training image
-    #: embedded like a test image, itself left out (an ablation, docs/fusion.md).
-    train_rows: Literal["in-sample", "out-of-sample"] = "in-sample"
-    #: G on the dHOG embedding (the paper) or on the raw dHOG descriptor.
-    depth_features: Literal["embedding", "raw"] = "embedding"
-    #: The visual kernel: exact (mean-map set kernel, O(n^2 K^2 d)) or rff (inner products
-    #: of random Fourier mean maps, O(n K d D + n^2 D); see docs/embedding.md).
-    set_kernel: Literal["exact", "rff"] = "exact"
-    #: Orthogonal random frequencies of the rff kernel (2x as many features).
-    rff_frequencies: int = setting(1024, check=positive_int)
-    #: Seeds the random frequencies; the run's top-level ``seed``.
-    seed: int = setting(0, config=False)
-
-    def __post_init__(self):
-        object.__setattr__(self, "scale_grid", tuple(float(s) for s in self.scale_grid))
-        validate(self, "kernels")
-
-    def nodes(self, which: str) -> tuple[float, ...]:
-        """Sorted scales at which the ``"rgb"`` or ``"depth"`` kernel is computed."""
-        fixed = self.rgb_bandwidth_scale if which == "rgb" else self.depth_bandwidth_scale
-        if which == "rgb" and self.set_kernel == "rff":
-            return (float(fixed),)  # rff frequencies are drawn for one bandwidth
-        return tuple(sorted(set(self.scale_grid) | {float(fixed)}))
-
-    def to_dict(self) -> dict:
-        return to_dict(self)
+__all__ = ["ImageKernels", "FoldKernels"]
 
 
 def _off_diagonal_stats(k: Tensor, square: bool) -> dict:
@@ -92,8 +44,8 @@ class ImageKernels:
     """K and G of one category: training kernels at any bandwidth scale, test kernels on demand.
 
     Args:
-        embedding: a fitted :class:`rgbdpose.pipeline.CategoryEmbedding`.
-        train: the category's training :class:`rgbdpose.pipeline.FeatureSet`.
+        embedding: a fitted :class:`rgbdpose.embedding.category.CategoryEmbedding`.
+        train: the category's training :class:`rgbdpose.features.descriptors.FeatureSet`.
         settings: :class:`KernelSettings`.
 
     Every method of a category shares one instance (the set kernel costs O(n² K² d)). The
@@ -386,7 +338,7 @@ class FoldKernels:
     Args:
         folds: per fold ``(train index, held-out index, kernels, held-out features)``, where
             ``kernels`` is the fold's :class:`ImageKernels` and ``held-out features`` the
-            fold's held-out :class:`rgbdpose.pipeline.FeatureSet` (None for shared folds).
+            fold's held-out :class:`rgbdpose.features.descriptors.FeatureSet` (None for shared folds).
         full: the :class:`ImageKernels` of the whole training set (shared folds slice it;
             ``refit`` folds use it only to be extended in step).
     """
