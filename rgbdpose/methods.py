@@ -2,12 +2,17 @@
 
 Each :class:`MethodSpec` says what the config calls the method (``methods=[mkl-f]``), its key
 in ``metrics.json`` and ``predictions.csv`` (``MKL-F``), its row label in the results table,
-its colour in the figures, which kernels it uses, how its kernel weights are obtained and
-which regressor fits it. Config validation, the pipeline, the experiment, the table, the
-figures and TensorBoard read this table instead of keeping their own lists, so adding a
-weighting scheme is one entry here and one weight function.
+its colour in the figures, which kernels it uses, and its behaviour: how its kernel weights are
+obtained, how its hyperparameters are searched and which regressor fits it, as the strategy
+objects of :mod:`rgbdpose.regression.strategies`, which
+:class:`rgbdpose.regression.pose.PoseRegressor` calls. Config validation, the pose regressor, the
+experiment, the table, the figures, TensorBoard, the benchmarks and the scripts read this table
+instead of keeping their own lists, so adding a weighting scheme is one entry here and one
+weighting (a :class:`~rgbdpose.regression.strategies.Weighting` subclass or a closed-form weight
+function).
 
-This module holds plain data only (no torch), so the lowest layers can import it.
+It imports only :mod:`rgbdpose.regression.strategies`, which imports nothing above the
+regression algebra, so every layer from the regressor up may read it.
 
 Example:
     >>> spec("mkl-f").key, spec("mkl-f").label
@@ -16,12 +21,21 @@ Example:
     (0.0, 1.0)
     >>> [m.key for m in REGISTRY if m.default]
     ['dHOG', 'gsGB', 'MKR', 'MKL-F', 'MKL-M', 'MKL-learned']
+    >>> spec("mkl-m").weighting, spec("mkl-m").search.name, spec("mkl-m").regressor.name
+    ('m-measure', 'grid', 'kernel-ridge')
+    >>> BASELINE
+    'gsGB'
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal, Optional
+from typing import Optional
+
+from rgbdpose.regression.strategies import (ClosedFormWeighting, CNNFit, ConfiguredSearch, FixedWeighting, GridSearch,
+                                            JointWeighting, KernelRidgeFit, LearnedSearch, LearnedWeighting,
+                                            MMeasureWeighting, MultiKernelRidgeFit, NearestPoseFit, NoWeighting,
+                                            RegressorFit, Search, Weighting)
 
 __all__ = [
     "MethodSpec",
@@ -32,27 +46,14 @@ __all__ = [
     "DEFAULT_METHODS",
     "KERNEL_METHODS",
     "FIXED_WEIGHTS",
+    "BASELINE",
+    "names",
     "TABLE_ORDER",
     "LABELS",
     "COLORS",
     "ARROW_RGBD",
     "ARROW_RGB",
 ]
-
-#: How a method's (rgb, depth) kernel weights are obtained.
-Weighting = Literal[
-    "fixed",  # constant weights (single-kernel and nearest-pose methods)
-    "joint",  # no weights: MKR's joint ridge on [K | G] (paper eq. 3)
-    "f-measure",  # kernel-target alignment (paper eq. 4)
-    "m-measure",  # held-out error of each single-kernel ridge (paper eq. 4)
-    "learned",  # on the simplex, by gradient descent on a held-out ridge loss
-    "average",  # (1/2, 1/2)
-    "centered-alignment",  # Cortes et al. 2012
-    "none",  # no kernels at all (the CNN)
-]
-#: Which model turns (combined) kernels into poses.
-Regressor = Literal["kernel-ridge", "multi-kernel-ridge", "nearest-pose", "cnn"]
-
 
 @dataclass(frozen=True)
 class MethodSpec:
@@ -64,11 +65,13 @@ class MethodSpec:
         label: the results-table row label (the modality in brackets, as in the paper).
         color: a matplotlib colour for every figure, or None for the next spare colour.
         kernels: the image kernels it reads, of ``("rgb", "depth")``; empty for the CNN.
-        weighting: how the kernel weights are obtained (see ``Weighting``).
-        regressor: the model fitted on the (combined) kernels (see ``Regressor``).
-        fixed_weights: the (rgb, depth) weights of a ``"fixed"`` method.
+        weights: how its (rgb, depth) kernel weights are obtained (a ``Weighting``).
+        search: how its hyperparameters are chosen (a ``Search``; None for the CNN).
+        regressor: the model fitted on the (combined) kernels (a ``RegressorFit``).
         default: fitted by the default run, and shown first in the table in registry order
             (the paper's Table 1 rows plus MKL-learned).
+        baseline: the method every comparison is against (paired differences in ``metrics.json``
+            and in ``rgbdpose.report.compare``); exactly one row has it.
     """
 
     name: str
@@ -76,36 +79,58 @@ class MethodSpec:
     label: str
     color: Optional[str]
     kernels: tuple[str, ...]
-    weighting: Weighting
-    regressor: Regressor
-    fixed_weights: Optional[tuple[float, float]] = None
+    weights: Weighting
+    search: Optional[Search]
+    regressor: RegressorFit
     default: bool = False
+    baseline: bool = False
+
+    @property
+    def weighting(self) -> str:
+        """The weighting's name (``"fixed"``, ``"joint"``, ``"f-measure"``, ``"m-measure"``, ...)."""
+        return self.weights.name
+
+    @property
+    def fixed_weights(self) -> Optional[tuple[float, float]]:
+        """The (rgb, depth) weights of a fixed-weight method, else None."""
+        return self.weights.values if isinstance(self.weights, FixedWeighting) else None
 
     @property
     def sweep_marker(self) -> bool:
         """Its weights are one point η_rgb of the (rgb, depth) line, drawn as a marker on the
         kernel-weight sweep: a ridge on a combined kernel whose weights are not a fixed corner."""
-        return self.regressor == "kernel-ridge" and self.weighting not in ("fixed", "joint", "none")
+        return isinstance(self.regressor, KernelRidgeFit) and self.weights.combines
 
 
 _BOTH = ("rgb", "depth")
 
+_RIDGE, _MKR, _NEAREST = KernelRidgeFit(), MultiKernelRidgeFit(), NearestPoseFit()
+_GRID = GridSearch()
+
 #: Every method, in the order the config lists them.
 REGISTRY: tuple[MethodSpec, ...] = (
-    MethodSpec("dhog", "dHOG", "dHOG (Depth)", "tab:brown", ("depth",), "fixed", "kernel-ridge", (0.0, 1.0), True),
-    MethodSpec("gsgb", "gsGB", "gsGB (RGB)", "tab:blue", ("rgb",), "fixed", "kernel-ridge", (1.0, 0.0), True),
-    MethodSpec("mkr", "MKR", "MKR (RGB+D)", "tab:orange", _BOTH, "joint", "multi-kernel-ridge", default=True),
-    MethodSpec("mkl-f", "MKL-F", "MKL-F (RGB+D)", "tab:green", _BOTH, "f-measure", "kernel-ridge", default=True),
-    MethodSpec("mkl-m", "MKL-M", "MKL-M (RGB+D)", "tab:red", _BOTH, "m-measure", "kernel-ridge", default=True),
-    MethodSpec("mkl-learned", "MKL-learned", "MKL-learned (RGB+D)", "tab:purple", _BOTH, "learned", "kernel-ridge",
+    MethodSpec("dhog", "dHOG", "dHOG (Depth)", "tab:brown", ("depth",), FixedWeighting((0.0, 1.0)), _GRID, _RIDGE,
                default=True),
-    MethodSpec("mkl-avg", "MKL-avg", "MKL-avg (RGB+D)", "tab:olive", _BOTH, "average", "kernel-ridge"),
-    MethodSpec("mkl-ca", "MKL-CA", "MKL-CA (RGB+D)", "tab:cyan", _BOTH, "centered-alignment", "kernel-ridge"),
+    MethodSpec("gsgb", "gsGB", "gsGB (RGB)", "tab:blue", ("rgb",), FixedWeighting((1.0, 0.0)), _GRID, _RIDGE,
+               default=True, baseline=True),
+    MethodSpec("mkr", "MKR", "MKR (RGB+D)", "tab:orange", _BOTH, JointWeighting(), _GRID, _MKR, default=True),
+    MethodSpec("mkl-f", "MKL-F", "MKL-F (RGB+D)", "tab:green", _BOTH, ClosedFormWeighting("f-measure"), _GRID, _RIDGE,
+               default=True),
+    MethodSpec("mkl-m", "MKL-M", "MKL-M (RGB+D)", "tab:red", _BOTH, MMeasureWeighting(), _GRID, _RIDGE, default=True),
+    MethodSpec("mkl-learned", "MKL-learned", "MKL-learned (RGB+D)", "tab:purple", _BOTH, LearnedWeighting(),
+               LearnedSearch(), _RIDGE, default=True),
+    MethodSpec("mkl-avg", "MKL-avg", "MKL-avg (RGB+D)", "tab:olive", _BOTH, ClosedFormWeighting("average"), _GRID,
+               _RIDGE),
+    MethodSpec("mkl-ca", "MKL-CA", "MKL-CA (RGB+D)", "tab:cyan", _BOTH, ClosedFormWeighting("centered-alignment"),
+               _GRID, _RIDGE),
     # the baselines' modality is not fixed by their name: their labels are their keys
-    MethodSpec("nn-pose", "NN-pose", "NN-pose", "tab:pink", _BOTH, "fixed", "nearest-pose", (0.5, 0.5)),
-    MethodSpec("nn-pose-dhog", "NN-pose-dHOG", "NN-pose-dHOG", None, ("depth",), "fixed", "nearest-pose", (0.0, 1.0)),
-    MethodSpec("nn-pose-gb", "NN-pose-GB", "NN-pose-GB", None, ("rgb",), "fixed", "nearest-pose", (1.0, 0.0)),
-    MethodSpec("cnn-rgbd", "CNN-RGBD", "CNN-RGBD", "tab:gray", (), "none", "cnn"),
+    MethodSpec("nn-pose", "NN-pose", "NN-pose", "tab:pink", _BOTH, FixedWeighting((0.5, 0.5)), ConfiguredSearch(),
+               _NEAREST),
+    MethodSpec("nn-pose-dhog", "NN-pose-dHOG", "NN-pose-dHOG", None, ("depth",), FixedWeighting((0.0, 1.0)),
+               ConfiguredSearch(), _NEAREST),
+    MethodSpec("nn-pose-gb", "NN-pose-GB", "NN-pose-GB", None, ("rgb",), FixedWeighting((1.0, 0.0)),
+               ConfiguredSearch(), _NEAREST),
+    MethodSpec("cnn-rgbd", "CNN-RGBD", "CNN-RGBD", "tab:gray", (), NoWeighting(), None, CNNFit()),
 )
 
 _BY_NAME = {m.name: m for m in REGISTRY}
@@ -132,7 +157,9 @@ DEFAULT_METHODS: tuple[str, ...] = tuple(m.name for m in REGISTRY if m.default)
 #: The methods :class:`rgbdpose.regression.pose.PoseRegressor` fits (everything on the image kernels).
 KERNEL_METHODS: tuple[str, ...] = tuple(m.name for m in REGISTRY if m.kernels)
 #: (rgb, depth) weights of the fixed-weight methods.
-FIXED_WEIGHTS: dict[str, tuple[float, float]] = {m.name: m.fixed_weights for m in REGISTRY if m.weighting == "fixed"}
+FIXED_WEIGHTS: dict[str, tuple[float, float]] = {m.name: m.fixed_weights for m in REGISTRY if m.fixed_weights}
+#: The metrics key of the method every comparison is against.
+BASELINE: str = next(m.key for m in REGISTRY if m.baseline)
 #: Metrics keys that lead the results table, in this order; others follow as they come.
 TABLE_ORDER: tuple[str, ...] = tuple(m.key for m in REGISTRY if m.default)
 #: Table label of every metrics key.
@@ -143,3 +170,20 @@ COLORS: dict[str, str] = {m.key: m.color for m in REGISTRY if m.color is not Non
 #: "RGB+D", against ``ARROW_RGB`` as "RGB only".
 ARROW_RGBD: tuple[str, ...] = ("MKL-F", "MKL-M", "MKR", "MKL-learned")
 ARROW_RGB = "gsGB"
+
+
+def names(*, kernels: bool | None = None, default: bool | None = None, regressor: str | None = None) -> list[str]:
+    """Config names of the registry's methods, in registry order, filtered by what they are.
+
+    Args:
+        kernels: True for the methods on the image kernels (False: the others).
+        default: True for the default run's methods (False: the others).
+        regressor: only the methods of this regressor (``"kernel-ridge"``, ``"nearest-pose"``, ...).
+
+    Example:
+        >>> names(default=False, kernels=True, regressor="kernel-ridge")
+        ['mkl-avg', 'mkl-ca']
+    """
+    return [m.name for m in REGISTRY
+            if (kernels is None or bool(m.kernels) == kernels) and (default is None or m.default == default)
+            and (regressor is None or m.regressor.name == regressor)]

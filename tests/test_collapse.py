@@ -20,7 +20,7 @@ NO_FLAG_LINE = ("collapse guard: no fused method more than 2.0 points below the 
 
 def test_fused_and_single_methods_come_from_the_registry():
     assert SINGLE_KERNEL_METHODS == {"depth": "dHOG", "rgb": "gsGB"}
-    both = [m.key for m in REGISTRY if m.kernels == ("rgb", "depth") and m.regressor not in ("nearest-pose", "cnn")]
+    both = [m.key for m in REGISTRY if m.kernels == ("rgb", "depth") and m.regressor.name not in ("nearest-pose", "cnn")]
     assert list(FUSED_METHODS) == both and "NN-pose" not in FUSED_METHODS and "CNN-RGBD" not in FUSED_METHODS
 
 

@@ -16,7 +16,7 @@ def test_rows_are_unique_and_complete():
             assert sum(m.fixed_weights) == pytest.approx(1.0)
             # a fixed weight is zero exactly on the kernels the method does not read
             assert [w > 0 for w in m.fixed_weights] == [k in m.kernels for k in ("rgb", "depth")], m.name
-        assert (m.regressor == "cnn") == (not m.kernels) == (m.weighting == "none"), m.name
+        assert (m.regressor.name == "cnn") == (not m.kernels) == (m.weighting == "none"), m.name
     with pytest.raises(KeyError, match="choose from dhog, gsgb"):
         spec("svm")
 
@@ -37,7 +37,7 @@ def test_config_pipeline_table_and_figures_read_the_registry():
         assert list(load_config(None, [f"methods=[{m.name}]"]).methods) == [m.name]
     with pytest.raises(ConfigError, match="unknown method 'mkl-x'.*mkl-ca"):
         load_config(None, ["methods=[mkl-x]"])
-    assert methods.KERNEL_METHODS == tuple(m.name for m in REGISTRY if m.regressor != "cnn")
+    assert methods.KERNEL_METHODS == tuple(m.name for m in REGISTRY if m.regressor.name != "cnn")
     assert table.ordered_methods(["NN-pose", "MKL-M", "dHOG", "CNN-RGBD"]) == ["dHOG", "MKL-M", "NN-pose", "CNN-RGBD"]
     assert table.method_label("MKL-CA") == "MKL-CA (RGB+D)" and table.method_label("NN-pose") == "NN-pose"
     assert canvas.method_color("MKL-F", 0) == "tab:green"
@@ -49,5 +49,5 @@ def test_weight_sweep_markers_are_the_combined_ridge_weightings():
     assert markers[:5] == ["MKL-F", "MKL-M", "MKL-learned", "MKL-avg", "MKL-CA"]
     # the rule, for any row added later: a weighted kernel-ridge method is marked, nothing else
     for m in REGISTRY:
-        weighted = m.regressor == "kernel-ridge" and m.weighting not in ("fixed", "joint", "none")
+        weighted = m.regressor.name == "kernel-ridge" and m.weighting not in ("fixed", "joint", "none")
         assert m.sweep_marker == weighted, m.name

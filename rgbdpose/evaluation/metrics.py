@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from rgbdpose.angles import circular_distance
-from rgbdpose.methods import REGISTRY
+from rgbdpose.methods import BASELINE, REGISTRY
 
 __all__ = [
     "COLLAPSE_MARGIN",
@@ -48,11 +48,11 @@ __all__ = [
 
 #: ``metrics.json`` keys of the methods that regress on both the visual and the depth kernel
 #: (read from the method registry; the nearest-pose baselines are not fusion methods).
-FUSED_METHODS = tuple(m.key for m in REGISTRY if m.kernels == ("rgb", "depth") and m.regressor != "nearest-pose")
+FUSED_METHODS = tuple(m.key for m in REGISTRY if m.kernels == ("rgb", "depth") and m.regressor.name != "nearest-pose")
 #: kernel -> ``metrics.json`` key of the ridge on that one kernel (``depth``: dHOG, ``rgb``:
 #: gsGB), from the registry; the nearest-pose baselines are left out.
 SINGLE_KERNEL_METHODS: dict[str, str] = {
-    m.kernels[0]: m.key for m in REGISTRY if len(m.kernels) == 1 and m.regressor == "kernel-ridge"
+    m.kernels[0]: m.key for m in REGISTRY if len(m.kernels) == 1 and m.regressor.name == "kernel-ridge"
 }
 #: Points below the worse single kernel at which :func:`collapse_flags` flags a fused method.
 COLLAPSE_MARGIN = 2.0
@@ -254,7 +254,7 @@ class PredictionTable:
 
 def compare_to_baseline(
     table: PredictionTable,
-    baseline: str = "gsGB",
+    baseline: str = BASELINE,
     methods: Sequence[str] | None = None,
     n_boot: int = 2000,
     seed: int = 0,

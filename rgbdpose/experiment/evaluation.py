@@ -45,7 +45,7 @@ def _predict_group(ckpt: dict, test: FeatureSet, test_ds: RGBDObjectDataset, idx
             continue
         key = spec(m).key
         with timer("predict"):
-            if spec(m).regressor == "cnn":
+            if spec(m).regressor.name == "cnn":
                 from rgbdpose.baselines import from_state, predict_cnn
 
                 res.predictions[key] = predict_cnn(from_state(state), cnn_inputs(test_ds, idx, cfg), device=str(device))

@@ -231,7 +231,7 @@ def process_group(group: str, split: tuple, train_ds: RGBDObjectDataset, test_ds
     torch.manual_seed(group_seed(cfg.seed, group))
     fkey = cache_key(feature_description(train_ds, tr_idx, cfg))
     caches.reused["embeddings"] += int(fit_kernel_methods(fit, train, test, cfg, caches.embeddings, fkey, timer))
-    if any(spec(m).regressor == "cnn" for m in cfg.methods):
+    if any(spec(m).regressor.name == "cnn" for m in cfg.methods):
         with timer("cnn"):
             fit_cnn(fit, train_ds, tr_idx, test_ds, te_idx, cfg, device)
     return fit

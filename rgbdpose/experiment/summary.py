@@ -8,7 +8,7 @@ from collections import defaultdict
 import numpy as np
 
 from rgbdpose.config import Config
-from rgbdpose.methods import spec
+from rgbdpose.methods import BASELINE, spec
 from rgbdpose.evaluation.metrics import (
     FUSED_METHODS,
     PredictionTable,
@@ -67,17 +67,18 @@ def selection_edges(hyper: dict) -> dict:
 
 
 def significance(results: list[GroupResult], n_boot: int = 2000, seed: int = 0) -> dict:
-    """Each fused method against gsGB: the mean difference and its paired bootstrap interval."""
+    """Each fused method against the registry's baseline (gsGB): the mean difference and its paired
+    bootstrap interval."""
     keys = [k for k in FUSED_METHODS if all(k in r.predictions for r in results)]
-    if not results or not keys or not all("gsGB" in r.predictions for r in results):
+    if not results or not keys or not all(BASELINE in r.predictions for r in results):
         return {}
     table = PredictionTable(
         paths=np.array([p for r in results for p in r.test.paths]),
         categories=np.array([c for r in results for c in r.test.categories]),
         true_deg=np.concatenate([r.test.poses.cpu().numpy() for r in results]),
-        pred_deg={k: np.concatenate([r.predictions[k] for r in results]) for k in keys + ["gsGB"]},
+        pred_deg={k: np.concatenate([r.predictions[k] for r in results]) for k in keys + [BASELINE]},
     )
-    return compare_to_baseline(table, "gsGB", keys, n_boot=n_boot, seed=seed)
+    return compare_to_baseline(table, BASELINE, keys, n_boot=n_boot, seed=seed)
 
 
 def weight_sweep(results: list[GroupResult]) -> tuple[dict, dict] | None:

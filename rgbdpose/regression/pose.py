@@ -31,13 +31,13 @@ import torch
 
 from rgbdpose.errors import NotFittedError
 from rgbdpose.kernels.stage import FoldKernels
-from rgbdpose.methods import FIXED_WEIGHTS, KERNEL_METHODS, spec
-from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets, targets_to_angles
-from rgbdpose.regression.heldout import (fold_path_predictions, fold_residuals, heldout_groups, heldout_residuals,
-                                         path_angular_error, ridge_path_predictions)
+from rgbdpose.methods import KERNEL_METHODS, MethodSpec, spec
+from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
+from rgbdpose.regression.heldout import fold_residuals, heldout_groups, heldout_residuals, path_angular_error
 from rgbdpose.regression.learned import heldout_loss, learn_hyperparameters
-from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
+from rgbdpose.regression.mkl import combine_kernels
 from rgbdpose.regression.settings import RegressionSettings
+from rgbdpose.regression.strategies import fold_combine, heldout_path, mean_diag
 from rgbdpose.settings import from_config
 
 __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "eta_sweep"]
@@ -47,67 +47,6 @@ __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSetti
 #: decade of its grid's spacing, a scale by a factor 2) while its best value sits on an edge, up
 #: to these bounds. λ is relative to the mean diagonal of the regularised kernel.
 SEARCH_LIMITS = {"alpha_rel": (1e-8, 1e4), "scale": (2.0**-6, 2.0**6)}
-
-
-def _fold_combine(pairs, weights) -> list:
-    """Per-fold ``(tr, ho, K_tr, K_ho)`` of the weighted kernel sum."""
-    w = weights.to(torch.float64)
-    return [(tr, ho, combine_kernels(ktr, w.to(ktr[0])), combine_kernels(kho, w.to(kho[0]))) for tr, ho, ktr, kho in pairs]
-
-
-def _fold_single(pairs, m: int) -> list:
-    return [(tr, ho, ktr[m], kho[m]) for tr, ho, ktr, kho in pairs]
-
-
-def _fold_mkr(pairs) -> list:
-    """MKR's effective kernel on each fold: M Mᵀ with M = [K | G] on the fold's training columns."""
-    out = []
-    for tr, ho, ktr, kho in pairs:
-        M_tr, M_ho = torch.cat(ktr, 1), torch.cat(kho, 1)
-        out.append((tr, ho, M_tr @ M_tr.T, M_ho @ M_tr.T))
-    return out
-
-
-def _path(full, folds, V, alphas) -> torch.Tensor:
-    """Held-out predictions ``(L, n, t)``: exact leave-one-out on ``full`` when ``folds`` is None."""
-    if folds is None:
-        return ridge_path_predictions(full, V, alphas, None)
-    return fold_path_predictions(folds, V, alphas)
-
-
-def _m_measure(K, G, pairs, V, alphas_of) -> tuple[torch.Tensor, torch.Tensor]:
-    """M-measure weights ``(L, 2)`` at every λ of the grid (Qiu & Lane 2009: η_m ∝ Σ_h M_h − M_m, with
-    M_m the held-out MSE of kernel m alone), and the MSEs."""
-    mse = []
-    for m, k in enumerate((K, G)):
-        pred = _path(k, None if pairs is None else _fold_single(pairs, m), V, alphas_of(k))
-        mse.append((pred - V).pow(2).sum(-1).mean(-1))
-    mse = torch.stack(mse, 1)
-    return m_measure_from_mse(mse), mse
-
-
-def _closed_form_weights(method: str, K, G, V, alpha: float, pairs) -> torch.Tensor:
-    """The (rgb, depth) weights of a method whose weighting is fixed or closed-form
-    (``rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS``). The M-measure's held-out errors come from
-    the folds (``pairs`` None: exact leave-one-out)."""
-    weighting = spec(method).weighting
-    if weighting == "fixed":
-        return torch.tensor(FIXED_WEIGHTS[method], dtype=torch.float64)
-    if weighting == "m-measure":
-        return _m_measure(K, G, pairs, V, lambda k: [alpha])[0][0]
-    if weighting not in CLOSED_FORM_WEIGHTS:
-        raise ValueError(f"{method!r} has no closed-form weights (its weighting is {weighting!r})")
-    return CLOSED_FORM_WEIGHTS[weighting]([K, G], V, alpha, None, 0)
-
-
-def _mkr_effective(K, G) -> torch.Tensor:
-    """MKR's effective kernel M Mᵀ with M = [K | G] (paper eq. 3 in its dual form)."""
-    M = torch.cat([K, G], 1)
-    return M @ M.T
-
-
-def _mean_diag(K) -> float:
-    return float(torch.diagonal(K).mean().clamp_min(1e-12))
 
 
 def _widen(values: list, best, lo: float, hi: float, factor: float, count: int) -> list | None:
@@ -233,6 +172,11 @@ class PoseRegressor:
         self.settings = settings
         self.seed = seed
 
+    @property
+    def spec(self) -> MethodSpec:
+        """The method's registry row: its weighting, search and regressor."""
+        return spec(self.method)
+
     def get_params(self) -> dict:
         return {"method": self.method, "settings": self.settings.to_dict(), "seed": self.seed}
 
@@ -246,31 +190,12 @@ class PoseRegressor:
         rel = torch.tensor(rel, dtype=torch.float64)
         K, G = kernels.train(r, d)
         pairs = None if folds is None else folds.pairs(r, d)
-        weighting = spec(self.method).weighting
-        if weighting == "joint":
-            eff = _mkr_effective(K, G)
-            err = path_angular_error(_path(eff, None if pairs is None else _fold_mkr(pairs), V, rel * _mean_diag(eff)), V)
-            return err.tolist(), [None] * len(rel)
-        if weighting == "m-measure":
-            # the weights at every λ from the two single-kernel paths, then the combined kernel's
-            # held-out error at that λ
-            w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * _mean_diag(k))
-            err = []
-            for j, a in enumerate(rel.tolist()):
-                Kc = combine_kernels([K, G], w_all[j].to(K.dtype))
-                cf = None if pairs is None else _fold_combine(pairs, w_all[j])
-                err.append(float(path_angular_error(_path(Kc, cf, V, [a * _mean_diag(Kc)]), V)[0]))
-            return err, list(w_all)
-        w = _closed_form_weights(self.method, K, G, V, self.settings.alpha, pairs)
-        Kc = combine_kernels([K, G], w.to(K.dtype))
-        cf = None if pairs is None else _fold_combine(pairs, w)
-        err = path_angular_error(_path(Kc, cf, V, rel * _mean_diag(Kc)), V)
-        return err.tolist(), [w] * len(rel)
+        return self.spec.weights.candidate_errors(K, G, V, pairs, rel, self.settings.alpha)
 
     def _grid_search(self, kernels, V, folds) -> dict:
         """Every (scales, λ) candidate's held-out error and the best one; an axis whose best value
         is on its edge is widened (``SEARCH_LIMITS``) until the best is interior or the limit holds."""
-        s, uses = kernels.settings, spec(self.method).kernels
+        s, uses = kernels.settings, self.spec.kernels
         rel = list(self.settings.alpha_grid)
         r_axis = [float(x) for x in kernels.rgb_nodes] if "rgb" in uses else [float(s.rgb_bandwidth_scale)]
         d_axis = [float(x) for x in kernels.depth_nodes] if "depth" in uses else [float(s.depth_bandwidth_scale)]
@@ -349,12 +274,14 @@ class PoseRegressor:
 
     def needs_folds(self) -> bool:
         """Whether the fit reads held-out errors (a grid search, the M-measure or learned weights)."""
-        sp = spec(self.method)
-        nearest = sp.regressor == "nearest-pose"
-        return sp.weighting in ("m-measure", "learned") or (self.settings.select == "grid" and not nearest)
+        sp = self.spec
+        return sp.weights.heldout or sp.search.reads_heldout(self.settings)
 
     def fit(self, train, kernels, folds: FoldKernels | None = None) -> "PoseRegressor":
         """Choose the hyperparameters on held-out training data, then fit on all training images.
+
+        The method's registry row says how: its search chooses λ, the scales and the weights (with
+        its weighting), its regressor fits the model (:mod:`rgbdpose.regression.strategies`).
 
         Args:
             train: the category's training :class:`rgbdpose.features.descriptors.FeatureSet` (poses, videos).
@@ -364,11 +291,8 @@ class PoseRegressor:
                 (``shared`` folds). Unused under ``heldout="loo"`` (exact leave-one-out).
         """
         self._validate()
-        s, r = kernels.settings, self.settings
+        s, r, sp = kernels.settings, self.settings, self.spec
         V = angles_to_targets(train.poses.double()).to(kernels.device)
-        m = self.method
-        sp = spec(m)
-        nearest = sp.regressor == "nearest-pose"
         if not self.needs_folds() or r.heldout == "loo":
             folds = None
         elif folds is None:
@@ -377,42 +301,10 @@ class PoseRegressor:
         self.selection_ = None
         self.edges_ = None
         self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
-        if sp.weighting == "learned":
-            # learned MKL learns what regression.learned says under either selection mode (select
-            # governs how the other methods choose); its scales start at the fixed ones
-            init = [self.rgb_scale_, self.depth_scale_] if (r.learned.learn_bandwidths and s.set_kernel != "rff") else []
-            self._learn(kernels, V, folds, init)
-            self.alpha_ = float(self.alpha_)
-            self.alpha_rel_ = None
-        elif r.select == "grid" and not nearest:
-            search = self._grid_search(kernels, V, folds)
-            best = search["best"]
-            self.selection_ = search["table"]
-            self.edges_ = search["edges"]
-            self.search_grid_ = search["grid"]
-            self.rgb_scale_, self.depth_scale_ = best["rgb_scale"], best["depth_scale"]
-            self.alpha_rel_ = best["alpha_rel"]
-            self.weights_ = None if best["weights"] is None else best["weights"].detach().double().cpu()
-        else:
-            K, G = kernels.train()
-            self.alpha_rel_ = None
-            joint = sp.weighting == "joint"
-            pairs = None if folds is None else folds.pairs(None, None)
-            self.weights_ = None if joint else _closed_form_weights(m, K, G, V, r.alpha, pairs).double().cpu()
-            self.alpha_ = r.alpha
+        sp.search.run(self, kernels, V, folds)
         K, G = kernels.train(self.rgb_scale_, self.depth_scale_)
-        K, G = K.detach(), G.detach()
-        if sp.regressor == "multi-kernel-ridge":
-            if self.alpha_rel_ is not None:
-                self.alpha_ = self.alpha_rel_ * _mean_diag(_mkr_effective(K, G))
-            self.regressor_ = MultiKernelRidge(alpha=self.alpha_).fit([K, G], V)
-        elif nearest:
-            self.regressor_ = NearestPose().fit(combine_kernels([K, G], self.weights_.to(K.device)), V)
-        else:
-            Kc = combine_kernels([K, G], self.weights_.to(K))
-            if self.alpha_rel_ is not None:
-                self.alpha_ = self.alpha_rel_ * _mean_diag(Kc)
-            self.regressor_ = KernelRidge(alpha=self.alpha_).fit(Kc, V)
+        self.regressor_, self.alpha_ = sp.regressor.fit(K.detach(), G.detach(), V, self.weights_, self.alpha_,
+                                                        self.alpha_rel_)
         return self
 
     def _check(self) -> None:
@@ -438,9 +330,7 @@ class PoseRegressor:
     def decision_function(self, features, kernels) -> torch.Tensor:
         """The regressed unit-circle vectors (n, 2), before the atan2 decoding."""
         Kt, Gt = self.test_kernels(features, kernels)
-        if spec(self.method).regressor == "multi-kernel-ridge":
-            return self.regressor_.predict([Kt, Gt])
-        return self.regressor_.predict(combine_kernels([Kt, Gt], self.weights_.to(Kt)))
+        return self.spec.regressor.predict(self.regressor_, Kt, Gt, self.weights_)
 
     def predict(self, features, kernels) -> np.ndarray:
         """Predicted yaw angles in degrees, in [0, 360)."""
@@ -470,8 +360,7 @@ class PoseRegressor:
         obj.alpha_rel_ = state.get("alpha_rel")
         obj.history_ = state.get("history")
         obj.selection_ = None
-        reg_cls = {"multi-kernel-ridge": MultiKernelRidge, "nearest-pose": NearestPose}.get(spec(obj.method).regressor, KernelRidge)
-        obj.regressor_ = reg_cls.from_state(state["regressor"])
+        obj.regressor_ = obj.spec.regressor.model.from_state(state["regressor"])
         return obj
 
 
@@ -509,9 +398,9 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
         w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
         Kc = combine_kernels([K, G], w)
         if select == "grid":
-            cf = None if pairs is None else _fold_combine(pairs, w)
-            err = path_angular_error(_path(Kc, cf, V, rel * _mean_diag(Kc)), V)
-            a = float(rel[int(torch.argmin(err))]) * _mean_diag(Kc)
+            cf = None if pairs is None else fold_combine(pairs, w)
+            err = path_angular_error(heldout_path(Kc, cf, V, rel * mean_diag(Kc)), V)
+            a = float(rel[int(torch.argmin(err))]) * mean_diag(Kc)
         else:
             a = settings.alpha
         reg = KernelRidge(alpha=a).fit(Kc, V)

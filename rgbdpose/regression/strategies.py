@@ -1,0 +1,350 @@
+"""The behaviour of a pose method, as three small objects its registry row carries.
+
+A row of :data:`rgbdpose.methods.REGISTRY` names its method and holds
+
+* a **weighting** (how the (rgb, depth) kernel weights η are obtained): its weights at the
+  configured λ (:meth:`Weighting.weights`) and, for a grid search, the held-out error of every
+  relative λ at one pair of bandwidth scales (:meth:`Weighting.candidate_errors`);
+* a **search** (how the hyperparameters are chosen): :class:`GridSearch` (λ and the scales on
+  held-out training data under ``regression.select=grid``, else the configured values),
+  :class:`LearnedSearch` (η, λ and the scales by gradient descent) or :class:`ConfiguredSearch`
+  (the configured values; the nearest-pose baselines);
+* a **regressor** (which model is fitted on the chosen kernels): :class:`KernelRidgeFit` on the
+  weighted sum (paper eq. 1 and 4), :class:`MultiKernelRidgeFit` (MKR, eq. 3) or
+  :class:`NearestPoseFit`.
+
+:class:`rgbdpose.regression.pose.PoseRegressor` calls these objects and never tests a method's
+name, so a new weighting is one row and one function (a subclass here). The held-out
+predictions behind every search come from :func:`heldout_path`: exact leave-one-out on the full
+kernel, or the folds of a grouped scheme (:mod:`rgbdpose.regression.heldout`).
+
+This module imports nothing from :mod:`rgbdpose.kernels` or :mod:`rgbdpose.methods`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+
+from .estimators import KernelRidge, MultiKernelRidge
+from .heldout import fold_path_predictions, path_angular_error, ridge_path_predictions
+from .mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
+from .nearest import NearestPose
+
+__all__ = [
+    "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
+    "LearnedWeighting", "NoWeighting",
+    "Search", "GridSearch", "LearnedSearch", "ConfiguredSearch",
+    "RegressorFit", "KernelRidgeFit", "MultiKernelRidgeFit", "NearestPoseFit", "CNNFit",
+    "heldout_path", "fold_combine", "mean_diag", "mkr_effective",
+]
+
+
+# ------------------------------------------------------------------ held-out helpers
+def fold_combine(pairs, weights) -> list:
+    """Per-fold ``(tr, ho, K_tr, K_ho)`` of the weighted kernel sum."""
+    w = weights.to(torch.float64)
+    return [(tr, ho, combine_kernels(ktr, w.to(ktr[0])), combine_kernels(kho, w.to(kho[0]))) for tr, ho, ktr, kho in pairs]
+
+
+def _fold_single(pairs, m: int) -> list:
+    return [(tr, ho, ktr[m], kho[m]) for tr, ho, ktr, kho in pairs]
+
+
+def _fold_mkr(pairs) -> list:
+    """MKR's effective kernel on each fold: M Mᵀ with M = [K | G] on the fold's training columns."""
+    out = []
+    for tr, ho, ktr, kho in pairs:
+        M_tr, M_ho = torch.cat(ktr, 1), torch.cat(kho, 1)
+        out.append((tr, ho, M_tr @ M_tr.T, M_ho @ M_tr.T))
+    return out
+
+
+def heldout_path(full, folds, V, alphas) -> torch.Tensor:
+    """Held-out predictions ``(L, n, t)``: exact leave-one-out on ``full`` when ``folds`` is None."""
+    if folds is None:
+        return ridge_path_predictions(full, V, alphas, None)
+    return fold_path_predictions(folds, V, alphas)
+
+
+def mkr_effective(K, G) -> torch.Tensor:
+    """MKR's effective kernel M Mᵀ with M = [K | G] (paper eq. 3 in its dual form)."""
+    M = torch.cat([K, G], 1)
+    return M @ M.T
+
+
+def mean_diag(K) -> float:
+    return float(torch.diagonal(K).mean().clamp_min(1e-12))
+
+
+def _m_measure(K, G, pairs, V, alphas_of) -> tuple[torch.Tensor, torch.Tensor]:
+    """M-measure weights ``(L, 2)`` at every λ of the grid (Qiu & Lane 2009: η_m ∝ Σ_h M_h − M_m, with
+    M_m the held-out MSE of kernel m alone), and the MSEs."""
+    mse = []
+    for m, k in enumerate((K, G)):
+        pred = heldout_path(k, None if pairs is None else _fold_single(pairs, m), V, alphas_of(k))
+        mse.append((pred - V).pow(2).sum(-1).mean(-1))
+    mse = torch.stack(mse, 1)
+    return m_measure_from_mse(mse), mse
+
+
+def _combined_errors(K, G, pairs, V, rel, w) -> tuple[list, list]:
+    """Held-out errors of the kernel ridge on ``w``-weighted kernels at every relative λ of ``rel``."""
+    Kc = combine_kernels([K, G], w.to(K.dtype))
+    cf = None if pairs is None else fold_combine(pairs, w)
+    err = path_angular_error(heldout_path(Kc, cf, V, rel * mean_diag(Kc)), V)
+    return err.tolist(), [w] * len(rel)
+
+
+# ------------------------------------------------------------------ weightings
+class Weighting:
+    """How a method's (rgb, depth) kernel weights are obtained.
+
+    Attributes:
+        name: the weighting's name in the registry and the docs (``"f-measure"``, ...).
+        heldout: the weights read held-out errors, so the fit needs the held-out folds.
+        combines: the weights combine the kernels into one (a point η_rgb on the (rgb, depth) line).
+    """
+
+    name: ClassVar[str] = ""
+    heldout: ClassVar[bool] = False
+    combines: ClassVar[bool] = True
+
+    def weights(self, K, G, V, alpha: float, pairs) -> torch.Tensor | None:
+        """The ``(2,)`` weights at the configured λ (``pairs``: the folds' kernels, None for
+        leave-one-out), or None when the method combines no kernels."""
+        raise NotImplementedError(f"the {self.name!r} weighting has no weights at a fixed λ")
+
+    def candidate_errors(self, K, G, V, pairs, rel: torch.Tensor, alpha: float) -> tuple[list, list]:
+        """Held-out errors (degrees) and weights at every relative λ of ``rel`` for one scale pair.
+
+        The default: the weights at the configured ``alpha``, then the combined kernel's path.
+        """
+        return _combined_errors(K, G, pairs, V, rel, self.weights(K, G, V, alpha, pairs))
+
+
+@dataclass(frozen=True)
+class FixedWeighting(Weighting):
+    """Constant weights (the single-kernel and nearest-pose methods)."""
+
+    values: tuple[float, float]
+    name: ClassVar[str] = "fixed"
+    combines: ClassVar[bool] = False
+
+    def weights(self, K, G, V, alpha, pairs):
+        return torch.tensor(self.values, dtype=torch.float64)
+
+
+@dataclass(frozen=True)
+class ClosedFormWeighting(Weighting):
+    """Weights from the kernels and targets alone, by name in
+    :data:`rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS` (F-measure, average, centred alignment)."""
+
+    name: str
+
+    def weights(self, K, G, V, alpha, pairs):
+        return CLOSED_FORM_WEIGHTS[self.name]([K, G], V, alpha, None, 0)
+
+
+@dataclass(frozen=True)
+class MMeasureWeighting(Weighting):
+    """The M-measure (Qiu & Lane 2009): each kernel's held-out ridge MSE; in a grid search the
+    weights are recomputed at every λ from the two single-kernel paths."""
+
+    name: ClassVar[str] = "m-measure"
+    heldout: ClassVar[bool] = True
+
+    def weights(self, K, G, V, alpha, pairs):
+        return _m_measure(K, G, pairs, V, lambda k: [alpha])[0][0]
+
+    def candidate_errors(self, K, G, V, pairs, rel, alpha):
+        # the weights at every λ from the two single-kernel paths, then the combined kernel's
+        # held-out error at that λ
+        w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * mean_diag(k))
+        err = []
+        for j, a in enumerate(rel.tolist()):
+            Kc = combine_kernels([K, G], w_all[j].to(K.dtype))
+            cf = None if pairs is None else fold_combine(pairs, w_all[j])
+            err.append(float(path_angular_error(heldout_path(Kc, cf, V, [a * mean_diag(Kc)]), V)[0]))
+        return err, list(w_all)
+
+
+@dataclass(frozen=True)
+class JointWeighting(Weighting):
+    """No weights: MKR's joint ridge on [K | G] (paper eq. 3); held out on its effective kernel."""
+
+    name: ClassVar[str] = "joint"
+    combines: ClassVar[bool] = False
+
+    def weights(self, K, G, V, alpha, pairs):
+        return None
+
+    def candidate_errors(self, K, G, V, pairs, rel, alpha):
+        eff = mkr_effective(K, G)
+        err = path_angular_error(heldout_path(eff, None if pairs is None else _fold_mkr(pairs), V, rel * mean_diag(eff)), V)
+        return err.tolist(), [None] * len(rel)
+
+
+@dataclass(frozen=True)
+class LearnedWeighting(Weighting):
+    """η on the simplex by gradient descent on a held-out ridge loss (with :class:`LearnedSearch`)."""
+
+    name: ClassVar[str] = "learned"
+    heldout: ClassVar[bool] = True
+
+
+@dataclass(frozen=True)
+class NoWeighting(Weighting):
+    """No kernels at all (the CNN)."""
+
+    name: ClassVar[str] = "none"
+    combines: ClassVar[bool] = False
+
+
+# ------------------------------------------------------------------ searches
+class Search:
+    """How a method's hyperparameters (λ, the two bandwidth scales, η) are chosen.
+
+    ``run(reg, kernels, V, folds)`` sets the fitted regressor's ``alpha_``, ``alpha_rel_`` (λ relative
+    to the final kernel's mean diagonal, or None for an absolute λ), ``weights_``, ``rgb_scale_`` and
+    ``depth_scale_`` (the fixed scales are set before it runs), and may set ``selection_``,
+    ``edges_``, ``search_grid_`` and ``history_``.
+    """
+
+    name: ClassVar[str] = ""
+
+    def reads_heldout(self, settings) -> bool:
+        """Whether, under these regression settings, the search scores held-out predictions."""
+        return False
+
+    def run(self, reg, kernels, V, folds) -> None:
+        raise NotImplementedError
+
+
+def _configured(reg, kernels, V, folds) -> None:
+    """The configured λ and scales; the weighting's weights at that λ."""
+    K, G = kernels.train()
+    pairs = None if folds is None else folds.pairs(None, None)
+    w = reg.spec.weights.weights(K, G, V, reg.settings.alpha, pairs)
+    reg.weights_ = None if w is None else w.double().cpu()
+    reg.alpha_, reg.alpha_rel_ = reg.settings.alpha, None
+
+
+@dataclass(frozen=True)
+class ConfiguredSearch(Search):
+    """No search: the configured λ and scales (the nearest-pose baselines)."""
+
+    name: ClassVar[str] = "configured"
+
+    def run(self, reg, kernels, V, folds):
+        _configured(reg, kernels, V, folds)
+
+
+@dataclass(frozen=True)
+class GridSearch(Search):
+    """``regression.select=grid``: λ and the scales of the kernels the method reads, on held-out
+    training data over a grid that brackets its optimum; ``select=fixed``: the configured values."""
+
+    name: ClassVar[str] = "grid"
+
+    def reads_heldout(self, settings):
+        return settings.select == "grid"
+
+    def run(self, reg, kernels, V, folds):
+        if reg.settings.select != "grid":
+            return _configured(reg, kernels, V, folds)
+        search = reg._grid_search(kernels, V, folds)
+        best = search["best"]
+        reg.selection_, reg.edges_, reg.search_grid_ = search["table"], search["edges"], search["grid"]
+        reg.rgb_scale_, reg.depth_scale_ = best["rgb_scale"], best["depth_scale"]
+        reg.alpha_rel_, reg.alpha_ = best["alpha_rel"], None  # the regressor makes λ absolute on its kernel
+        reg.weights_ = None if best["weights"] is None else best["weights"].detach().double().cpu()
+
+
+@dataclass(frozen=True)
+class LearnedSearch(Search):
+    """η, λ and (with ``regression.learned.learn_bandwidths``) both scales by gradient descent on the
+    held-out loss, under either ``select`` (which governs how the other methods choose)."""
+
+    name: ClassVar[str] = "learned"
+
+    def reads_heldout(self, settings):
+        return True
+
+    def run(self, reg, kernels, V, folds):
+        learned, s = reg.settings.learned, kernels.settings
+        # the scales start at the fixed ones; the rff visual kernel has one bandwidth only
+        init = [reg.rgb_scale_, reg.depth_scale_] if (learned.learn_bandwidths and s.set_kernel != "rff") else []
+        reg._learn(kernels, V, folds, init)
+        reg.alpha_, reg.alpha_rel_ = float(reg.alpha_), None
+
+
+# ------------------------------------------------------------------ regressors
+class RegressorFit:
+    """Which model is fitted on the chosen kernels, and how it predicts.
+
+    Attributes:
+        name: the regressor's name in the registry (``"kernel-ridge"``, ...).
+        model: the estimator class (its ``from_state`` loads a checkpoint).
+    """
+
+    name: ClassVar[str] = ""
+    model: ClassVar[type | None] = None
+
+    def fit(self, K, G, V, weights, alpha: float, alpha_rel: float | None):
+        """The fitted model and the absolute λ it used (``alpha_rel`` times the mean diagonal of the
+        kernel it regularises, when given)."""
+        raise NotImplementedError
+
+    def predict(self, model, Kt, Gt, weights) -> torch.Tensor:
+        return model.predict(combine_kernels([Kt, Gt], weights.to(Kt)))
+
+
+@dataclass(frozen=True)
+class KernelRidgeFit(RegressorFit):
+    """Kernel ridge on the weighted kernel sum (paper eq. 1 and 4)."""
+
+    name: ClassVar[str] = "kernel-ridge"
+    model: ClassVar[type] = KernelRidge
+
+    def fit(self, K, G, V, weights, alpha, alpha_rel):
+        Kc = combine_kernels([K, G], weights.to(K))
+        if alpha_rel is not None:
+            alpha = alpha_rel * mean_diag(Kc)
+        return KernelRidge(alpha=alpha).fit(Kc, V), alpha
+
+
+@dataclass(frozen=True)
+class MultiKernelRidgeFit(RegressorFit):
+    """MKR: one ridge on the concatenated kernels [K | G] (paper eq. 3)."""
+
+    name: ClassVar[str] = "multi-kernel-ridge"
+    model: ClassVar[type] = MultiKernelRidge
+
+    def fit(self, K, G, V, weights, alpha, alpha_rel):
+        if alpha_rel is not None:
+            alpha = alpha_rel * mean_diag(mkr_effective(K, G))
+        return MultiKernelRidge(alpha=alpha).fit([K, G], V), alpha
+
+    def predict(self, model, Kt, Gt, weights):
+        return model.predict([Kt, Gt])
+
+
+@dataclass(frozen=True)
+class NearestPoseFit(RegressorFit):
+    """The pose of the most similar training image under the weighted kernel (a baseline; no λ)."""
+
+    name: ClassVar[str] = "nearest-pose"
+    model: ClassVar[type] = NearestPose
+
+    def fit(self, K, G, V, weights, alpha, alpha_rel):
+        return NearestPose().fit(combine_kernels([K, G], weights.to(K.device)), V), alpha
+
+
+@dataclass(frozen=True)
+class CNNFit(RegressorFit):
+    """The CNN-RGBD baseline: trained on the crops by :mod:`rgbdpose.baselines`, not on kernels."""
+
+    name: ClassVar[str] = "cnn"
