@@ -43,6 +43,7 @@ from rgbdpose.embedding.knn import approximate_knn, knn_recall, knn_search  # no
 from rgbdpose.evaluation.metrics import angular_error, pose_accuracy  # noqa: E402
 from rgbdpose.kernels.settings import KernelSettings  # noqa: E402
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
+from rgbdpose.methods import names, spec  # noqa: E402
 from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 
 #: (label, settings of approximate_knn) of every search compared with the exact one. The
@@ -55,7 +56,8 @@ KNN_SETTINGS = [
     ("faiss hnsw M=16 efC=80 efS=128", {"ef_construction": 80, "ef_search": 128}),
 ]
 RFF_SIZES = [256, 512, 1024, 2048]
-METHODS = ["gsgb", "mkr", "mkl-f", "mkl-m"]
+#: The default methods that read the visual kernel and choose on the grid (not learned MKL: slow).
+METHODS = [m for m in names(default=True) if "rgb" in spec(m).kernels and spec(m).search.name == "grid"]
 
 
 def timed(fn):

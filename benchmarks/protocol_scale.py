@@ -64,16 +64,17 @@ sys.path.insert(0, str(ROOT))
 
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, collate, ensure_turntable  # noqa: E402
 from rgbdpose.embedding.category import CategoryEmbedding  # noqa: E402
-from rgbdpose.embedding.settings import EmbeddingSettings  # noqa: E402
+from rgbdpose.embedding.settings import PAPER_DIMS, EmbeddingSettings  # noqa: E402
 from rgbdpose.evaluation.metrics import angular_error  # noqa: E402
 from rgbdpose.features.descriptors import FeatureSet, compute_features  # noqa: E402
 from rgbdpose.features.settings import FeatureSettings  # noqa: E402
 from rgbdpose.kernels.settings import KernelSettings  # noqa: E402
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
+from rgbdpose.methods import names  # noqa: E402
 from rgbdpose.profiling import StageClock  # noqa: E402
 from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 
-METHODS = ("dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned")
+METHODS = tuple(names(default=True, kernels=True))  # the default run's kernel methods
 CATEGORY = "coffee_mug"
 #: The scale targets that the sweep is judged against (seconds, and the log-log slope of time in N).
 TARGET_CPU_S = 300.0
@@ -181,7 +182,7 @@ def run_category(train: FeatureSet, test: FeatureSet, device: str, rec: Recorder
                  knn: str = "exact", set_kernel: str = "exact") -> dict:
     """Embedding, kernels, and every method's fit/predict on one category; returns accuracy."""
     n = len(train)
-    dhog_dim = min(75, n - 2)  # CategoryEmbedding needs dhog_dim < n (only bites at N = 50)
+    dhog_dim = min(PAPER_DIMS["dhog_dim"], n - 2)  # CategoryEmbedding needs dhog_dim < n (only bites at N = 50)
     emb = CategoryEmbedding(EmbeddingSettings(dhog_dim=dhog_dim, knn=knn), seed=seed)
     with rec("embedding (total)"):  # holds the package's graph, knn, eigensolver, global_embedding
         emb.fit(train)

@@ -35,12 +35,13 @@ from rgbdpose.experiment.fitting import kernel_settings  # noqa: E402
 from rgbdpose.experiment.fitting import _embed  # noqa: E402
 from rgbdpose.experiment.inputs import feature_description, load_features, open_datasets, resolve_data_root, split_groups  # noqa: E402
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
+from rgbdpose.methods import names  # noqa: E402
 from rgbdpose.regression import angles_to_targets, grouped_heldout_residuals  # noqa: E402
 from rgbdpose.regression.heldout import ridge_path_predictions  # noqa: E402
 from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 from rgbdpose.regression.settings import DEFAULT_ALPHA_GRID, LearnedSettings, RegressionSettings  # noqa: E402
 
-METHODS = ("dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned")
+METHODS = tuple(names(default=True, kernels=True))  # the default run's kernel methods
 
 
 def timed(fn, repeat: int = 1):

@@ -135,10 +135,16 @@ def _did_you_mean(full_key: str | None) -> str:
     return f". Did you mean: '{close[0]}'?" if close else ""
 
 
+#: Config keys that were renamed: old -> new. The old key is an error that names the new one.
+RENAMED = {"embedding.alpha": "embedding.spatial_weight"}
+
+
 def explain_config_error(e: OmegaConfBaseException, where: str) -> ConfigError:
     """One line for an OmegaConf error: where it came from, the key, the message, a suggestion."""
     msg = str(e).splitlines()[0] if str(e).strip() else type(e).__name__
     key = getattr(e, "full_key", None)
+    if key in RENAMED:
+        return ConfigError(f"bad config {where}: {key} is now {RENAMED[key]} (renamed; same meaning)")
     at = f" (key {key})" if key else ""
     if "Did you mean" not in msg:  # OmegaConf >= 2.4 suggests by itself
         if isinstance(e, (ConfigKeyError, ConfigAttributeError)):

@@ -16,8 +16,15 @@ import sys
 import tempfile
 from pathlib import Path
 
-METHODS = ["dHOG", "gsGB", "MKR", "MKL-F", "MKL-M", "MKL-avg", "MKL-learned"]
-FUSED = ["MKR", "MKL-F", "MKL-M"]
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from rgbdpose.methods import BASELINE, REGISTRY  # noqa: E402
+
+#: Columns: the registry's methods on the image kernels (the CNN and nearest-pose baselines are
+#: not in the fusion rows), those a row has, in registry order; the fused ones also get their
+#: difference from the baseline.
+METHODS = [m.key for m in REGISTRY if m.kernels and m.regressor.name != "nearest-pose"]
+FUSED = [m.key for m in REGISTRY if m.kernels == ("rgb", "depth") and m.regressor.name != "nearest-pose"]
 
 
 KEPT = ("methods", "significance", "oracle", "hyperparameters", "kernel_stats", "protocol", "run")
@@ -51,7 +58,10 @@ def main() -> None:
         sys.exit(__doc__)
     root = Path(args[0])
     names = args[1:] or sorted(p.parent.name for p in root.glob("*/metrics.json"))
-    head = ["row", *METHODS, "G train/test", *[f"{m} − gsGB [95%]" for m in FUSED], "oracle"]
+    runs = [json.loads((root / n / "metrics.json").read_text()) for n in names if (root / n / "metrics.json").is_file()]
+    methods = [k for k in METHODS if any(k in m["methods"] for m in runs)]
+    fused = [k for k in FUSED if any(k in (m.get("significance") or {}) for m in runs)]
+    head = ["row", *methods, "G train/test", *[f"{m} − {BASELINE} [95%]" for m in fused], "oracle"]
     print("| " + " | ".join(head) + " |")
     print("| " + " | ".join(["---"] + ["---:"] * (len(head) - 1)) + " |")
     for name in names:
@@ -60,7 +70,7 @@ def main() -> None:
             print(f"| {name} | " + " | ".join(["not run"] + [""] * (len(head) - 2)) + " |")
             continue
         m = json.loads(path.read_text())
-        cells = [name] + [f"{m['methods'][k]['mean']:.2f}" if k in m["methods"] else "" for k in METHODS]
+        cells = [name] + [f"{m['methods'][k]['mean']:.2f}" if k in m["methods"] else "" for k in methods]
         ks = m.get("kernel_stats") or {}
         if ks:
             g = sum(v["G"]["mean"] for v in ks.values()) / len(ks)
@@ -69,7 +79,7 @@ def main() -> None:
         else:
             cells.append("")
         sig = m.get("significance") or {}
-        for k in FUSED:
+        for k in fused:
             d = sig.get(k)
             star = "*" if d and (d["low"] > 0 or d["high"] < 0) else ""
             cells.append(f"{d['diff']:+.2f} [{d['low']:+.2f}, {d['high']:+.2f}]{star}" if d else "")

@@ -139,3 +139,18 @@ def test_bad_threads_is_one_line_naming_the_key():
         load_config(None, ["threads=0"])
     msg = str(e.value)
     assert "\n" not in msg and msg.startswith("threads ") and "'auto'" in msg and "got 0" in msg
+
+
+def test_default_yaml_is_the_code_defaults():
+    """configs/default.yaml lists what a user edits, each at the code's default: composing it gives
+    the dataclasses' defaults exactly, so the file and the code cannot drift apart."""
+    from pathlib import Path
+
+    import yaml
+
+    from rgbdpose.config import Config
+
+    path = Path(__file__).resolve().parents[1] / "configs" / "default.yaml"
+    assert load_config(path) == Config()
+    # and it restates no stage default a user would not edit (each default is written once)
+    assert set(yaml.safe_load(path.read_text())) <= {"methods", "seed", "data"}

@@ -385,7 +385,7 @@ def test_turntable_rgb_degradation_reaches_the_renderer(monkeypatch, tmp_path):
 
 
 def test_cache_keys_change_only_for_sift_and_the_approximate_search(tmp_path):
-    """The merge of faiss and SIFT keeps every older feature and exact-search embedding key:
+    """The merge of faiss and SIFT (and the rename of embedding.alpha) keeps every older feature and exact-search embedding key:
     the new settings join a key only when they change what is cached."""
     from rgbdpose.cache import cache_key
     from rgbdpose.experiment.fitting import _cache_settings
@@ -402,7 +402,9 @@ def test_cache_keys_change_only_for_sift_and_the_approximate_search(tmp_path):
 
     exact = _cfg(tmp_path, tmp_path / "o").embedding.to_dict()
     assert exact["knn"] == "exact" and "knn_backend" not in _cache_settings(exact)
-    assert _cache_settings(exact) == {k: v for k, v in exact.items() if not (k == "dhog_pose_prior" and v is None)}
+    old_names = {"spatial_weight": "alpha"}  # keyed by the name the caches were made with
+    assert _cache_settings(exact) == {old_names.get(k, k): v for k, v in exact.items()
+                                      if not (k == "dhog_pose_prior" and v is None)}
     approx = {**exact, "knn": "approx"}
     assert _cache_settings(approx) == {**_cache_settings(exact), "knn": "approx", "knn_backend": "faiss-hnsw"}
     assert cache_key(_cache_settings(approx)) != cache_key({**_cache_settings(exact), "knn": "approx"})

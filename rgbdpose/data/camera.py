@@ -27,6 +27,8 @@ class Camera:
     eye: tuple[float, float, float]
     target: tuple[float, float, float]
     up: tuple[float, float, float] = (0.0, 0.0, 1.0)
+    #: The virtual Kinect's intrinsics (640x480, f = 570.3 px): the one place they are written;
+    #: the depth sensor model and the turntable settings take their defaults from here.
     f: float = 570.3
     cx: float = 320.0
     cy: float = 240.0

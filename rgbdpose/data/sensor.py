@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
+from .camera import Camera
 from .colour_camera import (KinectRGB, bayer_mosaic, blur_rgb, degrade_rgb, demosaic_bilinear, linear_to_srgb,
                             recording_gains, shot_read_noise, srgb_to_linear)
 
@@ -55,7 +56,7 @@ class SensorNoise:
     noise_coef: float = 1.5e-3
     disparity_subpixel: int = 8
     baseline_m: float = 0.075
-    focal_px: float = 570.3
+    focal_px: float = Camera.f
     edge_threshold_m: float = 0.02
     edge_dropout: float = 0.5
     hole_rate: float = 0.03

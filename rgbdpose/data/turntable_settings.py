@@ -84,11 +84,12 @@ class TurntableSettings:
     camera_distance_m: float = 0.9
     camera_distance_jitter_m: float = 0.03
     target_height_m: float = 0.06
-    focal_px: float = _SENSOR.focal_px
-    cx: float = 320.0
-    cy: float = 240.0
-    width: int = 640
-    height: int = 480
+    # the camera's intrinsics and clipping planes, with the virtual Kinect's as defaults
+    focal_px: float = Camera.f
+    cx: float = Camera.cx
+    cy: float = Camera.cy
+    width: int = Camera.width
+    height: int = Camera.height
     near_m: float = 0.1
     far_m: float = 4.0
     supersample: int = 2

@@ -17,6 +17,7 @@ from rgbdpose.embedding.estimators import GlobalEmbedding, LocalFeatureEmbedding
 from rgbdpose.embedding.settings import PAPER_DIMS, EmbeddingSettings
 from rgbdpose.errors import NotFittedError
 from rgbdpose.features.descriptors import FeatureSet
+from rgbdpose.settings import from_config
 
 __all__ = ["CategoryEmbedding"]
 
@@ -88,7 +89,7 @@ class CategoryEmbedding:
             sigma_x=s.sigma_x,
             sigma_f=s.sigma_f,
             n_neighbors=s.n_neighbors,
-            alpha=s.alpha,
+            alpha=s.spatial_weight,
             pose_prior=s.pose_prior,
             sigma_theta=s.sigma_theta,
             solver=s.solver,
@@ -102,6 +103,8 @@ class CategoryEmbedding:
             oos_neighbors=s.dhog_oos_neighbors,
             pose_prior=depth_prior,
             sigma_theta=s.sigma_theta,
+            solver=s.solver,
+            seed=self.seed,
         ).fit(train.dhog, train.poses if depth_prior else None)
         return self
 
@@ -140,9 +143,11 @@ class CategoryEmbedding:
         params = dict(state["params"])
         seed = params.pop("seed", 0)
         # states written before dhog_pose_prior existed followed pose_prior (None); a setting
-        # added later than the state takes its default
+        # added later than the state takes its default; spatial_weight was called alpha
         params.setdefault("dhog_pose_prior", None)
-        obj = cls(EmbeddingSettings(**params), seed=seed)
+        if "alpha" in params:
+            params["spatial_weight"] = params.pop("alpha")
+        obj = cls(from_config(EmbeddingSettings, params), seed=seed)
         obj.local_ = LocalFeatureEmbedding.from_state(state["local"])
         obj.global_ = GlobalEmbedding.from_state(state["global"])
         obj.gb_dim_, obj.dhog_dim_ = obj.local_.n_components, obj.global_.n_components

@@ -24,6 +24,7 @@ from rgbdpose.errors import NotFittedError
 
 from .graph import local_feature_graph, resolve_bandwidth
 from .out_of_sample import embed_out_of_sample
+from .settings import PAPER_DIMS
 
 __all__ = ["LocalFeatureEmbedding", "GlobalEmbedding", "NotFittedError"]
 
@@ -113,7 +114,7 @@ class LocalFeatureEmbedding(_StateMixin):
 
     def __init__(
         self,
-        n_components: int = 100,
+        n_components: int = PAPER_DIMS["gb_dim"],
         sigma_x: float = 0.1,
         sigma_f="median",
         n_neighbors: int = 10,
@@ -240,7 +241,7 @@ class GlobalEmbedding(_StateMixin):
 
     def __init__(
         self,
-        n_components: int = 75,
+        n_components: int = PAPER_DIMS["dhog_dim"],
         sigma="median",
         n_neighbors: int | None = None,
         oos_neighbors: int | None = None,

@@ -25,15 +25,16 @@ class EmbeddingSettings:
     #: what a category supports (dhog_dim < its training images, gb_dim < its local
     #: features - 1), with one warning line naming the value used. An explicit number that
     #: does not fit is an error.
-    gb_dim: Any = setting(100, check=positive_or("auto", integer=True))
-    dhog_dim: Any = setting(75, check=positive_or("auto", integer=True))
+    gb_dim: Any = setting(PAPER_DIMS["gb_dim"], check=positive_or("auto", integer=True))
+    dhog_dim: Any = setting(PAPER_DIMS["dhog_dim"], check=positive_or("auto", integer=True))
     #: Spatial affinity bandwidth, in crop-normalised coordinates ([0, 1]).
     sigma_x: float = setting(0.25, check=positive)
     #: Feature affinity bandwidth: a number, or "median" (median kNN distance).
     sigma_f: Any = setting(1.1, check=positive_or("median"))
     n_neighbors: int = setting(10, check=positive_int)
-    #: Weight of the intra-image spatial affinity against the inter-image feature affinity.
-    alpha: float = 1.0
+    #: Weight of the intra-image spatial affinity against the inter-image feature affinity (the
+    #: key was ``embedding.alpha`` before; ``regression.alpha`` is the ridge λ).
+    spatial_weight: float = 1.0
     #: Weight between-image affinities by the pose-manifold kernel (the paper's prior).
     pose_prior: bool = True
     #: The pose prior of the dHOG graph on its own (null follows pose_prior). Off by default: with

@@ -76,6 +76,8 @@ def _cache_settings(settings: dict) -> dict:
     names its search backend (the faiss HNSW search replaced an older approximate one, so its
     graphs differ); exact-search embeddings keep their old keys."""
     out = {k: v for k, v in settings.items() if not (k == "dhog_pose_prior" and v is None)}
+    # embedding.spatial_weight was embedding.alpha: keyed by its old name, so caches stay valid
+    out = {("alpha" if k == "spatial_weight" else k): v for k, v in out.items()}
     if settings.get("knn") == "approx":
         out["knn_backend"] = APPROX_KNN_BACKEND
     return out

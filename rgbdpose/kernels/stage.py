@@ -31,6 +31,7 @@ from rgbdpose.kernels import (exact_set_kernel, exact_set_kernel_diag, median_he
                               set_kernel_diag)
 from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_map
 from rgbdpose.kernels.settings import KernelSettings
+from rgbdpose.settings import from_config
 
 __all__ = ["ImageKernels", "FoldKernels"]
 
@@ -318,9 +319,7 @@ class ImageKernels:
 
     @classmethod
     def from_state(cls, state: dict, embedding) -> "ImageKernels":
-        settings = dict(state["settings"])
-        settings["scale_grid"] = tuple(settings["scale_grid"])
-        return cls(embedding, None, KernelSettings(**settings), _state=state)
+        return cls(embedding, None, from_config(KernelSettings, state["settings"]), _state=state)
 
 
 class FoldKernels:

@@ -18,6 +18,7 @@ import torch
 from torch import Tensor
 
 from .ridge import solve_regularised
+from .settings import RegressionSettings
 from .validation import as_columns, check_alpha, check_kernels, check_matrix, check_targets, working_dtype
 
 __all__ = ["KernelRidge", "MultiKernelRidge"]
@@ -32,7 +33,7 @@ class _DualRidge:
     out of the state dict (:meth:`_coef_state`, :meth:`_load_coef`).
     """
 
-    def __init__(self, alpha: float | Tensor = 1e-2, dtype: torch.dtype | None = None) -> None:
+    def __init__(self, alpha: float | Tensor = RegressionSettings.alpha, dtype: torch.dtype | None = None) -> None:
         self.alpha = alpha
         self.dtype = dtype
 

@@ -25,6 +25,7 @@ from rgbdpose.profiling import stage
 
 from .heldout import fold_residuals, heldout_residuals
 from .mkl import CLOSED_FORM_WEIGHTS, simplex_logits
+from .settings import LearnedSettings, RegressionSettings
 from .validation import check_kernels_and_targets, working_dtype
 
 __all__ = [
@@ -104,12 +105,12 @@ def learn_hyperparameters(
     groups: Tensor | None,
     *,
     n_kernels: int,
-    alpha: float = 1e-2,
+    alpha: float = RegressionSettings.alpha,
     scales: Sequence[float] = (),
     learn_alpha: bool = True,
     learn_scales: bool = True,
-    steps: int = 300,
-    lr: float = 0.05,
+    steps: int = LearnedSettings.steps,
+    lr: float = LearnedSettings.lr,
     max_lr_drops: int = 3,
     init_weights: Tensor | None = None,
     folds: bool = False,
@@ -250,11 +251,11 @@ def _initial_weights(init: str | Tensor, ks: list[Tensor], V: Tensor, alpha: flo
 def learned_weights(
     kernels: Sequence[Tensor],
     targets: Tensor,
-    alpha: float = 1e-2,
+    alpha: float = RegressionSettings.alpha,
     groups: Sequence[int] | Tensor | None = None,
     objective: str | None = None,
-    steps: int = 300,
-    lr: float = 0.05,
+    steps: int = LearnedSettings.steps,
+    lr: float = LearnedSettings.lr,
     seed: int = 0,
     learn_alpha: bool = False,
     init: str | Tensor = "uniform",

@@ -30,6 +30,7 @@ from torch import Tensor, nn
 from rgbdpose.profiling import stage
 
 from .heldout import heldout_residuals, kfold_groups
+from .settings import RegressionSettings
 from .validation import check_kernels, check_kernels_and_targets, working_dtype
 
 __all__ = [
@@ -159,7 +160,7 @@ def _cv_folds(cv: int | str, n: int, seed: int) -> Tensor | None:
 def m_measure_weights(
     kernels: Sequence[Tensor],
     targets: Tensor,
-    alpha: float = 1e-2,
+    alpha: float = RegressionSettings.alpha,
     cv: int | str = 5,
     groups: Sequence[int] | Tensor | None = None,
     seed: int = 0,
