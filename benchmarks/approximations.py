@@ -39,6 +39,7 @@ from protocol_scale import CATEGORY, Recorder, atomic_write_json, load_features,
 
 from rgbdpose.data import RGBDObjectDataset, TurntableSettings, ensure_turntable  # noqa: E402
 from rgbdpose.embedding.category import CategoryEmbedding  # noqa: E402
+from rgbdpose.embedding.settings import EmbeddingSettings  # noqa: E402
 from rgbdpose.embedding.knn import approximate_knn, knn_recall, knn_search  # noqa: E402
 from rgbdpose.evaluation.metrics import angular_error, pose_accuracy  # noqa: E402
 from rgbdpose.kernels.settings import KernelSettings  # noqa: E402
@@ -56,6 +57,8 @@ KNN_SETTINGS = [
     ("faiss hnsw M=16 efC=80 efS=128", {"ef_construction": 80, "ef_search": 128}),
 ]
 RFF_SIZES = [256, 512, 1024, 2048]
+#: ``--quick``: an embedding small enough for the tiny set.
+QUICK_EMBEDDING = {"gb_dim": 8, "dhog_dim": 4, "n_neighbors": 5, "solver": "eigh"}
 #: The default methods that read the visual kernel and choose on the grid (not learned MKL: slow).
 METHODS = [m for m in names(default=True) if "rgb" in spec(m).kernels and spec(m).search.name == "grid"]
 
@@ -126,12 +129,17 @@ def main(argv=None) -> dict:
                     help="only the neighbour-search part (the kernel rows already in --out are kept)")
     ap.add_argument("--memory-child", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--features", type=Path, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--quick", action="store_true", help="a tiny set (1 instance x 10 views), one run per search, "
+                    "one faiss setting and one rff size, no memory runs (a smoke test: seconds)")
     args = ap.parse_args(argv)
+    instances, views, searches, rff_sizes = 6, 50, _searches(), RFF_SIZES
+    if args.quick:
+        instances, views, args.repeats, searches, rff_sizes = 1, 10, 1, _searches()[:2], [64]
     if args.memory_child is not None:
         return _memory_child(args.features, args.memory_child)
     load_before = uptime()
-    root = ensure_turntable(args.cache_dir, TurntableSettings(categories=(CATEGORY,), instances_per_category=6,
-                                                              views_per_video=50), workers=args.workers, progress=False)
+    root = ensure_turntable(args.cache_dir, TurntableSettings(categories=(CATEGORY,), instances_per_category=instances,
+                                                              views_per_video=views), workers=args.workers, progress=False)
     train_ds = RGBDObjectDataset(root, categories=[CATEGORY], videos=(1, 4))
     test_ds = RGBDObjectDataset(root, categories=[CATEGORY], videos=(2,))
     with torch.no_grad():
@@ -141,24 +149,24 @@ def main(argv=None) -> dict:
     # 1. neighbour search
     img, kp = train.valid.nonzero(as_tuple=True)
     x = train.gb[img, kp].double()
-    for _, fn, kw in _searches():  # warm-up: first-call costs (lazy imports, BLAS start-up)
+    for _, fn, kw in searches:  # warm-up: first-call costs (lazy imports, BLAS start-up)
         _call(fn, kw, x[:2000], img[:2000])
     knn_rows, exact = [], None
     with tempfile.TemporaryDirectory() as tmp:
         feats = Path(tmp) / "features.pt"
         torch.save({"x": x, "img": img}, feats)
-        for i, (label, fn, kw) in enumerate(_searches()):
+        for i, (label, fn, kw) in enumerate(searches):
             (d2, idx), m = measured(lambda: _call(fn, kw, x, img), args.repeats)
             if exact is None:
                 exact = (d2, idx)
             knn_rows.append({"search": label, "function": fn.__name__, "settings": kw, **m,
-                             "peak_rss_delta_mb": peak_memory_mb(feats, i), "recall": knn_recall(idx, exact[1]),
+                             "peak_rss_delta_mb": None if args.quick else peak_memory_mb(feats, i), "recall": knn_recall(idx, exact[1]),
                              "distance_ratio": float((d2.sum(1) / exact[0].sum(1)).mean())})
     print(f"neighbour search: {x.shape[0]} GB features (F = {x.shape[1]}), k = 10, other images only; "
           f"median of {args.repeats} runs, {torch.get_num_threads()} threads; peak memory in a fresh process")
     print(f"{'search':<42}{'wall s':>8}{'CPU s':>8}{'peak ΔMB':>10}{'recall':>9}{'dist/exact':>12}")
     for r in knn_rows:
-        print(f"{r['search']:<42}{r['seconds']:>8.2f}{r['cpu_seconds']:>8.2f}{r['peak_rss_delta_mb']:>10.0f}"
+        print(f"{r['search']:<42}{r['seconds']:>8.2f}{r['cpu_seconds']:>8.2f}{r['peak_rss_delta_mb'] or float('nan'):>10.0f}"
               f"{r['recall']:>9.4f}{r['distance_ratio']:>12.4f}")
 
     # 2. visual kernel
@@ -170,7 +178,7 @@ def main(argv=None) -> dict:
             kernel_note = f"set_kernel rows kept from the run of {old.get('meta', {}).get('date', '?')} (--skip-kernels)"
             print(kernel_note)
     else:
-        kernel_rows = kernel_table(train, test)
+        kernel_rows = kernel_table(train, test, rff_sizes, EmbeddingSettings(**QUICK_EMBEDDING) if args.quick else None)
     result = {
         "meta": {"date": time.strftime("%Y-%m-%d %H:%M:%S %Z"), "torch": torch.__version__,
                  "threads": torch.get_num_threads(), "machine": platform.processor() or platform.machine(),
@@ -185,13 +193,13 @@ def main(argv=None) -> dict:
     return result
 
 
-def kernel_table(train, test) -> list[dict]:
+def kernel_table(train, test, rff_sizes=RFF_SIZES, embedding: EmbeddingSettings | None = None) -> list[dict]:
     """Exact against random-Fourier set kernels on one exact embedding: time, K error, accuracy."""
-    emb = CategoryEmbedding().fit(train)
+    emb = CategoryEmbedding(embedding or EmbeddingSettings()).fit(train)
     truth = test.poses.numpy()
     kernel_rows = []
     exact_k = None
-    for set_kernel, d in [("exact", None)] + [("rff", n) for n in RFF_SIZES]:
+    for set_kernel, d in [("exact", None)] + [("rff", n) for n in rff_sizes]:
         settings = KernelSettings(set_kernel=set_kernel, rff_frequencies=d or 1024)
         kern, t = timed(lambda: ImageKernels(emb, train, settings))
         row = {"set_kernel": set_kernel, "rff_frequencies": d, "train_kernel_s": t}

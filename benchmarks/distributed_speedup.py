@@ -37,6 +37,12 @@ def loadavg() -> str:
         return "unknown"
 
 
+#: ``--quick``: the overrides that make a run on a tiny set take seconds (a smoke test, not a measurement).
+QUICK_OVERRIDES = ["embedding.gb_dim=8", "embedding.dhog_dim=4", "embedding.n_neighbors=5", "embedding.solver=eigh",
+                   "features.n_keypoints=20", "methods=[dhog,gsgb]", "report.weight_sweep_points=0",
+                   "report.projector=false", "progress=false", "threads=1"]
+
+
 def find_default_root(cache_dir: Path) -> Path | None:
     """The default embedded set in ``cache_dir`` (``TurntableSettings()``), if rendered."""
     sys.path.insert(0, str(ROOT))
@@ -88,6 +94,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--timeout", type=float, default=1800)
     ap.add_argument("--work", type=Path, default=None, help="scratch folder (default: a temp dir)")
     ap.add_argument("--out", type=Path, default=ROOT / "benchmarks" / "results" / "distributed_speedup.json")
+    ap.add_argument("--quick", action="store_true", help="small embeddings and two methods (a smoke test, with "
+                    "--data-root a tiny set: seconds; its speed-up means nothing)")
     args = ap.parse_args(argv)
     if args.nproc < 2:
         ap.error(f"--nproc must be >= 2, got {args.nproc}")
@@ -102,7 +110,8 @@ def main(argv=None) -> dict:
         cache = work / f"cache-{tag}"
         shutil.rmtree(cache, ignore_errors=True)
         return ["train.py", f"data.root={root}", f"data.cache_dir={cache}", f"data.categories={cats}",
-                "report.figures=false", "report.tensorboard=false", "device=cpu", f"out={work / ('run-' + tag)}"]
+                "report.figures=false", "report.tensorboard=false", "device=cpu", f"out={work / ('run-' + tag)}",
+                *(QUICK_OVERRIDES if args.quick else [])]
 
     torchrun = shutil.which("torchrun", path=str(Path(args.python).parent)) or shutil.which("torchrun")
     cmds = {

@@ -163,6 +163,7 @@ def main(argv=None):
     ap.add_argument("--n-test", type=int, default=20, help="test images for the out-of-sample timing")
     ap.add_argument("--timeout", type=float, default=900)
     ap.add_argument("--out", type=Path, default=RESULTS / "embedding.json")
+    ap.add_argument("--quick", action="store_true", help="one small graph (a smoke test: seconds)")
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--n", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--solver", help=argparse.SUPPRESS)
@@ -172,8 +173,12 @@ def main(argv=None):
         return
     import torch
 
+    base_n = 1000
+    if args.quick:
+        args.sizes, args.dense_max, args.n_components, args.n_test, base_n = [300], 300, 8, 2, 300
+
     iterative = "lobpcg" if args.device.startswith("cuda") else "eigsh"
-    base = run_child(1000, "none", args.n_components, args.device, args.n_test, args.timeout)
+    base = run_child(base_n, "none", args.n_components, args.device, args.n_test, args.timeout)
     base_mb = base.get("peak_rss_mb", float("nan"))
     rows = []
     print(f"torch {torch.__version__}, device {args.device}, threads {torch.get_num_threads()}, d = {args.n_components}")

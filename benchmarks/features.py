@@ -8,7 +8,7 @@ against ``kornia.filters.spatial_gradient(mode="sobel", normalized=True)``, the 
 (tested to agree), on ``--sobel-shape`` grey images: ours stays only while it is faster.
 
 Usage:
-    python benchmarks/features.py [--device cuda] [--size 96] [--batches 1 64 256]
+    python benchmarks/features.py [--device cuda] [--size 96] [--batches 1 64 256] [--quick]
 """
 
 from __future__ import annotations
@@ -57,15 +57,16 @@ def _atomic_write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def sobel_row(shape, dev: str) -> dict:
+def sobel_row(shape, dev: str, min_time: float = 0.5) -> dict:
     """Median seconds of our Sobel and kornia's on one (B, 1, H, W) grey batch, and their ratio."""
     import kornia
 
     b, h, w = shape
     grey = torch.rand(b, 1, h, w, generator=torch.Generator().manual_seed(1)).to(dev)
     with torch.no_grad():
-        ours = _time(lambda: sobel_gradients(grey), dev)
-        theirs = _time(lambda: kornia.filters.spatial_gradient(grey, mode="sobel", order=1, normalized=True), dev)
+        ours = _time(lambda: sobel_gradients(grey), dev, min_time)
+        theirs = _time(lambda: kornia.filters.spatial_gradient(grey, mode="sobel", order=1, normalized=True), dev,
+                       min_time)
     return {"shape": [b, 1, h, w], "ours_s": ours, "kornia_s": theirs, "kornia_over_ours": theirs / ours}
 
 
@@ -77,8 +78,12 @@ def main(argv=None) -> dict:
     parser.add_argument("--k", type=int, default=45)
     parser.add_argument("--samples-per-sigma", type=float, default=3.0)
     parser.add_argument("--sobel-shape", type=int, nargs=3, default=[64, 128, 128], metavar=("B", "H", "W"))
+    parser.add_argument("--min-time", type=float, default=0.5, help="seconds each timing runs for (at least 3 calls)")
+    parser.add_argument("--quick", action="store_true", help="tiny sizes, short timings (a smoke test: seconds)")
     parser.add_argument("--out", default=str(Path(__file__).parent / "results" / "features.json"))
     args = parser.parse_args(argv)
+    if args.quick:
+        args.size, args.batches, args.k, args.sobel_shape, args.min_time = 48, [2], 10, [2, 32, 32], 0.0
     if args.device.startswith("cuda") and not torch.cuda.is_available():
         parser.error("--device cuda requested but torch.cuda.is_available() is False")
     from skimage.feature import hog as sk_hog
@@ -104,12 +109,12 @@ def main(argv=None) -> dict:
             return sift_descriptors(rgb_d, kp, ok, patch_size=2 * round(s * 40 / 160 / 2))
 
         with torch.no_grad():
-            t_gb = _time(gb, dev)
-            t_sift = _time(sift, dev)
-            t_dhog = _time(lambda: dhog(depth_d), dev)
+            t_gb = _time(gb, dev, args.min_time)
+            t_sift = _time(sift, dev, args.min_time)
+            t_dhog = _time(lambda: dhog(depth_d), dev, args.min_time)
         depth_np = depth.numpy().astype(np.float64)[:, 0]
         t_sk = _time(lambda: [sk_hog(d, 9, (ppc, ppc), (1, 1), "L2-Hys") for d in depth_np],
-                     "cpu", max_reps=10)
+                     "cpu", args.min_time, max_reps=10)
         rows.append({
             "batch": b,
             "gb_images_per_s": b / t_gb,
@@ -124,7 +129,7 @@ def main(argv=None) -> dict:
     for r in rows:
         print(f"{r['batch']:>6} {r['gb_images_per_s']:>12.1f} {r['sift_images_per_s']:>14.1f} {r['dhog_images_per_s']:>12.1f} "
               f"{r['skimage_hog_images_per_s']:>14.1f} {r['dhog_speedup_vs_skimage']:>8.1f}")
-    sobel = sobel_row(args.sobel_shape, dev)
+    sobel = sobel_row(args.sobel_shape, dev, args.min_time)
     print(f"Sobel on {tuple(args.sobel_shape)} grey images: ours {1e3 * sobel['ours_s']:.1f} ms, "
           f"kornia.filters.spatial_gradient {1e3 * sobel['kornia_s']:.1f} ms (kornia / ours = {sobel['kornia_over_ours']:.2f}x)")
     result = {

@@ -73,6 +73,7 @@ from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
 from rgbdpose.methods import names  # noqa: E402
 from rgbdpose.profiling import StageClock  # noqa: E402
 from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
+from rgbdpose.regression.settings import LearnedSettings, RegressionSettings  # noqa: E402
 
 METHODS = tuple(names(default=True, kernels=True))  # the default run's kernel methods
 CATEGORY = "coffee_mug"
@@ -80,6 +81,8 @@ CATEGORY = "coffee_mug"
 TARGET_CPU_S = 300.0
 TARGET_GPU_S = 20.0
 TARGET_SLOPE = 1.3
+#: ``--quick``: short learned-MKL runs (a smoke test, not a measurement).
+QUICK_REGRESSION = RegressionSettings(learned=LearnedSettings(steps=10, scale_evaluations=2))
 
 
 # ----------------------------------------------------------------------------- memory
@@ -179,7 +182,7 @@ def load_features(ds, idx, device, rec: Recorder, suffix="", batch=64, size=128)
 
 
 def run_category(train: FeatureSet, test: FeatureSet, device: str, rec: Recorder, seed: int = 0,
-                 knn: str = "exact", set_kernel: str = "exact") -> dict:
+                 knn: str = "exact", set_kernel: str = "exact", quick: bool = False) -> dict:
     """Embedding, kernels, and every method's fit/predict on one category; returns accuracy."""
     n = len(train)
     dhog_dim = min(PAPER_DIMS["dhog_dim"], n - 2)  # CategoryEmbedding needs dhog_dim < n (only bites at N = 50)
@@ -194,7 +197,7 @@ def run_category(train: FeatureSet, test: FeatureSet, device: str, rec: Recorder
     truth = test.poses.cpu().numpy()
     for m in METHODS:
         with rec(f"fit:{m}"):
-            reg = PoseRegressor(m, seed=seed).fit(train, kernels)
+            reg = PoseRegressor(m, QUICK_REGRESSION if quick else RegressionSettings(), seed=seed).fit(train, kernels)
         with rec(f"predict:{m}"):
             pred = reg.predict(test, kernels)
         err = angular_error(pred, truth)
@@ -362,10 +365,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--child-size", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--child-out", type=Path, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--replot", action="store_true", help="re-print the tables and re-draw the plot from --out")
+    ap.add_argument("--quick", action="store_true",
+                    help="a tiny set (1 instance x 10 views), one sweep size, no warm-up (a smoke test: seconds)")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.instances, args.views, args.sizes, args.isolate = 1, 10, [10], False
     if args.scalable:
         args.knn, args.set_kernel = "approx", "rff"
-    paths = dict(knn=args.knn, set_kernel=args.set_kernel)
+    paths = dict(knn=args.knn, set_kernel=args.set_kernel, quick=args.quick)
     if args.replot:
         res = json.loads(args.out.read_text())
         for r in res["sweep"]:
@@ -397,9 +404,10 @@ def main(argv=None) -> dict:
     # Warm-up (not recorded): first-call costs (lazy imports, BLAS/LAPACK and CUDA context
     # start-up) would otherwise land in whichever stage runs first.
     t0 = time.perf_counter()
-    wi = subsample(n_total, 20)
-    run_category(load_features(train_ds, wi, dev, Recorder(dev)), load_features(test_ds, list(range(10)), dev,
-                 Recorder(dev)), dev, Recorder(dev), seed=args.seed, **paths)
+    if not args.quick:
+        wi = subsample(n_total, 20)
+        run_category(load_features(train_ds, wi, dev, Recorder(dev)), load_features(test_ds, list(range(10)), dev,
+                     Recorder(dev)), dev, Recorder(dev), seed=args.seed, **paths)
     warmup_s = time.perf_counter() - t0
     print(f"warm-up (20 train / 10 test images, not counted): {warmup_s:.1f} s", flush=True)
 
@@ -436,7 +444,7 @@ def main(argv=None) -> dict:
                 cmd = [sys.executable, str(Path(__file__).resolve()), "--child-size", str(n), "--child-out", str(out),
                        "--device", dev, "--cache-dir", str(args.cache_dir), "--instances", str(args.instances),
                        "--views", str(args.views), "--seed", str(args.seed), "--knn", args.knn,
-                       "--set-kernel", args.set_kernel]
+                       "--set-kernel", args.set_kernel, *(["--quick"] if args.quick else [])]
                 proc = subprocess.run(cmd, capture_output=True, text=True)
                 if proc.returncode != 0:
                     raise RuntimeError(f"sweep size {n} failed (rc {proc.returncode}):\n{proc.stderr[-3000:]}")

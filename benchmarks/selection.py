@@ -42,6 +42,9 @@ from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 from rgbdpose.regression.settings import DEFAULT_ALPHA_GRID, LearnedSettings, RegressionSettings  # noqa: E402
 
 METHODS = tuple(names(default=True, kernels=True))  # the default run's kernel methods
+#: ``--quick``: the overrides that make a run on a tiny set take seconds (a smoke test, not a measurement).
+QUICK_OVERRIDES = ["embedding.gb_dim=8", "embedding.dhog_dim=4", "embedding.n_neighbors=5", "embedding.solver=eigh",
+                   "features.n_keypoints=20", "regression.learned.steps=10"]
 
 
 def timed(fn, repeat: int = 1):
@@ -53,13 +56,17 @@ def timed(fn, repeat: int = 1):
     return out, best
 
 
-def main() -> None:
+def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--category", default="cup")
     ap.add_argument("--cache-dir", default="data_cache")
+    ap.add_argument("--data-root", default=None, help="a dataset root (default: the embedded set)")
+    ap.add_argument("--quick", action="store_true", help="small embeddings, short learned runs (a smoke test)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "selection.json"))
-    args = ap.parse_args()
-    cfg = load_config(ROOT / "configs" / "default.yaml", [f"data.cache_dir={args.cache_dir}", f"data.categories=[{args.category}]"])
+    args = ap.parse_args(argv)
+    overrides = [f"data.cache_dir={args.cache_dir}", f"data.categories=[{args.category}]"]
+    overrides += [f"data.root={args.data_root}"] if args.data_root else []
+    cfg = load_config(ROOT / "configs" / "default.yaml", overrides + (QUICK_OVERRIDES if args.quick else []))
     timer = Timer()
     root = resolve_data_root(cfg, timer, False)
     train_ds, test_ds = open_datasets(cfg, root)

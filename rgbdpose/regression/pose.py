@@ -190,7 +190,7 @@ class PoseRegressor:
         rel = torch.tensor(rel, dtype=torch.float64)
         K, G = kernels.train(r, d)
         pairs = None if folds is None else folds.pairs(r, d)
-        return self.spec.weights.candidate_errors(K, G, V, pairs, rel, self.settings.alpha)
+        return self.spec.weights.candidate_errors(K, G, V, pairs, rel, self.settings.alpha, self.train_videos_)
 
     def _grid_search(self, kernels, V, folds) -> dict:
         """Every (scales, λ) candidate's held-out error and the best one; an axis whose best value
@@ -300,6 +300,7 @@ class PoseRegressor:
         self.history_ = None
         self.selection_ = None
         self.edges_ = None
+        self.train_videos_ = train.videos.to(kernels.device)  # for weightings that hold out whole videos
         self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
         sp.search.run(self, kernels, V, folds)
         K, G = kernels.train(self.rgb_scale_, self.depth_scale_)

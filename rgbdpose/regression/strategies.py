@@ -112,17 +112,18 @@ class Weighting:
     heldout: ClassVar[bool] = False
     combines: ClassVar[bool] = True
 
-    def weights(self, K, G, V, alpha: float, pairs) -> torch.Tensor | None:
+    def weights(self, K, G, V, alpha: float, pairs, videos=None) -> torch.Tensor | None:
         """The ``(2,)`` weights at the configured λ (``pairs``: the folds' kernels, None for
-        leave-one-out), or None when the method combines no kernels."""
+        leave-one-out; ``videos``: the training images' video ids, for a weighting that holds out
+        whole videos), or None when the method combines no kernels."""
         raise NotImplementedError(f"the {self.name!r} weighting has no weights at a fixed λ")
 
-    def candidate_errors(self, K, G, V, pairs, rel: torch.Tensor, alpha: float) -> tuple[list, list]:
+    def candidate_errors(self, K, G, V, pairs, rel: torch.Tensor, alpha: float, videos=None) -> tuple[list, list]:
         """Held-out errors (degrees) and weights at every relative λ of ``rel`` for one scale pair.
 
         The default: the weights at the configured ``alpha``, then the combined kernel's path.
         """
-        return _combined_errors(K, G, pairs, V, rel, self.weights(K, G, V, alpha, pairs))
+        return _combined_errors(K, G, pairs, V, rel, self.weights(K, G, V, alpha, pairs, videos))
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,7 @@ class FixedWeighting(Weighting):
     name: ClassVar[str] = "fixed"
     combines: ClassVar[bool] = False
 
-    def weights(self, K, G, V, alpha, pairs):
+    def weights(self, K, G, V, alpha, pairs, videos=None):
         return torch.tensor(self.values, dtype=torch.float64)
 
 
@@ -144,7 +145,7 @@ class ClosedFormWeighting(Weighting):
 
     name: str
 
-    def weights(self, K, G, V, alpha, pairs):
+    def weights(self, K, G, V, alpha, pairs, videos=None):
         return CLOSED_FORM_WEIGHTS[self.name]([K, G], V, alpha, None, 0)
 
 
@@ -156,10 +157,10 @@ class MMeasureWeighting(Weighting):
     name: ClassVar[str] = "m-measure"
     heldout: ClassVar[bool] = True
 
-    def weights(self, K, G, V, alpha, pairs):
+    def weights(self, K, G, V, alpha, pairs, videos=None):
         return _m_measure(K, G, pairs, V, lambda k: [alpha])[0][0]
 
-    def candidate_errors(self, K, G, V, pairs, rel, alpha):
+    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None):
         # the weights at every λ from the two single-kernel paths, then the combined kernel's
         # held-out error at that λ
         w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * mean_diag(k))
@@ -178,10 +179,10 @@ class JointWeighting(Weighting):
     name: ClassVar[str] = "joint"
     combines: ClassVar[bool] = False
 
-    def weights(self, K, G, V, alpha, pairs):
+    def weights(self, K, G, V, alpha, pairs, videos=None):
         return None
 
-    def candidate_errors(self, K, G, V, pairs, rel, alpha):
+    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None):
         eff = mkr_effective(K, G)
         err = path_angular_error(heldout_path(eff, None if pairs is None else _fold_mkr(pairs), V, rel * mean_diag(eff)), V)
         return err.tolist(), [None] * len(rel)
@@ -227,7 +228,7 @@ def _configured(reg, kernels, V, folds) -> None:
     """The configured λ and scales; the weighting's weights at that λ."""
     K, G = kernels.train()
     pairs = None if folds is None else folds.pairs(None, None)
-    w = reg.spec.weights.weights(K, G, V, reg.settings.alpha, pairs)
+    w = reg.spec.weights.weights(K, G, V, reg.settings.alpha, pairs, reg.train_videos_)
     reg.weights_ = None if w is None else w.double().cpu()
     reg.alpha_, reg.alpha_rel_ = reg.settings.alpha, None
 
