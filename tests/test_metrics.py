@@ -135,7 +135,11 @@ def test_bootstrap_seeded_and_checked():
 
 
 def test_fused_methods_are_config_methods():
-    assert set(FUSED_METHODS) == {"MKR", "MKL-F", "MKL-M", "MKL-learned", "MKL-avg", "MKL-CA"} <= set(LABELS)
+    # every method on both kernels except the nearest-pose baseline, the paper's three among them
+    from rgbdpose.methods import REGISTRY
+
+    both = {m.key for m in REGISTRY if m.kernels == ("rgb", "depth") and m.regressor.name != "nearest-pose"}
+    assert {"MKR", "MKL-F", "MKL-M"} <= set(FUSED_METHODS) == both <= set(LABELS)
     assert "gsGB" not in FUSED_METHODS and "dHOG" not in FUSED_METHODS
 
 
