@@ -181,8 +181,8 @@ def names(*, kernels: bool | None = None, default: bool | None = None, regressor
         regressor: only the methods of this regressor (``"kernel-ridge"``, ``"nearest-pose"``, ...).
 
     Example:
-        >>> names(default=False, kernels=True, regressor="kernel-ridge")
-        ['mkl-avg', 'mkl-ca']
+        >>> names(regressor="nearest-pose")
+        ['nn-pose', 'nn-pose-dhog', 'nn-pose-gb']
     """
     return [m.name for m in REGISTRY
             if (kernels is None or bool(m.kernels) == kernels) and (default is None or m.default == default)
