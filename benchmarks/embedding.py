@@ -173,12 +173,11 @@ def main(argv=None):
         return
     import torch
 
-    base_n = 1000
-    if args.quick:
-        args.sizes, args.dense_max, args.n_components, args.n_test, base_n = [300], 300, 8, 2, 300
+    if args.quick:  # one child process: the iterative solver on one small graph, no baseline
+        args.sizes, args.dense_max, args.n_components, args.n_test = [300], 0, 8, 2
 
     iterative = "lobpcg" if args.device.startswith("cuda") else "eigsh"
-    base = run_child(base_n, "none", args.n_components, args.device, args.n_test, args.timeout)
+    base = {} if args.quick else run_child(1000, "none", args.n_components, args.device, args.n_test, args.timeout)
     base_mb = base.get("peak_rss_mb", float("nan"))
     rows = []
     print(f"torch {torch.__version__}, device {args.device}, threads {torch.get_num_threads()}, d = {args.n_components}")
