@@ -1,6 +1,6 @@
 """Pose regression on precomputed kernels: ridge solves, the estimators, and kernel weights for MKL.
 
-Modules, each importing only those above it in this list (and never :mod:`rgbdpose.kernels`):
+Modules, each importing only those above it in this list (the algebra never :mod:`rgbdpose.kernels`):
 
 * ``validation``: the argument checks and the working dtype, shared by all of them.
 * ``circular``: angles to unit-circle targets ``V = (cos θ, sin θ)`` and back.
@@ -10,6 +10,11 @@ Modules, each importing only those above it in this list (and never :mod:`rgbdpo
 * ``mkl``: closed-form kernel weights η and the weighted kernel sum (eq. 4).
 * ``learned``: η (with λ and bandwidths) learned through the ridge solve.
 * ``nearest``: the nearest-neighbour pose baseline.
+* ``strategies``: what a method's registry row carries (its weighting, search and regressor).
+* ``pose``: :class:`~rgbdpose.regression.pose.PoseRegressor`, the stage object: the one module here
+  that reads the kernel stage (:mod:`rgbdpose.kernels.stage`) and the method registry. Neither
+  it nor ``strategies`` is imported by this package's ``__init__`` (the registry imports
+  ``strategies``, and ``pose`` the registry); import them by their full path.
 """
 
 from .circular import angles_to_targets, targets_to_angles
