@@ -1,6 +1,5 @@
-"""PoseRegressor end to end on synthetic descriptors whose geometry encodes the pose."""
-
-import math
+"""PoseRegressor end to end on synthetic descriptors whose geometry encodes the pose (the
+``synthetic_split`` fixture of conftest.py)."""
 
 import numpy as np
 import pytest
@@ -10,7 +9,6 @@ from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.errors import NotFittedError
 from rgbdpose.evaluation.metrics import pose_accuracy
-from rgbdpose.features.descriptors import FeatureSet
 from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.kernels.stage import ImageKernels
 from rgbdpose.methods import KERNEL_METHODS
@@ -179,9 +177,9 @@ def _rendered_like_batch(n=12, size=64, seed=0):
 
 
 def test_sift_local_descriptor_through_the_same_stages(cosine):
-    from rgbdpose.features.sift import SIFT_DIM
     from rgbdpose.features.descriptors import compute_features
     from rgbdpose.features.settings import FeatureSettings
+    from rgbdpose.features.sift import SIFT_DIM
 
     batch = _rendered_like_batch()
     gb = compute_features(batch, FeatureSettings(n_keypoints=12))

@@ -1,12 +1,10 @@
 """The kernel stage: grid kernels equal single-bandwidth kernels, normalisations, leave-self-out rows."""
 
-import numpy as np
 import pytest
 import torch
 
 from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.embedding.settings import EmbeddingSettings
-from rgbdpose.features.descriptors import FeatureSet
 from rgbdpose.kernels import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag
 from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.kernels.stage import ImageKernels
