@@ -17,7 +17,7 @@ allocations) the peak RSS growth of one step in a fresh process.
 Usage::
 
     python benchmarks/ard_step.py                 # protocol size: 600 images x 45 features, d = 100 / 75
-    python benchmarks/ard_step.py --smoke         # tiny, a few seconds (CI)
+    python benchmarks/ard_step.py --quick         # tiny, a few seconds (CI; --smoke is the same)
     python benchmarks/ard_step.py --device cuda
 """
 
@@ -150,8 +150,8 @@ def _memory_child(branch, size, dtype) -> None:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     for key, val in PROTOCOL.items():
-        ap.add_argument(f"--{key.replace('_', '-')}", type=int, default=None, help=f"default {val} ({SMOKE[key]} with --smoke)")
-    ap.add_argument("--smoke", action="store_true", help="tiny sizes, one repeat: a few seconds")
+        ap.add_argument(f"--{key.replace('_', '-')}", type=int, default=None, help=f"default {val} ({SMOKE[key]} with --quick)")
+    ap.add_argument("--quick", "--smoke", dest="smoke", action="store_true", help="tiny sizes, one repeat: a few seconds")
     ap.add_argument("--branches", default=",".join(BRANCHES), help="comma-separated subset of " + ", ".join(BRANCHES))
     ap.add_argument("--dtype", choices=sorted(DTYPES), default="float32", help="the visual coordinates' dtype (depth: float64)")
     ap.add_argument("--device", default="cuda" if torch.cuda.is_available() else "cpu")

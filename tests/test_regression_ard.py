@@ -191,18 +191,19 @@ def test_bad_monitor():
         learn_ard(two_folds(y, v, z), angles_to_targets(theta), monitor=torch.zeros(7, dtype=torch.bool))
 
 
-def test_coordinates_of_the_kernel_stage_give_its_kernels_at_the_start():
+def test_coordinates_of_the_kernel_stage_give_its_kernels_at_the_start(synthetic, emb_kwargs, cosine):
     """Read out of ImageKernels / FoldKernels, the ARD kernels at equal log-scales are the stage's own."""
-    from rgbdpose.image_kernels import FoldKernels
-    from rgbdpose.pipeline import CategoryEmbedding, EmbeddingSettings, FeatureSet, ImageKernels
+    from rgbdpose.embedding.category import CategoryEmbedding
+    from rgbdpose.embedding.settings import EmbeddingSettings
+    from rgbdpose.features.descriptors import FeatureSet
+    from rgbdpose.kernels.stage import FoldKernels, ImageKernels
     from rgbdpose.regression.ard import coordinates_of, fold_coordinates_of, query_coordinates_of
     from rgbdpose.regression.heldout import heldout_folds
-    from tests.test_pipeline import COSINE, EMB, synthetic
 
     p = np.arange(0, 360, 30.0)
     train = FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 3, [4] * len(p), 1)])
     test = synthetic(p + 5, [2] * len(p), 2)
-    kernels = ImageKernels(CategoryEmbedding(EmbeddingSettings(**EMB)).fit(train), train, COSINE)
+    kernels = ImageKernels(CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train), train, cosine)
     r, d = 1.5, 0.7
     u = lambda c: torch.full((c.y.shape[-1],), math.log(r), dtype=torch.float64)  # noqa: E731
     w = lambda c: torch.full((c.z.shape[-1],), math.log(d), dtype=torch.float64)  # noqa: E731
@@ -218,7 +219,7 @@ def test_coordinates_of_the_kernel_stage_give_its_kernels_at_the_start():
     refit = []
     for tr, ho in heldout_folds(train.videos):
         part = train.subset(tr)
-        kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**EMB)).fit(part), part, COSINE)
+        kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(part), part, cosine)
         refit.append((tr, ho, kern, train.subset(ho)))
     for fk in (FoldKernels(refit, kernels, "refit"), FoldKernels.shared(kernels, train.videos)):
         coords = fold_coordinates_of(fk)

@@ -6,10 +6,10 @@ from __future__ import annotations
 from collections import defaultdict
 
 import numpy as np
-from omegaconf import DictConfig
 
-from rgbdpose.methods import spec
-from rgbdpose.metrics import (
+from rgbdpose.config import Config
+from rgbdpose.methods import BASELINE, spec
+from rgbdpose.evaluation.metrics import (
     FUSED_METHODS,
     PredictionTable,
     collapse_flags,
@@ -33,7 +33,7 @@ NOTES = {
     "oracle": "best fixed eta_rgb per group chosen on the TEST video: an upper bound, not a method",
     "kernel_stats": "off-diagonal mean/std/min/max of the training kernels K, G and of the test rows",
     "selection_edges": "chosen values (lambda, scales) on an edge of their final search axis, per method; an "
-    "edge is widened until the optimum is interior or a hard limit (rgbdpose.regressor.SEARCH_LIMITS) holds",
+    "edge is widened until the optimum is interior or a hard limit (rgbdpose.regression.pose.SEARCH_LIMITS) holds",
     "significance": "per fused method: mean accuracy difference from gsGB with a paired two-level bootstrap "
     "95% interval (categories, then test images within categories)",
     "collapse": "guard against collapsed fusion: per category, each fused method whose mean accuracy is more "
@@ -67,17 +67,18 @@ def selection_edges(hyper: dict) -> dict:
 
 
 def significance(results: list[GroupResult], n_boot: int = 2000, seed: int = 0) -> dict:
-    """Each fused method against gsGB: the mean difference and its paired bootstrap interval."""
+    """Each fused method against the registry's baseline (gsGB): the mean difference and its paired
+    bootstrap interval."""
     keys = [k for k in FUSED_METHODS if all(k in r.predictions for r in results)]
-    if not results or not keys or not all("gsGB" in r.predictions for r in results):
+    if not results or not keys or not all(BASELINE in r.predictions for r in results):
         return {}
     table = PredictionTable(
         paths=np.array([p for r in results for p in r.test.paths]),
         categories=np.array([c for r in results for c in r.test.categories]),
         true_deg=np.concatenate([r.test.poses.cpu().numpy() for r in results]),
-        pred_deg={k: np.concatenate([r.predictions[k] for r in results]) for k in keys + ["gsGB"]},
+        pred_deg={k: np.concatenate([r.predictions[k] for r in results]) for k in keys + [BASELINE]},
     )
-    return compare_to_baseline(table, "gsGB", keys, n_boot=n_boot, seed=seed)
+    return compare_to_baseline(table, BASELINE, keys, n_boot=n_boot, seed=seed)
 
 
 def weight_sweep(results: list[GroupResult]) -> tuple[dict, dict] | None:
@@ -103,7 +104,7 @@ def weight_sweep(results: list[GroupResult]) -> tuple[dict, dict] | None:
 
 def compute_metrics(
     results: list[GroupResult],
-    cfg: DictConfig,
+    cfg: Config,
     symmetry: dict,
     n_train: int,
     n_test: int,

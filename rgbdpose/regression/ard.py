@@ -121,7 +121,7 @@ class ARDStart:
 
     @classmethod
     def from_regressor(cls, reg) -> "ARDStart":
-        """The start from a fitted ``mkl-learned`` :class:`rgbdpose.regressor.PoseRegressor`."""
+        """The start from a fitted ``mkl-learned`` :class:`rgbdpose.regression.pose.PoseRegressor`."""
         w = reg.weights_
         return cls(weights=tuple(float(x) for x in w), alpha=float(reg.alpha_), rgb_scale=float(reg.rgb_scale_),
                    depth_scale=float(reg.depth_scale_))
@@ -222,7 +222,7 @@ def ard_kernels(train: Coordinates, rgb_log_scales: Tensor, depth_log_scales: Te
 def ard_fold_pairs(folds: Sequence[FoldCoordinates], rgb_log_scales: Tensor, depth_log_scales: Tensor,
                    normalize: str = "none") -> list:
     """Per fold ``(train index, held-out index, [K_tr, G_tr], [K_ho, G_ho])``, as
-    :meth:`rgbdpose.image_kernels.FoldKernels.pairs` gives them, at the ARD bandwidths."""
+    :meth:`rgbdpose.kernels.stage.FoldKernels.pairs` gives them, at the ARD bandwidths."""
     out = []
     for f in folds:
         tr = list(ard_kernels(f.train, rgb_log_scales, depth_log_scales, None, normalize))
@@ -367,7 +367,7 @@ class ARDPoseRegressor:
 
 
 def coordinates_of(kernels) -> Coordinates:
-    """The training :class:`Coordinates` of a kernel stage (:class:`rgbdpose.image_kernels.ImageKernels`)."""
+    """The training :class:`Coordinates` of a kernel stage (:class:`rgbdpose.kernels.stage.ImageKernels`)."""
     return Coordinates(kernels._Y, kernels.train_valid, kernels._Z, float(kernels.sigma_rgb), float(kernels.sigma_depth))
 
 
@@ -378,7 +378,7 @@ def query_coordinates_of(kernels, features) -> Coordinates:
 
 
 def fold_coordinates_of(fold_kernels) -> list[FoldCoordinates]:
-    """The :class:`FoldCoordinates` of a :class:`rgbdpose.image_kernels.FoldKernels` (refit or shared)."""
+    """The :class:`FoldCoordinates` of a :class:`rgbdpose.kernels.stage.FoldKernels` (refit or shared)."""
     out = []
     full = coordinates_of(fold_kernels.full)
     for tr, ho, kern, feats in fold_kernels.folds:
