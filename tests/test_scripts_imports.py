@@ -28,7 +28,11 @@ def _missing(path: Path) -> list[str]:
     """The imported names that do not exist (a name may also be a submodule)."""
     missing = []
     for module, name, line in _rgbdpose_imports(path):
-        mod = importlib.import_module(module)
+        try:
+            mod = importlib.import_module(module)
+        except ImportError:  # the module itself is gone (moved or renamed)
+            missing.append(f"line {line}: {module} does not exist")
+            continue
         if name and name != "*" and not hasattr(mod, name):
             try:
                 importlib.import_module(f"{module}.{name}")
@@ -45,7 +49,11 @@ def test_every_imported_name_exists(path):
 
 def test_the_check_finds_a_missing_name(tmp_path):
     bad = tmp_path / "bad.py"
-    bad.write_text("from rgbdpose.regressor import DEFAULT_ALPHA_GRID\nfrom rgbdpose.metrics import pose_accuracy\n")
-    assert _rgbdpose_imports(bad) == [("rgbdpose.regressor", "DEFAULT_ALPHA_GRID", 1),
-                                      ("rgbdpose.metrics", "pose_accuracy", 2)]
-    assert _missing(bad) == ["line 1: from rgbdpose.regressor import DEFAULT_ALPHA_GRID"]
+    bad.write_text("from rgbdpose.regression.pose import DEFAULT_ALPHA_GRID\n"
+                   "from rgbdpose.evaluation.metrics import pose_accuracy\n"
+                   "from rgbdpose.regressor import PoseRegressor\n")
+    assert _rgbdpose_imports(bad) == [("rgbdpose.regression.pose", "DEFAULT_ALPHA_GRID", 1),
+                                      ("rgbdpose.evaluation.metrics", "pose_accuracy", 2),
+                                      ("rgbdpose.regressor", "PoseRegressor", 3)]
+    assert _missing(bad) == ["line 1: from rgbdpose.regression.pose import DEFAULT_ALPHA_GRID",
+                             "line 3: rgbdpose.regressor does not exist"]
