@@ -86,3 +86,23 @@ def test_learned_bandwidth_moves_towards_the_heldout_optimum():
     assert res.history["loss"][-1] < res.history["loss"][0]
     assert abs(torch.log(torch.tensor(res.scales[0] / best))) < abs(torch.log(torch.tensor(0.2 / best)))
     assert res.weights.tolist() == [1.0]
+
+
+def test_one_alpha_on_a_kernel_that_is_not_positive_definite_takes_the_eigen_path():
+    """A bracketing search may try a λ below a near-singular kernel's rounding (K + λI not
+    positive definite): the one-λ branch then gives the eigendecomposition's predictions, as the
+    grid branch does, instead of raising (a 600-image grid run stopped there)."""
+    from rgbdpose.regression.heldout import fold_path_predictions
+
+    g = torch.Generator().manual_seed(3)
+    U, _ = torch.linalg.qr(torch.randn(12, 12, generator=g, dtype=torch.float64))
+    s = torch.tensor([3.0, 2.0, 1.0, 0.5] + [0.0] * 7 + [-1e-9], dtype=torch.float64)
+    K = (U * s) @ U.T  # PSD up to one eigenvalue of -1e-9: rounding of a rank-4 kernel
+    V = torch.randn(12, 2, generator=g, dtype=torch.float64)
+    tr, ho = torch.arange(12), torch.arange(12)
+    folds = [(tr, ho, K, K)]
+    assert int(torch.linalg.cholesky_ex(K + 1e-12 * torch.eye(12, dtype=torch.float64))[1]) != 0
+    one = fold_path_predictions(folds, V, [1e-12])
+    grid = fold_path_predictions(folds, V, [1e-12, 1.0])
+    torch.testing.assert_close(one[0], grid[0], atol=1e-6, rtol=1e-6)
+    assert torch.isfinite(one).all()

@@ -176,9 +176,12 @@ def fold_path_predictions(folds, V: Tensor, alphas: Sequence[float] | Tensor) ->
     for tr, ho, K_tr, K_ho in folds:
         K_tr, K_ho = K_tr.to(torch.float64), K_ho.to(torch.float64)
         if a.numel() == 1:  # one λ: a Cholesky solve is cheaper than the eigendecomposition
-            L = torch.linalg.cholesky(K_tr + a[0] * torch.eye(K_tr.shape[0], dtype=K_tr.dtype, device=K_tr.device))
-            out[0, ho] = K_ho @ torch.cholesky_solve(V[tr], L)
-            continue
+            L, info = torch.linalg.cholesky_ex(K_tr + a[0] * torch.eye(K_tr.shape[0], dtype=K_tr.dtype, device=K_tr.device))
+            if int(info) == 0:
+                out[0, ho] = K_ho @ torch.cholesky_solve(V[tr], L)
+                continue
+            # K_tr + λI is not positive definite (a near-singular kernel at a tiny λ, which a
+            # bracketing search may try): the eigendecomposition below, as for a grid of λ
         s, U = _eig(K_tr)
         inv = 1.0 / (s[None, :] + a[:, None])
         out[:, ho] = torch.einsum("qj,lj,jt->lqt", K_ho @ U, inv, U.T @ V[tr])
