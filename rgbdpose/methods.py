@@ -32,10 +32,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from rgbdpose.regression.strategies import (ClosedFormWeighting, CNNFit, ConfiguredSearch, FixedWeighting, GridSearch,
-                                            JointWeighting, KernelRidgeFit, LearnedSearch, LearnedWeighting,
-                                            MMeasureWeighting, MultiKernelRidgeFit, NearestPoseFit, NoWeighting,
-                                            RegressorFit, Search, Weighting)
+from rgbdpose.regression.strategies import (ARDSearch, ClosedFormWeighting, CNNFit, ConfiguredSearch,
+                                            DepthBranchSearch, FixedWeighting, GridSearch, JointWeighting,
+                                            KernelRidgeFit, LearnedSearch, LearnedWeighting, MMeasureWeighting,
+                                            MultiKernelRidgeFit, NearestPoseFit, NoWeighting, RegressorFit, Search,
+                                            Weighting)
 
 __all__ = [
     "MethodSpec",
@@ -123,6 +124,11 @@ REGISTRY: tuple[MethodSpec, ...] = (
                _RIDGE),
     MethodSpec("mkl-ca", "MKL-CA", "MKL-CA (RGB+D)", "tab:cyan", _BOTH, ClosedFormWeighting("centered-alignment"),
                _GRID, _RIDGE),
+    # learned end to end (#23, docs/learning.md): one bandwidth per embedding dimension from
+    # mkl-learned's solution; the depth branch from the dHOG descriptor on, fused with the fixed K
+    MethodSpec("mkl-ard", "MKL-ARD", "MKL-ARD (RGB+D)", "indigo", _BOTH, LearnedWeighting(), ARDSearch(), _RIDGE),
+    MethodSpec("mkl-depth-e2e", "MKL-depth-e2e", "MKL-depth-e2e (RGB+D)", "teal", _BOTH, LearnedWeighting(),
+               DepthBranchSearch(), _RIDGE),
     # the baselines' modality is not fixed by their name: their labels are their keys
     MethodSpec("nn-pose", "NN-pose", "NN-pose", "tab:pink", _BOTH, FixedWeighting((0.5, 0.5)), ConfiguredSearch(),
                _NEAREST),

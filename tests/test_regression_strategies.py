@@ -71,3 +71,82 @@ def test_regressor_fits_are_their_estimators():
     nn, _ = NearestPoseFit().fit(K, G, V, w, 0.05, None)
     assert isinstance(nn, NearestPose)
     torch.testing.assert_close(NearestPoseFit().predict(nn, K, G, w), V)  # a training image's own pose
+
+
+# ------------------------------------------------------------------ the end-to-end searches (#23)
+def _fit_pair(synthetic_split, emb_kwargs, cosine, **regression):
+    """Fitted ``mkl-learned`` and the method of ``regression['method']`` on the synthetic split."""
+    from rgbdpose.kernels.stage import ImageKernels
+    from rgbdpose.regression.pose import PoseRegressor
+    from rgbdpose.regression.settings import GuardSettings, LearnedSettings, RegressionSettings
+
+    train, test, emb = synthetic_split
+    kernels = ImageKernels(emb, train, cosine)
+    guard = GuardSettings(steps=regression.pop("steps"), patience=5)
+    settings = RegressionSettings(learned=LearnedSettings(steps=15, scale_evaluations=2), ard=guard, depth_e2e=guard)
+    regs = {m: PoseRegressor(m, settings).fit(train, kernels) for m in ("mkl-learned", regression["method"])}
+    return regs, kernels, train, test
+
+
+def test_ard_at_zero_steps_is_mkl_learned(synthetic_split, emb_kwargs, cosine):
+    import numpy as np
+
+    regs, kernels, _, test = _fit_pair(synthetic_split, emb_kwargs, cosine, method="mkl-ard", steps=0)
+    base, ard = regs["mkl-learned"], regs["mkl-ard"]
+    assert ard.weights_.tolist() == base.weights_.tolist() and ard.alpha_ == base.alpha_
+    h = ard.hyperparameters()["learned"]
+    assert h["steps_taken"] == 0 and h["start"]["rgb_scale"] == base.rgb_scale_
+    assert ard.history_["start"]["loss"] == base.history_["loss"]  # the mkl-learned run it started from
+    # the ARD kernels at equal log-scales are the stage's (float32 coordinates: rounding only)
+    d = np.abs((ard.predict(test, kernels) - base.predict(test, kernels) + 180) % 360 - 180)
+    assert d.max() < 1e-3
+
+
+def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, emb_kwargs, cosine, tmp_path):
+    import numpy as np
+
+    from rgbdpose.regression.ard import (ARDPoseRegressor, ARDSettings, ARDStart, coordinates_of,
+                                         fold_coordinates_of, query_coordinates_of)
+    from rgbdpose.regression.pose import PoseRegressor
+
+    regs, kernels, train, test = _fit_pair(synthetic_split, emb_kwargs, cosine, method="mkl-ard", steps=3)
+    ard = regs["mkl-ard"]
+    h = ard.hyperparameters()["learned"]
+    assert h["steps_taken"] == 3 and len(ard.history_["objective"]) == 4
+    assert len(ard.learned_["rgb_log_scales"]) == kernels._Y.shape[-1]
+    est = ARDPoseRegressor(ARDSettings(guard=ard.settings.ard, normalize="cosine")).fit(
+        fold_coordinates_of(ard.folds_for(train, kernels)), coordinates_of(kernels), train.poses,
+        ARDStart.from_regressor(regs["mkl-learned"]))
+    np.testing.assert_allclose(ard.predict(test, kernels), est.predict(query_coordinates_of(kernels, test)).numpy(),
+                               atol=1e-6)
+    torch.save(ard.to_state(), tmp_path / "m.pt")
+    back = PoseRegressor.from_state(torch.load(tmp_path / "m.pt", weights_only=True))
+    assert np.array_equal(back.predict(test, kernels), ard.predict(test, kernels))
+    assert back.hyperparameters() == ard.hyperparameters()
+
+
+def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(synthetic_split, emb_kwargs, cosine,
+                                                                         tmp_path):
+    import numpy as np
+
+    from rgbdpose.regression.depth_branch import DepthBranchRegressor, DepthBranchStart, DepthFold
+    from rgbdpose.regression.pose import PoseRegressor
+    from rgbdpose.regression.strategies import _branch_settings
+
+    regs, kernels, train, test = _fit_pair(synthetic_split, emb_kwargs, cosine, method="mkl-depth-e2e", steps=4)
+    reg = regs["mkl-depth-e2e"]
+    h = reg.hyperparameters()
+    assert h["learned"]["steps_taken"] == 4 and h["rgb_scale"] == 1.0 and h["depth_scale"] == h["learned"]["kernel_scale"]
+    assert reg.history_["objective"][-1] < reg.history_["objective"][0]
+    # the same fit by the estimator of rgbdpose.regression.depth_branch
+    x, folds = train.dhog.double(), reg.folds_for(train, kernels)
+    pairs = folds.pairs(1.0, None)
+    est = DepthBranchRegressor(_branch_settings(reg, kernels)).fit(
+        [DepthFold(tr, ho, x[tr], x[ho], train.poses[tr]) for tr, ho, _, _ in pairs], x, train.poses,
+        DepthBranchStart(alpha=reg.settings.alpha), visual=[(ktr[0], kho[0]) for _, _, ktr, kho in pairs],
+        visual_train=kernels.train(1.0, None)[0])
+    want = est.predict(test.dhog.double(), kernels.test(test, 1.0, None)[0]).numpy()
+    np.testing.assert_allclose(reg.predict(test, kernels), want, atol=1e-6)
+    torch.save(reg.to_state(), tmp_path / "m.pt")
+    back = PoseRegressor.from_state(torch.load(tmp_path / "m.pt", weights_only=True))
+    assert np.array_equal(back.predict(test, kernels), reg.predict(test, kernels))

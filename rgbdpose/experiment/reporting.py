@@ -140,6 +140,20 @@ def _kernel_names(key: str) -> tuple[str, ...]:
     return m.kernels if m is not None and m.kernels else ("rgb", "depth")
 
 
+def _log_history(tb, hist: dict, tag: str, kernel_names) -> None:
+    """One method's learning history: a guarded descent's objective and monitor curves side by side
+    (``mkl-ard``, ``mkl-depth-e2e``; the learned-MKL run ARD started from under ``<tag>/start``),
+    else learned MKL's curves."""
+    from rgbdpose.report.learning_curves import log_guarded_history
+
+    if "objective" not in hist:
+        tb.log_learning(hist, tag=tag, kernel_names=kernel_names)
+        return
+    log_guarded_history(tb.writer, hist, tag)
+    if hist.get("start"):
+        tb.log_learning(hist["start"], tag=f"{tag}/start", kernel_names=kernel_names)
+
+
 def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict, sweep: dict | None = None) -> None:
     """The run's events: curves as scalars; numbers logged once as HParams metrics and text."""
     from rgbdpose import report
@@ -150,7 +164,7 @@ def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict, 
         tb.log_metrics(metrics)  # the table as text; its numbers are the hparams metrics below
         for r in results:
             for key, hist in r.histories.items():
-                tb.log_learning(hist, tag=f"{key}/{r.group}", kernel_names=_kernel_names(key))
+                _log_history(tb, hist, f"{key}/{r.group}", _kernel_names(key))
         for tag, path in figs.items():
             tb.log_figure(f"figures/{tag}", path)
         hm = {f"hparam/{k}/{stat}": v[stat] for k, v in metrics["methods"].items() for stat in ("mean", "median")}
@@ -227,7 +241,9 @@ def _make_figures(fig_dir: Path, results: list[GroupResult], metrics: dict, cfg:
     if "weight_sweep" in metrics:
         figs["weight_sweep"] = fig_dir / "weight_sweep.png"
         _sweep_figure(figs["weight_sweep"], metrics)
-    first = next(((key, hist, r.group) for r in results for key, hist in r.histories.items()), None)
+    # learned MKL's kind of history (a guarded descent's curves are in TensorBoard)
+    first = next(((key, hist, r.group) for r in results for key, hist in r.histories.items()
+                  if "objective" not in hist), None)
     if first is not None:  # one learning curve: the first group's first history
         key, hist, group = first
         figs["learning"] = fig_dir / f"learning_{key}_{group}.png"

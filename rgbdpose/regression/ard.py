@@ -48,7 +48,7 @@ from rgbdpose.kernels.ard import ard_rbf_kernel
 from rgbdpose.settings import validate
 
 from .circular import angles_to_targets, targets_to_angles
-from .early_stopping import GuardSettings, check_monitor, guarded_descent, sector_monitor_mask, split_loss
+from .early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
 from .estimators import KernelRidge
 from .heldout import fold_residuals
 from .mkl import simplex_logits
@@ -339,8 +339,7 @@ class ARDPoseRegressor:
             start: :class:`ARDStart`.
         """
         V = angles_to_targets(torch.as_tensor(poses).double())
-        sectors = self.settings.guard.monitor_sectors
-        monitor = sector_monitor_mask(poses, sectors) if sectors else None
+        monitor = monitor_mask(poses, self.settings.guard)
         res = learn_ard(folds, V, start=start, settings=self.settings, monitor=monitor)
         self.result_ = res
         self.train_ = train

@@ -50,7 +50,7 @@ from rgbdpose.kernels.ard import scaled_sq_dist
 from rgbdpose.settings import positive, positive_int, setting, validate
 
 from .circular import angles_to_targets, targets_to_angles
-from .early_stopping import GuardSettings, check_monitor, guarded_descent, sector_monitor_mask, split_loss
+from .early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
 from .estimators import KernelRidge
 from .heldout import fold_residuals
 from .mkl import simplex_logits
@@ -268,8 +268,7 @@ class DepthBranchRegressor:
         if (visual is None) != (visual_train is None):
             raise ValueError("expected visual fold kernels and visual_train together, or neither")
         V = angles_to_targets(torch.as_tensor(poses).double())
-        sectors = self.settings.guard.monitor_sectors
-        monitor = sector_monitor_mask(poses, sectors) if sectors else None
+        monitor = monitor_mask(poses, self.settings.guard)
         res = learn_depth_branch(folds, V, start=start, settings=self.settings, visual=visual, monitor=monitor)
         self.result_, self.history_ = res, res.history
         self.x_train_ = x_train

@@ -23,57 +23,15 @@ Two guards, usable together:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Literal, Optional
+from typing import Callable
 
 import torch
 from torch import Tensor
 
-from rgbdpose.settings import positive, positive_int, setting, validate
-
 from .learned import _descend, heldout_loss
+from .settings import GuardSettings
 
-__all__ = ["GuardSettings", "sector_monitor_mask", "check_monitor", "split_loss", "guarded_descent", "GuardedResult"]
-
-
-def _patience(v) -> str | None:
-    return None if v is None or (isinstance(v, int) and not isinstance(v, bool) and v > 0) else \
-        "must be None or a positive integer"
-
-
-def _non_negative(v) -> str | None:
-    return None if isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 else "must be >= 0"
-
-
-def _steps(v) -> str | None:
-    return None if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else "must be an integer >= 0"
-
-
-def _sectors(v) -> str | None:
-    return None if isinstance(v, int) and not isinstance(v, bool) and (v == 0 or v >= 2) else \
-        "must be 0 (no monitor split) or an integer >= 2"
-
-
-@dataclass(frozen=True)
-class GuardSettings:
-    """The optimiser of a learned kernel and its guard against fitting the objective."""
-
-    steps: int = setting(200, check=_steps)
-    lr: float = setting(0.05, check=positive)
-    #: The held-out loss: cosine (1 - cos of the angle, blind to shrinkage) or mse.
-    loss: Literal["cosine", "mse"] = "cosine"
-    #: Angular sectors of the monitor split; every other one is the monitor (0: no monitor,
-    #: the objective sees every held-out image and nothing stops early).
-    monitor_sectors: int = setting(8, check=_sectors)
-    #: Evaluations without a new best monitor loss before stopping (None: run every step; the
-    #: best-monitor parameters are still the ones returned).
-    patience: Optional[int] = setting(30, check=_patience)
-    #: Weight of the mean squared distance of the log-bandwidths to their start.
-    weight_decay: float = setting(0.0, check=_non_negative)
-    #: Learning-rate drops allowed on a non-finite loss (see rgbdpose.regression.learned).
-    max_lr_drops: int = setting(3, check=positive_int)
-
-    def __post_init__(self) -> None:
-        validate(self, "regression.guard")
+__all__ = ["GuardSettings", "sector_monitor_mask", "monitor_mask", "check_monitor", "split_loss", "guarded_descent", "GuardedResult"]
 
 
 def sector_monitor_mask(poses: Tensor, n_sectors: int = 8, offset: float = 0.0) -> Tensor:
@@ -91,6 +49,11 @@ def sector_monitor_mask(poses: Tensor, n_sectors: int = 8, offset: float = 0.0) 
     p = torch.as_tensor(poses, dtype=torch.float64)
     sector = torch.floor(torch.remainder(p - float(offset), 360.0) / (360.0 / n_sectors)).long()
     return (sector % 2) == 1
+
+
+def monitor_mask(poses: Tensor, settings: GuardSettings) -> Tensor | None:
+    """The monitor split of ``settings`` (every other of its ``monitor_sectors``), or None without one."""
+    return sector_monitor_mask(poses, settings.monitor_sectors) if settings.monitor_sectors else None
 
 
 def check_monitor(monitor: Tensor | None, n: int) -> None:

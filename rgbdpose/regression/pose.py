@@ -17,7 +17,9 @@ configured λ and scales (the ablation row of the fixed-λ protocol).
 
 ``"mkl-learned"`` learns η (on the simplex) and, with ``learn_alpha`` / ``learn_bandwidths``,
 λ and both bandwidth scales by gradient descent on the same held-out objective, through the
-kernel construction and the ridge solve.
+kernel construction and the ridge solve. ``"mkl-ard"`` continues from its solution with one
+bandwidth per embedding dimension, ``"mkl-depth-e2e"`` learns the depth branch from the dHOG
+descriptors on (docs/learning.md); their searches build the kernels they fit and predict on.
 """
 
 from __future__ import annotations
@@ -318,9 +320,13 @@ class PoseRegressor:
         self.selection_ = None
         self.edges_ = None
         self.train_videos_ = train.videos.to(kernels.device)  # for weightings that hold out whole videos
+        self.train_poses_ = train.poses.double().to(kernels.device)  # for the searches' monitor split
+        self.train_dhog_ = train.dhog  # for a search that learns from the descriptors; not kept
+        self.learned_ = None
         self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
         sp.search.run(self, kernels, V, folds)
-        K, G = kernels.train(self.rgb_scale_, self.depth_scale_)
+        del self.train_dhog_
+        K, G = sp.search.train_kernels(self, kernels)
         self.regressor_, self.alpha_ = sp.regressor.fit(K.detach(), G.detach(), V, self.weights_, self.alpha_,
                                                         self.alpha_rel_)
         return self
@@ -338,11 +344,13 @@ class PoseRegressor:
             "depth_scale": float(self.depth_scale_),
             "weights": None if self.weights_ is None else [float(w) for w in self.weights_],
             "on_edge": getattr(self, "edges_", None),
+            # what an end-to-end search learned beyond these (ARD scales, the depth branch's)
+            **({"learned": self.spec.search.summary(self)} if getattr(self, "learned_", None) else {}),
         }
 
     def test_kernels(self, features, kernels):
         self._check()
-        Kt, Gt = kernels.test(features, self.rgb_scale_, self.depth_scale_)
+        Kt, Gt = self.spec.search.test_kernels(self, features, kernels)
         return Kt.detach(), Gt.detach()
 
     def decision_function(self, features, kernels) -> torch.Tensor:
@@ -364,6 +372,7 @@ class PoseRegressor:
             "alpha_rel": self.alpha_rel_,
             "regressor": self.regressor_.to_state(),
             "history": self.history_,
+            "learned": self.learned_,
         }
 
     @classmethod
@@ -377,6 +386,7 @@ class PoseRegressor:
         obj.edges_ = h.get("on_edge")
         obj.alpha_rel_ = state.get("alpha_rel")
         obj.history_ = state.get("history")
+        obj.learned_ = state.get("learned")
         obj.selection_ = None
         obj.regressor_ = obj.spec.regressor.model.from_state(state["regressor"])
         return obj

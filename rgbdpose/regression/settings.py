@@ -7,16 +7,58 @@ this class (:mod:`rgbdpose.settings`), and :class:`rgbdpose.regression.pose.Pose
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal, Tuple
+from functools import partial
+from typing import Literal, Optional, Tuple
 
 import numpy as np
 
 from rgbdpose.settings import choices, positive, positive_int, positive_list, setting, to_dict, validate
 
-__all__ = ["DEFAULT_ALPHA_GRID", "LearnedSettings", "RegressionSettings", "HELDOUT_SCHEMES"]
+__all__ = ["DEFAULT_ALPHA_GRID", "GuardSettings", "LearnedSettings", "RegressionSettings", "HELDOUT_SCHEMES"]
 
 #: λ relative to the mean diagonal of the regularised kernel: 1e-4 ... 10, 3 values a decade.
 DEFAULT_ALPHA_GRID = tuple(float(x) for x in np.logspace(-4, 1, 16))
+
+
+def _patience(v) -> str | None:
+    return None if v is None or (isinstance(v, int) and not isinstance(v, bool) and v > 0) else \
+        "must be None or a positive integer"
+
+
+def _non_negative(v) -> str | None:
+    return None if isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 else "must be >= 0"
+
+
+def _steps(v) -> str | None:
+    return None if isinstance(v, int) and not isinstance(v, bool) and v >= 0 else "must be an integer >= 0"
+
+
+def _sectors(v) -> str | None:
+    return None if isinstance(v, int) and not isinstance(v, bool) and (v == 0 or v >= 2) else \
+        "must be 0 (no monitor split) or an integer >= 2"
+
+
+@dataclass(frozen=True)
+class GuardSettings:
+    """The optimiser of a learned kernel and its guard against fitting the objective."""
+
+    steps: int = setting(200, check=_steps)
+    lr: float = setting(0.05, check=positive)
+    #: The held-out loss: cosine (1 - cos of the angle, blind to shrinkage) or mse.
+    loss: Literal["cosine", "mse"] = "cosine"
+    #: Angular sectors of the monitor split; every other one is the monitor (0: no monitor,
+    #: the objective sees every held-out image and nothing stops early).
+    monitor_sectors: int = setting(8, check=_sectors)
+    #: Evaluations without a new best monitor loss before stopping (None: run every step; the
+    #: best-monitor parameters are still the ones returned).
+    patience: Optional[int] = setting(30, check=_patience)
+    #: Weight of the mean squared distance of the log-bandwidths to their start.
+    weight_decay: float = setting(0.0, check=_non_negative)
+    #: Learning-rate drops allowed on a non-finite loss (see rgbdpose.regression.learned).
+    max_lr_drops: int = setting(3, check=positive_int)
+
+    def __post_init__(self) -> None:
+        validate(self, "regression.guard")
 
 
 @dataclass(frozen=True)
@@ -64,6 +106,12 @@ class RegressionSettings:
     #: edge, up to documented hard limits (rgbdpose.regression.pose.SEARCH_LIMITS).
     bracket: bool = True
     learned: LearnedSettings = field(default_factory=LearnedSettings)
+    #: mkl-ard's optimiser and guard (docs/learning.md): Adam steps from mkl-learned's solution,
+    #: early-stopped on the monitor split. Few steps by default: one step costs seconds at 300
+    #: training images (37.6 s at 600, docs/learning.md), and mkl-learned runs first.
+    ard: GuardSettings = field(default_factory=partial(GuardSettings, steps=20, patience=10))
+    #: mkl-depth-e2e's optimiser and guard: a step is two dense eigensolves of the folds (cheap).
+    depth_e2e: GuardSettings = field(default_factory=GuardSettings)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "alpha_grid", tuple(float(a) for a in self.alpha_grid))

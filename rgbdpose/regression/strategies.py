@@ -7,8 +7,13 @@ A row of :data:`rgbdpose.methods.REGISTRY` names its method and holds
   relative λ at one pair of bandwidth scales (:meth:`Weighting.candidate_errors`);
 * a **search** (how the hyperparameters are chosen): :class:`GridSearch` (λ and the scales on
   held-out training data under ``regression.select=grid``, else the configured values),
-  :class:`LearnedSearch` (η, λ and the scales by gradient descent) or :class:`ConfiguredSearch`
-  (the configured values; the nearest-pose baselines);
+  :class:`LearnedSearch` (η, λ and the scales by gradient descent), :class:`ARDSearch` (after
+  it, one bandwidth per embedding dimension), :class:`DepthBranchSearch` (the depth branch from
+  the dHOG descriptor on) or :class:`ConfiguredSearch` (the configured values; the nearest-pose
+  baselines). A search also builds the kernels its regressor is fitted on and predicts from
+  (:meth:`Search.train_kernels`, :meth:`Search.test_kernels`: the kernel stage's at the chosen
+  scales, unless it learned kernels of its own) and says what it learned beyond λ, the scales
+  and η (``reg.learned_``, plain types, saved with the model);
 * a **regressor** (which model is fitted on the chosen kernels): :class:`KernelRidgeFit` on the
   weighted sum (paper eq. 1 and 4), :class:`MultiKernelRidgeFit` (MKR, eq. 3) or
   :class:`NearestPoseFit`.
@@ -18,7 +23,9 @@ name, so a new weighting is one row and one function (a subclass here). The held
 predictions behind every search come from :func:`heldout_path`: exact leave-one-out on the full
 kernel, or the folds of a grouped scheme (:mod:`rgbdpose.regression.heldout`).
 
-This module imports nothing from :mod:`rgbdpose.kernels` or :mod:`rgbdpose.methods`.
+This module imports nothing from the kernel stage (:mod:`rgbdpose.kernels.stage`, which it is
+handed) or :mod:`rgbdpose.methods`; the two end-to-end searches reach the kernel functions
+through :mod:`.ard` and :mod:`.depth_branch`.
 """
 
 from __future__ import annotations
@@ -28,6 +35,9 @@ from typing import ClassVar
 
 import torch
 
+from .ard import ARDSettings, ARDStart, ard_kernels, coordinates_of, fold_coordinates_of, learn_ard, query_coordinates_of
+from .depth_branch import DepthBranchSettings, DepthBranchStart, DepthFold, depth_branch_kernels, learn_depth_branch
+from .early_stopping import monitor_mask
 from .estimators import KernelRidge, MultiKernelRidge
 from .heldout import fold_path_predictions, path_angular_error, ridge_path_predictions
 from .mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
@@ -36,7 +46,7 @@ from .nearest import NearestPose
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
     "LearnedWeighting", "NoWeighting",
-    "Search", "GridSearch", "LearnedSearch", "ConfiguredSearch",
+    "Search", "GridSearch", "LearnedSearch", "ConfiguredSearch", "ARDSearch", "DepthBranchSearch",
     "RegressorFit", "KernelRidgeFit", "MultiKernelRidgeFit", "NearestPoseFit", "CNNFit",
     "heldout_path", "fold_combine", "mean_diag", "mkr_effective",
 ]
@@ -223,6 +233,18 @@ class Search:
     def run(self, reg, kernels, V, folds) -> None:
         raise NotImplementedError
 
+    def train_kernels(self, reg, kernels) -> tuple[torch.Tensor, torch.Tensor]:
+        """The training kernels ``(K, G)`` the regressor is fitted on, at the chosen hyperparameters."""
+        return kernels.train(reg.rgb_scale_, reg.depth_scale_)
+
+    def test_kernels(self, reg, features, kernels) -> tuple[torch.Tensor, torch.Tensor]:
+        """The test-vs-training kernels ``(Kt, Gt)`` of ``features`` it predicts from."""
+        return kernels.test(features, reg.rgb_scale_, reg.depth_scale_)
+
+    def summary(self, reg) -> dict:
+        """What it learned beyond λ, the scales and η, as a few plain numbers (for the results)."""
+        return {}
+
 
 def _configured(reg, kernels, V, folds) -> None:
     """The configured λ and scales; the weighting's weights at that λ."""
@@ -280,6 +302,129 @@ class LearnedSearch(Search):
         init = [reg.rgb_scale_, reg.depth_scale_] if (learned.learn_bandwidths and s.set_kernel != "rff") else []
         reg._learn(kernels, V, folds, init)
         reg.alpha_, reg.alpha_rel_ = float(reg.alpha_), None
+
+
+def _need_folds(name: str, folds) -> None:
+    if folds is None:
+        raise ValueError(f"the {name!r} search learns on held-out folds: regression.heldout must be "
+                         "cross-elevation or kfold, not loo")
+
+
+def _stop_summary(history: dict) -> dict:
+    """Steps taken and the early-stopping choice of a guarded descent's history."""
+    return {"steps_taken": max(len(history["objective"]) - 1, 0), "best_step": int(history["best_step"]),
+            "stopped_step": int(history["stopped_step"]),
+            "objective_start": history["objective"][0], "objective_best": history["objective"][history["best_step"]],
+            "monitor_start": history["monitor"][0], "monitor_best": history["monitor"][history["best_step"]]}
+
+
+@dataclass(frozen=True)
+class ARDSearch(LearnedSearch):
+    """``mkl-ard``: learned MKL's search first, then η, λ and one bandwidth per embedding dimension of
+    K and G (:func:`rgbdpose.regression.ard.learn_ard`) from its solution, on the same held-out folds
+    (embedded like the test under ``fold_embedding=refit``), guarded by the monitor split
+    (``regression.ard``). Step 0 evaluates learned MKL's kernels, so zero steps reproduce it."""
+
+    name: ClassVar[str] = "ard"
+
+    def run(self, reg, kernels, V, folds):
+        _need_folds("ard", folds)
+        super().run(reg, kernels, V, folds)  # mkl-learned, internally: the start
+        start = ARDStart.from_regressor(reg)
+        settings = ARDSettings(guard=reg.settings.ard, learn_alpha=reg.settings.learned.learn_alpha,
+                               normalize=kernels.settings.normalize)
+        res = learn_ard(fold_coordinates_of(folds), V, start=start, settings=settings,
+                        monitor=monitor_mask(reg.train_poses_, settings.guard))
+        reg.history_ = dict(res.history, start=reg.history_)  # the mkl-learned run under "start"
+        reg.weights_, reg.alpha_ = res.weights.double(), float(res.alpha)
+        # the scalar scales reported: geometric means of the per-dimension ones
+        reg.rgb_scale_, reg.depth_scale_ = (float(x.mean().exp()) for x in (res.rgb_log_scales, res.depth_log_scales))
+        reg.edges_ = None
+        reg.learned_ = {"rgb_log_scales": res.rgb_log_scales.double(), "depth_log_scales": res.depth_log_scales.double(),
+                        "start": {"weights": list(start.weights), "alpha": start.alpha, "rgb_scale": start.rgb_scale,
+                                  "depth_scale": start.depth_scale},
+                        **_stop_summary(res.history)}
+
+    def _kernels(self, reg, kernels, rows):
+        L = reg.learned_
+        dev = kernels.device
+        return ard_kernels(coordinates_of(kernels), L["rgb_log_scales"].to(dev), L["depth_log_scales"].to(dev), rows,
+                           kernels.settings.normalize)
+
+    def train_kernels(self, reg, kernels):
+        return self._kernels(reg, kernels, None)
+
+    def test_kernels(self, reg, features, kernels):
+        return self._kernels(reg, kernels, query_coordinates_of(kernels, features))
+
+    def summary(self, reg):
+        L = reg.learned_
+        out = {k: v for k, v in L.items() if not isinstance(v, torch.Tensor)}
+        for branch in ("rgb", "depth"):
+            u = L[f"{branch}_log_scales"]
+            out[f"{branch}_log_scale"] = {"mean": float(u.mean()), "min": float(u.min()), "max": float(u.max()),
+                                          "std": float(u.std()) if u.numel() > 1 else 0.0}
+        return out
+
+
+def _branch_settings(reg, kernels) -> DepthBranchSettings:
+    """The depth branch mirroring the category's dHOG embedding (dimension, pose prior,
+    out-of-sample neighbours), with ``regression.depth_e2e``'s optimiser."""
+    e = kernels.embedding
+    s = e.settings
+    return DepthBranchSettings(guard=reg.settings.depth_e2e, n_components=int(e.dhog_dim_),
+                               pose_prior=s.depth_pose_prior, sigma_theta=s.sigma_theta,
+                               oos_neighbors=s.dhog_oos_neighbors, learn_alpha=reg.settings.learned.learn_alpha)
+
+
+@dataclass(frozen=True)
+class DepthBranchSearch(Search):
+    """``mkl-depth-e2e``: the depth branch learned end to end from the dHOG descriptors (graph
+    bandwidth, G's bandwidth, λ and η; :func:`rgbdpose.regression.depth_branch.learn_depth_branch`),
+    fused with the kernel stage's visual K at its configured scale, which stays fixed. It starts at
+    the median heuristics (the configured depth scale), the configured λ and η = (½, ½)."""
+
+    name: ClassVar[str] = "depth-branch"
+
+    def reads_heldout(self, settings):
+        return True
+
+    def run(self, reg, kernels, V, folds):
+        _need_folds("depth-branch", folds)
+        settings = _branch_settings(reg, kernels)
+        x = reg.train_dhog_.double()
+        poses = reg.train_poses_.double()
+        pairs = folds.pairs(reg.rgb_scale_, None)
+        depth_folds = [DepthFold(tr, ho, x[tr], x[ho], poses[tr]) for tr, ho, _, _ in pairs]
+        visual = [(ktr[0].detach(), kho[0].detach()) for _, _, ktr, kho in pairs]
+        start = DepthBranchStart(graph_scale=1.0, kernel_scale=reg.depth_scale_, alpha=reg.settings.alpha)
+        res = learn_depth_branch(depth_folds, V, start=start, settings=settings, visual=visual,
+                                 monitor=monitor_mask(poses, settings.guard))
+        reg.history_ = res.history
+        reg.weights_, reg.alpha_, reg.alpha_rel_ = res.weights.double(), float(res.alpha), None
+        reg.depth_scale_ = float(res.kernel_scale)  # G's bandwidth relative to its median heuristic
+        reg.learned_ = {"graph_scale": float(res.graph_scale), "kernel_scale": float(res.kernel_scale),
+                        "x_train": x.cpu(), "poses": poses.cpu(), "n_components": settings.n_components,
+                        "pose_prior": settings.pose_prior, "sigma_theta": settings.sigma_theta,
+                        "oos_neighbors": settings.oos_neighbors, **_stop_summary(res.history)}
+
+    def _depth(self, reg, x_rows, device):
+        L = reg.learned_
+        with torch.no_grad():
+            return depth_branch_kernels(L["x_train"].to(device), x_rows, L["graph_scale"], L["kernel_scale"],
+                                        L["n_components"], poses=L["poses"].to(device) if L["pose_prior"] else None,
+                                        sigma_theta=L["sigma_theta"], neighbors=L["oos_neighbors"])
+
+    def train_kernels(self, reg, kernels):
+        K, _ = kernels.train(reg.rgb_scale_, None)
+        return K, self._depth(reg, None, K.device)[0]
+
+    def test_kernels(self, reg, features, kernels):
+        Kt, _ = kernels.test(features, reg.rgb_scale_, None)
+        return Kt, self._depth(reg, features.dhog.double().to(Kt.device), Kt.device)[1]
+
+    def summary(self, reg):
+        return {k: v for k, v in reg.learned_.items() if not isinstance(v, torch.Tensor)}
 
 
 # ------------------------------------------------------------------ regressors
