@@ -146,6 +146,25 @@ def test_tensorboard_holds_metrics_learning_and_figures(first_run):
     assert {"figures/per_category", "figures/pose_arrows"} <= set(tags["images"])
 
 
+def test_guarded_histories_reach_tensorboard_beside_their_start(tmp_path):
+    """mkl-ard / mkl-depth-e2e histories: objective and monitor side by side, the mkl-learned start apart."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from rgbdpose.experiment.reporting import _log_history
+    from rgbdpose.report import TensorBoardLogger
+
+    hist = {"objective": [0.5, 0.4, 0.45], "monitor": [0.6, 0.55, 0.58], "penalty": [0.0] * 3, "lr": [0.05] * 3,
+            "weights": [[0.5, 0.5], [0.6, 0.4], [0.7, 0.3]], "rgb_log_scales": [[0.0, 0.1]] * 3,
+            "best_step": 1, "stopped_step": 2, "start": {"loss": [1.0, 0.9], "weights": [[0.5, 0.5], [0.4, 0.6]]}}
+    with TensorBoardLogger(tmp_path / "tb") as tb:
+        _log_history(tb, hist, "MKL-ARD/duck", ("rgb", "depth"))
+    ea = EventAccumulator(str(tmp_path / "tb"), size_guidance={"scalars": 0})
+    ea.Reload()
+    assert [e.value for e in ea.Scalars("MKL-ARD/duck/monitor")] == pytest.approx(hist["monitor"])
+    assert len(ea.Scalars("MKL-ARD/duck/objective")) == 3 and ea.Scalars("MKL-ARD/duck/best_step")[0].value == 1
+    assert len(ea.Scalars("MKL-ARD/duck/start/loss")) == 2 and "MKL-ARD/duck/rgb_log_scales" in ea.Tags()["histograms"]
+
+
 def _hashes(run_dir: Path) -> dict:
     """sha256 of every file of a run, by relative path, leaving out what eval writes."""
     import hashlib
