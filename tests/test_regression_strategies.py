@@ -74,24 +74,24 @@ def test_regressor_fits_are_their_estimators():
 
 
 # ------------------------------------------------------------------ the end-to-end searches (#23)
-def _fit_pair(synthetic_split, emb_kwargs, cosine, **regression):
-    """Fitted ``mkl-learned`` and the method of ``regression['method']`` on the synthetic split."""
+def _fit_pair(synthetic_split, cosine, method: str, steps: int):
+    """Fitted ``mkl-learned`` and ``method`` (``steps`` Adam steps) on the synthetic split, shared folds."""
     from rgbdpose.kernels.stage import ImageKernels
     from rgbdpose.regression.pose import PoseRegressor
     from rgbdpose.regression.settings import GuardSettings, LearnedSettings, RegressionSettings
 
     train, test, emb = synthetic_split
     kernels = ImageKernels(emb, train, cosine)
-    guard = GuardSettings(steps=regression.pop("steps"), patience=5)
+    guard = GuardSettings(steps=steps, patience=5)
     settings = RegressionSettings(learned=LearnedSettings(steps=15, scale_evaluations=2), ard=guard, depth_e2e=guard)
-    regs = {m: PoseRegressor(m, settings).fit(train, kernels) for m in ("mkl-learned", regression["method"])}
+    regs = {m: PoseRegressor(m, settings).fit(train, kernels) for m in ("mkl-learned", method)}
     return regs, kernels, train, test
 
 
-def test_ard_at_zero_steps_is_mkl_learned(synthetic_split, emb_kwargs, cosine):
+def test_ard_at_zero_steps_is_mkl_learned(synthetic_split, cosine):
     import numpy as np
 
-    regs, kernels, _, test = _fit_pair(synthetic_split, emb_kwargs, cosine, method="mkl-ard", steps=0)
+    regs, kernels, _, test = _fit_pair(synthetic_split, cosine, method="mkl-ard", steps=0)
     base, ard = regs["mkl-learned"], regs["mkl-ard"]
     assert ard.weights_.tolist() == base.weights_.tolist() and ard.alpha_ == base.alpha_
     h = ard.hyperparameters()["learned"]
@@ -102,14 +102,14 @@ def test_ard_at_zero_steps_is_mkl_learned(synthetic_split, emb_kwargs, cosine):
     assert d.max() < 1e-3
 
 
-def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, emb_kwargs, cosine, tmp_path):
+def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
     import numpy as np
 
     from rgbdpose.regression.ard import (ARDPoseRegressor, ARDSettings, ARDStart, coordinates_of,
                                          fold_coordinates_of, query_coordinates_of)
     from rgbdpose.regression.pose import PoseRegressor
 
-    regs, kernels, train, test = _fit_pair(synthetic_split, emb_kwargs, cosine, method="mkl-ard", steps=3)
+    regs, kernels, train, test = _fit_pair(synthetic_split, cosine, method="mkl-ard", steps=3)
     ard = regs["mkl-ard"]
     h = ard.hyperparameters()["learned"]
     assert h["steps_taken"] == 3 and len(ard.history_["objective"]) == 4
@@ -125,15 +125,14 @@ def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, 
     assert back.hyperparameters() == ard.hyperparameters()
 
 
-def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(synthetic_split, emb_kwargs, cosine,
-                                                                         tmp_path):
+def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
     import numpy as np
 
     from rgbdpose.regression.depth_branch import DepthBranchRegressor, DepthBranchStart, DepthFold
     from rgbdpose.regression.pose import PoseRegressor
     from rgbdpose.regression.strategies import _branch_settings
 
-    regs, kernels, train, test = _fit_pair(synthetic_split, emb_kwargs, cosine, method="mkl-depth-e2e", steps=4)
+    regs, kernels, train, test = _fit_pair(synthetic_split, cosine, method="mkl-depth-e2e", steps=4)
     reg = regs["mkl-depth-e2e"]
     h = reg.hyperparameters()
     assert h["learned"]["steps_taken"] == 4 and h["rgb_scale"] == 1.0 and h["depth_scale"] == h["learned"]["kernel_scale"]
