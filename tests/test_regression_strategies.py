@@ -149,3 +149,16 @@ def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(syntheti
     torch.save(reg.to_state(), tmp_path / "m.pt")
     back = PoseRegressor.from_state(torch.load(tmp_path / "m.pt", weights_only=True))
     assert np.array_equal(back.predict(test, kernels), reg.predict(test, kernels))
+
+
+def test_end_to_end_searches_refuse_what_they_cannot_learn_on(synthetic_split):
+    from rgbdpose.kernels.settings import KernelSettings
+    from rgbdpose.kernels.stage import ImageKernels
+    from rgbdpose.regression.pose import PoseRegressor
+    from rgbdpose.regression.settings import RegressionSettings
+
+    train, _, emb = synthetic_split
+    with pytest.raises(ValueError, match="heldout must be cross-elevation or kfold"):
+        PoseRegressor("mkl-depth-e2e", RegressionSettings(heldout="loo")).fit(train, ImageKernels(emb, train))
+    with pytest.raises(ValueError, match="kernels.normalize none or cosine"):
+        PoseRegressor("mkl-ard").fit(train, ImageKernels(emb, train, KernelSettings(normalize="trace")))

@@ -329,6 +329,12 @@ class ARDSearch(LearnedSearch):
 
     def run(self, reg, kernels, V, folds):
         _need_folds("ard", folds)
+        ks = kernels.settings
+        if ks.set_kernel == "rff" or ks.normalize not in ("none", "cosine"):
+            # the ARD kernels are exact set kernels, normalised per pair at most: elsewhere step 0
+            # would not be mkl-learned's kernels
+            raise ValueError(f"the 'ard' search needs kernels.set_kernel exact and kernels.normalize none or cosine, "
+                             f"got {ks.set_kernel!r} and {ks.normalize!r}")
         super().run(reg, kernels, V, folds)  # mkl-learned, internally: the start
         start = ARDStart.from_regressor(reg)
         settings = ARDSettings(guard=reg.settings.ard, learn_alpha=reg.settings.learned.learn_alpha,
