@@ -162,3 +162,24 @@ def test_estimator_with_and_without_a_visual_kernel():
     assert fused.predict(x[te], K[te][:, tr]).shape == (8,)
     with pytest.raises(ValueError, match="visual kernel"):
         fused.predict(x[te])
+
+
+def test_a_dimension_above_a_small_training_part_is_capped_and_a_bad_start_says_why():
+    """A held-out fold of a small instance (50 images) under the category's 75-d dHOG embedding:
+    the eigenmap keeps p - 1 dimensions, as embedding.dhog_dim=auto does for the fold embeddings
+    (before, dense_eigenmap's ValueError surfaced as "the initial held-out loss is not finite")."""
+    from rgbdpose.regression.depth_branch import depth_branch_kernels
+    from rgbdpose.regression.learned import learn_hyperparameters
+
+    _, x = descriptors(n=12)
+    capped = depth_branch_kernels(x, x[:3], 1.0, 1.0, 75)
+    exact = depth_branch_kernels(x, x[:3], 1.0, 1.0, 11)
+    for a, b in zip(capped, exact):
+        torch.testing.assert_close(a, b)
+
+    def bad_kernels(_scales):
+        raise ValueError("expected 1 <= n_components < n = 12, got 75")
+
+    with pytest.raises(FloatingPointError, match="not finite: ValueError: expected 1 <= n_components"):
+        learn_hyperparameters(bad_kernels, angles_to_targets(torch.zeros(12, dtype=torch.float64)), None,
+                              n_kernels=1, steps=1)

@@ -139,7 +139,9 @@ def depth_branch_kernels(x_train: Tensor, x_rows: Tensor | None, graph_scale: Te
         x_rows: ``(q, D)`` held-out or test descriptors, or None.
         graph_scale: the graph bandwidth relative to the median pairwise descriptor distance.
         kernel_scale: G's bandwidth relative to the median pairwise embedding distance.
-        n_components: d of the eigenmap, ``< p``.
+        n_components: d of the eigenmap; capped at ``p - 1`` for a smaller training part (a
+            held-out fold of a small category or instance), as ``embedding.dhog_dim=auto``
+            caps the fold embeddings of the kernel stage.
         poses: ``(p,)`` training poses (degrees) for the pose prior, or None.
         sigma_theta: the prior's bandwidth.
         neighbors: out-of-sample neighbours (None: all training images).
@@ -149,7 +151,8 @@ def depth_branch_kernels(x_train: Tensor, x_rows: Tensor | None, graph_scale: Te
         ``(G_train (p, p), G_rows (q, p) or None)``.
     """
     sig = median_distance(x_train) * graph_scale
-    y, _ = dense_eigenmap(image_affinity(x_train, sig, poses, sigma_theta), n_components, eig_backward)
+    d = min(int(n_components), x_train.shape[0] - 1)
+    y, _ = dense_eigenmap(image_affinity(x_train, sig, poses, sigma_theta), d, eig_backward)
     gamma = 1.0 / (2.0 * (median_distance(y) * kernel_scale) ** 2)
     G_tr = torch.exp(-scaled_sq_dist(y, y) * gamma)
     if x_rows is None:

@@ -70,14 +70,17 @@ def _descend(
     cur_lr, drops, step, evaluated = lr, 0, 0, False
     while True:
         opt.zero_grad(set_to_none=True)
+        failure = None
         try:
             loss = loss_fn()
             finite = bool(torch.isfinite(loss))
-        except (ValueError, torch.linalg.LinAlgError):
-            finite = False
+        except (ValueError, torch.linalg.LinAlgError) as err:
+            finite, failure = False, err
         if not finite:
             if not evaluated:
-                raise FloatingPointError("learn_hyperparameters: the initial held-out loss is not finite")
+                # at the start no step can be undone: say why (a bad argument is not a divergence)
+                why = f": {type(failure).__name__}: {failure}" if failure is not None else ""
+                raise FloatingPointError(f"learn_hyperparameters: the initial held-out loss is not finite{why}") from failure
             drops += 1
             if drops > max_lr_drops:
                 raise FloatingPointError(
