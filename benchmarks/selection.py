@@ -6,7 +6,13 @@ Measured in one process, so the ratios hold on a loaded machine too:
    (``ridge_path_predictions``) against one Cholesky solve per grid point
    (``grouped_heldout_residuals`` in a loop); the two must agree.
 2. The kernel stage at the scale grid (five bandwidths in one pass) against one bandwidth.
-3. Each method's fit with ``select="grid"`` against ``select="fixed"``.
+3. Each method's fit with ``select="grid"`` against ``select="fixed"`` (shared folds).
+4. The run's fit stage: every default method's grid search on held-out folds embedded like the
+   test (``fold_embedding=refit``, as ``train.py`` does), against the kernel stage at the grid.
+   Issue 21's target: at most 3x at a protocol-sized (600-image) category, e.g.
+   ``--data-root data_cache/turntable-d5942f720e68/rgbd-dataset --category coffee_mug`` after
+   ``python train.py regression.select=grid data.turntable.instances_per_category=6
+   "data.turntable.categories=[coffee_mug]"`` has rendered and cached it.
 
 Usage::
 
@@ -31,8 +37,7 @@ from rgbdpose.cache import StageCache, cache_key  # noqa: E402
 from rgbdpose.config import load_config  # noqa: E402
 from rgbdpose.experiment.artifacts import EMBEDDING_VERSION, FEATURES_VERSION  # noqa: E402
 from rgbdpose.experiment.environment import Timer  # noqa: E402
-from rgbdpose.experiment.fitting import kernel_settings  # noqa: E402
-from rgbdpose.experiment.fitting import _embed  # noqa: E402
+from rgbdpose.experiment.fitting import _embed, fold_kernels, kernel_settings  # noqa: E402
 from rgbdpose.experiment.inputs import feature_description, load_features, open_datasets, resolve_data_root, split_groups  # noqa: E402
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
 from rgbdpose.methods import names  # noqa: E402
@@ -64,7 +69,9 @@ def main(argv=None) -> None:
     ap.add_argument("--quick", action="store_true", help="small embeddings, short learned runs (a smoke test)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "selection.json"))
     args = ap.parse_args(argv)
-    overrides = [f"data.cache_dir={args.cache_dir}", f"data.categories=[{args.category}]"]
+    # select=grid: the kernel stage at the scale grid and every method's per-method search
+    # (under the default select=fixed the stage computes one scale only)
+    overrides = [f"data.cache_dir={args.cache_dir}", f"data.categories=[{args.category}]", "regression.select=grid"]
     overrides += [f"data.root={args.data_root}"] if args.data_root else []
     cfg = load_config(ROOT / "configs" / "default.yaml", overrides + (QUICK_OVERRIDES if args.quick else []))
     timer = Timer()
@@ -76,7 +83,8 @@ def main(argv=None) -> None:
     train, _ = load_features(train_ds, tr, f"{args.category}-train", cfg, fcache, cpu)
     test, _ = load_features(test_ds, te, f"{args.category}-test", cfg, fcache, cpu)
     ecache = StageCache(cfg.data.cache_dir, "embeddings", EMBEDDING_VERSION)
-    emb, _, _ = _embed(args.category, train, cfg, ecache, cache_key(feature_description(train_ds, tr, cfg)))
+    fkey = cache_key(feature_description(train_ds, tr, cfg))
+    emb, _, _ = _embed(args.category, train, cfg, ecache, fkey)
 
     grid_settings = kernel_settings(cfg)
     one = type(grid_settings)(**{**grid_settings.to_dict(), "scale_grid": ()})
@@ -99,6 +107,16 @@ def main(argv=None) -> None:
         fits[m] = {"grid_s": tg, "fixed_s": tf}
     rows["fit"] = fits
 
+    # the run's own fit stage: every default method's search on folds embedded like the test
+    # (regression.fold_embedding=refit; their embeddings come from the cache after a first run)
+    folds, t_folds = timed(lambda: fold_kernels(args.category, train, kern, cfg, ecache, fkey))
+    refit = {}
+    for m in METHODS:
+        _, refit[m] = timed(lambda: PoseRegressor(m, cfg.regression).fit(train, kern, folds))
+    t_fit = sum(refit.values())
+    rows["run_fit"] = {"folds_s": t_folds, "fit_s": t_fit, "per_method_s": refit, "kernels_s": t_grid,
+                       "fit_over_kernels": t_fit / t_grid, "n_train": len(train)}
+
     print(f"selection cost on {args.category} ({len(train)} train images), {platform.node()}, torch {torch.__version__},"
           f" {torch.get_num_threads()} threads")
     print(f"{'stage':<28}{'selection':>12}{'reference':>12}{'ratio':>8}")
@@ -108,6 +126,9 @@ def main(argv=None) -> None:
           f"{lp['eig_s'] / lp['solve_loop_s']:>8.2f}   max diff {lp['max_abs_diff']:.1e}")
     for m, f in fits.items():
         print(f"{'fit ' + m + ' (grid vs fixed)':<28}{f['grid_s']:>12.3f}{f['fixed_s']:>12.3f}{f['grid_s'] / f['fixed_s']:>8.2f}")
+    rf = rows["run_fit"]
+    print(f"{'fit stage (refit folds) vs kernels':<28}{rf['fit_s']:>12.3f}{t_grid:>12.3f}{rf['fit_over_kernels']:>8.2f}"
+          f"   fold kernels {rf['folds_s']:.1f} s")
     rows["machine"] = {"node": platform.node(), "processor": platform.processor(), "threads": torch.get_num_threads(),
                        "torch": torch.__version__, "date": time.strftime("%Y-%m-%d")}
     write_json(Path(args.out), rows)
