@@ -108,14 +108,17 @@ def main(argv=None) -> None:
     rows["fit"] = fits
 
     # the run's own fit stage: every default method's search on folds embedded like the test
-    # (regression.fold_embedding=refit; their embeddings come from the cache after a first run)
-    folds, t_folds = timed(lambda: fold_kernels(args.category, train, kern, cfg, ecache, fkey))
+    # (regression.fold_embedding=refit; their embeddings come from the cache after a first run),
+    # on a fresh kernel stage: the shared-fold searches above widened `kern`'s scale axis, and a
+    # later search starts from the scales the kernel stage holds
+    run_kern, t_run_kern = timed(lambda: ImageKernels(emb, train, grid_settings))
+    folds, t_folds = timed(lambda: fold_kernels(args.category, train, run_kern, cfg, ecache, fkey))
     refit = {}
     for m in METHODS:
-        _, refit[m] = timed(lambda: PoseRegressor(m, cfg.regression).fit(train, kern, folds))
+        _, refit[m] = timed(lambda: PoseRegressor(m, cfg.regression).fit(train, run_kern, folds))
     t_fit = sum(refit.values())
-    rows["run_fit"] = {"folds_s": t_folds, "fit_s": t_fit, "per_method_s": refit, "kernels_s": t_grid,
-                       "fit_over_kernels": t_fit / t_grid, "n_train": len(train)}
+    rows["run_fit"] = {"folds_s": t_folds, "fit_s": t_fit, "per_method_s": refit, "kernels_s": t_run_kern,
+                       "fit_over_kernels": t_fit / t_run_kern, "n_train": len(train)}
 
     print(f"selection cost on {args.category} ({len(train)} train images), {platform.node()}, torch {torch.__version__},"
           f" {torch.get_num_threads()} threads")
@@ -127,7 +130,7 @@ def main(argv=None) -> None:
     for m, f in fits.items():
         print(f"{'fit ' + m + ' (grid vs fixed)':<28}{f['grid_s']:>12.3f}{f['fixed_s']:>12.3f}{f['grid_s'] / f['fixed_s']:>8.2f}")
     rf = rows["run_fit"]
-    print(f"{'fit stage (refit folds) vs kernels':<28}{rf['fit_s']:>12.3f}{t_grid:>12.3f}{rf['fit_over_kernels']:>8.2f}"
+    print(f"{'fit stage (refit folds) vs kernels':<28}{rf['fit_s']:>12.3f}{rf['kernels_s']:>12.3f}{rf['fit_over_kernels']:>8.2f}"
           f"   fold kernels {rf['folds_s']:.1f} s")
     rows["machine"] = {"node": platform.node(), "processor": platform.processor(), "threads": torch.get_num_threads(),
                        "torch": torch.__version__, "date": time.strftime("%Y-%m-%d")}

@@ -214,3 +214,18 @@ def test_learned_visual_scale_stops_where_the_loss_is_flat(train, emb_kwargs, co
     assert [e["rgb_scale"] for e in history["rgb_search"]] == [1.0]
     assert history["rgb_search"][0]["grad_u"] != 0.0
     assert not best["unbracketed"] and not best["on_limit"]
+
+
+def test_a_grid_search_does_not_depend_on_the_methods_before_it(train, emb_kwargs, cosine):
+    """A search starts from the configured grid, not from every scale the shared kernel stage
+    holds: scales another method's search (or a learned value) added leave the choice and the
+    searched grid unchanged. Before, later methods of a run searched the earlier ones' widened axes."""
+    emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
+    settings = RegressionSettings(select="grid", fold_embedding="shared")
+    fresh = PoseRegressor("mkr", settings).fit(train, ImageKernels(emb, train, cosine))
+    used = ImageKernels(emb, train, cosine)
+    used.add_rgb_scales([2.0**-5, 0.37, 23.0])  # as an earlier search or learned scale leaves it
+    used.add_depth_scales([2.0**-5, 23.0])
+    after = PoseRegressor("mkr", settings).fit(train, used)
+    assert after.search_grid_ == fresh.search_grid_
+    assert (after.rgb_scale_, after.depth_scale_, after.alpha_rel_) == (fresh.rgb_scale_, fresh.depth_scale_, fresh.alpha_rel_)

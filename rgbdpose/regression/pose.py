@@ -216,8 +216,11 @@ class PoseRegressor:
         is on its edge is widened (``SEARCH_LIMITS``) until the best is interior or the limit holds."""
         s, uses = kernels.settings, self.spec.kernels
         rel = list(self.settings.alpha_grid)
-        r_axis = [float(x) for x in kernels.rgb_nodes] if "rgb" in uses else [float(s.rgb_bandwidth_scale)]
-        d_axis = [float(x) for x in kernels.depth_nodes] if "depth" in uses else [float(s.depth_bandwidth_scale)]
+        # the configured grid, not every scale the kernel stage holds: another method's search
+        # (or a learned scale) may have added some, and one method's choice must not depend on
+        # which methods ran before it
+        r_axis = [float(x) for x in s.nodes("rgb")] if "rgb" in uses else [float(s.rgb_bandwidth_scale)]
+        d_axis = [float(x) for x in s.nodes("depth")] if "depth" in uses else [float(s.depth_bandwidth_scale)]
         (a_lo, a_hi), (s_lo, s_hi) = SEARCH_LIMITS["alpha_rel"], SEARCH_LIMITS["scale"]
         step = (rel[-1] / rel[0]) ** (1.0 / (len(rel) - 1)) if len(rel) > 1 else 10.0
         seen: dict = {}  # (r, d, alpha_rel) -> (error, weights)
