@@ -225,7 +225,6 @@ def test_a_grid_search_does_not_depend_on_the_methods_before_it(train, emb_kwarg
     fresh = PoseRegressor("mkr", settings).fit(train, ImageKernels(emb, train, cosine))
     used = ImageKernels(emb, train, cosine)
     used.add_rgb_scales([2.0**-5, 0.37, 23.0])  # as an earlier search or learned scale leaves it
-    used.add_depth_scales([2.0**-5, 23.0])
     after = PoseRegressor("mkr", settings).fit(train, used)
     assert after.search_grid_ == fresh.search_grid_
     assert (after.rgb_scale_, after.depth_scale_, after.alpha_rel_) == (fresh.rgb_scale_, fresh.depth_scale_, fresh.alpha_rel_)

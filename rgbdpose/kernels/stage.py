@@ -60,7 +60,6 @@ class ImageKernels:
         self.embedding = embedding
         self.settings = settings
         self.train_valid = train.valid if train is not None else _state["train_valid"]
-        self.depth_grid = tuple(settings.nodes("depth"))
         self._rgb: dict[float, tuple[Tensor | None, Tensor]] = {}  # scale -> (raw K (n, n) or None, diag (n,))
         self._memo = None
         if _state is not None:
@@ -106,15 +105,6 @@ class ImageKernels:
     def rgb_nodes(self) -> Tensor:
         """The scales at which the visual kernel has been computed, sorted."""
         return torch.tensor(sorted(self._rgb), dtype=torch.float64)
-
-    @property
-    def depth_nodes(self) -> Tensor:
-        """The depth scales a grid search considers (G itself is exact at any scale)."""
-        return torch.tensor(sorted(self.depth_grid), dtype=torch.float64)
-
-    def add_depth_scales(self, scales) -> None:
-        """Widen the depth grid (nothing to compute: G is a closed form at any scale)."""
-        self.depth_grid = tuple(sorted(set(self.depth_grid) | {float(x) for x in scales}))
 
     def _check_rgb_scale(self, scale: float) -> None:
         if not (math.isfinite(scale) and scale > 0):
@@ -359,12 +349,6 @@ class FoldKernels:
             if kern is not None:
                 kern.add_rgb_scales(scales)
                 kern._test_rows(feats, scales)
-
-    def add_depth_scales(self, scales) -> None:
-        self.full.add_depth_scales(scales)
-        for _, _, kern, _ in self.folds:
-            if kern is not None:
-                kern.add_depth_scales(scales)
 
     def pairs(self, rgb_scale, depth_scale) -> list[tuple[Tensor, Tensor, list[Tensor], list[Tensor]]]:
         """Per fold ``(train index, held-out index, [K_tr, G_tr], [K_ho, G_ho])`` at the scales."""

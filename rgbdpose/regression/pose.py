@@ -92,8 +92,9 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
     log 2 downhill, the step doubling each time, until the derivative changes sign (a bracket; the
     only limit is ``SEARCH_LIMITS["scale"]``, reported if reached), then regula falsi inside the
     bracket, at most ``learned.scale_evaluations`` evaluations in all, ending early where the
-    loss is stationary (``STATIONARY_RTOL``). The evaluation with the lowest loss wins; one found before any bracket, at the outermost scale visited, is reported
-    as on an edge (the budget, not an optimum, ended the search).
+    loss is stationary (``STATIONARY_RTOL``). The evaluation with the lowest loss wins; one
+    found before any bracket, at the outermost scale visited, is reported as on an edge (the
+    budget, not an optimum, ended the search).
     """
     lo, hi = (math.log(x) for x in SEARCH_LIMITS["scale"])
     evals = []
@@ -245,8 +246,7 @@ class PoseRegressor:
                     r_axis, grown = wider, True
             if "depth" in uses:
                 wider = _widen(d_axis, best[1], s_lo, s_hi, 2.0, 1)
-                if wider is not None:
-                    (folds or kernels).add_depth_scales(wider)
+                if wider is not None:  # G is a closed form at any scale: nothing to precompute
                     d_axis, grown = wider, True
             if not grown:
                 break
