@@ -228,3 +228,21 @@ def test_a_grid_search_does_not_depend_on_the_methods_before_it(train, emb_kwarg
     after = PoseRegressor("mkr", settings).fit(train, used)
     assert after.search_grid_ == fresh.search_grid_
     assert (after.rgb_scale_, after.depth_scale_, after.alpha_rel_) == (fresh.rgb_scale_, fresh.depth_scale_, fresh.alpha_rel_)
+
+
+def test_a_fold_too_small_for_its_embedding_names_the_fold(train, emb_kwargs):
+    """An explicit dimension that the whole training set holds but a cross-elevation fold does
+    not (each fold has half the images): the error names the fold, its scheme and its size."""
+    from dataclasses import replace as _replace
+
+    from rgbdpose.cache import StageCache
+    from rgbdpose.config import Config
+    from rgbdpose.errors import ExperimentError
+    from rgbdpose.experiment.fitting import fold_kernels
+
+    n = len(train)  # 60 images, 30 per elevation
+    emb = EmbeddingSettings(**{**emb_kwargs, "dhog_dim": 40})
+    cfg = _replace(Config(), embedding=emb)
+    kernels = ImageKernels(CategoryEmbedding(emb).fit(train), train, cfg.kernels)
+    with pytest.raises(ExperimentError, match=rf"held-out fold 1 of obj \(cross-elevation: .* on 30 training images of the {n}\)"):
+        fold_kernels("obj", train, kernels, cfg, StageCache(None, "embeddings", "t"), "k")
