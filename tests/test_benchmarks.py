@@ -40,6 +40,7 @@ def _quick_args(name: str, cache: Path, root: Path, tmp: Path) -> list[str]:
         "features.py": [],
         "embedding.py": [],
         "set_kernel_grad.py": ["--no-memory"],
+        "set_kernel_chunks.py": [],
         "protocol_scale.py": ["--cache-dir", str(cache)],
         "approximations.py": ["--cache-dir", str(cache)],
         "selection.py": ["--data-root", str(root), "--category", "coffee_mug", "--cache-dir", str(tmp / "c")],
@@ -49,7 +50,7 @@ def _quick_args(name: str, cache: Path, root: Path, tmp: Path) -> list[str]:
 
 def test_every_benchmark_has_a_smoke_run():
     assert set(BENCHMARKS) == {"approximations.py", "ard_step.py", "distributed_speedup.py", "embedding.py", "features.py",
-                               "protocol_scale.py", "selection.py", "set_kernel_grad.py"}
+                               "protocol_scale.py", "selection.py", "set_kernel_chunks.py", "set_kernel_grad.py"}
 
 
 @pytest.mark.slow

@@ -160,7 +160,7 @@ def local_feature_graph(
     alpha: float = 1.0,
     sigma_theta: float | None = None,
     symmetrize: str = "max",
-    chunk_elements: int = 1 << 24,
+    chunk_elements: int = 1 << 22,
     knn: str = "exact",
     seed: int = 0,
     return_sigma_f: bool = False,

@@ -28,7 +28,7 @@ def knn_search(
     n_neighbors: int,
     query_groups: Tensor | None = None,
     database_groups: Tensor | None = None,
-    chunk_elements: int = 1 << 24,
+    chunk_elements: int = 1 << 22,
     search_dtype: torch.dtype | None = torch.float32,
 ) -> tuple[Tensor, Tensor]:
     """Exact k nearest neighbours by Euclidean distance, chunked over the queries.

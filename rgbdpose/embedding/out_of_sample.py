@@ -46,7 +46,7 @@ def embed_out_of_sample(
     n_neighbors: int,
     alpha: float = 1.0,
     ridge: float = 1e-8,
-    chunk_elements: int = 1 << 24,
+    chunk_elements: int = 1 << 22,
     exclude: tuple[Tensor, Tensor] | None = None,
 ) -> Tensor:
     """Embed the local features of test images into a fixed training embedding.

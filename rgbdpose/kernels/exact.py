@@ -38,19 +38,14 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from rgbdpose.kernels.image import _check_sets, _check_sigma, _masked, mirror_upper, set_kernel_diag, symmetric_pair
+from rgbdpose.kernels.image import (CHUNK_ELEMENTS, _check_sets, _check_sigma, _masked, default_chunk_size, mirror_upper,
+                                   set_kernel_diag, symmetric_pair)
 from rgbdpose.profiling import stage
 
 __all__ = ["exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag"]
 
-#: Elements of one chunk's ``(chunk, K, B, K2)`` block of pair terms (the same bound as
-#: ``set_kernel``'s default); forward holds two such blocks at a time, backward one.
-CHUNK_ELEMENTS = 1 << 24
-
-
-def default_chunk_size(k: int, b: int, k2: int) -> int:
-    """Images of ``ya`` per chunk so that one ``(chunk, K, B, K2)`` block has about 2^24 elements."""
-    return max(1, CHUNK_ELEMENTS // max(1, k * b * k2))
+# One chunk's block of pair terms has about CHUNK_ELEMENTS elements (set_kernel's bound);
+# forward holds two such blocks at a time, backward one.
 
 
 def _pair_sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
@@ -169,7 +164,7 @@ def exact_set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chun
         sigma: bandwidth, a positive float or a one-element tensor (learnable if it requires
             grad; its gradient comes back in its own dtype and shape).
         chunk_size: images of ``ya`` per chunk; default bounds one ``(chunk, K, B, K2)``
-            block to about 2^24 elements.
+            block to about ``CHUNK_ELEMENTS`` elements.
 
     Returns:
         ``(A, B)`` in ``ya``'s dtype, on its device.

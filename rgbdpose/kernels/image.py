@@ -24,12 +24,26 @@ from torch import Tensor
 from rgbdpose.profiling import stage
 
 __all__ = [
+    "CHUNK_ELEMENTS",
+    "default_chunk_size",
     "rbf_kernel",
     "set_kernel",
     "set_kernel_diag",
     "median_heuristic",
     "normalize_kernel",
 ]
+
+
+#: Elements of one chunk's ``(chunk, K, B, K2)`` block of pair terms in the set kernels (and of
+#: one distance block in the neighbour searches). 2^22 float32 values (16 MB) stay below glibc's
+#: mmap threshold and near the cache: at 2^24 every block was a fresh mmap, page-faulted on first
+#: touch, and the 300-image training kernel took 1.77 s against 0.78 s (``benchmarks/set_kernel_chunks.py``).
+CHUNK_ELEMENTS = 1 << 22
+
+
+def default_chunk_size(k: int, b: int, k2: int) -> int:
+    """Images of ``ya`` per chunk so that one ``(chunk, K, B, K2)`` block has about :data:`CHUNK_ELEMENTS` elements."""
+    return max(1, CHUNK_ELEMENTS // max(1, k * b * k2))
 
 
 def _check_sigma(sigma) -> None:
@@ -142,7 +156,7 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
         vb: ``(B, K2)`` bool.
         sigma: bandwidth, a positive float or scalar tensor, or a 1-D tensor of S bandwidths.
         chunk_size: images of ``ya`` per chunk; default bounds one chunk's
-            ``(chunk, K, B, K2)`` block to about 2^24 elements.
+            ``(chunk, K, B, K2)`` block to about :data:`CHUNK_ELEMENTS` elements.
 
     Returns:
         ``(A, B)``, or ``(S, A, B)`` for a 1-D ``sigma``. Given the same tensors twice (``yb is
@@ -162,7 +176,7 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
     a, k = ya.shape[:2]
     b, k2 = yb.shape[:2]
     if chunk_size is None:
-        chunk_size = max(1, (1 << 24) // max(1, k * b * k2))
+        chunk_size = default_chunk_size(k, b, k2)
     if chunk_size < 1:
         raise ValueError(f"expected chunk_size >= 1, got {chunk_size}")
     gammas = _gammas(sigma, ya)
