@@ -1,6 +1,6 @@
 """A disk cache for expensive stage results, keyed by the settings and code version.
 
-Each stage (features, embeddings) stores one file per key. The key is a hash of a JSON
+Each stage (features, embeddings, kernels) stores one file per key. The key is a hash of a JSON
 description of everything the result depends on, including the stage's ``version`` string,
 which is bumped whenever the stage's code changes its output. A cache made by different
 settings or code is therefore never reused.
@@ -48,15 +48,27 @@ class StageCache:
         safe = "".join(c if c.isalnum() or c in "-_." else "_" for c in name)
         return self.root / f"{safe}-{key}.pt"
 
-    def get_or_compute(self, name: str, description: Any, compute: Callable[[], Any]) -> tuple[Any, bool]:
-        """Return ``(value, reused)``: the cached value, or ``compute()`` stored for next time."""
+    def load(self, name: str, description: Any) -> Any | None:
+        """The cached value, or None (no cache, no file, or a damaged file, which is removed)."""
         path = self.path(name, description)
         if path is not None and path.is_file():
             try:
-                return torch.load(path, weights_only=True, map_location="cpu"), True
+                return torch.load(path, weights_only=True, map_location="cpu")
             except Exception:  # a damaged cache file is recomputed, never trusted
                 path.unlink(missing_ok=True)
-        value = compute()
+        return None
+
+    def save(self, name: str, description: Any, value: Any) -> None:
+        """Store ``value`` (atomically; replaces an older value of the key)."""
+        path = self.path(name, description)
         if path is not None:
             torch_save(path, value)
+
+    def get_or_compute(self, name: str, description: Any, compute: Callable[[], Any]) -> tuple[Any, bool]:
+        """Return ``(value, reused)``: the cached value, or ``compute()`` stored for next time."""
+        value = self.load(name, description)
+        if value is not None:
+            return value, True
+        value = compute()
+        self.save(name, description, value)
         return value, False

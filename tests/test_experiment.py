@@ -210,10 +210,15 @@ def test_eval_writes_its_own_folder_and_leaves_training_files_alone(first_run, c
 
 def test_same_seed_same_metrics_and_resume(first_run, cache_dir, tmp_path):
     out = tmp_path / "b"
-    run_training(_cfg(cache_dir, out), echo=lambda *_: None)
+    lines = []
+    run_training(_cfg(cache_dir, out), echo=lines.append)
+    # the first run's kernel stages (and their folds) came from the kernel cache, to the bit
+    assert any("and 2 groups' kernels" in x for x in lines), lines
     a, wa = _methods(first_run / "metrics.json")
     b, wb = _methods(out / "metrics.json")
     assert a == b and wa == wb
+    pa = (first_run / "predictions.csv").read_text()
+    assert (out / "predictions.csv").read_text() == pa
     # a second call on the same folder reuses every finished group
     lines = []
     run_training(_cfg(cache_dir, out), echo=lines.append)

@@ -369,3 +369,43 @@ def test_a_set_against_itself_computes_the_upper_blocks_only(chunk):
     (g_half,) = torch.autograd.grad((k_half * w).sum(), s)
     (g_full,) = torch.autograd.grad((k_full * w).sum(), s)
     torch.testing.assert_close(g_half, g_full, rtol=1e-5, atol=1e-7)
+
+
+def test_kernel_from_its_slope_has_the_exact_kernels_value_and_bandwidth_gradient():
+    from rgbdpose.kernels import kernel_at_bandwidth, set_kernel_with_slope
+
+    g = torch.Generator().manual_seed(3)
+    ya = torch.randn(6, 5, 3, generator=g, dtype=torch.float64)
+    yb = torch.randn(4, 7, 3, generator=g, dtype=torch.float64)
+    va, vb = torch.rand(6, 5, generator=g) > 0.2, torch.rand(4, 7, generator=g) > 0.2
+    w = torch.randn(6, 4, generator=g, dtype=torch.float64)
+    for a, av, b, bv, wt in ((ya, va, yb, vb, w), (ya, va, ya, va, torch.randn(6, 6, generator=g, dtype=torch.float64))):
+        s1 = torch.tensor(0.9, dtype=torch.float64, requires_grad=True)
+        K1 = exact_set_kernel(a, av, b, bv, s1)
+        (g1,) = torch.autograd.grad((wt * K1).sum(), s1)
+        K, S = set_kernel_with_slope(a, av, b, bv, 0.9)
+        s2 = torch.tensor(0.9, dtype=torch.float64, requires_grad=True)
+        K2 = kernel_at_bandwidth(K, S, s2)
+        (g2,) = torch.autograd.grad((wt * K2).sum(), s2)
+        torch.testing.assert_close(K2.detach(), K1.detach(), rtol=0, atol=0)
+        torch.testing.assert_close(g2, g1, rtol=0, atol=0)
+        # and it is the derivative: central differences of the exact kernel
+        h = 1e-5
+        fd = ((wt * exact_set_kernel(a, av, b, bv, 0.9 + h)).sum() - (wt * exact_set_kernel(a, av, b, bv, 0.9 - h)).sum()) / (2 * h)
+        assert float(g2) == pytest.approx(float(fd), rel=1e-6)
+    with pytest.raises(ValueError, match="one shape"):
+        kernel_at_bandwidth(K, S[:2], s2)
+
+
+def test_plain_and_exact_set_kernels_share_one_loop_to_the_bit():
+    """set_kernel (no graph, any grid of bandwidths) and exact_set_kernel sum the same pairs in the
+    same order, so a kernel stage gives the same values whichever computed a scale first."""
+    g = torch.Generator().manual_seed(5)
+    y = torch.randn(30, 9, 5, generator=g)
+    v = torch.rand(30, 9, generator=g) > 0.2
+    yb, vb = torch.randn(20, 7, 5, generator=g), torch.rand(20, 7, generator=g) > 0.2
+    s = torch.tensor(1.3, requires_grad=True)
+    for a, av, b, bv in ((y, v, y, v), (y, v, yb, vb)):
+        grid = set_kernel(a, av, b, bv, torch.tensor([0.5, 1.3]))
+        torch.testing.assert_close(grid[1], exact_set_kernel(a, av, b, bv, s).detach(), rtol=0, atol=0)
+        torch.testing.assert_close(grid[1], set_kernel(a, av, b, bv, 1.3), rtol=0, atol=0)

@@ -7,6 +7,8 @@ from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.kernels import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag
 from rgbdpose.kernels.settings import KernelSettings
+import rgbdpose.kernels.stage as stage_mod
+from rgbdpose.cache import StageCache
 from rgbdpose.kernels.stage import ImageKernels
 
 
@@ -152,3 +154,54 @@ def test_a_differentiable_test_pass_is_kept_for_the_plain_call(data, monkeypatch
     fresh, _ = ImageKernels(emb, train, cosine).test(test, 1.7)
     torch.testing.assert_close(Kt, fresh, atol=1e-6, rtol=1e-6)
     torch.testing.assert_close(Kt, Kt_grad.detach(), atol=0, rtol=0)
+
+
+def _learn_step(kern, features, r0):
+    """Kernels at a learnable visual scale r0 (train and test) and the gradient of a fixed loss in it."""
+    r = torch.tensor(r0, dtype=torch.float64, requires_grad=True)
+    K, _ = kern.train(r, None)
+    Kt, _ = kern.test(features, r, None)
+    w = torch.linspace(-1.0, 1.0, K.numel(), dtype=torch.float64).reshape(K.shape)
+    loss = (w * K).sum() + Kt.square().sum()
+    (g,) = torch.autograd.grad(loss, r)
+    return K.detach(), Kt.detach(), float(g)
+
+
+def test_a_stored_kernel_stage_gives_the_same_kernels_and_gradients_without_a_pass(data, cosine, monkeypatch, tmp_path):
+    train, test, emb = data
+    first = ImageKernels(emb, train, cosine)
+    K0, Kt0 = first.train(1.7)[0], first.test(test, 1.7)[0]
+    Kl0, Ktl0, g0 = _learn_step(first, test, 0.8)
+    assert first.passes > 0
+    store = first.store()
+    # a round trip through a cache file keeps every value (stored in the coordinates' dtype)
+    cache = StageCache(tmp_path, "kernels", "t")
+    cache.save("g", {"k": 1}, store)
+    loaded = cache.load("g", {"k": 1})
+
+    def no_pass(*a, **k):
+        raise AssertionError("a stored kernel stage made a pass over the feature pairs")
+
+    for name in ("set_kernel", "set_kernel_with_slope", "exact_set_kernel"):
+        monkeypatch.setattr(stage_mod, name, no_pass)
+    again = ImageKernels(emb, train, cosine, store=loaded)
+    torch.testing.assert_close(again.train(1.7)[0], K0, rtol=0, atol=0)
+    torch.testing.assert_close(again.test(test, 1.7)[0], Kt0, rtol=0, atol=0)
+    Kl1, Ktl1, g1 = _learn_step(again, test, 0.8)
+    torch.testing.assert_close(Kl1, Kl0, rtol=0, atol=0)
+    torch.testing.assert_close(Ktl1, Ktl0, rtol=0, atol=0)
+    assert g1 == g0
+    assert again.passes == 0
+    # another feature set's rows are not taken from the store: they need a pass
+    with pytest.raises(AssertionError, match="made a pass"):
+        again.test(train.subset(torch.arange(5)), 1.7)
+
+
+def test_a_store_of_other_coordinates_is_ignored(data, cosine):
+    train, test, emb = data
+    store = ImageKernels(emb, train, cosine).store()
+    store["sigma_rgb"] = store["sigma_rgb"] * 1.01  # as if made from another embedding
+    other = ImageKernels(emb, train, cosine, store=store)
+    assert other.passes == 1  # computed its own training kernel
+    fresh = ImageKernels(emb, train, cosine)
+    torch.testing.assert_close(other.train()[0], fresh.train()[0], rtol=0, atol=0)

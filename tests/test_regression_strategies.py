@@ -162,3 +162,26 @@ def test_end_to_end_searches_refuse_what_they_cannot_learn_on(synthetic_split):
         PoseRegressor("mkl-depth-e2e", RegressionSettings(heldout="loo")).fit(train, ImageKernels(emb, train))
     with pytest.raises(ValueError, match="kernels.normalize none or cosine"):
         PoseRegressor("mkl-ard").fit(train, ImageKernels(emb, train, KernelSettings(normalize="trace")))
+
+
+def test_m_measure_candidates_keep_each_kernels_path_across_a_grid(monkeypatch):
+    """A grid search's memo makes one single-kernel path per (kernel, scale, λ grid), and the errors
+    and weights are those computed without it."""
+    import rgbdpose.regression.strategies as st
+
+    K1, G1, V = _kernels(seed=1)
+    K2, G2, _ = _kernels(seed=2)
+    Ks, Gs = {0.5: K1, 2.0: K2}, {0.5: G1, 2.0: G2}
+    rel = torch.tensor([1e-3, 1e-2, 1e-1], dtype=torch.float64)
+    plain = {(r, d): MMeasureWeighting().candidate_errors(Ks[r], Gs[d], V, None, rel, 0.01) for r in Ks for d in Gs}
+    calls = []
+    real = st.heldout_path
+    monkeypatch.setattr(st, "heldout_path", lambda k, *a: calls.append(k) or real(k, *a))
+    memo = {}
+    for (r, d), (err, ws) in plain.items():
+        err2, ws2 = MMeasureWeighting().candidate_errors(Ks[r], Gs[d], V, None, rel, 0.01, memo=(r, d, memo))
+        assert err2 == err
+        for a, b in zip(ws2, ws):
+            torch.testing.assert_close(a, b, rtol=0, atol=0)
+    single = [k for k in calls if any(k is x for x in (K1, K2, G1, G2))]
+    assert len(single) == 4  # K at two scales, G at two scales; without the memo 8

@@ -246,3 +246,30 @@ def test_a_fold_too_small_for_its_embedding_names_the_fold(train, emb_kwargs):
     kernels = ImageKernels(CategoryEmbedding(emb).fit(train), train, cfg.kernels)
     with pytest.raises(ExperimentError, match=rf"held-out fold 1 of obj \(cross-elevation: .* on 30 training images of the {n}\)"):
         fold_kernels("obj", train, kernels, cfg, StageCache(None, "embeddings", "t"), "k")
+
+
+def test_refit_folds_at_one_visual_scale_give_the_pairs_to_the_bit_and_the_depth_gradient(train, emb_kwargs, tmp_path):
+    """pairs_at(r)(d), learned MKL's inner builder, is pairs(r, d): the values to the bit, the
+    gradient in d to rounding (one shared γ for a fold's two depth kernels sums in another order)."""
+    from rgbdpose.cache import StageCache
+    from rgbdpose.config import Config
+    from rgbdpose.experiment.fitting import fold_kernels
+
+    cfg = replace(Config(), embedding=EmbeddingSettings(**emb_kwargs))
+    kernels = ImageKernels(CategoryEmbedding(cfg.embedding).fit(train), train, cfg.kernels)
+    folds = fold_kernels("obj", train, kernels, cfg, StageCache(tmp_path, "embeddings", "t"), "k")
+    at = folds.pairs_at(0.7)
+
+    def total(pairs):
+        return sum(k.sum() for _, _, ktr, kho in pairs for k in ktr + kho)
+
+    for d in (0.5, 1.3):
+        da = torch.tensor(d, dtype=torch.float64, requires_grad=True)
+        db = torch.tensor(d, dtype=torch.float64, requires_grad=True)
+        fast, slow = at(da), folds.pairs(0.7, db)
+        for (tr1, ho1, k1, h1), (tr2, ho2, k2, h2) in zip(fast, slow):
+            assert torch.equal(tr1, tr2) and torch.equal(ho1, ho2)
+            for x, y in zip(k1 + h1, k2 + h2):
+                torch.testing.assert_close(x, y, rtol=0, atol=0)
+        (ga,), (gb,) = torch.autograd.grad(total(fast), da), torch.autograd.grad(total(slow), db)
+        assert float(ga) == pytest.approx(float(gb), rel=1e-13) and float(ga) != 0.0

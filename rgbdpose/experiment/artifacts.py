@@ -21,6 +21,7 @@ from .results import GroupResult
 __all__ = [
     "FEATURES_VERSION",
     "EMBEDDING_VERSION",
+    "KERNELS_VERSION",
     "CHECKPOINT_VERSION",
     "result_key",
     "eval_dir",
@@ -35,6 +36,7 @@ log = logging.getLogger("rgbdpose")
 #: Bump when a stage's code changes its output, so that old caches are not reused.
 FEATURES_VERSION = "features-2"  # 2: dHOG through the buffered path (last-bit changes)
 EMBEDDING_VERSION = "embedding-1"
+KERNELS_VERSION = "kernels-1"  # the raw visual kernels of a kernel stage (ImageKernels.store)
 CHECKPOINT_VERSION = 2  # 2: the kernel stage saves its own state; per-method hyperparameters
 
 

@@ -25,17 +25,19 @@ from .environment import Timer, group_seed
 from .inputs import check_finite, cnn_inputs, feature_description, load_features
 from .results import GroupResult, Labels, Sweep
 
-__all__ = ["GroupFit", "Caches", "kernel_settings", "build_regressor",
+__all__ = ["GroupFit", "Caches", "kernel_settings", "build_regressor", "save_kernel_stores",
            "kernel_weights", "fit_kernel_methods", "fit_cnn", "process_group"]
 
 
 @dataclass
 class Caches:
-    """The stage caches of a run and how often each was reused."""
+    """The stage caches of a run and how often each was reused (``kernels``: groups whose kernel
+    stage, with its folds, made no pass over the feature pairs)."""
 
     features: StageCache
     embeddings: StageCache
-    reused: dict = field(default_factory=lambda: {"features": 0, "embeddings": 0, "groups": 0})
+    kernels: StageCache | None = None
+    reused: dict = field(default_factory=lambda: {"features": 0, "embeddings": 0, "kernels": 0, "groups": 0})
 
 
 @dataclass
@@ -90,6 +92,18 @@ def kernel_weights(reg: PoseRegressor) -> dict | None:
     return {"rgb": float(reg.weights_[0]), "depth": float(reg.weights_[1])}
 
 
+def _embedding_key(cfg: Config, feature_key: str, fold: dict | None) -> dict:
+    """What an embedding depends on (its cache key; the kernel cache's key builds on it)."""
+    key = {"features": feature_key, "settings": _cache_settings(cfg.embedding.to_dict()), "seed": cfg.seed}
+    if fold is not None:
+        key["fold"] = fold
+    return key
+
+
+def _stage_name(group: str, fold: dict | None) -> str:
+    return group if fold is None else f"{group}-fold-{fold['scheme']}-{fold['label']}"
+
+
 def _embed(group: str, train: FeatureSet, cfg: Config, cache: StageCache, feature_key: str,
            fold: dict | None = None) -> tuple:
     """The group's embedding (or, with ``fold``, that of a held-out fold's training part), cached."""
@@ -98,20 +112,52 @@ def _embed(group: str, train: FeatureSet, cfg: Config, cache: StageCache, featur
     def compute():
         return CategoryEmbedding(settings, seed=cfg.seed).fit(train).to_state()
 
-    key = {"features": feature_key, "settings": _cache_settings(settings.to_dict()), "seed": cfg.seed}
-    name = group
-    if fold is not None:
-        key["fold"] = fold
-        name = f"{group}-fold-{fold['scheme']}-{fold['label']}"
-    state, reused = cache.get_or_compute(name, key, compute)
+    name = _stage_name(group, fold)
+    state, reused = cache.get_or_compute(name, _embedding_key(cfg, feature_key, fold), compute)
     embedding = CategoryEmbedding.from_state(state)
     for t in embedding.train_embeddings():
         check_finite(t, "embedding", name, train.paths)
     return embedding, state, reused
 
 
+def _kernel_store_key(cfg: Config, feature_key: str, fold: dict | None, test: FeatureSet) -> dict:
+    """What a kernel stage's raw visual kernels depend on: the embedding, how the training rows are
+    made, and the images of its test rows (not the scales, which the store holds by value, nor
+    the normalisation, applied after)."""
+    return {"embedding": _embedding_key(cfg, feature_key, fold), "train_rows": cfg.kernels.train_rows,
+            "test": cache_key(list(test.paths))}
+
+
+def _kernel_stage(embedding, train: FeatureSet, test: FeatureSet, cfg: Config, group: str, fold: dict | None,
+                  cache: StageCache | None, feature_key: str) -> ImageKernels:
+    """A kernel stage seeded from the kernel cache (exact set kernel only), with a note of how to save it."""
+    settings = kernel_settings(cfg)
+    store = None
+    cacheable = cache is not None and settings.set_kernel == "exact"
+    if cacheable:
+        key = _kernel_store_key(cfg, feature_key, fold, test)
+        store = cache.load(_stage_name(group, fold), key)
+    kern = ImageKernels(embedding, train, settings, store=store)
+    kern.test(test)  # the test (or held-out) rows at every scale it has, now
+    kern._store_to = (cache, _stage_name(group, fold), key) if cacheable else None
+    return kern
+
+
+def save_kernel_stores(kernels: ImageKernels, folds: "FoldKernels | None") -> bool:
+    """Save the kernel stage and its folds where they made a pass over the pairs; True if none did."""
+    stages = [kernels] + ([] if folds is None or folds.mode != "refit" else [k for _, _, k, _ in folds.folds])
+    fresh = True
+    for k in stages:
+        target = getattr(k, "_store_to", None)
+        if k.passes and target is not None:
+            cache, name, key = target
+            cache.save(name, key, k.store())
+            fresh = False
+    return fresh
+
+
 def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Config, cache: StageCache,
-                 feature_key: str) -> FoldKernels | None:
+                 feature_key: str, kernel_cache: StageCache | None = None) -> FoldKernels | None:
     """The held-out folds embedded like the test video (``regression.fold_embedding=refit``): per
     fold, an embedding and kernel stage fitted on the fold's training images only, and the
     held-out images embedded out of sample. None under ``heldout=loo`` or with shared folds (the
@@ -135,15 +181,15 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
                 raise ExperimentError(
                     f"the held-out fold {label} of {group} ({r.heldout}: its embedding is fitted on {len(tr)} "
                     f"training images of the {len(train)}): {err}") from err
-        kern = ImageKernels(emb, part, kernel_settings(cfg))
         held = train.subset(ho)
-        kern.test(held)  # the held-out rows at every grid scale, now
+        kern = _kernel_stage(emb, part, held, cfg, group, fold, kernel_cache, feature_key)
         folds.append((tr.to(kernels.device), ho.to(kernels.device), kern, held))
     return FoldKernels(folds, kernels, "refit")
 
 
-def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, cfg: Config, group: str):
-    kernels = ImageKernels(embedding, train, kernel_settings(cfg))
+def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, cfg: Config, group: str,
+             cache: StageCache | None = None, feature_key: str = ""):
+    kernels = _kernel_stage(embedding, train, test, cfg, group, None, cache, feature_key)
     Kt, Gt = kernels.test(test)
     K, G = kernels.train()
     for name, t in (("K", K), ("G", G), ("K test", Kt), ("G test", Gt)):
@@ -152,21 +198,22 @@ def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, 
 
 
 def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: Config, embed_cache: StageCache,
-                       feature_key: str, timer: Timer) -> bool:
-    """Fit every requested kernel method of one group into ``fit``; True if the embedding was cached."""
+                       feature_key: str, timer: Timer, kernel_cache: StageCache | None = None) -> tuple[bool, bool]:
+    """Fit every requested kernel method of one group into ``fit``; whether the embedding was
+    cached, and whether every visual kernel came from the kernel cache (no pass over the pairs)."""
     res = fit.result
     methods = [m for m in cfg.methods if spec(m).kernels]
     if not methods:
-        return False
+        return False, False
     with timer("embedding"):
         embedding, fit.embedding, reused = _embed(res.group, train, cfg, embed_cache, feature_key)
     with timer("kernels"):
-        kernels = _kernels(embedding, train, test, cfg, res.group)
+        kernels = _kernels(embedding, train, test, cfg, res.group, kernel_cache, feature_key)
         res.kernel_stats = kernels.stats(test)
     folds = None
     if any(build_regressor(m, cfg).needs_folds() for m in methods):
         with timer("folds"):
-            folds = fold_kernels(res.group, train, kernels, cfg, embed_cache, feature_key)
+            folds = fold_kernels(res.group, train, kernels, cfg, embed_cache, feature_key, kernel_cache)
     for m in methods:
         with timer("fit"):
             reg = build_regressor(m, cfg).fit(train, kernels, folds)
@@ -189,11 +236,12 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
             pred, alphas = eta_sweep(kernels, train, test, grid, cfg.regression, seed=cfg.seed, folds=folds)
             res.sweep = Sweep(eta=grid, pred=pred, alpha=alphas)
     fit.kernels = kernels.to_state()  # after the fits: every scale a search or a learned value added
+    kernels_reused = save_kernel_stores(kernels, folds) and kernel_cache is not None
     # Image-level coordinates for the projector: the mean of each image's embedded features.
     Y = embedding.train_embeddings()[0]
     v = train.valid.unsqueeze(-1).to(Y.dtype)
     res.projector = ((Y * v).sum(1) / v.sum(1).clamp_min(1)).cpu()
-    return reused
+    return reused, kernels_reused
 
 
 def fit_cnn(fit: GroupFit, train_ds: RGBDObjectDataset, tr_idx, test_ds: RGBDObjectDataset, te_idx,
@@ -237,7 +285,9 @@ def process_group(group: str, split: tuple, train_ds: RGBDObjectDataset, test_ds
     fit = GroupFit(GroupResult(group, Labels.of(test), train_n=len(train), train_paths=train.paths))
     torch.manual_seed(group_seed(cfg.seed, group))
     fkey = cache_key(feature_description(train_ds, tr_idx, cfg))
-    caches.reused["embeddings"] += int(fit_kernel_methods(fit, train, test, cfg, caches.embeddings, fkey, timer))
+    emb_reused, kern_reused = fit_kernel_methods(fit, train, test, cfg, caches.embeddings, fkey, timer, caches.kernels)
+    caches.reused["embeddings"] += int(emb_reused)
+    caches.reused["kernels"] += int(kern_reused)
     if any(spec(m).regressor.name == "cnn" for m in cfg.methods):
         with timer("cnn"):
             fit_cnn(fit, train_ds, tr_idx, test_ds, te_idx, cfg, device)

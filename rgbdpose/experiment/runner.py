@@ -22,7 +22,7 @@ from rgbdpose.errors import ExperimentError
 from rgbdpose.profiling import profile_trace
 from rgbdpose.report.table import format_selection
 
-from .artifacts import EMBEDDING_VERSION, FEATURES_VERSION, load_finished, result_key, save_group, write_results
+from .artifacts import EMBEDDING_VERSION, FEATURES_VERSION, KERNELS_VERSION, load_finished, result_key, save_group, write_results
 from .environment import Timer, apply_threads, git_commit, machine_info, resolve_device
 from .fitting import Caches, process_group
 from .inputs import open_datasets, resolve_data_root, split_groups
@@ -80,7 +80,8 @@ def _fit_groups(run: _Run, groups: dict, train_ds, test_ds) -> tuple[list, dict]
     cfg = run.cfg
     mine = assign_groups({g: len(v[0]) for g, v in groups.items()}, run.ctx.world_size)[run.ctx.rank]
     caches = Caches(StageCache(cfg.data.cache_dir, "features", FEATURES_VERSION),
-                    StageCache(cfg.data.cache_dir, "embeddings", EMBEDDING_VERSION))
+                    StageCache(cfg.data.cache_dir, "embeddings", EMBEDDING_VERSION),
+                    StageCache(cfg.data.cache_dir, "kernels", KERNELS_VERSION))
     run_key = result_key(cfg)
     results = []
     for group in tqdm(mine, desc="categories", disable=not (cfg.progress and run.ctx.is_main)):
@@ -144,8 +145,8 @@ def _train(cfg: Config, echo: Callable[[str], None], sweep: dict | None = None) 
         return run.run_dir
     results, reused, stage_s = _merge(gathered)
     run.echo(
-        f"cache: reused {reused['groups']} finished groups, {reused['features']} feature sets "
-        f"and {reused['embeddings']} embeddings"
+        f"cache: reused {reused['groups']} finished groups, {reused['features']} feature sets, "
+        f"{reused['embeddings']} embeddings and {reused['kernels']} groups' kernels"
     )
     timing = {k: round(v, 3) for k, v in stage_s.items()}
     timing["total"] = round(time.perf_counter() - t_start, 3)

@@ -7,8 +7,10 @@ How the kernels are weighted and combined for regression is in :mod:`rgbdpose.re
 this package imports nothing from :mod:`rgbdpose.regression`.
 """
 
-from .exact import exact_set_kernel, exact_set_kernel_ard, exact_set_kernel_diag  # noqa: F401
+from .exact import (exact_set_kernel, exact_set_kernel_ard, exact_set_kernel_diag, kernel_at_bandwidth,  # noqa: F401
+                    set_kernel_with_slope)
 from .image import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag  # noqa: F401
 from .image import __all__ as _image_all
 
-__all__ = [*_image_all, "exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag"]
+__all__ = [*_image_all, "exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag", "kernel_at_bandwidth",
+           "set_kernel_with_slope"]

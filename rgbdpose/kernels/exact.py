@@ -38,21 +38,15 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from rgbdpose.kernels.image import (CHUNK_ELEMENTS, _check_sets, _check_sigma, _masked, default_chunk_size, mirror_upper,
-                                   set_kernel_diag, symmetric_pair)
+from rgbdpose.kernels.image import (CHUNK_ELEMENTS, _check_sets, _check_sigma, _inverse_counts, _masked, _pair_sq_dist,
+                                   _pair_sums, default_chunk_size, set_kernel_diag)
 from rgbdpose.profiling import stage
 
-__all__ = ["exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag"]
+__all__ = ["exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag", "kernel_at_bandwidth",
+           "set_kernel_with_slope"]
 
 # One chunk's block of pair terms has about CHUNK_ELEMENTS elements (set_kernel's bound);
 # forward holds two such blocks at a time, backward one.
-
-
-def _pair_sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
-    """``(M, N)`` squared distances of rows ``a`` ``(M, d)`` and ``b`` ``(N, d)`` (``b_sq`` their
-    squared norms), clamped at 0: ``_sq_dist``'s expansion, built in place in one block."""
-    d2 = torch.addmm(b_sq[None, :], a, b.T, beta=1.0, alpha=-2.0)
-    return d2.add_(a.square().sum(-1)[:, None]).clamp_(min=0.0)
 
 
 def _check_pair(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> None:
@@ -66,46 +60,16 @@ def _check_pair(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> None:
         raise ValueError(f"expected ya and yb with the same d, got {ya.shape[-1]} and {yb.shape[-1]}")
 
 
-def _inverse_counts(va: Tensor, vb: Tensor, dtype: torch.dtype) -> Tensor:
-    """``(A, B)`` values ``1 / (n_a n_b)``, 0 where an image has no valid feature."""
-    denom = va.sum(-1).to(dtype)[:, None] * vb.sum(-1).to(dtype)[None, :]
-    return torch.where(denom > 0, 1.0 / denom.clamp(min=1.0), torch.zeros((), dtype=dtype, device=denom.device))
-
-
 class _ExactSetKernel(torch.autograd.Function):
     """``K`` of the mean-map set kernel; saves the inputs and ``S`` only (see the module docstring)."""
 
     @staticmethod
     def forward(ctx, ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma: Tensor, chunk_size: int) -> Tensor:
-        a, k = ya.shape[:2]
-        b, k2 = yb.shape[:2]
-        gamma = 1.0 / (2.0 * sigma * sigma)
-        ya_, ybf = _masked(ya, va), _masked(yb, vb).reshape(b * k2, -1)
-        yb_sq = ybf.square().sum(-1)
-        wb = vb.to(ya.dtype)
         want_s = ctx.needs_input_grad[4]
-        ksum = ya.new_zeros(a, b)
-        ssum = ya.new_zeros(a, b) if want_s else None
-        sym = symmetric_pair(ya, va, yb, vb)
-        for s in range(0, a, chunk_size):
-            yc = ya_[s : s + chunk_size]
-            c = yc.shape[0]
-            j = s if sym else 0  # a training kernel: the columns from the chunk's diagonal on
-            wa = va[s : s + chunk_size].to(ya.dtype)
-            d2 = _pair_sq_dist(yc.reshape(c * k, -1), ybf[j * k2 :], yb_sq[j * k2 :]).reshape(c, k, b - j, k2)
-            # Masked sums: invalid features of either side weigh 0 (their values are zeros, not NaN).
-            e = torch.mul(d2, -gamma).exp_().mul_(wb[j:])
-            ksum[s : s + c, j:] = torch.einsum("ikj,ik->ij", e.sum(-1), wa)
-            if want_s:
-                ssum[s : s + c, j:] = torch.einsum("ikj,ik->ij", d2.mul_(e).sum(-1), wa)
-            del d2, e
-        if sym:
-            ksum = mirror_upper(ksum)
-            ssum = mirror_upper(ssum) if want_s else None
-        inv = _inverse_counts(va, vb, ya.dtype)
+        K, S = _pair_sums(ya, va, yb, vb, (1.0 / (2.0 * sigma * sigma)).reshape(1), chunk_size, want_s)
         ctx.chunk_size = chunk_size
-        ctx.save_for_backward(ya, va, yb, vb, sigma, ssum * inv if want_s else None)
-        return ksum * inv
+        ctx.save_for_backward(ya, va, yb, vb, sigma, S[0] if want_s else None)
+        return K[0]
 
     @staticmethod
     @once_differentiable
@@ -190,6 +154,65 @@ def exact_set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chun
     if not torch.is_grad_enabled():
         s = s.detach()  # no graph will be built: the forward need not accumulate S
     return _ExactSetKernel.apply(ya, va, yb, vb, s, chunk_size)
+
+
+class _SlopedKernel(torch.autograd.Function):
+    """A kernel given by its values and its ``S`` at a bandwidth: differentiable in that bandwidth only."""
+
+    @staticmethod
+    def forward(ctx, K: Tensor, S: Tensor, sigma: Tensor) -> Tensor:
+        ctx.save_for_backward(S, sigma)
+        return K.clone()
+
+    @staticmethod
+    @once_differentiable
+    def backward(ctx, grad: Tensor):
+        S, sigma = ctx.saved_tensors
+        # the bandwidth gradient of _ExactSetKernel.backward, from the same S
+        return None, None, ((grad * S).sum() / sigma**3).reshape(sigma.shape)
+
+
+@stage("set_kernel")
+def set_kernel_with_slope(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma: float,
+                          chunk_size: int | None = None) -> tuple[Tensor, Tensor]:
+    """The mean-map set kernel ``K`` and ``S_ab = 1/(n_a n_b) sum_ij d_ij^2 exp(-gamma d_ij^2)`` at one
+    bandwidth, in one pass with no graph: what :func:`kernel_at_bandwidth` needs to make ``K``
+    differentiable in the bandwidth later (``dK/dsigma = S / sigma^3``), so that a kernel stage can
+    keep both and rebuild the differentiable kernel without another pass over the pairs.
+
+    Args:
+        ya, va, yb, vb: as in :func:`exact_set_kernel`.
+        sigma: the bandwidth, a positive float or a scalar tensor (detached).
+        chunk_size: as in :func:`exact_set_kernel`.
+
+    Returns:
+        ``(K, S)``, both ``(A, B)`` in ``ya``'s dtype; ``K`` equals :func:`exact_set_kernel`'s.
+    """
+    _check_pair(ya, va, yb, vb)
+    _check_sigma(sigma)
+    if chunk_size is None:
+        chunk_size = default_chunk_size(ya.shape[1], yb.shape[0], yb.shape[1])
+    s = sigma.detach() if isinstance(sigma, Tensor) else torch.tensor(float(sigma), dtype=ya.dtype)
+    s = s.to(dtype=ya.dtype, device=ya.device).reshape(())
+    K, S = _pair_sums(ya, va, yb, vb, (1.0 / (2.0 * s * s)).reshape(1), chunk_size, True)
+    return K[0], S[0]
+
+
+def kernel_at_bandwidth(K: Tensor, S: Tensor, sigma: Tensor) -> Tensor:
+    """``K`` made differentiable in the bandwidth ``sigma`` at which :func:`set_kernel_with_slope` gave
+    ``(K, S)``: the values are ``K``'s, the gradient in ``sigma`` is :func:`exact_set_kernel`'s
+    (``sum(grad * S) / sigma^3``, computed in ``K``'s dtype). There is no gradient in the features.
+
+    Args:
+        K, S: ``(A, B)`` from :func:`set_kernel_with_slope` at ``float(sigma)``.
+        sigma: the bandwidth, a scalar tensor (learnable if it requires grad).
+    """
+    if K.shape != S.shape or K.dtype != S.dtype:
+        raise ValueError(f"expected K and S of one shape and dtype, got {tuple(K.shape)} {K.dtype} and "
+                         f"{tuple(S.shape)} {S.dtype}")
+    _check_sigma(sigma)
+    s = sigma.to(dtype=K.dtype, device=K.device).reshape(())
+    return _SlopedKernel.apply(K, S, s)
 
 
 def _check_ard_sigmas(sigmas, d: int, ref: Tensor) -> Tensor:

@@ -138,6 +138,57 @@ def mirror_upper(k: Tensor) -> Tensor:
     return torch.triu(k) + torch.triu(k, 1).transpose(-1, -2)
 
 
+def _pair_sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
+    """``(M, N)`` squared distances of rows ``a`` ``(M, d)`` and ``b`` ``(N, d)`` (``b_sq`` their
+    squared norms), clamped at 0: ``_sq_dist``'s expansion, built in place in one block."""
+    d2 = torch.addmm(b_sq[None, :], a, b.T, beta=1.0, alpha=-2.0)
+    return d2.add_(a.square().sum(-1)[:, None]).clamp_(min=0.0)
+
+
+def _inverse_counts(va: Tensor, vb: Tensor, dtype: torch.dtype) -> Tensor:
+    """``(A, B)`` values ``1 / (n_a n_b)``, 0 where an image has no valid feature."""
+    denom = va.sum(-1).to(dtype)[:, None] * vb.sum(-1).to(dtype)[None, :]
+    return torch.where(denom > 0, 1.0 / denom.clamp(min=1.0), torch.zeros((), dtype=dtype, device=denom.device))
+
+
+def _pair_sums(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, gammas: Tensor, chunk_size: int,
+               want_s: bool) -> tuple[Tensor, Tensor | None]:
+    """The set kernel at every ``gamma = 1 / 2 sigma^2`` of ``gammas`` ``(S,)`` in one pass over the
+    pairs, ``(S, A, B)``, and with ``want_s`` its ``S_ab = 1/(n_a n_b) sum_ij d_ij^2 exp(-gamma d_ij^2)``
+    (:mod:`rgbdpose.kernels.exact`), chunk by chunk, with no graph. The one loop behind
+    :func:`set_kernel` and :func:`rgbdpose.kernels.exact_set_kernel`, so both give the same values
+    to the bit."""
+    a, k = ya.shape[:2]
+    b, k2 = yb.shape[:2]
+    ya_, ybf = _masked(ya, va), _masked(yb, vb).reshape(b * k2, -1)
+    yb_sq = ybf.square().sum(-1)
+    wb = vb.to(ya.dtype)
+    ksum = ya.new_zeros(len(gammas), a, b)
+    ssum = ya.new_zeros(len(gammas), a, b) if want_s else None
+    sym = symmetric_pair(ya, va, yb, vb)
+    with torch.no_grad():
+        for s in range(0, a, chunk_size):
+            yc = ya_[s : s + chunk_size]
+            c = yc.shape[0]
+            j = s if sym else 0  # a training kernel: the columns from the chunk's diagonal on
+            wa = va[s : s + chunk_size].to(ya.dtype)
+            # |a|^2 + |b|^2 - 2 a.b in place: one (c K, B K2) block per chunk
+            d2 = _pair_sq_dist(yc.reshape(c * k, -1), ybf[j * k2 :], yb_sq[j * k2 :]).reshape(c, k, b - j, k2)
+            for gi in range(len(gammas)):
+                # masked sums: invalid features of either side weigh 0 (their values are zeros, not NaN)
+                e = torch.mul(d2, -gammas[gi]).exp_().mul_(wb[j:])
+                ksum[gi, s : s + c, j:] = torch.einsum("ikj,ik->ij", e.sum(-1), wa)
+                if want_s:
+                    ssum[gi, s : s + c, j:] = torch.einsum("ikj,ik->ij", e.mul_(d2).sum(-1), wa)
+                del e
+            del d2
+        if sym:
+            ksum = mirror_upper(ksum)
+            ssum = mirror_upper(ssum) if want_s else None
+        inv = _inverse_counts(va, vb, ya.dtype)
+        return ksum * inv, (ssum * inv if want_s else None)
+
+
 @stage("set_kernel")
 def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size: int | None = None) -> Tensor:
     """Mean-map set kernel between images, over valid features only.
@@ -180,6 +231,11 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
     if chunk_size < 1:
         raise ValueError(f"expected chunk_size >= 1, got {chunk_size}")
     gammas = _gammas(sigma, ya)
+    if not (torch.is_grad_enabled() and any(isinstance(t, Tensor) and t.requires_grad for t in (ya, yb, sigma))):
+        K, _ = _pair_sums(ya, va, yb, vb, gammas, chunk_size, False)
+        return K if grid else K[0]
+    # a graph is wanted (plain autograd, the reference of rgbdpose.kernels.exact's gradient): the
+    # same sums with out-of-place exponentials, whose blocks autograd keeps until backward
     ya_, yb_ = _masked(ya, va), _masked(yb, vb)
     ybf = yb_.reshape(b * k2, -1)
     nb2 = ybf.square().sum(-1)
@@ -194,7 +250,6 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
         c = ycf.shape[0] // k
         j = s if sym else 0  # a training kernel: the columns from the chunk's diagonal on
         bj = b - j
-        # |a|^2 + |b|^2 - 2 a.b in place: one (c K, B K2) block, no temporaries of its size
         d2 = torch.addmm(nb2[None, j * k2 :], ycf, ybf[j * k2 :].T, alpha=-2.0)
         d2.add_(ycf.square().sum(-1)[:, None]).clamp_(min=0.0)
         for gi, g in enumerate(gammas):

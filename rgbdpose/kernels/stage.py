@@ -27,13 +27,16 @@ import math
 import torch
 from torch import Tensor
 
-from rgbdpose.kernels import (exact_set_kernel, exact_set_kernel_diag, median_heuristic, normalize_kernel, set_kernel,
-                              set_kernel_diag)
+from rgbdpose.kernels import (exact_set_kernel, exact_set_kernel_diag, kernel_at_bandwidth, median_heuristic,
+                              normalize_kernel, set_kernel, set_kernel_diag, set_kernel_with_slope)
 from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_map
 from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.settings import from_config
 
-__all__ = ["ImageKernels", "FoldKernels"]
+__all__ = ["ImageKernels", "FoldKernels", "STORE_VERSION"]
+
+#: The format of :meth:`ImageKernels.store` (bumped when it, or the values it holds, change).
+STORE_VERSION = 1
 
 
 def _off_diagonal_stats(k: Tensor, square: bool) -> dict:
@@ -56,12 +59,18 @@ class ImageKernels:
     memoises the test-vs-train kernels of the last feature set it saw, at every scale asked.
     """
 
-    def __init__(self, embedding, train, settings: KernelSettings = KernelSettings(), *, _state: dict | None = None):
+    def __init__(self, embedding, train, settings: KernelSettings = KernelSettings(), *, store: dict | None = None,
+                 _state: dict | None = None):
         self.embedding = embedding
         self.settings = settings
         self.train_valid = train.valid if train is not None else _state["train_valid"]
         self._rgb: dict[float, tuple[Tensor | None, Tensor]] = {}  # scale -> (raw K (n, n) or None, diag (n,))
+        # scale -> (raw K, S) in the coordinates' dtype: K with its bandwidth slope, from which a
+        # differentiable K is rebuilt without another pass (kernel_at_bandwidth)
+        self._slope: dict[float, tuple[Tensor, Tensor]] = {}
         self._memo = None
+        self._stored_test = None  # the test rows of a loaded store, used when their images come
+        self.passes = 0  # passes over the feature pairs this instance has made (a store saves them)
         if _state is not None:
             self._load(_state)
             return
@@ -69,6 +78,8 @@ class ImageKernels:
         self._Y, self._Z = Y, Z
         self.sigma_rgb = float(median_heuristic(Y, self.train_valid))
         self.sigma_depth = float(median_heuristic(Z))
+        if store is not None:
+            self._restore(store)
         if settings.set_kernel == "rff":
             self._rff_frequencies(Y)
             mu = rff_mean_map(Y, self.train_valid, self.frequencies)
@@ -124,6 +135,7 @@ class ImageKernels:
         Y, v = self._Y, self.train_valid
         sig = self.sigma_rgb * torch.tensor(new, dtype=Y.dtype, device=Y.device)
         raw = set_kernel(Y, v, Y, v, sig).double()
+        self.passes += 1
         for j, x in enumerate(new):
             self._rgb[x] = (raw[j], torch.diagonal(raw[j]).clone())
 
@@ -171,11 +183,21 @@ class ImageKernels:
             d = float(d)
         return r, d
 
-    def _exact_rgb(self, Ya, va, scale: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    def _exact_rgb(self, Ya, va, scale: Tensor, slopes: dict) -> tuple[Tensor, Tensor, Tensor]:
         """Raw visual kernel of ``Ya`` against the training sets, differentiable in ``scale``
-        (:func:`rgbdpose.kernels.exact_set_kernel`), with both sides' self-similarities."""
+        (the gradient of :func:`rgbdpose.kernels.exact_set_kernel`), with both sides'
+        self-similarities. Its values and bandwidth slope are kept in ``slopes``, so a second
+        request at the scale (or a stored one) makes no pass over the pairs."""
         sig = self.sigma_rgb * scale.to(self._Y.dtype)
-        raw = exact_set_kernel(Ya, va, self._Y.to(Ya.device), self.train_valid, sig).double()
+        Yb = self._Y.to(Ya.device)
+        if Ya.requires_grad or Yb.requires_grad:  # a gradient in the coordinates: the full function
+            raw = exact_set_kernel(Ya, va, Yb, self.train_valid, sig).double()
+        else:
+            key = float(scale.detach())
+            if key not in slopes:
+                slopes[key] = set_kernel_with_slope(Ya, va, Yb, self.train_valid, sig.detach())
+                self.passes += 1
+            raw = kernel_at_bandwidth(*slopes[key], sig).double()
         d_rows = exact_set_kernel_diag(Ya, va, sig).double()
         d_cols = exact_set_kernel_diag(self._Y, self.train_valid, sig).double().to(Ya.device)
         return raw, d_rows, d_cols
@@ -186,8 +208,12 @@ class ImageKernels:
         (the visual one through :func:`rgbdpose.kernels.exact_set_kernel`)."""
         r, d = self._scales(rgb_scale, depth_scale)
         if isinstance(r, Tensor):
-            raw, diag, _ = self._exact_rgb(self._Y, self.train_valid, r)
-            self._rgb[float(r.detach())] = (raw.detach(), diag.detach())
+            raw, diag, _ = self._exact_rgb(self._Y, self.train_valid, r, self._slope)
+            if self._rgb.get(float(r.detach()), (None,))[0] is None:
+                # kept for later calls without a gradient; a plain pass's values, where one was
+                # made, stay (they agree to float rounding), so a later reader sees the same
+                # values whichever order the methods (or a stored stage) computed them in
+                self._rgb[float(r.detach())] = (raw.detach(), diag.detach())
         else:
             if self._rgb.get(r, (None,))[0] is None:
                 self.add_rgb_scales([r])
@@ -211,17 +237,19 @@ class ImageKernels:
         return self.train_valid.device
 
     # ------------------------------------------------------------------ test kernels
-    def _test_memo(self, features) -> tuple[dict, Tensor, Tensor]:
-        """The memo of ``features``: its raw visual rows by scale, depth distances and coordinates."""
+    def _test_memo(self, features) -> tuple[dict, Tensor, Tensor, dict]:
+        """The memo of ``features``: its raw visual rows by scale, depth distances, coordinates and
+        the rows' bandwidth slopes (seeded from a loaded store when it holds these images)."""
         if self._memo is None or self._memo[0] is not features:
             Yt, Zt = self._test_coordinates(features)
             d2 = torch.cdist(Zt.double(), self._Z.double().to(Zt.device)).square()
-            self._memo = (features, {}, d2, Yt)  # holding `features` keeps its id from being reused
+            rows, slopes = self._stored_rows(features, Yt)
+            self._memo = (features, rows, d2, Yt, slopes)  # holding `features` keeps its id from being reused
         return self._memo[1:]
 
     def _test_rows(self, features, scales) -> tuple[dict, Tensor]:
         """The raw test-vs-train visual kernels and test diagonals at ``scales``, and the depth distances."""
-        rows, d2, Yt = self._test_memo(features)
+        rows, d2, Yt, _ = self._test_memo(features)
         # every scale the training kernel has, with the asked ones, in one pass over the pairs
         new = sorted(({float(x) for x in scales} | set(self._rgb)) - set(rows))
         if self.settings.set_kernel == "rff":
@@ -234,6 +262,7 @@ class ImageKernels:
                 sig = self.sigma_rgb * torch.tensor(new, dtype=Yt.dtype, device=Yt.device)
                 raw = set_kernel(Yt, features.valid, self._Y.to(Yt.device), self.train_valid, sig).double()
                 dt = set_kernel_diag(Yt, features.valid, sig).double()
+                self.passes += 1
                 for j, x in enumerate(new):
                     rows[x] = (raw[j], dt[j])
         return rows, d2
@@ -243,8 +272,8 @@ class ImageKernels:
         differentiable in a scale given as a tensor that requires grad, as in :meth:`train`."""
         r, d = self._scales(rgb_scale, depth_scale)
         if isinstance(r, Tensor):
-            rows, d2, Yt = self._test_memo(features)
-            rawKt, dt, diag = self._exact_rgb(Yt, features.valid, r)
+            rows, d2, Yt, slopes = self._test_memo(features)
+            rawKt, dt, diag = self._exact_rgb(Yt, features.valid, r, slopes)
             # the values are those of the plain pass at float(r): kept, so a later call at that
             # scale without a gradient (learned MKL's inner run) does not compute them again
             rows.setdefault(float(r.detach()), (rawKt.detach(), dt.detach()))
@@ -270,6 +299,56 @@ class ImageKernels:
             out["K_test"] = _off_diagonal_stats(Kt, False)
             out["G_test"] = _off_diagonal_stats(Gt, False)
         return out
+
+    # ------------------------------------------------------------------ store (a stage cache's value)
+    def store(self) -> dict:
+        """Every raw visual kernel this stage has computed, to skip their passes next time.
+
+        The training kernels and their diagonals by scale, the bandwidth slopes ``S`` of the
+        scales a gradient asked for, and the test rows of the last feature set :meth:`test` saw
+        (with its image paths), all in the coordinates' dtype, in which they were computed (so
+        the round trip is exact). Plain types and tensors: a :class:`rgbdpose.cache.StageCache`
+        value. G is not kept: it is one exponential of kept distances at any scale.
+        """
+        if self.settings.set_kernel != "exact" or getattr(self, "_Y", None) is None:
+            raise ValueError("only a training kernel stage of the exact set kernel has a store")
+        dt = self._Y.dtype
+        pack = lambda t: t.detach().to(dt).cpu()  # noqa: E731
+
+        def rows_of(rows: dict, slopes: dict) -> dict:
+            return {"rows": [[x, pack(k), pack(d)] for x, (k, d) in sorted(rows.items())],
+                    "slopes": [[x, pack(k), pack(sl)] for x, (k, sl) in sorted(slopes.items())]}
+
+        out = {"version": STORE_VERSION, "n": int(self._Y.shape[0]), "sigma_rgb": self.sigma_rgb,
+               "train": rows_of({x: v for x, v in self._rgb.items() if v[0] is not None}, self._slope)}
+        if self._memo is not None:
+            features, rows, _, _, slopes = self._memo
+            out["test"] = dict(rows_of(rows, slopes), paths=list(features.paths), m=len(features.paths))
+        return out
+
+    def _restore(self, store: dict) -> None:
+        """Seed the kernels from a :meth:`store` of this stage's coordinates (checked by its size and
+        median-heuristic bandwidth; a store that does not match is ignored)."""
+        n = int(self._Y.shape[0])
+        if (store.get("version") != STORE_VERSION or store.get("n") != n or store.get("sigma_rgb") != self.sigma_rgb
+                or self.settings.set_kernel != "exact"):
+            return
+        dev = self._Y.device
+        for x, k, d in store["train"]["rows"]:
+            self._rgb[float(x)] = (k.to(dev).double(), d.to(dev).double())
+        for x, k, sl in store["train"]["slopes"]:
+            self._slope[float(x)] = (k.to(dev), sl.to(dev))
+        self._stored_test = store.get("test")
+
+    def _stored_rows(self, features, Yt: Tensor) -> tuple[dict, dict]:
+        """The stored test rows and slopes of ``features`` when the loaded store holds these images."""
+        st = self._stored_test
+        if st is None or st["m"] != len(features.paths) or st["paths"] != list(features.paths):
+            return {}, {}
+        dev = Yt.device
+        rows = {float(x): (k.to(dev).double(), d.to(dev).double()) for x, k, d in st["rows"]}
+        slopes = {float(x): (k.to(dev), sl.to(dev)) for x, k, sl in st["slopes"]}
+        return rows, slopes
 
     def to_state(self) -> dict:
         """What prediction needs (no training kernel): coordinates, bandwidths, diagonals; plain types."""
@@ -349,6 +428,28 @@ class FoldKernels:
             if kern is not None:
                 kern.add_rgb_scales(scales)
                 kern._test_rows(feats, scales)
+
+    def pairs_at(self, rgb_scale):
+        """``depth_scale -> self.pairs(rgb_scale, depth_scale)`` for a search that varies the depth
+        scale at one visual scale (learned MKL's inner run): the visual kernels and the depth
+        distances are looked up once, each call only exponentiates (the same values, to the bit)."""
+        if self.mode == "shared" or self.full.settings.normalize == "center" or isinstance(rgb_scale, Tensor):
+            return lambda depth_scale: self.pairs(rgb_scale, depth_scale)
+        fixed = []
+        for tr, ho, kern, feats in self.folds:
+            K, Kt = kern.train(rgb_scale, None)[0], kern.test(feats, rgb_scale, None)[0]
+            fixed.append((tr, ho, kern, K, Kt, kern.sq_dist_Z, kern._test_memo(feats)[1]))
+
+        def at(depth_scale):
+            out = []
+            for tr, ho, kern, K, Kt, D, Dt in fixed:
+                g = kern._gamma_depth(depth_scale)
+                # as ImageKernels.train and .test build G (their depth normalisation is the identity
+                # outside "center")
+                out.append((tr, ho, [K, torch.exp(-D * g)], [Kt, torch.exp(-Dt * g.to(Dt.device))]))
+            return out
+
+        return at
 
     def pairs(self, rgb_scale, depth_scale) -> list[tuple[Tensor, Tensor, list[Tensor], list[Tensor]]]:
         """Per fold ``(train index, held-out index, [K_tr, G_tr], [K_ho, G_ho])`` at the scales."""

@@ -24,7 +24,7 @@ from torch import Tensor
 from rgbdpose.profiling import stage
 
 from .heldout import fold_residuals, heldout_residuals
-from .mkl import CLOSED_FORM_WEIGHTS, simplex_logits
+from .mkl import CLOSED_FORM_WEIGHTS, simplex_logits, weighted_sum
 from .settings import LearnedSettings, RegressionSettings
 from .validation import check_kernels_and_targets, working_dtype
 
@@ -163,7 +163,7 @@ def learn_hyperparameters(
         return [x.exp() for x in log_scales]
 
     def combine(ks) -> Tensor:
-        return torch.einsum("p,pmn->mn", torch.softmax(logits, 0), torch.stack(list(ks)).to(torch.float64))
+        return weighted_sum([k.to(torch.float64) for k in ks], torch.softmax(logits, 0))
 
     def loss_fn() -> Tensor:
         built = build(current_scales())

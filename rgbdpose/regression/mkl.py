@@ -41,6 +41,7 @@ __all__ = [
     "m_measure_weights",
     "m_measure_from_mse",
     "combine_kernels",
+    "weighted_sum",
     "kernel_alignment",
     "WeightedKernelSum",
     "simplex_logits",
@@ -233,8 +234,18 @@ def combine_kernels(kernels: Sequence[Tensor] | Tensor, weights: Tensor) -> Tens
         raise ValueError(f"expected weights of shape ({len(ks)},), got {tuple(weights.shape)}")
     if not torch.isfinite(weights).all():
         raise ValueError("expected finite weights, got NaN or inf")
-    stack = torch.stack(ks)
-    return torch.einsum("p,pmn->mn", weights.to(dtype=stack.dtype, device=stack.device), stack)
+    return weighted_sum(ks, weights)
+
+
+def weighted_sum(kernels: Sequence[Tensor], weights: Tensor) -> Tensor:
+    """``Σ_m η_m K_m`` without :func:`combine_kernels`' argument checks, for the inner loops of a
+    search (thousands of candidates on kernels the stage has checked once; the finiteness
+    checks alone were a fifth of MKL-M's grid search at 600 images). Differentiable in both."""
+    w = weights.to(dtype=kernels[0].dtype, device=kernels[0].device)
+    out = w[0] * kernels[0]
+    for m in range(1, len(kernels)):
+        out = out + w[m] * kernels[m]
+    return out
 
 
 def simplex_logits(weights: Tensor, n_kernels: int) -> Tensor:

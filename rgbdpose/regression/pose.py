@@ -205,12 +205,13 @@ class PoseRegressor:
             raise ValueError(f"unknown method {self.method!r}; choose from {', '.join(KERNEL_METHODS)}")
 
     # ------------------------------------------------------------------ hyperparameters
-    def _candidate_errors(self, kernels, folds, V, r, d, rel) -> tuple[list, list]:
+    def _candidate_errors(self, kernels, folds, V, r, d, rel, memo: dict) -> tuple[list, list]:
         """Held-out errors (degrees) and weights of one scale pair at every relative λ of ``rel``."""
         rel = torch.tensor(rel, dtype=torch.float64)
         K, G = kernels.train(r, d)
         pairs = None if folds is None else folds.pairs(r, d)
-        return self.spec.weights.candidate_errors(K, G, V, pairs, rel, self.settings.alpha, self.train_videos_)
+        return self.spec.weights.candidate_errors(K, G, V, pairs, rel, self.settings.alpha, self.train_videos_,
+                                                  memo=(r, d, memo))
 
     def _grid_search(self, kernels, V, folds) -> dict:
         """Every (scales, λ) candidate's held-out error and the best one; an axis whose best value
@@ -225,11 +226,12 @@ class PoseRegressor:
         (a_lo, a_hi), (s_lo, s_hi) = SEARCH_LIMITS["alpha_rel"], SEARCH_LIMITS["scale"]
         step = (rel[-1] / rel[0]) ** (1.0 / (len(rel) - 1)) if len(rel) > 1 else 10.0
         seen: dict = {}  # (r, d, alpha_rel) -> (error, weights)
+        memo: dict = {}  # what a weighting keeps across the candidates (MKL-M: single-kernel paths)
         for _ in range(64):
             for r, d in itertools.product(r_axis, d_axis):
                 todo = [a for a in rel if (r, d, a) not in seen]
                 if todo:
-                    err, ws = self._candidate_errors(kernels, folds, V, r, d, todo)
+                    err, ws = self._candidate_errors(kernels, folds, V, r, d, todo, memo)
                     seen.update({(r, d, a): (e, w) for a, e, w in zip(todo, err, ws)})
             cands = [(r, d, a) for r, d in itertools.product(r_axis, d_axis) for a in rel]
             best = min(cands, key=lambda c: seen[c][0])  # the first of equals, in grid order
@@ -268,8 +270,9 @@ class PoseRegressor:
             return kernels.train(r, d) if folds is None else folds.pairs(r, d)
 
         def inner(r, d0, alpha0, weights0, steps):
+            at = (lambda d: kernels.train(r, d)) if folds is None else folds.pairs_at(r)
             return learn_hyperparameters(
-                lambda sc: kernels_at(r, sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
+                lambda sc: at(sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
                 scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
                 steps=steps, lr=learned.lr, folds=folds is not None, init_weights=weights0, loss=learned.loss,
             )  # fmt: skip

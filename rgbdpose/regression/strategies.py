@@ -40,7 +40,7 @@ from .depth_branch import DepthBranchSettings, DepthBranchStart, DepthFold, dept
 from .early_stopping import monitor_mask
 from .estimators import KernelRidge, MultiKernelRidge
 from .heldout import fold_path_predictions, path_angular_error, ridge_path_predictions
-from .mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse
+from .mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse, weighted_sum
 from .nearest import NearestPose
 
 __all__ = [
@@ -56,7 +56,7 @@ __all__ = [
 def fold_combine(pairs, weights) -> list:
     """Per-fold ``(tr, ho, K_tr, K_ho)`` of the weighted kernel sum."""
     w = weights.to(torch.float64)
-    return [(tr, ho, combine_kernels(ktr, w.to(ktr[0])), combine_kernels(kho, w.to(kho[0]))) for tr, ho, ktr, kho in pairs]
+    return [(tr, ho, weighted_sum(ktr, w.to(ktr[0])), weighted_sum(kho, w.to(kho[0]))) for tr, ho, ktr, kho in pairs]
 
 
 def _fold_single(pairs, m: int) -> list:
@@ -89,20 +89,30 @@ def mean_diag(K) -> float:
     return float(torch.diagonal(K).mean().clamp_min(1e-12))
 
 
-def _m_measure(K, G, pairs, V, alphas_of) -> tuple[torch.Tensor, torch.Tensor]:
+def _m_measure(K, G, pairs, V, alphas_of, memo=None) -> tuple[torch.Tensor, torch.Tensor]:
     """M-measure weights ``(L, 2)`` at every λ of the grid (Qiu & Lane 2009: η_m ∝ Σ_h M_h − M_m, with
-    M_m the held-out MSE of kernel m alone), and the MSEs."""
+    M_m the held-out MSE of kernel m alone), and the MSEs.
+
+    ``memo``: ``(key of K, key of G, store)``: kernel m's MSE path is kept in ``store`` under its
+    key (a grid search keys K by its visual scale and G by its depth scale, so a 5 x 5 grid makes
+    10 single-kernel paths, not 50)."""
     mse = []
     for m, k in enumerate((K, G)):
+        key = None if memo is None else (m, memo[m])
+        if key is not None and key in memo[2]:
+            mse.append(memo[2][key])
+            continue
         pred = heldout_path(k, None if pairs is None else _fold_single(pairs, m), V, alphas_of(k))
         mse.append((pred - V).pow(2).sum(-1).mean(-1))
+        if key is not None:
+            memo[2][key] = mse[-1]
     mse = torch.stack(mse, 1)
     return m_measure_from_mse(mse), mse
 
 
 def _combined_errors(K, G, pairs, V, rel, w) -> tuple[list, list]:
     """Held-out errors of the kernel ridge on ``w``-weighted kernels at every relative λ of ``rel``."""
-    Kc = combine_kernels([K, G], w.to(K.dtype))
+    Kc = weighted_sum([K, G], w.to(K.dtype))
     cf = None if pairs is None else fold_combine(pairs, w)
     err = path_angular_error(heldout_path(Kc, cf, V, rel * mean_diag(Kc)), V)
     return err.tolist(), [w] * len(rel)
@@ -128,10 +138,13 @@ class Weighting:
         whole videos), or None when the method combines no kernels."""
         raise NotImplementedError(f"the {self.name!r} weighting has no weights at a fixed λ")
 
-    def candidate_errors(self, K, G, V, pairs, rel: torch.Tensor, alpha: float, videos=None) -> tuple[list, list]:
+    def candidate_errors(self, K, G, V, pairs, rel: torch.Tensor, alpha: float, videos=None,
+                         memo=None) -> tuple[list, list]:
         """Held-out errors (degrees) and weights at every relative λ of ``rel`` for one scale pair.
 
         The default: the weights at the configured ``alpha``, then the combined kernel's path.
+        ``memo``: ``(visual scale, depth scale, dict)`` of a grid search, where a weighting may keep
+        what one kernel alone determines across the candidates (the same dict for the whole search).
         """
         return _combined_errors(K, G, pairs, V, rel, self.weights(K, G, V, alpha, pairs, videos))
 
@@ -170,13 +183,15 @@ class MMeasureWeighting(Weighting):
     def weights(self, K, G, V, alpha, pairs, videos=None):
         return _m_measure(K, G, pairs, V, lambda k: [alpha])[0][0]
 
-    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None):
-        # the weights at every λ from the two single-kernel paths, then the combined kernel's
-        # held-out error at that λ
-        w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * mean_diag(k))
+    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None):
+        # the weights at every λ from the two single-kernel paths (each kept for the other
+        # candidates at its scale), then the combined kernel's held-out error at that λ
+        lam = tuple(rel.tolist())
+        keys = None if memo is None else ((memo[0], lam), (memo[1], lam), memo[2])
+        w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * mean_diag(k), keys)
         err = []
         for j, a in enumerate(rel.tolist()):
-            Kc = combine_kernels([K, G], w_all[j].to(K.dtype))
+            Kc = weighted_sum([K, G], w_all[j].to(K.dtype))
             cf = None if pairs is None else fold_combine(pairs, w_all[j])
             err.append(float(path_angular_error(heldout_path(Kc, cf, V, [a * mean_diag(Kc)]), V)[0]))
         return err, list(w_all)
@@ -192,7 +207,7 @@ class JointWeighting(Weighting):
     def weights(self, K, G, V, alpha, pairs, videos=None):
         return None
 
-    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None):
+    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None):
         eff = mkr_effective(K, G)
         err = path_angular_error(heldout_path(eff, None if pairs is None else _fold_mkr(pairs), V, rel * mean_diag(eff)), V)
         return err.tolist(), [None] * len(rel)
