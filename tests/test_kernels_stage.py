@@ -205,3 +205,24 @@ def test_a_store_of_other_coordinates_is_ignored(data, cosine):
     assert other.passes == 1  # computed its own training kernel
     fresh = ImageKernels(emb, train, cosine)
     torch.testing.assert_close(other.train()[0], fresh.train()[0], rtol=0, atol=0)
+
+
+def test_a_stored_stage_without_row_normalisation_never_embeds_the_test_features(data, monkeypatch):
+    """Under normalize=none (the default) the stored rows make the out-of-sample neighbour search
+    of the test images' local features unnecessary: it is not run."""
+    train, test, emb = data
+    plain = KernelSettings(normalize="none")
+    first = ImageKernels(emb, train, plain)
+    want = first.test(test, 1.0)[0]
+    _, want_learn, g0 = _learn_step(first, test, 0.8)
+    store = first.store()
+    again = ImageKernels(emb, train, plain, store=store)
+
+    def no_search(*a, **k):
+        raise AssertionError("the test images' local features were embedded")
+
+    monkeypatch.setattr(emb.local_, "transform", no_search)
+    torch.testing.assert_close(again.test(test, 1.0)[0], want, rtol=0, atol=0)
+    _, got_learn, g1 = _learn_step(again, test, 0.8)
+    torch.testing.assert_close(got_learn, want_learn, rtol=0, atol=0)
+    assert g1 == g0

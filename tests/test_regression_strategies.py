@@ -185,3 +185,38 @@ def test_m_measure_candidates_keep_each_kernels_path_across_a_grid(monkeypatch):
             torch.testing.assert_close(a, b, rtol=0, atol=0)
     single = [k for k in calls if any(k is x for x in (K1, K2, G1, G2))]
     assert len(single) == 4  # K at two scales, G at two scales; without the memo 8
+
+
+def test_ard_on_folds_with_fewer_embedding_dimensions_than_the_whole_set(synthetic_split, emb_kwargs, tmp_path):
+    """Per-instance models: with embedding dimensions at "auto" a fold's eigenmap holds fewer
+    dimensions than the whole set's; the dimensions no fold learned keep the start's scale."""
+    import math
+    from dataclasses import replace
+
+    from rgbdpose.cache import StageCache
+    from rgbdpose.config import Config
+    from rgbdpose.embedding.category import CategoryEmbedding
+    from rgbdpose.embedding.settings import EmbeddingSettings
+    from rgbdpose.experiment.fitting import fold_kernels
+    from rgbdpose.kernels.stage import ImageKernels
+    from rgbdpose.regression.pose import PoseRegressor
+    from rgbdpose.regression.settings import GuardSettings, LearnedSettings, RegressionSettings
+    from rgbdpose.regression.strategies import _pad_log_scales
+
+    train, test, _ = synthetic_split
+    cfg = replace(Config(), embedding=EmbeddingSettings(**{**emb_kwargs, "dhog_dim": "auto"}))
+    with pytest.warns(UserWarning):
+        emb = CategoryEmbedding(cfg.embedding).fit(train)
+    kernels = ImageKernels(emb, train, cfg.kernels)
+    folds = fold_kernels("obj", train, kernels, cfg, StageCache(tmp_path, "embeddings", "t"), "k")
+    fold_dims = folds.folds[0][2]._Z.shape[-1]
+    assert fold_dims < kernels._Z.shape[-1]  # the case: 29 against 59 here
+    settings = RegressionSettings(learned=LearnedSettings(steps=10, scale_evaluations=2),
+                                  ard=GuardSettings(steps=2, patience=None, monitor_sectors=0))
+    ard = PoseRegressor("mkl-ard", settings).fit(train, kernels, folds)
+    u = ard.learned_["depth_log_scales"]
+    assert u.shape == (kernels._Z.shape[-1],)
+    start = math.log(ard.learned_["start"]["depth_scale"])
+    assert torch.all(u[fold_dims:] == start) and not torch.all(u[:fold_dims] == start)
+    assert ard.predict(test, kernels).shape == (len(test),)
+    torch.testing.assert_close(_pad_log_scales(torch.tensor([1.0, 2.0]), 4, 0.5), torch.tensor([1.0, 2.0, 0.5, 0.5]))

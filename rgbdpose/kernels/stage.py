@@ -101,10 +101,17 @@ class ImageKernels:
         return Y, Z
 
     def _test_coordinates(self, features) -> tuple[Tensor, Tensor]:
-        Yt, Zt = self.embedding.transform(features)
+        return self._test_local(features), self._test_depth(features)
+
+    def _test_local(self, features) -> Tensor:
+        """The local features of ``features`` embedded out of sample (the neighbour search: the
+        costly half of the test coordinates, made only when a visual pass needs them)."""
+        return self.embedding.local_.transform(features.gb, features.keypoints, features.valid)
+
+    def _test_depth(self, features) -> Tensor:
         if self.settings.depth_features == "raw":
-            Zt = features.dhog
-        return Yt, Zt
+            return features.dhog
+        return self.embedding.global_.transform(features.dhog)
 
     def _rff_frequencies(self, Y: Tensor) -> None:
         s = self.settings
@@ -183,23 +190,32 @@ class ImageKernels:
             d = float(d)
         return r, d
 
-    def _exact_rgb(self, Ya, va, scale: Tensor, slopes: dict) -> tuple[Tensor, Tensor, Tensor]:
+    def _exact_rgb(self, Ya, va, scale: Tensor, slopes: dict, rows_diag: bool = True) -> tuple[Tensor, Tensor | None, Tensor]:
         """Raw visual kernel of ``Ya`` against the training sets, differentiable in ``scale``
         (the gradient of :func:`rgbdpose.kernels.exact_set_kernel`), with both sides'
-        self-similarities. Its values and bandwidth slope are kept in ``slopes``, so a second
-        request at the scale (or a stored one) makes no pass over the pairs."""
+        self-similarities (None where the normalisation reads none). Its values and bandwidth
+        slope are kept in ``slopes``, so a second request at the scale (or a stored one) makes no
+        pass over the pairs. ``Ya`` may be a function giving the coordinates, called only when
+        they are needed; without ``rows_diag`` the rows' self-similarities are made only where
+        the normalisation reads them (cosine, center), else None."""
         sig = self.sigma_rgb * scale.to(self._Y.dtype)
-        Yb = self._Y.to(Ya.device)
-        if Ya.requires_grad or Yb.requires_grad:  # a gradient in the coordinates: the full function
-            raw = exact_set_kernel(Ya, va, Yb, self.train_valid, sig).double()
+        key = float(scale.detach())
+        Yb = self._Y.to(va.device)
+        if key in slopes and not Yb.requires_grad:
+            raw = kernel_at_bandwidth(*slopes[key], sig).double()
         else:
-            key = float(scale.detach())
-            if key not in slopes:
+            Ya = Ya() if callable(Ya) else Ya
+            if Ya.requires_grad or Yb.requires_grad:  # a gradient in the coordinates: the full function
+                raw = exact_set_kernel(Ya, va, Yb, self.train_valid, sig).double()
+            else:
                 slopes[key] = set_kernel_with_slope(Ya, va, Yb, self.train_valid, sig.detach())
                 self.passes += 1
-            raw = kernel_at_bandwidth(*slopes[key], sig).double()
-        d_rows = exact_set_kernel_diag(Ya, va, sig).double()
-        d_cols = exact_set_kernel_diag(self._Y, self.train_valid, sig).double().to(Ya.device)
+                raw = kernel_at_bandwidth(*slopes[key], sig).double()
+        d_rows = None
+        if rows_diag or self.settings.normalize in ("cosine", "center"):
+            Ya = Ya() if callable(Ya) else Ya
+            d_rows = exact_set_kernel_diag(Ya, va, sig).double()
+        d_cols = exact_set_kernel_diag(self._Y, self.train_valid, sig).double().to(va.device)
         return raw, d_rows, d_cols
 
     def train(self, rgb_scale=None, depth_scale=None) -> tuple[Tensor, Tensor]:
@@ -237,24 +253,33 @@ class ImageKernels:
         return self.train_valid.device
 
     # ------------------------------------------------------------------ test kernels
-    def _test_memo(self, features) -> tuple[dict, Tensor, Tensor, dict]:
-        """The memo of ``features``: its raw visual rows by scale, depth distances, coordinates and
-        the rows' bandwidth slopes (seeded from a loaded store when it holds these images)."""
+    def _test_memo(self, features) -> tuple[dict, Tensor, Tensor | None, dict]:
+        """The memo of ``features``: its raw visual rows by scale, depth distances, local
+        coordinates (None until a pass needs them: :meth:`_memo_local`) and the rows' bandwidth
+        slopes (seeded from a loaded store when it holds these images)."""
         if self._memo is None or self._memo[0] is not features:
-            Yt, Zt = self._test_coordinates(features)
+            Zt = self._test_depth(features)
             d2 = torch.cdist(Zt.double(), self._Z.double().to(Zt.device)).square()
-            rows, slopes = self._stored_rows(features, Yt)
-            self._memo = (features, rows, d2, Yt, slopes)  # holding `features` keeps its id from being reused
-        return self._memo[1:]
+            rows, slopes = self._stored_rows(features, d2.device)
+            self._memo = [features, rows, d2, None, slopes]  # holding `features` keeps its id from being reused
+        return tuple(self._memo[1:])
+
+    def _memo_local(self, features) -> Tensor:
+        """The memoised features' local coordinates, embedded out of sample on first use."""
+        self._test_memo(features)
+        if self._memo[3] is None:
+            self._memo[3] = self._test_local(features)
+        return self._memo[3]
 
     def _test_rows(self, features, scales) -> tuple[dict, Tensor]:
         """The raw test-vs-train visual kernels and test diagonals at ``scales``, and the depth distances."""
-        rows, d2, Yt, _ = self._test_memo(features)
+        rows, d2, _, _ = self._test_memo(features)
         # every scale the training kernel has, with the asked ones, in one pass over the pairs
         new = sorted(({float(x) for x in scales} | set(self._rgb)) - set(rows))
         if self.settings.set_kernel == "rff":
             new = new[:1]
         if new:
+            Yt = self._memo_local(features)
             if self.settings.set_kernel == "rff":
                 mu_t = rff_mean_map(Yt, features.valid, self.frequencies.to(Yt.device))
                 rows[new[0]] = ((mu_t @ self.mean_map.to(Yt.device).T).double(), mu_t.square().sum(1).double())
@@ -272,11 +297,14 @@ class ImageKernels:
         differentiable in a scale given as a tensor that requires grad, as in :meth:`train`."""
         r, d = self._scales(rgb_scale, depth_scale)
         if isinstance(r, Tensor):
-            rows, d2, Yt, slopes = self._test_memo(features)
-            rawKt, dt, diag = self._exact_rgb(Yt, features.valid, r, slopes)
+            rows, d2, _, slopes = self._test_memo(features)
+            key = float(r.detach())
+            rawKt, dt, diag = self._exact_rgb(lambda: self._memo_local(features), features.valid, r, slopes,
+                                              rows_diag=key not in rows)
             # the values are those of the plain pass at float(r): kept, so a later call at that
             # scale without a gradient (learned MKL's inner run) does not compute them again
-            rows.setdefault(float(r.detach()), (rawKt.detach(), dt.detach()))
+            if key not in rows:
+                rows[key] = (rawKt.detach(), dt.detach())
         else:
             rows, d2 = self._test_rows(features, [r])
             rawKt, dt = rows[r]
@@ -340,12 +368,11 @@ class ImageKernels:
             self._slope[float(x)] = (k.to(dev), sl.to(dev))
         self._stored_test = store.get("test")
 
-    def _stored_rows(self, features, Yt: Tensor) -> tuple[dict, dict]:
+    def _stored_rows(self, features, dev) -> tuple[dict, dict]:
         """The stored test rows and slopes of ``features`` when the loaded store holds these images."""
         st = self._stored_test
         if st is None or st["m"] != len(features.paths) or st["paths"] != list(features.paths):
             return {}, {}
-        dev = Yt.device
         rows = {float(x): (k.to(dev).double(), d.to(dev).double()) for x, k, d in st["rows"]}
         slopes = {float(x): (k.to(dev), sl.to(dev)) for x, k, sl in st["slopes"]}
         return rows, slopes

@@ -30,7 +30,8 @@ through :mod:`.ard` and :mod:`.depth_branch`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, replace
 from typing import ClassVar
 
 import torch
@@ -358,6 +359,14 @@ class ARDSearch(LearnedSearch):
                         monitor=monitor_mask(reg.train_poses_, settings.guard))
         reg.history_ = dict(res.history, start=reg.history_)  # the mkl-learned run under "start"
         reg.weights_, reg.alpha_ = res.weights.double(), float(res.alpha)
+        # A fold's embedding may hold fewer dimensions than the whole set's (embedding.*_dim=auto
+        # caps a dimension at the graph's images - 1: a 50-image fold of a 100-image instance):
+        # the dimensions no fold has keep the start's scale (the per-dimension scales carry over
+        # by eigenvector index, docs/learning.md).
+        full = coordinates_of(kernels)
+        rgb_u, depth_u = (_pad_log_scales(u, d, math.log(x)) for u, d, x in (
+            (res.rgb_log_scales, full.y.shape[-1], start.rgb_scale), (res.depth_log_scales, full.z.shape[-1], start.depth_scale)))
+        res = replace(res, rgb_log_scales=rgb_u, depth_log_scales=depth_u)
         # the scalar scales reported: geometric means of the per-dimension ones
         reg.rgb_scale_, reg.depth_scale_ = (float(x.mean().exp()) for x in (res.rgb_log_scales, res.depth_log_scales))
         reg.edges_ = None
@@ -386,6 +395,14 @@ class ARDSearch(LearnedSearch):
             out[f"{branch}_log_scale"] = {"mean": float(u.mean()), "min": float(u.min()), "max": float(u.max()),
                                           "std": float(u.std()) if u.numel() > 1 else 0.0}
         return out
+
+
+def _pad_log_scales(u: torch.Tensor, dims: int, start: float) -> torch.Tensor:
+    """``u`` learned on the folds' ``len(u)`` dimensions, for an embedding of ``dims``: the first
+    ``min`` as learned, any further ones at the start's log-scale."""
+    if len(u) >= dims:
+        return u[:dims]
+    return torch.cat([u, torch.full((dims - len(u),), start, dtype=u.dtype, device=u.device)])
 
 
 def _branch_settings(reg, kernels) -> DepthBranchSettings:
