@@ -125,3 +125,14 @@ def test_cuda_matches_cpu():
     k_cpu = set_kernel(y, v, y, v, 1.0)
     k_gpu = set_kernel(y.cuda(), v.cuda(), y.cuda(), v.cuda(), torch.tensor(1.0, device="cuda"))
     torch.testing.assert_close(k_gpu.cpu(), k_cpu)
+
+
+@pytest.mark.parametrize("n", [2, 3, 10, 11, 1000, 1001])
+def test_median_is_torch_quantile_to_the_bit_and_numpy_median(n):
+    from rgbdpose.kernels.image import _median
+
+    g = torch.Generator().manual_seed(n)
+    for dt in (torch.float32, torch.float64):
+        x = torch.rand(n, generator=g, dtype=dt)
+        assert float(_median(x)) == float(torch.quantile(x, 0.5))
+        assert float(_median(x)) == pytest.approx(float(np.median(x.numpy())), rel=1e-6)

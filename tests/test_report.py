@@ -561,3 +561,18 @@ def test_bar_chart_wraps_many_categories(tmp_path):
     three = _png(per_category_bar_chart(m, tmp_path / "three.png", per_row=10))
     assert three.shape[0] > 2 * one.shape[0] * 0.8  # three stacked rows are much taller
     assert three.shape[1] < one.shape[1]
+
+
+def test_a_long_learning_history_is_logged_at_most_max_points_a_curve_with_its_ends(tmp_path):
+    from rgbdpose.report.tensorboard import TensorBoardLogger
+
+    n = 1000
+    hist = {"loss": [1.0 / (s + 1) for s in range(n)], "weights": [[0.5, 0.5]] * n, "alpha": [0.01] * n}
+    with TensorBoardLogger(tmp_path) as tb:
+        tb.log_learning(hist, "MKL-learned/duck", max_points=100)
+    ev = _accumulator(tmp_path).Scalars("MKL-learned/duck/loss")
+    steps = [e.step for e in ev]
+    assert steps[0] == 0 and steps[-1] == n - 1 and len(steps) <= 101
+    assert [e.value for e in ev] == pytest.approx([hist["loss"][s] for s in steps])
+    with pytest.raises(ValueError, match="max_points"):
+        TensorBoardLogger(tmp_path / "x").log_learning(hist, "t", max_points=1)

@@ -324,8 +324,20 @@ def median_heuristic(z: Tensor, valid: Tensor | None = None, max_samples: int = 
         n = max_samples
     d = _sq_dist(z, z)
     iu = torch.triu_indices(n, n, offset=1, device=z.device)
-    # The usual median (numpy.median convention), not torch.median's lower middle value.
-    return torch.quantile(d[iu[0], iu[1]].sqrt(), 0.5)
+    return _median(d[iu[0], iu[1]].sqrt())
+
+
+def _median(x: Tensor) -> Tensor:
+    """The usual median (numpy.median's convention: the mean of the two middle values of an even
+    count), not torch.median's lower middle value. ``torch.quantile(x, 0.5)``'s value, to the bit
+    (its linear interpolation is ``lerp(lower, upper, 0.5)``), by two selections instead of a sort:
+    2M pair distances, 0.07 s against 0.32 s (the median heuristic ran 66 times a default run)."""
+    n = x.numel()
+    m = n // 2
+    upper = torch.kthvalue(x, m + 1).values
+    if n % 2:
+        return upper
+    return torch.lerp(torch.kthvalue(x, m).values, upper, 0.5)
 
 
 def normalize_kernel(k: Tensor, diag_a: Tensor, diag_b: Tensor, eps: float | None = None) -> Tensor:

@@ -168,6 +168,7 @@ class TensorBoardLogger:
         tag: str = "mkl_learned",
         *,
         kernel_names: Sequence[str] = ("rgb", "depth"),
+        max_points: int | None = 300,
     ) -> None:
         """Log a learned-MKL history: every learned quantity as a curve over the steps.
 
@@ -182,11 +183,23 @@ class TensorBoardLogger:
                 one of ``loss``/``weights`` may be missing).
             tag: prefix, e.g. ``"mkl_learned/mug"``.
             kernel_names: names for the K weights and scales (``0``, ``1``... when K differs).
+            max_points: at most about this many points per curve: every k-th step and the last
+                (a default run's 900 steps x 7 curves x 11 categories were 69 000 scalar events
+                and 7 s of the run; TensorBoard shows 1000 points a curve at most anyway).
+                None logs every step.
         """
         if not isinstance(tag, str) or not tag:
             raise ValueError(f"expected a non-empty str tag, got {tag!r}")
+        if max_points is not None and (isinstance(max_points, bool) or not isinstance(max_points, int) or max_points < 2):
+            raise ValueError(f"expected max_points as an int >= 2 or None, got {max_points!r}")
         loss, weights = history_arrays(history)
-        add = self.writer.add_scalar
+        n = max((len(history.get(k) or ()) for k in ("loss", "weights", "alpha", "lr", "scales")), default=0)
+        stride = 1 if max_points is None or n <= max_points else -(-n // (max_points - 1))
+
+        def add(name, value, step):
+            if step % stride == 0 or step == n - 1:
+                self.writer.add_scalar(name, value, step)
+
         if loss is not None:
             for s, v in enumerate(loss):
                 add(f"{tag}/loss", float(v), s)
@@ -210,7 +223,7 @@ class TensorBoardLogger:
         for s, e in enumerate(history.get("rgb_search") or ()):
             for k in ("rgb_scale", "loss", "grad_u"):
                 if e.get(k) is not None:
-                    add(f"{tag}/rgb_search/{k}", float(e[k]), s)
+                    self.writer.add_scalar(f"{tag}/rgb_search/{k}", float(e[k]), s)  # a few points: all
 
     # -- images --------------------------------------------------------------------------------
     def log_figure(
