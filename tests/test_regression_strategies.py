@@ -93,7 +93,9 @@ def test_ard_at_zero_steps_is_mkl_learned(synthetic_split, cosine):
 
     regs, kernels, _, test = _fit_pair(synthetic_split, cosine, method="mkl-ard", steps=0)
     base, ard = regs["mkl-learned"], regs["mkl-ard"]
-    assert ard.weights_.tolist() == base.weights_.tolist() and ard.alpha_ == base.alpha_
+    # step 0 is the start through ARD's parametrisation (softmax(log η), exp(log λ)): equal to rounding
+    assert ard.weights_.tolist() == pytest.approx(base.weights_.tolist(), rel=1e-12)
+    assert ard.alpha_ == pytest.approx(base.alpha_, rel=1e-12)
     h = ard.hyperparameters()["learned"]
     assert h["steps_taken"] == 0 and h["start"]["rgb_scale"] == base.rgb_scale_
     assert ard.history_["start"]["loss"] == base.history_["loss"]  # the mkl-learned run it started from

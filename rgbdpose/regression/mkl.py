@@ -276,9 +276,9 @@ class WeightedKernelSum(nn.Module):
         >>> m = WeightedKernelSum(2)
         >>> m.weights
         tensor([0.5000, 0.5000], grad_fn=<SoftmaxBackward0>)
-        >>> m([torch.eye(2), torch.ones(2, 2)])
+        >>> m([torch.eye(2), torch.ones(2, 2)]).detach()
         tensor([[1.0000, 0.5000],
-                [0.5000, 1.0000]], grad_fn=<ViewBackward0>)
+                [0.5000, 1.0000]])
     """
 
     def __init__(self, n_kernels: int, init_weights: Tensor | None = None) -> None:
