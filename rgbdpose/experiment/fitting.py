@@ -25,7 +25,7 @@ from .environment import Timer, group_seed
 from .inputs import check_finite, cnn_inputs, feature_description, load_features
 from .results import GroupResult, Labels, Sweep
 
-__all__ = ["GroupFit", "Caches", "kernel_settings", "build_regressor", "save_kernel_stores",
+__all__ = ["GroupFit", "Caches", "KernelStores", "kernel_settings", "build_regressor",
            "kernel_weights", "fit_kernel_methods", "fit_cnn", "process_group"]
 
 
@@ -128,36 +128,41 @@ def _kernel_store_key(cfg: Config, feature_key: str, fold: dict | None, test: Fe
             "test": cache_key(list(test.paths))}
 
 
-def _kernel_stage(embedding, train: FeatureSet, test: FeatureSet, cfg: Config, group: str, fold: dict | None,
-                  cache: StageCache | None, feature_key: str) -> ImageKernels:
-    """A kernel stage seeded from the kernel cache (exact set kernel only), with a note of how to save it."""
-    settings = kernel_settings(cfg)
-    store = None
-    cacheable = cache is not None and settings.set_kernel == "exact"
-    if cacheable:
-        key = _kernel_store_key(cfg, feature_key, fold, test)
-        store = cache.load(_stage_name(group, fold), key)
-    kern = ImageKernels(embedding, train, settings, store=store)
-    kern.test(test)  # the test (or held-out) rows at every scale it has, now
-    kern._store_to = (cache, _stage_name(group, fold), key) if cacheable else None
-    return kern
+@dataclass
+class KernelStores:
+    """The kernel cache's entries of one group's kernel stages (the category's and its folds'):
+    each stage is seeded from the cache when made, and saved once the fits are done if it made a
+    pass over the feature pairs (a search or a learned scale may add scales). ``cache`` None:
+    no cache (every stage computes its kernels)."""
 
+    cache: StageCache | None
+    entries: list = field(default_factory=list)  # (stage, name, key)
 
-def save_kernel_stores(kernels: ImageKernels, folds: "FoldKernels | None") -> bool:
-    """Save the kernel stage and its folds where they made a pass over the pairs; True if none did."""
-    stages = [kernels] + ([] if folds is None or folds.mode != "refit" else [k for _, _, k, _ in folds.folds])
-    fresh = True
-    for k in stages:
-        target = getattr(k, "_store_to", None)
-        if k.passes and target is not None:
-            cache, name, key = target
-            cache.save(name, key, k.store())
-            fresh = False
-    return fresh
+    def stage(self, embedding, train: FeatureSet, test: FeatureSet, cfg: Config, group: str, fold: dict | None,
+              feature_key: str) -> ImageKernels:
+        """A kernel stage with its test (or held-out) rows at every scale it has, seeded from the
+        cache (exact set kernel only: the rff kernel is cheap to recompute)."""
+        settings = kernel_settings(cfg)
+        cacheable = self.cache is not None and settings.set_kernel == "exact"
+        name, key = _stage_name(group, fold), _kernel_store_key(cfg, feature_key, fold, test)
+        kern = ImageKernels(embedding, train, settings, store=self.cache.load(name, key) if cacheable else None)
+        kern.test(test)
+        if cacheable:
+            self.entries.append((kern, name, key))
+        return kern
+
+    def save(self) -> bool:
+        """Save the stages that made a pass; True if none did (every kernel came from the cache)."""
+        fresh = True
+        for kern, name, key in self.entries:
+            if kern.passes:
+                self.cache.save(name, key, kern.store())
+                fresh = False
+        return fresh
 
 
 def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Config, cache: StageCache,
-                 feature_key: str, kernel_cache: StageCache | None = None) -> FoldKernels | None:
+                 feature_key: str, stores: KernelStores | None = None) -> FoldKernels | None:
     """The held-out folds embedded like the test video (``regression.fold_embedding=refit``): per
     fold, an embedding and kernel stage fitted on the fold's training images only, and the
     held-out images embedded out of sample. None under ``heldout=loo`` or with shared folds (the
@@ -182,14 +187,14 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
                     f"the held-out fold {label} of {group} ({r.heldout}: its embedding is fitted on {len(tr)} "
                     f"training images of the {len(train)}): {err}") from err
         held = train.subset(ho)
-        kern = _kernel_stage(emb, part, held, cfg, group, fold, kernel_cache, feature_key)
+        kern = (stores or KernelStores(None)).stage(emb, part, held, cfg, group, fold, feature_key)
         folds.append((tr.to(kernels.device), ho.to(kernels.device), kern, held))
     return FoldKernels(folds, kernels, "refit")
 
 
 def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, cfg: Config, group: str,
-             cache: StageCache | None = None, feature_key: str = ""):
-    kernels = _kernel_stage(embedding, train, test, cfg, group, None, cache, feature_key)
+             stores: KernelStores, feature_key: str):
+    kernels = stores.stage(embedding, train, test, cfg, group, None, feature_key)
     Kt, Gt = kernels.test(test)
     K, G = kernels.train()
     for name, t in (("K", K), ("G", G), ("K test", Kt), ("G test", Gt)):
@@ -208,12 +213,13 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
     with timer("embedding"):
         embedding, fit.embedding, reused = _embed(res.group, train, cfg, embed_cache, feature_key)
     with timer("kernels"):
-        kernels = _kernels(embedding, train, test, cfg, res.group, kernel_cache, feature_key)
+        stores = KernelStores(kernel_cache)
+        kernels = _kernels(embedding, train, test, cfg, res.group, stores, feature_key)
         res.kernel_stats = kernels.stats(test)
     folds = None
     if any(build_regressor(m, cfg).needs_folds() for m in methods):
         with timer("folds"):
-            folds = fold_kernels(res.group, train, kernels, cfg, embed_cache, feature_key, kernel_cache)
+            folds = fold_kernels(res.group, train, kernels, cfg, embed_cache, feature_key, stores)
     for m in methods:
         with timer("fit"):
             reg = build_regressor(m, cfg).fit(train, kernels, folds)
@@ -236,7 +242,7 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
             pred, alphas = eta_sweep(kernels, train, test, grid, cfg.regression, seed=cfg.seed, folds=folds)
             res.sweep = Sweep(eta=grid, pred=pred, alpha=alphas)
     fit.kernels = kernels.to_state()  # after the fits: every scale a search or a learned value added
-    kernels_reused = save_kernel_stores(kernels, folds) and kernel_cache is not None
+    kernels_reused = stores.save() and kernel_cache is not None
     # Image-level coordinates for the projector: the mean of each image's embedded features.
     Y = embedding.train_embeddings()[0]
     v = train.valid.unsqueeze(-1).to(Y.dtype)
