@@ -282,3 +282,34 @@ def test_learned_init_names_start_from_their_weighting():
         np.testing.assert_allclose(res.weights.numpy(), w.numpy(), rtol=1e-5, atol=1e-5, err_msg=name)  # 0 starts at 1e-6
     with pytest.raises(ValueError, match="expected init"):
         learned_weights(ks, V, init="learned")
+
+
+def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
+    """learn_hyperparameters(optimizer="lbfgs") ends where the gradient vanishes, at a held-out
+    loss no higher than Adam's after as many steps, in fewer evaluations; its history ends at the
+    returned parameters."""
+    import math
+
+    from rgbdpose.regression.heldout import heldout_residuals
+    from rgbdpose.regression.learned import heldout_loss, learn_hyperparameters
+
+    train, _, V, _, groups = _noise_problem()
+
+    def build(_scales):
+        return train
+
+    kw = dict(n_kernels=2, alpha=0.1, learn_alpha=True, learn_scales=False, steps=200, lr=0.05, loss="cosine")
+    adam = learn_hyperparameters(build, V, groups, **kw)
+    lb = learn_hyperparameters(build, V, groups, optimizer="lbfgs", **kw)
+    assert lb.history["loss"][-1] <= adam.history["loss"][-1] + 1e-9
+    assert len(lb.history["loss"]) < len(adam.history["loss"])
+    # stationary: the gradient in (logits, log λ) at the returned values is ~0
+    logits = torch.log(lb.weights.clone()).requires_grad_(True)
+    la = torch.tensor(math.log(lb.alpha), dtype=torch.float64, requires_grad=True)
+    K = torch.softmax(logits, 0)[0] * train[0] + torch.softmax(logits, 0)[1] * train[1]
+    loss = heldout_loss(heldout_residuals(K, V, la.exp(), groups), V, "cosine")
+    g = torch.autograd.grad(loss, [logits, la])
+    assert max(float(x.abs().max()) for x in g) < 1e-5
+    assert float(loss.detach()) == pytest.approx(lb.history["loss"][-1], rel=1e-9)
+    with pytest.raises(ValueError, match="optimizer"):
+        learn_hyperparameters(build, V, groups, optimizer="sgd", **kw)

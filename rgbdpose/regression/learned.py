@@ -102,6 +102,46 @@ def _descend(
         step += 1
 
 
+#: The loss an L-BFGS line search sees where the held-out loss is not finite or the solve fails:
+#: far above any held-out loss (they are at most 4), so the search steps back.
+_LBFGS_BARRIER = 1e30
+
+
+def _descend_lbfgs(params: list[Tensor], loss_fn: Callable[[], Tensor], record: Callable[[Tensor, float], None],
+                   max_iter: int) -> None:
+    """L-BFGS with a strong-Wolfe line search (Nocedal & Wright 2006, Alg. 7.4 and 3.5; torch's
+    ``torch.optim.LBFGS``) on ``loss_fn``, at most ``max_iter`` iterations, until the gradient or
+    the step is below tolerance. ``record`` sees every finite evaluation, and once more the
+    returned parameters (so the history ends where the parameters are)."""
+    opt = torch.optim.LBFGS(params, lr=1.0, max_iter=max_iter, max_eval=max(2, int(max_iter * 1.25)),
+                            tolerance_grad=1e-9, tolerance_change=1e-12, history_size=10,
+                            line_search_fn="strong_wolfe")
+    evaluated = False
+
+    def closure():
+        nonlocal evaluated
+        opt.zero_grad(set_to_none=False)
+        try:
+            loss = loss_fn()
+        except (ValueError, torch.linalg.LinAlgError) as err:
+            if not evaluated:
+                raise FloatingPointError(f"learn_hyperparameters: the initial held-out loss is not finite: "
+                                         f"{type(err).__name__}: {err}") from err
+            return torch.tensor(_LBFGS_BARRIER, dtype=torch.float64)
+        if not bool(torch.isfinite(loss)):
+            if not evaluated:
+                raise FloatingPointError("learn_hyperparameters: the initial held-out loss is not finite")
+            return torch.tensor(_LBFGS_BARRIER, dtype=torch.float64)
+        evaluated = True
+        record(loss, 1.0)
+        loss.backward()
+        return loss.detach()
+
+    opt.step(closure)
+    with torch.no_grad():
+        record(loss_fn(), 1.0)
+
+
 def learn_hyperparameters(
     build: Callable[[list[Tensor]], Sequence[Tensor]],
     targets: Tensor,
@@ -118,8 +158,9 @@ def learn_hyperparameters(
     init_weights: Tensor | None = None,
     folds: bool = False,
     loss: str = "mse",
+    optimizer: str = "adam",
 ) -> LearnedHyperparameters:
-    """Adam on the held-out MSE over (η, log λ, log scales).
+    """Adam (or L-BFGS) on the held-out MSE over (η, log λ, log scales).
 
     Args:
         build: maps a list of scalar scale tensors to P training kernels ``(n, n)``, or with
@@ -139,11 +180,16 @@ def learn_hyperparameters(
         init_weights: ``(P,)`` non-negative starting η (uniform when None).
         folds: ``build`` returns fold kernels (see ``build``).
         loss: ``"mse"`` or ``"cosine"`` (see :func:`heldout_loss`).
+        optimizer: ``"adam"`` (``steps`` steps at ``lr``) or ``"lbfgs"`` (at most ``steps``
+            iterations with a strong-Wolfe line search, ending where the gradient or the step
+            vanishes; ``lr`` unused; the history has one entry per loss evaluation).
 
     Returns:
         :class:`LearnedHyperparameters`.
     """
     _check_schedule(steps, lr, alpha)
+    if optimizer not in ("adam", "lbfgs"):
+        raise ValueError(f"expected optimizer 'adam' or 'lbfgs', got {optimizer!r}")
     V = targets.detach().to(torch.float64)
     dev = V.device
     if init_weights is None:
@@ -181,7 +227,10 @@ def learn_hyperparameters(
         history["scales"].append([float(s.detach()) for s in current_scales()])
         history["lr"].append(lr_now)
 
-    _descend(params, loss_fn, record, steps, float(lr), max_lr_drops)
+    if optimizer == "lbfgs" and steps > 0:
+        _descend_lbfgs(params, loss_fn, record, steps)
+    else:
+        _descend(params, loss_fn, record, steps, float(lr), max_lr_drops)
     return LearnedHyperparameters(
         weights=torch.softmax(logits, 0).detach(),
         alpha=float(current_alpha().detach()),

@@ -275,6 +275,7 @@ class PoseRegressor:
                 lambda sc: at(sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
                 scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
                 steps=steps, lr=learned.lr, folds=folds is not None, init_weights=weights0, loss=learned.loss,
+                optimizer=learned.optimizer,
             )  # fmt: skip
 
         if not init_scales:

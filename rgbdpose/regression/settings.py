@@ -76,6 +76,10 @@ class LearnedSettings:
     #: The held-out objective: mse (of the unit-circle targets) or cosine (1 - cos of the
     #: angle between prediction and target: blind to shrinkage, like the pose error).
     loss: Literal["mse", "cosine"] = "cosine"
+    #: The inner optimiser of η, λ and the depth scale at each visual scale: adam (`steps` steps
+    #: at `lr`) or lbfgs (at most `steps` iterations, strong-Wolfe line search, to a stationary
+    #: point; an option, not chosen on the development set yet: docs/benchmarks.md).
+    optimizer: Literal["adam", "lbfgs"] = "adam"
 
     def __post_init__(self) -> None:
         validate(self, "regression.learned")
