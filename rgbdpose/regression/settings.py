@@ -78,7 +78,8 @@ class LearnedSettings:
     loss: Literal["mse", "cosine"] = "cosine"
     #: The inner optimiser of η, λ and the depth scale at each visual scale: adam (`steps` steps
     #: at `lr`) or lbfgs (at most `steps` iterations, strong-Wolfe line search, to a stationary
-    #: point; an option, not chosen on the development set yet: docs/benchmarks.md).
+    #: point; on the development set level with adam, +0.24 [-0.10, +0.65], at less than half
+    #: its cost; the README's tables are adam's: docs/benchmarks.md).
     optimizer: Literal["adam", "lbfgs"] = "adam"
 
     def __post_init__(self) -> None:
