@@ -38,16 +38,12 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from rgbdpose.kernels.image import (CHUNK_ELEMENTS, _check_sets, _check_sigma, _inverse_counts, _masked, _pair_sq_dist,
-                                   _pair_sums, default_chunk_size, set_kernel_diag)
+from rgbdpose.kernels.image import (_check_sets, _check_sigma, _inverse_counts, _masked, _pair_sq_dist, _pair_sums,
+                                   default_chunk_size, set_kernel_diag)
 from rgbdpose.profiling import stage
 
 __all__ = ["exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag", "kernel_at_bandwidth",
            "set_kernel_with_slope"]
-
-# One chunk's block of pair terms has about CHUNK_ELEMENTS elements (set_kernel's bound);
-# forward holds two such blocks at a time, backward one.
-
 
 def _check_pair(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> None:
     """Two feature sets with their masks, floating point of one dtype and device and one d."""
@@ -128,7 +124,8 @@ def exact_set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chun
         sigma: bandwidth, a positive float or a one-element tensor (learnable if it requires
             grad; its gradient comes back in its own dtype and shape).
         chunk_size: images of ``ya`` per chunk; default bounds one ``(chunk, K, B, K2)``
-            block to about ``CHUNK_ELEMENTS`` elements.
+            block to about ``rgbdpose.kernels.image.CHUNK_ELEMENTS`` elements
+            (forward holds two such blocks at a time, backward one).
 
     Returns:
         ``(A, B)`` in ``ya``'s dtype, on its device.

@@ -37,7 +37,7 @@ __all__ = [
 #: Elements of one chunk's ``(chunk, K, B, K2)`` block of pair terms in the set kernels (and of
 #: one distance block in the neighbour searches). 2^22 float32 values (16 MB) stay below glibc's
 #: mmap threshold and near the cache: at 2^24 every block was a fresh mmap, page-faulted on first
-#: touch, and the 300-image training kernel took 1.77 s against 0.78 s (``benchmarks/set_kernel_chunks.py``).
+#: touch, and the 300-image training kernel took 1.34 s against 0.70 s (``benchmarks/set_kernel_chunks.py``).
 CHUNK_ELEMENTS = 1 << 22
 
 
