@@ -103,7 +103,8 @@ def _descend(
 
 
 #: The loss an L-BFGS line search sees where the held-out loss is not finite or the solve fails:
-#: far above any held-out loss (they are at most 4), so the search steps back.
+#: far above any finite held-out loss of unit-circle targets (the cosine loss is at most 2), so
+#: the search steps back.
 _LBFGS_BARRIER = 1e30
 
 
