@@ -232,6 +232,7 @@ def learn_hyperparameters(
         _descend_lbfgs(params, loss_fn, record, steps)
     else:
         _descend(params, loss_fn, record, steps, float(lr), max_lr_drops)
+    history["optimizer"] = optimizer
     return LearnedHyperparameters(
         weights=torch.softmax(logits, 0).detach(),
         alpha=float(current_alpha().detach()),

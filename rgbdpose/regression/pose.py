@@ -163,6 +163,7 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
     for e in evals[:-1]:
         starts.append(starts[-1] + len(e["result"].history["loss"]))
     history["rgb_search"] = [dict({k: e[k] for k in ("rgb_scale", "loss", "grad_u")}, start=st) for e, st in zip(evals, starts)]
+    history["optimizer"] = learned.optimizer  # what one entry of the curves is (a step, or an evaluation)
     return best, history
 
 

@@ -76,11 +76,12 @@ class LearnedSettings:
     #: The held-out objective: mse (of the unit-circle targets) or cosine (1 - cos of the
     #: angle between prediction and target: blind to shrinkage, like the pose error).
     loss: Literal["mse", "cosine"] = "cosine"
-    #: The inner optimiser of η, λ and the depth scale at each visual scale: adam (`steps` steps
-    #: at `lr`) or lbfgs (at most `steps` iterations, strong-Wolfe line search, to a stationary
-    #: point; on the development set level with adam, +0.24 [-0.10, +0.65], at less than half
-    #: its cost; the README's tables are adam's: docs/benchmarks.md).
-    optimizer: Literal["adam", "lbfgs"] = "adam"
+    #: The inner optimiser of η, λ and the depth scale at each visual scale: lbfgs (at most
+    #: `steps` iterations, strong-Wolfe line search, to a stationary point, which the visual-scale
+    #: search's derivative assumes; chosen on the development set: level with adam, +0.24
+    #: [-0.10, +0.65], at less than half its cost, docs/benchmarks.md) or adam (`steps` steps at
+    #: `lr`, the default until 2026-12-18).
+    optimizer: Literal["adam", "lbfgs"] = "lbfgs"
 
     def __post_init__(self) -> None:
         validate(self, "regression.learned")

@@ -248,6 +248,9 @@ def learning_curve_plot(
         The PNG path.
     """
     loss, weights = history_arrays(history)
+    # Adam's history has one entry a step; L-BFGS's one a loss evaluation, its line-search
+    # trials included (so a curve may spike where a trial overshot and was not taken)
+    x_label = "loss evaluation (L-BFGS, line-search trials included)" if history.get("optimizer") == "lbfgs" else "step"
     panels = int(loss is not None) + int(weights is not None)
     fig = new_figure(5.0 * panels, 3.8)
     k = 1
@@ -260,7 +263,7 @@ def learning_curve_plot(
         if log_loss:
             ax.set_yscale("log")
         _mark_scale_evaluations(ax, history)
-        ax.set_xlabel("step")
+        ax.set_xlabel(x_label, fontsize=9)
         ax.set_ylabel("loss")
         ax.set_title("learned MKL: objective", fontsize=10)
         ax.grid(color="0.9")
@@ -272,7 +275,7 @@ def learning_curve_plot(
                     color=colors.get(nm, SPARE_COLORS[j % len(SPARE_COLORS)]))
         ax.set_ylim(-0.02, 1.02)
         _mark_scale_evaluations(ax, history)
-        ax.set_xlabel("step")
+        ax.set_xlabel(x_label, fontsize=9)
         ax.set_ylabel("kernel weight η")
         ax.set_title("learned MKL: kernel weights", fontsize=10)
         ax.legend(fontsize=8)
