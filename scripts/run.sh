@@ -6,7 +6,7 @@
 # 1 runs one plain process.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/setup.sh
+bash scripts/setup.sh --run
 n=${RGBDPOSE_PROCESSES:-$(.venv/bin/python -c "import os; f = getattr(os, 'sched_getaffinity', None); print(min(16, len(f(0)) if f else os.cpu_count() or 1))")}
 if ! [[ "$n" =~ ^[1-9][0-9]*$ ]]; then
   echo "RGBDPOSE_PROCESSES must be a positive integer, got '$n'" >&2

@@ -1,0 +1,90 @@
+"""scripts/setup.sh: what it installs for the run and for the tests, and that a second call installs nothing.
+
+The script runs in a copy of its folder layout whose ``.venv/bin/python`` and ``pip`` are fakes
+that log their arguments, so no package is installed and the test takes milliseconds.
+"""
+
+import os
+import shutil
+import stat
+import subprocess
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _fake(path: Path, log: Path, rc: int = 0) -> None:
+    path.write_text(f'#!/usr/bin/env bash\necho "$(basename "$0") $*" >> "{log}"\nexit {rc}\n')
+    path.chmod(path.stat().st_mode | stat.S_IEXEC)
+
+
+@pytest.fixture
+def layout(tmp_path):
+    (tmp_path / "scripts").mkdir()
+    shutil.copy(REPO / "scripts" / "setup.sh", tmp_path / "scripts" / "setup.sh")
+    shutil.copy(REPO / "pyproject.toml", tmp_path / "pyproject.toml")
+    bin_ = tmp_path / ".venv" / "bin"
+    bin_.mkdir(parents=True)
+    log = tmp_path / "calls.log"
+    _fake(bin_ / "python", log, rc=0)  # "import torch" succeeds
+    _fake(bin_ / "pip", log)
+    return tmp_path, log
+
+
+def _setup(root: Path, *args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["bash", str(root / "scripts" / "setup.sh"), *args], capture_output=True, text=True,
+                          env={**os.environ, "PYTHON": "false"})
+
+
+def _calls(log: Path) -> list[str]:
+    return log.read_text().splitlines() if log.exists() else []
+
+
+def test_run_installs_the_package_alone_and_tests_add_the_extras(layout):
+    root, log = layout
+    assert _setup(root, "--run").returncode == 0
+    assert [c for c in _calls(log) if c.startswith("pip")] == ["pip install -q --no-compile -e ."]
+    assert _setup(root).returncode == 0
+    assert [c for c in _calls(log) if c.startswith("pip")][-1] == "pip install -q --no-compile -e .[dev]"
+
+
+def test_second_call_installs_nothing(layout):
+    root, log = layout
+    assert _setup(root).returncode == 0
+    n = len(_calls(log))
+    assert _setup(root).returncode == 0 and _setup(root, "--run").returncode == 0  # [dev] covers --run
+    assert len(_calls(log)) == n
+
+
+def test_changed_pyproject_installs_again(layout):
+    root, log = layout
+    assert _setup(root, "--run").returncode == 0
+    n = len(_calls(log))
+    with open(root / "pyproject.toml", "a") as f:
+        f.write("\n# changed\n")
+    assert _setup(root, "--run").returncode == 0
+    assert len(_calls(log)) > n
+
+
+def test_missing_torch_is_installed_first(layout):
+    root, log = layout
+    _fake(root / ".venv" / "bin" / "python", log, rc=1)  # "import torch" fails
+    assert _setup(root, "--run").returncode == 0
+    pips = [c for c in _calls(log) if c.startswith("pip")]
+    assert pips[0].startswith("pip install -q --no-compile torch==")
+    assert pips[1] == "pip install -q --no-compile -e ."
+
+
+def test_unknown_argument_is_refused(layout):
+    root, log = layout
+    p = _setup(root, "--tests")
+    assert p.returncode == 2 and "--tests" in p.stderr
+    assert _calls(log) == []
+
+
+@pytest.mark.parametrize("script", sorted(p.name for p in (REPO / "scripts").glob("*.sh")))
+def test_scripts_parse(script):
+    p = subprocess.run(["bash", "-n", str(REPO / "scripts" / script)], capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
