@@ -226,3 +226,37 @@ def test_a_stored_stage_without_row_normalisation_never_embeds_the_test_features
     _, got_learn, g1 = _learn_step(again, test, 0.8)
     torch.testing.assert_close(got_learn, want_learn, rtol=0, atol=0)
     assert g1 == g0
+
+
+def _refit_folds(train, emb_kwargs, cosine):
+    """Cross-elevation folds with their own embeddings and kernel stages (``fold_embedding=refit``)."""
+    from rgbdpose.kernels.stage import FoldKernels
+    from rgbdpose.regression.heldout import heldout_folds
+
+    folds = []
+    for tr, ho in heldout_folds(train.videos):
+        part, held = train.subset(tr), train.subset(ho)
+        emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(part)
+        folds.append((tr, ho, ImageKernels(emb, part, cosine), held))
+    return folds, FoldKernels
+
+
+def test_widening_refit_folds_makes_no_pass_over_the_whole_set(data, emb_kwargs, cosine):
+    """A grid search that widens the visual axis on refit folds extends the folds' kernels only; the
+    whole set's kernel at the new scale is made when it is read, with the values of a direct pass."""
+    train, test, emb = data
+    folds, FoldKernels = _refit_folds(train, emb_kwargs, cosine)
+    full = ImageKernels(emb, train, cosine)
+    fk = FoldKernels(folds, full, "refit")
+    before = full.passes
+    fk.add_rgb_scales([8.0])
+    assert full.passes == before  # nothing computed on the whole set
+    assert all(8.0 in kern._rgb for _, _, kern, _ in folds)  # the folds have the new scale
+    K8 = full.train(8.0)[0]  # made on demand
+    assert full.passes == before + 1
+    torch.testing.assert_close(K8, ImageKernels(emb, train, cosine).train(8.0)[0], rtol=0, atol=0)
+    # shared folds are slices of the whole set's kernels: those are extended at once
+    shared = FoldKernels.shared(full, train.videos)
+    n = full.passes
+    shared.add_rgb_scales([16.0])
+    assert full.passes == n + 1 and full._rgb[16.0][0] is not None

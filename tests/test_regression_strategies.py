@@ -222,3 +222,18 @@ def test_ard_on_folds_with_fewer_embedding_dimensions_than_the_whole_set(synthet
     assert torch.all(u[fold_dims:] == start) and not torch.all(u[:fold_dims] == start)
     assert ard.predict(test, kernels).shape == (len(test),)
     torch.testing.assert_close(_pad_log_scales(torch.tensor([1.0, 2.0]), 4, 0.5), torch.tensor([1.0, 2.0, 0.5, 0.5]))
+
+
+def test_mean_diagonals_without_the_full_kernels():
+    """The λ scales of the grid's candidates, from diagonals and row norms: MKR's equals the mean
+    diagonal of M Mᵀ to rounding, a weighted sum's equals it exactly."""
+    from rgbdpose.regression.mkl import weighted_sum
+    from rgbdpose.regression.strategies import _combined_mean_diag, mean_diag, mkr_effective, mkr_mean_diag
+
+    g = torch.Generator().manual_seed(3)
+    X, Z = torch.randn(40, 6, generator=g, dtype=torch.float64), torch.randn(40, 3, generator=g, dtype=torch.float64)
+    K, G = torch.exp(-torch.cdist(X, X) ** 2 / 4), torch.exp(-torch.cdist(Z, Z) ** 2 / 2)
+    assert mkr_mean_diag(K, G) == pytest.approx(mean_diag(mkr_effective(K, G)), rel=1e-14)
+    for w in ([0.3, 0.7], [1.0, 0.0], [0.05, 0.95]):
+        w = torch.tensor(w, dtype=torch.float64)
+        assert _combined_mean_diag(K, G, w) == mean_diag(weighted_sum([K, G], w))

@@ -450,7 +450,12 @@ class FoldKernels:
         return cls([(tr, ho, None, None) for tr, ho in heldout_folds(groups)], kernels, "shared")
 
     def add_rgb_scales(self, scales) -> None:
-        self.full.add_rgb_scales(scales)
+        """The folds' kernels at new visual scales, in one pass each. Shared folds are slices of
+        the whole set's kernels, which are extended; refit folds have their own, and the whole
+        set's kernel at a scale is made only when a method is refitted there (``full.train``
+        computes it on demand): a widened grid axis costs no pass over the whole set's pairs."""
+        if self.mode == "shared":
+            self.full.add_rgb_scales(scales)
         for _, _, kern, feats in self.folds:
             if kern is not None:
                 kern.add_rgb_scales(scales)

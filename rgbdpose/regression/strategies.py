@@ -49,7 +49,7 @@ __all__ = [
     "LearnedWeighting", "NoWeighting",
     "Search", "GridSearch", "LearnedSearch", "ConfiguredSearch", "ARDSearch", "DepthBranchSearch",
     "RegressorFit", "KernelRidgeFit", "MultiKernelRidgeFit", "NearestPoseFit", "CNNFit",
-    "heldout_path", "fold_combine", "mean_diag", "mkr_effective",
+    "heldout_path", "fold_combine", "mean_diag", "mkr_effective", "mkr_mean_diag",
 ]
 
 
@@ -90,6 +90,18 @@ def mean_diag(K) -> float:
     return float(torch.diagonal(K).mean().clamp_min(1e-12))
 
 
+def mkr_mean_diag(K, G) -> float:
+    """The mean diagonal of MKR's effective kernel, ``mean_i ‖[K | G]_i‖²``, without forming it (the
+    λ scale of MKR's search and of its refit: an (n, 2n) x (2n, n) product saved per candidate)."""
+    return float((K.square().sum(1) + G.square().sum(1)).mean().clamp_min(1e-12))
+
+
+def _combined_mean_diag(K, G, w) -> float:
+    """``mean_diag(weighted_sum([K, G], w))`` from the two diagonals alone (the same values: the sum
+    is elementwise)."""
+    return float(weighted_sum([torch.diagonal(K), torch.diagonal(G)], w.to(K.dtype)).mean().clamp_min(1e-12))
+
+
 def _m_measure(K, G, pairs, V, alphas_of, memo=None) -> tuple[torch.Tensor, torch.Tensor]:
     """M-measure weights ``(L, 2)`` at every λ of the grid (Qiu & Lane 2009: η_m ∝ Σ_h M_h − M_m, with
     M_m the held-out MSE of kernel m alone), and the MSEs.
@@ -113,9 +125,11 @@ def _m_measure(K, G, pairs, V, alphas_of, memo=None) -> tuple[torch.Tensor, torc
 
 def _combined_errors(K, G, pairs, V, rel, w) -> tuple[list, list]:
     """Held-out errors of the kernel ridge on ``w``-weighted kernels at every relative λ of ``rel``."""
-    Kc = weighted_sum([K, G], w.to(K.dtype))
-    cf = None if pairs is None else fold_combine(pairs, w)
-    err = path_angular_error(heldout_path(Kc, cf, V, rel * mean_diag(Kc)), V)
+    if pairs is None:  # leave-one-out reads the whole combined kernel
+        Kc = weighted_sum([K, G], w.to(K.dtype))
+        err = path_angular_error(heldout_path(Kc, None, V, rel * mean_diag(Kc)), V)
+    else:  # the folds' kernels, λ relative to the whole kernel's mean diagonal
+        err = path_angular_error(heldout_path(None, fold_combine(pairs, w), V, rel * _combined_mean_diag(K, G, w)), V)
     return err.tolist(), [w] * len(rel)
 
 
@@ -192,9 +206,12 @@ class MMeasureWeighting(Weighting):
         w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * mean_diag(k), keys)
         err = []
         for j, a in enumerate(rel.tolist()):
-            Kc = weighted_sum([K, G], w_all[j].to(K.dtype))
-            cf = None if pairs is None else fold_combine(pairs, w_all[j])
-            err.append(float(path_angular_error(heldout_path(Kc, cf, V, [a * mean_diag(Kc)]), V)[0]))
+            if pairs is None:
+                Kc = weighted_sum([K, G], w_all[j].to(K.dtype))
+                path = heldout_path(Kc, None, V, [a * mean_diag(Kc)])
+            else:
+                path = heldout_path(None, fold_combine(pairs, w_all[j]), V, [a * _combined_mean_diag(K, G, w_all[j])])
+            err.append(float(path_angular_error(path, V)[0]))
         return err, list(w_all)
 
 
@@ -209,8 +226,11 @@ class JointWeighting(Weighting):
         return None
 
     def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None):
-        eff = mkr_effective(K, G)
-        err = path_angular_error(heldout_path(eff, None if pairs is None else _fold_mkr(pairs), V, rel * mean_diag(eff)), V)
+        if pairs is None:
+            eff = mkr_effective(K, G)
+            err = path_angular_error(heldout_path(eff, None, V, rel * mkr_mean_diag(K, G)), V)
+        else:
+            err = path_angular_error(heldout_path(None, _fold_mkr(pairs), V, rel * mkr_mean_diag(K, G)), V)
         return err.tolist(), [None] * len(rel)
 
 
@@ -509,7 +529,7 @@ class MultiKernelRidgeFit(RegressorFit):
 
     def fit(self, K, G, V, weights, alpha, alpha_rel):
         if alpha_rel is not None:
-            alpha = alpha_rel * mean_diag(mkr_effective(K, G))
+            alpha = alpha_rel * mkr_mean_diag(K, G)
         return MultiKernelRidge(alpha=alpha).fit([K, G], V), alpha
 
     def predict(self, model, Kt, Gt, weights):
