@@ -100,7 +100,9 @@ class DistContext:
 
 
 def assign_groups(sizes: dict[str, int], world_size: int) -> list[list[str]]:
-    """Deterministic balanced split: largest groups first, each to the least-loaded rank.
+    """Deterministic balanced split: largest groups first, each to the least-loaded rank, and among
+    equally loaded ranks to the last: rank 0 renders the data before the groups and writes every
+    result after them, so with an odd count of equal groups it takes one fewer.
 
     Args:
         sizes: group name -> cost (e.g. its number of training images).
@@ -111,14 +113,16 @@ def assign_groups(sizes: dict[str, int], world_size: int) -> list[list[str]]:
 
     Example:
         >>> assign_groups({"a": 5, "b": 3, "c": 2}, 2)
-        [['a'], ['b', 'c']]
+        [['b', 'c'], ['a']]
+        >>> [len(s) for s in assign_groups({g: 300 for g in "abcdefghijk"}, 2)]
+        [5, 6]
     """
     if world_size < 1:
         raise ValueError(f"world_size must be >= 1, got {world_size}")
     loads = [0] * world_size
     shares: list[list[str]] = [[] for _ in range(world_size)]
     for name in sorted(sizes, key=lambda g: (-sizes[g], g)):
-        r = min(range(world_size), key=lambda i: (loads[i], i))
+        r = min(range(world_size), key=lambda i: (loads[i], -i))
         shares[r].append(name)
         loads[r] += sizes[name]
     return [sorted(s) for s in shares]
