@@ -409,3 +409,24 @@ def test_plain_and_exact_set_kernels_share_one_loop_to_the_bit():
         grid = set_kernel(a, av, b, bv, torch.tensor([0.5, 1.3]))
         torch.testing.assert_close(grid[1], exact_set_kernel(a, av, b, bv, s).detach(), rtol=0, atol=0)
         torch.testing.assert_close(grid[1], set_kernel(a, av, b, bv, 1.3), rtol=0, atol=0)
+
+
+def test_slopes_at_several_bandwidths_in_one_pass_equal_one_pass_each():
+    from rgbdpose.kernels import set_kernel_with_slope, set_kernels_with_slopes
+
+    ya, va = sets(a=7, k=5, d=4, seed=3, dtype=torch.float32, empty=(2,))
+    yb, vb = sets(a=4, k=6, d=4, seed=4, dtype=torch.float32)
+    sig = torch.tensor([0.3, 0.9, 2.5], dtype=torch.float32)
+    K, S = set_kernels_with_slopes(ya, va, yb, vb, sig)
+    assert K.shape == S.shape == (3, 7, 4)
+    for j in range(3):
+        k1, s1 = set_kernel_with_slope(ya, va, yb, vb, sig[j])
+        torch.testing.assert_close(K[j], k1, rtol=0, atol=0)
+        torch.testing.assert_close(S[j], s1, rtol=0, atol=0)
+    # dK/dsigma = S / sigma^3, against central differences of the loop reference (float64)
+    h = 1e-5
+    fd = (np.asarray(ref_set_kernel(ya.double(), va, yb.double(), vb, 0.9 + h))
+          - np.asarray(ref_set_kernel(ya.double(), va, yb.double(), vb, 0.9 - h))) / (2 * h)
+    np.testing.assert_allclose(S[1].double().numpy() / 0.9**3, fd, rtol=1e-4, atol=1e-6)
+    with pytest.raises(ValueError, match="1-D"):
+        set_kernels_with_slopes(ya, va, yb, vb, torch.tensor(1.0))

@@ -260,3 +260,25 @@ def test_widening_refit_folds_makes_no_pass_over_the_whole_set(data, emb_kwargs,
     n = full.passes
     shared.add_rgb_scales([16.0])
     assert full.passes == n + 1 and full._rgb[16.0][0] is not None
+
+
+@pytest.mark.parametrize("scale", [1.0, 2.0])
+def test_a_stage_with_slopes_answers_a_gradient_at_its_nodes_without_a_pass(data, cosine, scale):
+    """``slopes=True`` keeps S of every scale a pass makes: a differentiable request at a node (learned
+    MKL's first evaluation) then makes no pass, with the values and the gradient of a stage that
+    makes one."""
+    train, test, emb = data
+    plain, sloped = ImageKernels(emb, train, cosine), ImageKernels(emb, train, cosine, slopes=True)
+    assert scale in plain._rgb and scale in sloped._rgb  # nodes of the stage (the scale grid)
+    plain.test(test), sloped.test(test)
+    n_plain, n_sloped = plain.passes, sloped.passes
+    K0, Kt0, g0 = _learn_step(plain, test, scale)
+    K1, Kt1, g1 = _learn_step(sloped, test, scale)
+    assert plain.passes == n_plain + 2  # the training kernel and the test rows, again, with S
+    assert sloped.passes == n_sloped  # none
+    torch.testing.assert_close(K1, K0, rtol=0, atol=0)
+    torch.testing.assert_close(Kt1, Kt0, rtol=0, atol=0)
+    assert g1 == g0
+    # the plain kernels at the nodes are the same with or without the slopes
+    torch.testing.assert_close(sloped.train(0.5)[0], plain.train(0.5)[0], rtol=0, atol=0)
+    torch.testing.assert_close(sloped.test(test, 0.5)[0], plain.test(test, 0.5)[0], rtol=0, atol=0)

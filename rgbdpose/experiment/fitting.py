@@ -128,6 +128,15 @@ def _kernel_store_key(cfg: Config, feature_key: str, fold: dict | None, test: Fe
             "test": cache_key(list(test.paths))}
 
 
+def searches_visual_scale(cfg: Config) -> bool:
+    """Whether a method of the run learns the visual bandwidth on the held-out folds (learned MKL,
+    and mkl-ard, which starts from it), by the exact derivative in the scale."""
+    from rgbdpose.regression.strategies import LearnedSearch
+
+    learned = any(isinstance(spec(m).search, LearnedSearch) for m in cfg.methods)
+    return learned and cfg.regression.learned.learn_bandwidths and cfg.kernels.set_kernel == "exact"
+
+
 @dataclass
 class KernelStores:
     """The kernel cache's entries of one group's kernel stages (the category's and its folds'):
@@ -145,7 +154,10 @@ class KernelStores:
         settings = kernel_settings(cfg)
         cacheable = self.cache is not None and settings.set_kernel == "exact"
         name, key = _stage_name(group, fold), _kernel_store_key(cfg, feature_key, fold, test)
-        kern = ImageKernels(embedding, train, settings, store=self.cache.load(name, key) if cacheable else None)
+        # a fold's stage keeps the bandwidth slopes of its scales when learned MKL searches the
+        # visual scale on the folds (its search starts at the fixed scale, a node of the stage)
+        kern = ImageKernels(embedding, train, settings, store=self.cache.load(name, key) if cacheable else None,
+                            slopes=fold is not None and searches_visual_scale(cfg))
         kern.test(test)
         if cacheable:
             self.entries.append((kern, name, key))

@@ -8,9 +8,9 @@ this package imports nothing from :mod:`rgbdpose.regression`.
 """
 
 from .exact import (exact_set_kernel, exact_set_kernel_ard, exact_set_kernel_diag, kernel_at_bandwidth,  # noqa: F401
-                    set_kernel_with_slope)
+                    set_kernel_with_slope, set_kernels_with_slopes)
 from .image import median_heuristic, normalize_kernel, rbf_kernel, set_kernel, set_kernel_diag  # noqa: F401
 from .image import __all__ as _image_all
 
 __all__ = [*_image_all, "exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag", "kernel_at_bandwidth",
-           "set_kernel_with_slope"]
+           "set_kernel_with_slope", "set_kernels_with_slopes"]

@@ -43,7 +43,7 @@ from rgbdpose.kernels.image import (_check_sets, _check_sigma, _inverse_counts, 
 from rgbdpose.profiling import stage
 
 __all__ = ["exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag", "kernel_at_bandwidth",
-           "set_kernel_with_slope"]
+           "set_kernel_with_slope", "set_kernels_with_slopes"]
 
 def _check_pair(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> None:
     """Two feature sets with their masks, floating point of one dtype and device and one d."""
@@ -193,6 +193,23 @@ def set_kernel_with_slope(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma:
     s = s.to(dtype=ya.dtype, device=ya.device).reshape(())
     K, S = _pair_sums(ya, va, yb, vb, (1.0 / (2.0 * s * s)).reshape(1), chunk_size, True)
     return K[0], S[0]
+
+
+@stage("set_kernel")
+def set_kernels_with_slopes(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigmas: Tensor,
+                            chunk_size: int | None = None) -> tuple[Tensor, Tensor]:
+    """:func:`set_kernel_with_slope` at every bandwidth of the 1-D ``sigmas`` in one pass over the
+    pairs: ``(K, S)``, both ``(len(sigmas), A, B)``, each slice the single-bandwidth call's to the
+    bit (the bandwidths share the pair distances and nothing else)."""
+    _check_pair(ya, va, yb, vb)
+    if not isinstance(sigmas, Tensor) or sigmas.dim() != 1 or sigmas.numel() == 0:
+        raise ValueError(f"expected sigmas as a non-empty 1-D tensor, got {sigmas!r}")
+    for x in sigmas.tolist():
+        _check_sigma(x)
+    if chunk_size is None:
+        chunk_size = default_chunk_size(ya.shape[1], yb.shape[0], yb.shape[1])
+    s = sigmas.detach().to(dtype=ya.dtype, device=ya.device)
+    return _pair_sums(ya, va, yb, vb, 1.0 / (2.0 * s * s), chunk_size, True)
 
 
 def kernel_at_bandwidth(K: Tensor, S: Tensor, sigma: Tensor) -> Tensor:

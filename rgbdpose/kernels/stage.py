@@ -28,7 +28,8 @@ import torch
 from torch import Tensor
 
 from rgbdpose.kernels import (exact_set_kernel, exact_set_kernel_diag, kernel_at_bandwidth, median_heuristic,
-                              normalize_kernel, set_kernel, set_kernel_diag, set_kernel_with_slope)
+                              normalize_kernel, set_kernel, set_kernel_diag, set_kernel_with_slope,
+                              set_kernels_with_slopes)
 from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_map
 from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.settings import from_config
@@ -60,9 +61,13 @@ class ImageKernels:
     """
 
     def __init__(self, embedding, train, settings: KernelSettings = KernelSettings(), *, store: dict | None = None,
-                 _state: dict | None = None):
+                 slopes: bool = False, _state: dict | None = None):
         self.embedding = embedding
         self.settings = settings
+        # with `slopes`, every pass also keeps the bandwidth slope S of each scale it makes (a
+        # fifth more work in the pass): a later differentiable request at one of those scales
+        # (learned MKL's visual-scale search starts at the fixed scale) then makes no pass
+        self.keep_slopes = bool(slopes) and settings.set_kernel == "exact"
         self.train_valid = train.valid if train is not None else _state["train_valid"]
         self._rgb: dict[float, tuple[Tensor | None, Tensor]] = {}  # scale -> (raw K (n, n) or None, diag (n,))
         # scale -> (raw K, S) in the coordinates' dtype: K with its bandwidth slope, from which a
@@ -141,7 +146,12 @@ class ImageKernels:
             raise ValueError("these ImageKernels were rebuilt for prediction only: no training kernels")
         Y, v = self._Y, self.train_valid
         sig = self.sigma_rgb * torch.tensor(new, dtype=Y.dtype, device=Y.device)
-        raw = set_kernel(Y, v, Y, v, sig).double()
+        if self.keep_slopes:
+            K, S = set_kernels_with_slopes(Y, v, Y, v, sig)
+            self._slope.update({x: (K[j], S[j]) for j, x in enumerate(new) if x not in self._slope})
+            raw = K.double()
+        else:
+            raw = set_kernel(Y, v, Y, v, sig).double()
         self.passes += 1
         for j, x in enumerate(new):
             self._rgb[x] = (raw[j], torch.diagonal(raw[j]).clone())
@@ -285,7 +295,13 @@ class ImageKernels:
                 rows[new[0]] = ((mu_t @ self.mean_map.to(Yt.device).T).double(), mu_t.square().sum(1).double())
             else:
                 sig = self.sigma_rgb * torch.tensor(new, dtype=Yt.dtype, device=Yt.device)
-                raw = set_kernel(Yt, features.valid, self._Y.to(Yt.device), self.train_valid, sig).double()
+                if self.keep_slopes:
+                    K, S = set_kernels_with_slopes(Yt, features.valid, self._Y.to(Yt.device), self.train_valid, sig)
+                    slopes = self._memo[4]
+                    slopes.update({x: (K[j], S[j]) for j, x in enumerate(new) if x not in slopes})
+                    raw = K.double()
+                else:
+                    raw = set_kernel(Yt, features.valid, self._Y.to(Yt.device), self.train_valid, sig).double()
                 dt = set_kernel_diag(Yt, features.valid, sig).double()
                 self.passes += 1
                 for j, x in enumerate(new):
