@@ -64,8 +64,8 @@ class ImageKernels:
                  slopes: bool = False, _state: dict | None = None):
         self.embedding = embedding
         self.settings = settings
-        # with `slopes`, every pass also keeps the bandwidth slope S of each scale it makes (a
-        # fifth more work in the pass): a later differentiable request at one of those scales
+        # with `slopes`, every pass also keeps the bandwidth slope S of each scale it makes (one
+        # more product and sum per feature pair and scale): a later differentiable request at one of those scales
         # (learned MKL's visual-scale search starts at the fixed scale) then makes no pass
         self.keep_slopes = bool(slopes) and settings.set_kernel == "exact"
         self.train_valid = train.valid if train is not None else _state["train_valid"]
