@@ -26,5 +26,11 @@ fi
 if ! .venv/bin/python -c "import torch" >/dev/null 2>&1; then
   .venv/bin/pip install -q --no-compile "torch==${TORCH_VERSION:-2.13.0}"
 fi
-.venv/bin/pip install -q --no-compile -e ".${extras}"
+# The package's own build needs setuptools >= 64 (PEP 660); where the venv has it (Python 3.11's
+# venv does), pip builds with it instead of in a fresh isolated environment (about 2.5 s)
+isolation=
+if .venv/bin/python -c "import sys, setuptools; sys.exit(int(setuptools.__version__.split('.')[0]) < 64)" 2>/dev/null; then
+  isolation=--no-build-isolation
+fi
+.venv/bin/pip install -q --no-compile $isolation -e ".${extras}"
 touch "$(stamp_of "$extras")"

@@ -15,8 +15,10 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 
 
-def _fake(path: Path, log: Path, rc: int = 0) -> None:
-    path.write_text(f'#!/usr/bin/env bash\necho "$(basename "$0") $*" >> "{log}"\nexit {rc}\n')
+def _fake(path: Path, log: Path, rc: int = 0, setuptools_rc: int = 0) -> None:
+    """A logging stand-in; as python, ``import torch`` exits ``rc`` and the setuptools check ``setuptools_rc``."""
+    path.write_text(f'#!/usr/bin/env bash\necho "$(basename "$0") $*" >> "{log}"\n'
+                    f'case "$*" in *setuptools*) exit {setuptools_rc} ;; esac\nexit {rc}\n')
     path.chmod(path.stat().st_mode | stat.S_IEXEC)
 
 
@@ -45,9 +47,16 @@ def _calls(log: Path) -> list[str]:
 def test_run_installs_the_package_alone_and_tests_add_the_extras(layout):
     root, log = layout
     assert _setup(root, "--run").returncode == 0
-    assert [c for c in _calls(log) if c.startswith("pip")] == ["pip install -q --no-compile -e ."]
+    assert [c for c in _calls(log) if c.startswith("pip")] == ["pip install -q --no-compile --no-build-isolation -e ."]
     assert _setup(root).returncode == 0
-    assert [c for c in _calls(log) if c.startswith("pip")][-1] == "pip install -q --no-compile -e .[dev]"
+    assert [c for c in _calls(log) if c.startswith("pip")][-1] == "pip install -q --no-compile --no-build-isolation -e .[dev]"
+
+
+def test_without_a_recent_setuptools_the_build_is_isolated(layout):
+    root, log = layout
+    _fake(root / ".venv" / "bin" / "python", log, rc=0, setuptools_rc=1)
+    assert _setup(root, "--run").returncode == 0
+    assert [c for c in _calls(log) if c.startswith("pip")] == ["pip install -q --no-compile -e ."]
 
 
 def test_second_call_installs_nothing(layout):
@@ -74,7 +83,7 @@ def test_missing_torch_is_installed_first(layout):
     assert _setup(root, "--run").returncode == 0
     pips = [c for c in _calls(log) if c.startswith("pip")]
     assert pips[0].startswith("pip install -q --no-compile torch==")
-    assert pips[1] == "pip install -q --no-compile -e ."
+    assert pips[1] == "pip install -q --no-compile --no-build-isolation -e ."
 
 
 def test_unknown_argument_is_refused(layout):

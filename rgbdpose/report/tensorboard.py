@@ -29,6 +29,7 @@ import torch
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from PIL import Image
+from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams as _hparams_summary
 
@@ -196,9 +197,11 @@ class TensorBoardLogger:
         n = max((len(history.get(k) or ()) for k in ("loss", "weights", "alpha", "lr", "scales")), default=0)
         stride = 1 if max_points is None or n <= max_points else -(-n // (max_points - 1))
 
+        steps: dict[int, list] = {}  # step -> its values, written as one event a step (below)
+
         def add(name, value, step):
             if step % stride == 0 or step == n - 1:
-                self.writer.add_scalar(name, value, step)
+                steps.setdefault(step, []).append(Summary.Value(tag=name, simple_value=value))
 
         if loss is not None:
             for s, v in enumerate(loss):
@@ -220,6 +223,13 @@ class TensorBoardLogger:
             for s, row in enumerate(rows):
                 for nm, v in zip(names, row):
                     add(f"{tag}/{nm}_scale", float(v), s)
+        # One event per step holding every curve's value at it (the Summary proto holds several
+        # tagged values; TensorBoard reads each tag as its own scalar curve, as from add_scalar):
+        # a seventh of add_scalar's events and of its per-call work, which was most of the
+        # report's TensorBoard time (1.7 s of a cached default run's 2.9 s).
+        writer = self.writer._get_file_writer()
+        for step in sorted(steps):
+            writer.add_summary(Summary(value=steps[step]), step)
         for s, e in enumerate(history.get("rgb_search") or ()):
             for k in ("rgb_scale", "loss", "grad_u"):
                 if e.get(k) is not None:
