@@ -211,3 +211,59 @@ def test_eta_sweep_under_every_heldout_scheme(data, kernels, heldout):
     assert pred.shape == (3, len(test)) and (alphas > 0).all()
     acc = pose_accuracy(pred[-1], test.poses.numpy())
     assert np.median(acc) > 90
+
+
+class _NanGradBelow(torch.autograd.Function):
+    """Value 0; a NaN derivative below ``r = 0.2`` (an ill-conditioned solve far out on the axis)."""
+
+    @staticmethod
+    def forward(ctx, r):
+        ctx.save_for_backward(r)
+        return torch.zeros_like(r)
+
+    @staticmethod
+    def backward(ctx, g):
+        (r,) = ctx.saved_tensors
+        return torch.where(r < 0.2, torch.full_like(r, float("nan")), torch.zeros_like(r)) * g
+
+
+def test_visual_scale_search_stops_at_a_derivative_that_is_not_finite(monkeypatch):
+    """The search on L(r) = (log r + 2)^2 steps down from r = 1 (0.5, then 0.125); at 0.125 the
+    derivative is NaN: the search ends there, keeps the lowest finite loss, reports it unbracketed
+    (not a choice) and records the derivative as None, instead of stepping to a NaN scale."""
+    import types
+
+    import rgbdpose.regression.pose as pose_mod
+
+    monkeypatch.setattr(pose_mod, "_heldout_loss", lambda built_rgb, *a: built_rgb)
+
+    def kernels_at(r, d):
+        if isinstance(r, torch.Tensor) and r.requires_grad:
+            return (torch.log(r) + 2.0) ** 2 + _NanGradBelow.apply(r)
+        return None
+
+    def inner(r, d0, alpha0, w0, steps):
+        return types.SimpleNamespace(scales=[1.0], alpha=0.01, weights=torch.tensor([0.5, 0.5], dtype=torch.float64),
+                                     history={"loss": [0.0], "weights": [[0.5, 0.5]], "alpha": [0.01], "scales": [[1.0]], "lr": [1.0]})
+
+    learned = types.SimpleNamespace(steps=10, scale_evaluations=5, loss="mse", optimizer="lbfgs")
+    best, history = pose_mod._learn_rgb_scale(kernels_at, inner, None, True, [1.0, 1.0], 0.01, learned)
+    scales = [e["rgb_scale"] for e in history["rgb_search"]]
+    assert scales == pytest.approx([1.0, 0.5, 0.125])
+    assert history["rgb_search"][-1]["grad_u"] is None
+    assert best["rgb_scale"] == pytest.approx(0.125)  # its loss, (log 0.125 + 2)^2 = 0.0061, is finite and lowest
+    assert best["unbracketed"]
+
+
+def test_cosine_loss_has_a_finite_gradient_at_a_zero_prediction():
+    from rgbdpose.regression.learned import heldout_loss
+
+    V = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]], dtype=torch.float64)
+    res = (V - torch.tensor([[0.0, 0.0], [0.1, 0.9], [0.5, 0.5]], dtype=torch.float64)).requires_grad_(True)
+    loss = heldout_loss(res, V, "cosine")
+    (g,) = torch.autograd.grad(loss, res)
+    assert torch.isfinite(g).all()
+    # the other rows: the cosine loss to the bit, 1 - cos of the angle; the zero row counts 1
+    pred = V - res.detach()
+    cos = (pred[1:] * V[1:]).sum(-1) / pred[1:].norm(dim=-1)
+    assert float(loss.detach()) == pytest.approx(float((1.0 + (1.0 - cos).sum()) / 3), rel=1e-15)

@@ -253,7 +253,14 @@ def heldout_loss(residuals: Tensor, V: Tensor, loss: str = "mse") -> Tensor:
         return residuals.pow(2).sum(-1).mean()
     if loss == "cosine":
         pred = V.to(residuals.dtype) - residuals
-        norm = pred.norm(dim=-1).clamp_min(torch.finfo(pred.dtype).tiny ** 0.5)
+        eps = torch.finfo(pred.dtype).tiny ** 0.5
+        # ‖v̂‖ with a finite gradient where v̂ = 0 (a held-out image whose kernel row underflowed
+        # at a small bandwidth): the norm's own backward is 0/0 there, NaN even behind a clamp.
+        # Such rows go through the norm as ones and take the floor; the other rows' values are
+        # the norm's, to the bit.
+        zero = (pred == 0).all(-1)
+        safe = torch.where(zero[..., None], torch.ones((), dtype=pred.dtype, device=pred.device), pred)
+        norm = torch.where(zero, torch.full((), eps, dtype=pred.dtype, device=pred.device), safe.norm(dim=-1)).clamp_min(eps)
         return (1.0 - (pred * V.to(pred.dtype)).sum(-1) / norm).mean()
     raise ValueError(f"expected loss 'mse' or 'cosine', got {loss!r}")
 

@@ -102,7 +102,7 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
     def evaluate(u):
         r = torch.tensor(math.exp(u), dtype=torch.float64, requires_grad=True)
         built_rgb = kernels_at(r, None)  # the exact visual kernels, with their graph to r
-        prev = min(evals, key=lambda e: e["loss"]) if evals else None
+        prev = min((e for e in evals if math.isfinite(e["loss"])), key=lambda e: e["loss"]) if evals else None
         res = inner(math.exp(u), prev["result"].scales[0] if prev else init_scales[1],
                     prev["result"].alpha if prev else alpha0, prev["result"].weights if prev else None,
                     learned.steps if prev is None else max(1, learned.steps // 2))
@@ -116,16 +116,23 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
         return e
 
     def stationary(e) -> bool:
-        return abs(e["grad_u"]) <= STATIONARY_RTOL * abs(e["loss"])
+        return abs(e["grad_u"]) <= STATIONARY_RTOL * abs(e["loss"])  # False for a NaN derivative
+
+    def usable(e) -> bool:
+        # a derivative that is not finite (an ill-conditioned solve far out on the scale axis)
+        # ends the search at the evaluations made: it can neither bracket nor step
+        return math.isfinite(e["grad_u"]) and math.isfinite(e["loss"])
 
     a = evaluate(math.log(init_scales[0]))
     budget = max(1, learned.scale_evaluations)
     b, step = None, math.log(2.0)
-    while len(evals) < budget and not stationary(a):
+    while len(evals) < budget and usable(a) and not stationary(a):
         u = min(hi, max(lo, a["u"] - math.copysign(step, a["grad_u"])))
         if u == a["u"]:
             break  # at a documented limit
         c = evaluate(u)
+        if not usable(c):
+            break
         if math.copysign(1, c["grad_u"]) != math.copysign(1, a["grad_u"]):
             b = c
             break
@@ -138,7 +145,7 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
         if abs(u - a["u"]) < 0.02 or abs(u - b["u"]) < 0.02:
             break
         c = evaluate(u)
-        if stationary(c):
+        if not usable(c) or stationary(c):
             break
         if math.copysign(1, c["grad_u"]) == math.copysign(1, ga):
             a, side = c, side - 1
@@ -148,7 +155,7 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
             b, side = c, side + 1
             if side > 1:
                 a = dict(a, grad_u=a["grad_u"] / 2)
-    best = min(evals, key=lambda e: e["loss"])
+    best = min((e for e in evals if math.isfinite(e["loss"])), key=lambda e: e["loss"])
     # Without a bracket the search stopped on its budget while the derivative still pointed
     # outward: when the best evaluation is the outermost one, the optimum may lie beyond it, so
     # the value is reported as on an edge (like a limit), not as a choice.
@@ -162,7 +169,8 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
     starts = [0]
     for e in evals[:-1]:
         starts.append(starts[-1] + len(e["result"].history["loss"]))
-    history["rgb_search"] = [dict({k: e[k] for k in ("rgb_scale", "loss", "grad_u")}, start=st) for e, st in zip(evals, starts)]
+    history["rgb_search"] = [dict({k: (e[k] if math.isfinite(e[k]) else None) for k in ("rgb_scale", "loss", "grad_u")},
+                                  start=st) for e, st in zip(evals, starts)]
     history["optimizer"] = learned.optimizer  # what one entry of the curves is (a step, or an evaluation)
     return best, history
 
