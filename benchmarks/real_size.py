@@ -32,10 +32,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import os
 import platform
 import shutil
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -150,14 +150,9 @@ def summarise(metrics: list[dict]) -> dict:
     for m in metrics:
         for name, res in m["methods"].items():
             per_method.setdefault(name, []).extend(float(c["mean"]) for c in res["per_category"].values())
-    table = {}
-    for name, acc in per_method.items():
-        acc_sorted = sorted(acc)
-        n = len(acc)
-        mid = acc_sorted[n // 2] if n % 2 else 0.5 * (acc_sorted[n // 2 - 1] + acc_sorted[n // 2])
-        mean = sum(acc) / n
-        std = math.sqrt(sum((a - mean) ** 2 for a in acc) / max(n - 1, 1))
-        table[name] = {"groups": n, "mean": mean, "median": mid, "std": std}
+    table = {name: {"groups": len(acc), "mean": statistics.fmean(acc), "median": statistics.median(acc),
+                    "std": statistics.stdev(acc) if len(acc) > 1 else 0.0}
+             for name, acc in per_method.items()}
     stages = {s: sum(float(m.get("timing_s", {}).get(s, 0.0)) for m in metrics) for s in STAGES}
     return {"table": table, "stage_s_summed_over_ranks": stages}
 

@@ -20,6 +20,7 @@ from rgbdpose.kernels.stage import FoldKernels, ImageKernels
 from rgbdpose.methods import spec
 from rgbdpose.regression.heldout import heldout_folds, heldout_groups
 from rgbdpose.regression.pose import eta_sweep, PoseRegressor
+from rgbdpose.regression.strategies import LearnedSearch
 
 from .environment import Timer, group_seed
 from .inputs import check_finite, cnn_inputs, feature_description, load_features
@@ -131,8 +132,6 @@ def _kernel_store_key(cfg: Config, feature_key: str, fold: dict | None, test: Fe
 def searches_visual_scale(cfg: Config) -> bool:
     """Whether a method of the run learns the visual bandwidth on the held-out folds (learned MKL,
     and mkl-ard, which starts from it), by the exact derivative in the scale."""
-    from rgbdpose.regression.strategies import LearnedSearch
-
     learned = any(isinstance(spec(m).search, LearnedSearch) for m in cfg.methods)
     return learned and cfg.regression.learned.learn_bandwidths and cfg.kernels.set_kernel == "exact"
 

@@ -146,15 +146,21 @@ class ImageKernels:
             raise ValueError("these ImageKernels were rebuilt for prediction only: no training kernels")
         Y, v = self._Y, self.train_valid
         sig = self.sigma_rgb * torch.tensor(new, dtype=Y.dtype, device=Y.device)
-        if self.keep_slopes:
-            K, S = set_kernels_with_slopes(Y, v, Y, v, sig)
-            self._slope.update({x: (K[j], S[j]) for j, x in enumerate(new) if x not in self._slope})
-            raw = K.double()
-        else:
-            raw = set_kernel(Y, v, Y, v, sig).double()
-        self.passes += 1
+        raw = self._pass(Y, v, new, sig, self._slope)
         for j, x in enumerate(new):
             self._rgb[x] = (raw[j], torch.diagonal(raw[j]).clone())
+
+    def _pass(self, Ya: Tensor, va: Tensor, scales: list, sig: Tensor, slopes: dict) -> Tensor:
+        """One pass over the pairs of ``Ya`` and the training sets: the raw visual kernels ``(S, A, n)``
+        (float64) at the bandwidths ``sig`` of ``scales``; with ``keep_slopes`` their ``(K, S)`` go to
+        ``slopes`` too (where not there already)."""
+        Yb = self._Y.to(Ya.device)
+        self.passes += 1
+        if not self.keep_slopes:
+            return set_kernel(Ya, va, Yb, self.train_valid, sig).double()
+        K, S = set_kernels_with_slopes(Ya, va, Yb, self.train_valid, sig)
+        slopes.update({x: (K[j], S[j]) for j, x in enumerate(scales) if x not in slopes})
+        return K.double()
 
     def _rgb_diag(self, scale: float) -> Tensor:
         """Training self-similarities at ``scale`` (cheap: no pairs between images)."""
@@ -295,15 +301,8 @@ class ImageKernels:
                 rows[new[0]] = ((mu_t @ self.mean_map.to(Yt.device).T).double(), mu_t.square().sum(1).double())
             else:
                 sig = self.sigma_rgb * torch.tensor(new, dtype=Yt.dtype, device=Yt.device)
-                if self.keep_slopes:
-                    K, S = set_kernels_with_slopes(Yt, features.valid, self._Y.to(Yt.device), self.train_valid, sig)
-                    slopes = self._memo[4]
-                    slopes.update({x: (K[j], S[j]) for j, x in enumerate(new) if x not in slopes})
-                    raw = K.double()
-                else:
-                    raw = set_kernel(Yt, features.valid, self._Y.to(Yt.device), self.train_valid, sig).double()
+                raw = self._pass(Yt, features.valid, new, sig, self._memo[4])
                 dt = set_kernel_diag(Yt, features.valid, sig).double()
-                self.passes += 1
                 for j, x in enumerate(new):
                     rows[x] = (raw[j], dt[j])
         return rows, d2
