@@ -7,9 +7,15 @@ Measured in one process, so the ratios hold on a loaded machine too:
    (``grouped_heldout_residuals`` in a loop); the two must agree.
 2. The kernel stage at the scale grid (five bandwidths in one pass) against one bandwidth.
 3. Each method's fit with ``select="grid"`` against ``select="fixed"`` (shared folds).
-4. The run's fit stage: every default method's grid search on held-out folds embedded like the
-   test (``fold_embedding=refit``, as ``train.py`` does), against the kernel stage at the grid.
-   Issue 21's target: at most 3x at a protocol-sized (600-image) category, e.g.
+4. The run's selection: the kernel stage as ``train.py`` runs it (the training kernel at the grid,
+   then the test images' rows, their out-of-sample embedding included), the fold stage (the
+   held-out folds embedded like the test, ``fold_embedding=refit``) and every default method's
+   grid search on them, in the run's order. Two ratios: the fit stage over the training kernel
+   alone (the stricter one this benchmark first reported), and the fold and fit stages together
+   over the whole kernel stage: what issue 21 measured as the fit stage over the kernel stage in
+   ``metrics.json`` at ``d671f3d``, when the fit stage still made the folds and the kernel stage
+   already made the test rows. Issue 21's target: at most 3x at a protocol-sized (600-image)
+   category, e.g.
    ``--data-root data_cache/turntable-d5942f720e68/rgbd-dataset --category coffee_mug`` after
    ``python train.py regression.select=grid data.turntable.instances_per_category=6
    "data.turntable.categories=[coffee_mug]"`` has rendered and cached it.
@@ -112,13 +118,18 @@ def main(argv=None) -> None:
     # on a fresh kernel stage: the shared-fold searches above widened `kern`'s scale axis, and a
     # later search starts from the scales the kernel stage holds
     run_kern, t_run_kern = timed(lambda: ImageKernels(emb, train, grid_settings))
+    _, t_test_rows = timed(lambda: run_kern.test(test))  # the run's kernel stage makes them before the fits
     folds, t_folds = timed(lambda: fold_kernels(args.category, train, run_kern, cfg, ecache, fkey))
     refit = {}
     for m in METHODS:
         _, refit[m] = timed(lambda: PoseRegressor(m, cfg.regression).fit(train, run_kern, folds))
     t_fit = sum(refit.values())
+    t_stage = t_run_kern + t_test_rows
     rows["run_fit"] = {"folds_s": t_folds, "fit_s": t_fit, "per_method_s": refit, "kernels_s": t_run_kern,
-                       "fit_over_kernels": t_fit / t_run_kern, "n_train": len(train)}
+                       "test_rows_s": t_test_rows, "kernel_stage_s": t_stage,
+                       "fit_over_kernels": t_fit / t_run_kern,
+                       "folds_and_fit_over_kernel_stage": (t_folds + t_fit) / t_stage,
+                       "n_train": len(train), "n_test": len(test)}
 
     print(f"selection cost on {args.category} ({len(train)} train images), {platform.node()}, torch {torch.__version__},"
           f" {torch.get_num_threads()} threads")
@@ -130,8 +141,10 @@ def main(argv=None) -> None:
     for m, f in fits.items():
         print(f"{'fit ' + m + ' (grid vs fixed)':<28}{f['grid_s']:>12.3f}{f['fixed_s']:>12.3f}{f['grid_s'] / f['fixed_s']:>8.2f}")
     rf = rows["run_fit"]
-    print(f"{'fit stage (refit folds) vs kernels':<28}{rf['fit_s']:>12.3f}{rf['kernels_s']:>12.3f}{rf['fit_over_kernels']:>8.2f}"
-          f"   fold kernels {rf['folds_s']:.1f} s")
+    print(f"{'fit vs training kernel':<28}{rf['fit_s']:>12.3f}{rf['kernels_s']:>12.3f}{rf['fit_over_kernels']:>8.2f}")
+    print(f"{'folds + fit vs kernel stage':<28}{rf['folds_s'] + rf['fit_s']:>12.3f}{rf['kernel_stage_s']:>12.3f}"
+          f"{rf['folds_and_fit_over_kernel_stage']:>8.2f}   (kernel stage: training kernel {rf['kernels_s']:.1f} s"
+          f" + test rows {rf['test_rows_s']:.1f} s; folds {rf['folds_s']:.1f} s)")
     rows["machine"] = {"node": platform.node(), "processor": platform.processor(), "threads": torch.get_num_threads(),
                        "torch": torch.__version__, "date": time.strftime("%Y-%m-%d")}
     write_json(Path(args.out), rows)
