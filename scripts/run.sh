@@ -3,9 +3,10 @@
 # One process per CPU this shell may use (its affinity mask; at most 16), through torchrun: the
 # categories are split across them, each rank gets cores // processes torch threads, and rank 0
 # writes the results (docs/usage.md "Several processes"). RGBDPOSE_PROCESSES=N sets the count;
-# 1 runs one plain process.
+# 1 runs one plain process. Bytecode is kept under .venv/pycache (scripts/pycache.sh).
 set -euo pipefail
 cd "$(dirname "$0")/.."
+source scripts/pycache.sh
 bash scripts/setup.sh --run
 n=${RGBDPOSE_PROCESSES:-$(.venv/bin/python -c "import os; f = getattr(os, 'sched_getaffinity', None); print(min(16, len(f(0)) if f else os.cpu_count() or 1))")}
 if ! [[ "$n" =~ ^[1-9][0-9]*$ ]]; then

@@ -5,8 +5,9 @@
 # torch is pinned to 2.13.0 here only because a CPU wheel of it lies on the build machines;
 # the package itself accepts any torch >= 2.1. Files are not byte-compiled at install time
 # (--no-compile): Python compiles the modules a run imports on first use, which is far less
-# than every file of torch, scipy and matplotlib. A stamp in .venv records what was installed
-# for which pyproject.toml, so a second call installs nothing.
+# than every file of torch, scipy and matplotlib (scripts/run.sh and .ci/run keep that bytecode
+# under .venv/pycache: scripts/pycache.sh). A stamp in .venv records what was installed for
+# which pyproject.toml, so a second call installs nothing.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 case "${1:-}" in

@@ -97,3 +97,37 @@ def test_unknown_argument_is_refused(layout):
 def test_scripts_parse(script):
     p = subprocess.run(["bash", "-n", str(REPO / "scripts" / script)], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
+
+
+@pytest.fixture
+def run_layout(layout):
+    """The same layout with scripts/run.sh, whose fake python also logs the bytecode settings it got."""
+    root, log = layout
+    for name in ("run.sh", "pycache.sh"):
+        shutil.copy(REPO / "scripts" / name, root / "scripts" / name)
+    py = root / ".venv" / "bin" / "python"
+    py.write_text(f'#!/usr/bin/env bash\necho "python $* prefix=${{PYTHONPYCACHEPREFIX-unset}} '
+                  f'nowrite=${{PYTHONDONTWRITEBYTECODE-unset}}" >> "{log}"\n')
+    py.chmod(py.stat().st_mode | stat.S_IEXEC)
+    return root, log
+
+
+def _run(root: Path, **env) -> list[str]:
+    base = {k: v for k, v in os.environ.items() if k not in ("PYTHONPYCACHEPREFIX", "RGBDPOSE_BYTECODE")}
+    p = subprocess.run(["bash", str(root / "scripts" / "run.sh"), "seed=1"], capture_output=True, text=True,
+                       env={**base, "PYTHON": "false", "RGBDPOSE_PROCESSES": "1", **env})
+    assert p.returncode == 0, p.stderr
+    return [c for c in _calls(root / "calls.log") if c.startswith("python train.py")]
+
+
+def test_run_keeps_bytecode_under_the_venv(run_layout):
+    root, _ = run_layout
+    # PYTHONDONTWRITEBYTECODE would leave every process compiling from source: lifted, with the prefix
+    assert _run(root, PYTHONDONTWRITEBYTECODE="1") == [f"python train.py seed=1 prefix={root}/.venv/pycache nowrite=unset"]
+
+
+def test_run_leaves_a_callers_prefix_and_the_opt_out_alone(run_layout):
+    root, _ = run_layout
+    assert _run(root, PYTHONPYCACHEPREFIX="/elsewhere", PYTHONDONTWRITEBYTECODE="1") == \
+        ["python train.py seed=1 prefix=/elsewhere nowrite=1"]
+    assert _run(root, RGBDPOSE_BYTECODE="0", PYTHONDONTWRITEBYTECODE="1")[-1] == "python train.py seed=1 prefix=unset nowrite=1"
