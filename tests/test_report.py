@@ -293,6 +293,13 @@ def test_sweep_markers_on_curve(tmp_path):
     assert rows_l.size and rows_r.size and slope[0].size and slope[1].size
     mid = (rows_l[np.argmin(np.abs(rows_l - my))] + rows_r[np.argmin(np.abs(rows_r - my))]) / 2
     assert abs(mid - my) < 3.0
+    # Two methods at nearly the same η_rgb (the default set's MKL-F and MKL-learned, 0.70 and
+    # 0.69): the first stays visible around the second instead of hidden under it.
+    p = weight_sweep_plot(eta, acc, {"MKL-F": 0.70, "MKL-learned": 0.69}, tmp_path / "both.png", legend=False)
+    arr = _check_png(p, 400, 300)
+    green = np.abs(arr - [44, 160, 44]).sum(-1) < 40  # MKL-F
+    purple = np.abs(arr - [148, 103, 189]).sum(-1) < 40  # MKL-learned: tab:purple
+    assert purple.sum() > 30 and green.sum() > 30
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         weight_sweep_plot(eta, acc, {"F": 1.5}, tmp_path / "x.png")
     with pytest.raises(ValueError, match="shape"):

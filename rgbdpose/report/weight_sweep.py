@@ -56,6 +56,11 @@ def sweep_marker_positions(
     return out
 
 
+def _marker_size(j: int) -> float:
+    """Points: 12 for the first marker, 1.8 less for each later one, at least 6.5."""
+    return max(6.5, 12.0 - 1.8 * j)
+
+
 def weight_sweep_plot(
     eta_grid: Any,
     accuracy: Any,
@@ -106,9 +111,12 @@ def weight_sweep_plot(
         measured = given[1] if isinstance(given, Sequence) and given[1] is not None else None
         lab = f"{name}: η_rgb = {e:.2f}"
         lab += f", {measured:.1f} %" if measured is not None else f", {y:.1f} %"
-        ax.plot([e], [y], ls="none", marker=_MARKER_SHAPES[j % len(_MARKER_SHAPES)], ms=9,
+        # each marker smaller than the one before it and drawn over it: methods that chose nearly
+        # the same η_rgb (MKL-F and MKL-learned, 0.70 and 0.69, on the default set) stay visible
+        # as a ring around a smaller shape instead of hiding each other
+        ax.plot([e], [y], ls="none", marker=_MARKER_SHAPES[j % len(_MARKER_SHAPES)], ms=_marker_size(j),
                 color=method_color(name, j), markeredgecolor="white", markeredgewidth=0.8,
-                label=lab, zorder=3)
+                label=lab, zorder=3 + j)
     ax.set_xlim(-0.02, 1.02)
     lo, hi = float(np.min(acc)), float(np.max(acc))
     pad = max(2.0, 0.1 * (hi - lo))
