@@ -186,3 +186,33 @@ def test_cuda_approximate_knn_and_the_graph_on_cuda():
     e = local_feature_graph(feats, locs, valid, **kw)
     a = local_feature_graph(feats, locs, valid, knn="approx", **kw)
     torch.testing.assert_close(a.to_dense(), e.to_dense())
+
+
+def test_block_neighbours_are_the_searches_of_the_blocks():
+    """One search with database blocks (a held-out fold per image) answers the folds' own searches:
+    a fold's graph among its nodes, its held-out nodes' neighbours among them, against the NumPy
+    reference; the whole set's answer is unchanged."""
+    x, groups = clustered(m=600, seed=7)
+    blocks = groups % 3  # the fold of each node's image
+    blocks[groups == 14] = 9  # a block of one image: its own nodes have no eligible neighbour in it
+    (d2, idx), bn = knn_search(x, x, 6, groups, groups, database_blocks=blocks)
+    plain = knn_search(x, x, 6, groups, groups)
+    assert torch.equal(d2, plain[0]) and torch.equal(idx, plain[1])
+    for labels in ([1], [0, 2]):
+        keep = torch.isin(blocks, torch.tensor(labels))
+        rows, others = torch.nonzero(keep).flatten(), torch.nonzero(~keep).flatten()
+        ref_d2, ref_idx = reference_knn(x[keep], groups[keep], 6)
+        got_d2, got_idx = bn.among(rows, labels, 6)
+        np.testing.assert_array_equal(got_idx.numpy(), ref_idx)
+        np.testing.assert_allclose(got_d2.numpy(), ref_d2, rtol=1e-10, atol=1e-12)
+        oos = cdist(x[~keep].numpy(), x[keep].numpy(), "sqeuclidean")
+        got_d2, got_idx = bn.among(others, labels, 6)
+        np.testing.assert_array_equal(got_idx.numpy(), np.argsort(oos, axis=1, kind="stable")[:, :6])
+        np.testing.assert_allclose(got_d2.numpy(), np.sort(oos, axis=1)[:, :6], rtol=1e-10, atol=1e-12)
+    one = torch.nonzero(blocks == 9).flatten()
+    assert bn.among(one, [9], 6) is None  # too few eligible rows in the block
+    assert bn.among(torch.arange(10), [9], 6) is not None  # other images' rows have 40 there
+    assert bn.among(torch.arange(10), [5], 6) is None  # a block never searched
+    assert bn.among(torch.arange(10), [1], 7) is None  # more neighbours than kept
+    with pytest.raises(ValueError, match="database_blocks"):
+        knn_search(x, x, 6, groups, groups, database_blocks=blocks[:10])

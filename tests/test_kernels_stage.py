@@ -282,3 +282,42 @@ def test_a_stage_with_slopes_answers_a_gradient_at_its_nodes_without_a_pass(data
     # the plain kernels at the nodes are the same with or without the slopes
     torch.testing.assert_close(sloped.train(0.5)[0], plain.train(0.5)[0], rtol=0, atol=0)
     torch.testing.assert_close(sloped.test(test, 0.5)[0], plain.test(test, 0.5)[0], rtol=0, atol=0)
+
+
+def test_folds_from_the_shared_neighbour_search_equal_their_own_searches(data, emb_kwargs, tmp_path, monkeypatch):
+    """The category's embedding fitted with the folds as blocks keeps its nodes' neighbours within
+    each fold; the refit folds' graphs and held-out rows then make no search of their own and give
+    the same embeddings and kernels, to the bit."""
+    from dataclasses import replace
+
+    import rgbdpose.embedding.graph as graph_mod
+    import rgbdpose.embedding.out_of_sample as oos_mod
+    from rgbdpose.config import Config
+    from rgbdpose.experiment.fitting import _embed, _fold_blocks, fold_kernels
+
+    train, _, _ = data
+    cfg = replace(Config(), embedding=EmbeddingSettings(**emb_kwargs))
+    blocks = _fold_blocks(train, cfg)
+    assert torch.equal(blocks, train.videos.long())  # cross-elevation: a fold per video
+    cache = StageCache(tmp_path / "e", "embeddings", "t")
+    shared, _, reused = _embed("obj", train, cfg, cache, "k", blocks=blocks)
+    assert not reused and shared.local_.block_neighbours_ is not None
+    again, _, reused = _embed("obj", train, cfg, cache, "k", blocks=blocks)
+    assert reused and again.local_.block_neighbours_ is None  # a cached state holds no lists
+    plain = CategoryEmbedding(cfg.embedding).fit(train)
+    assert torch.equal(shared.train_embeddings()[0], plain.train_embeddings()[0])
+
+    searches = []
+    for mod in (graph_mod, oos_mod):
+        real = mod.knn_search
+        monkeypatch.setattr(mod, "knn_search", lambda *a, _real=real, **k: searches.append(1) or _real(*a, **k))
+    a = fold_kernels("obj", train, ImageKernels(plain, train, cfg.kernels), cfg,
+                     StageCache(tmp_path / "a", "embeddings", "t"), "k")
+    n_plain = len(searches)
+    b = fold_kernels("obj", train, ImageKernels(shared, train, cfg.kernels), cfg,
+                     StageCache(tmp_path / "b", "embeddings", "t"), "k")
+    assert n_plain == 4 and len(searches) == n_plain  # two graphs and two held-out sets, then none
+    for (_, _, ka, ha), (_, _, kb, hb) in zip(a.folds, b.folds):
+        assert torch.equal(ka.embedding.train_embeddings()[0], kb.embedding.train_embeddings()[0])
+        for x, y in zip((*ka.train(), *ka.test(ha)), (*kb.train(), *kb.test(hb))):
+            assert torch.equal(x, y)

@@ -77,7 +77,9 @@ class CategoryEmbedding:
             )
         return gb, dh
 
-    def fit(self, train: FeatureSet) -> "CategoryEmbedding":
+    def fit(self, train: FeatureSet, *, blocks=None, local_neighbours=None) -> "CategoryEmbedding":
+        """Fit both embeddings on the training images; ``blocks`` and ``local_neighbours`` go to
+        :meth:`LocalFeatureEmbedding.fit` (the held-out folds' shared neighbour search)."""
         n = len(train)
         if n < 3:
             raise ValueError(f"a category needs at least 3 training images, got {n}")
@@ -95,7 +97,7 @@ class CategoryEmbedding:
             solver=s.solver,
             knn=s.knn,
             seed=self.seed,
-        ).fit(train.gb, train.keypoints, train.valid, poses)
+        ).fit(train.gb, train.keypoints, train.valid, poses, blocks=blocks, neighbours=local_neighbours)
         depth_prior = s.depth_pose_prior
         self.global_ = GlobalEmbedding(
             n_components=self.dhog_dim_,

@@ -22,7 +22,7 @@ from .eigenmaps import laplacian_eigenmaps
 from rgbdpose.angles import circular_distance
 from rgbdpose.errors import NotFittedError
 
-from .graph import local_feature_graph, resolve_bandwidth
+from .graph import feature_neighbours, local_feature_graph, resolve_bandwidth
 from .out_of_sample import embed_out_of_sample
 from .settings import PAPER_DIMS
 
@@ -104,6 +104,10 @@ class LocalFeatureEmbedding(_StateMixin):
         train_valid_: ``(n_img, K)`` bool.
         sigma_f_: the resolved feature bandwidth (float).
         eigenvalues_: ``(d,)`` the kept generalized eigenvalues.
+        block_neighbours_: with ``blocks`` given to ``fit`` (exact search), every node's nearest
+            nodes within each block (:class:`rgbdpose.embedding.knn.BlockNeighbours`), for
+            :meth:`part_neighbours` and :meth:`heldout_neighbours`; else None. Not part of the
+            state (a loaded estimator has None).
     """
 
     _params = (
@@ -111,6 +115,8 @@ class LocalFeatureEmbedding(_StateMixin):
         "sigma_theta", "solver", "seed", "symmetrize", "dense_max_nodes", "knn",
     )  # fmt: skip
     _fitted = ("embedding_", "train_features_", "train_embedding_", "train_valid_", "sigma_f_", "eigenvalues_")
+    block_neighbours_ = None  # set by a fit with blocks; never saved
+    _provided = None  # (features, neighbours) of provide_neighbours
 
     def __init__(
         self,
@@ -140,7 +146,8 @@ class LocalFeatureEmbedding(_StateMixin):
         self.dense_max_nodes = dense_max_nodes
         self.knn = knn
 
-    def fit(self, features: Tensor, locations: Tensor, valid: Tensor, poses: Tensor | None = None):
+    def fit(self, features: Tensor, locations: Tensor, valid: Tensor, poses: Tensor | None = None, *,
+            blocks: Tensor | None = None, neighbours: tuple[Tensor, Tensor] | None = None):
         """Build the local-feature graph and embed it.
 
         Args:
@@ -148,6 +155,10 @@ class LocalFeatureEmbedding(_StateMixin):
             locations: ``(n_img, K, 2)`` normalised to [0, 1].
             valid: ``(n_img, K)`` bool.
             poses: ``(n_img,)`` degrees, or None.
+            blocks: ``(n_img,)`` a label per image (its held-out fold): the exact search then
+                also keeps the nodes' neighbours within each block (``block_neighbours_``).
+            neighbours: the graph's feature neighbours if already known (a fold's, from
+                :meth:`part_neighbours` of the category's embedding); None searches.
 
         Returns:
             self.
@@ -157,11 +168,17 @@ class LocalFeatureEmbedding(_StateMixin):
         m = int(valid.sum().item())
         _check_n_components(self.n_components, m, "valid training features")
         use_prior = self.pose_prior and poses is not None
+        self.block_neighbours_ = None
+        if neighbours is None and blocks is not None:
+            if blocks.shape != valid.shape[:1]:
+                raise ValueError(f"expected blocks of shape ({valid.shape[0]},), got {tuple(blocks.shape)}")
+            neighbours, self.block_neighbours_ = feature_neighbours(features, valid, self.n_neighbors, knn=self.knn,
+                                                                    seed=self.seed, blocks=blocks)
         a, sig_f = local_feature_graph(
             features, locations, valid, poses if use_prior else None,
             sigma_x=self.sigma_x, sigma_f=self.sigma_f, n_neighbors=self.n_neighbors, alpha=self.alpha,
             sigma_theta=self.sigma_theta if use_prior else None, symmetrize=self.symmetrize, knn=self.knn,
-            seed=self.seed, return_sigma_f=True,
+            seed=self.seed, return_sigma_f=True, neighbours=neighbours,
         )  # fmt: skip
         y, ev = laplacian_eigenmaps(
             a, self.n_components, solver=self.solver, dense_max_nodes=self.dense_max_nodes, seed=self.seed,
@@ -179,12 +196,65 @@ class LocalFeatureEmbedding(_StateMixin):
         return self
 
     def transform(self, features: Tensor, locations: Tensor, valid: Tensor) -> Tensor:
-        """Out-of-sample embedding of test images, ``(B, K, d)`` with zeros at invalid slots."""
+        """Out-of-sample embedding of test images, ``(B, K, d)`` with zeros at invalid slots
+        (their training neighbours from :meth:`provide_neighbours` when given for ``features``)."""
         self._check_fitted("transform")
+        given = self._provided
         return embed_out_of_sample(
             self.train_features_, self.embedding_, features, locations, valid,
             sigma_x=self.sigma_x, sigma_f=self.sigma_f_, n_neighbors=self.n_neighbors, alpha=self.alpha,
+            neighbours=given[1] if given is not None and given[0] is features else None,
         )  # fmt: skip
+
+    def provide_neighbours(self, features: Tensor, neighbours: tuple[Tensor, Tensor]) -> None:
+        """Let :meth:`transform` of this very ``features`` tensor use ``neighbours`` (``(B*K, n)``
+        squared distances and training-node indices per slot, from :meth:`heldout_neighbours` of
+        the category's embedding) instead of searching; one tensor at a time."""
+        self._check_fitted("provide_neighbours")
+        b, k = features.shape[:2]
+        if any(t.shape != (b * k, self.n_neighbors) for t in neighbours):
+            raise ValueError(f"expected neighbours as two ({b * k}, {self.n_neighbors}) tensors, got "
+                             f"{[tuple(t.shape) for t in neighbours]}")
+        self._provided = (features, neighbours)
+
+    def _node_ids(self, images: Tensor) -> Tensor:
+        """The node indices of ``images``' valid slots, in the order a fit on those images numbers them."""
+        ids = torch.full(self.train_valid_.shape, -1, dtype=torch.long, device=self.train_valid_.device)
+        ids[self.train_valid_] = torch.arange(int(self.train_valid_.sum()), device=ids.device)
+        sub = ids[images.to(ids.device)]
+        return sub[sub >= 0]
+
+    def part_neighbours(self, images: Tensor, labels) -> tuple[Tensor, Tensor] | None:
+        """The graph neighbours a fit on the training images ``images`` (ascending indices),
+        whose blocks are ``labels``, would search for: its ``fit(..., neighbours=...)``, or None
+        when ``fit`` kept no block neighbours or they cannot serve (``images`` not exactly those
+        blocks' images in order, a block too small)."""
+        bn = self.block_neighbours_
+        if bn is None:
+            return None
+        rows = self._node_ids(images)
+        cols = torch.nonzero(torch.isin(bn.blocks, torch.tensor(sorted(labels), dtype=bn.blocks.dtype,
+                                                   device=bn.blocks.device))).flatten()
+        if not torch.equal(rows.cpu(), cols.cpu()):
+            return None
+        return bn.among(rows, labels, self.n_neighbors)
+
+    def heldout_neighbours(self, images: Tensor, labels, valid: Tensor) -> tuple[Tensor, Tensor] | None:
+        """The out-of-sample neighbours of the training images ``images`` (validity ``valid``,
+        ``(B, K)``) among the nodes of the blocks ``labels`` (a fold's training part): for
+        :meth:`provide_neighbours` of that fold's embedding, ``(B*K, n)`` per slot, zeros at
+        invalid ones; None as in :meth:`part_neighbours`."""
+        bn = self.block_neighbours_
+        if bn is None or not torch.equal(valid.cpu(), self.train_valid_[images.to(self.train_valid_.device)].cpu()):
+            return None
+        found = bn.among(self._node_ids(images), labels, self.n_neighbors)
+        if found is None:
+            return None
+        flat = valid.reshape(-1).to(found[0].device)
+        d2 = found[0].new_zeros(flat.numel(), self.n_neighbors)
+        idx = found[1].new_zeros(flat.numel(), self.n_neighbors)
+        d2[flat], idx[flat] = found
+        return d2, idx
 
     def transform_leave_one_out(self, features: Tensor, locations: Tensor, valid: Tensor) -> Tensor:
         """The training images (as given to ``fit``) embedded out of sample, each without its own nodes.

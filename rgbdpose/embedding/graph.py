@@ -34,6 +34,7 @@ from .knn import approximate_knn, knn_search
 
 __all__ = [
     "KNN_METHODS",
+    "feature_neighbours",
     "knn_search",
     "median",
     "spatial_affinity",
@@ -148,6 +149,43 @@ def _check_inputs(features: Tensor, locations: Tensor, valid: Tensor, poses: Ten
 
 
 @stage("graph")
+def _check_neighbour_count(valid: Tensor, n_neighbors: int) -> None:
+    """``1 <= n_neighbors <=`` the fewest valid nodes of the other images."""
+    m, counts = int(valid.sum()), valid.sum(dim=1)
+    max_other = int((m - counts).min().item()) if valid.shape[0] else 0
+    if not 1 <= n_neighbors <= max_other:
+        raise ValueError(
+            f"expected 1 <= n_neighbors <= {max_other} (the fewest valid nodes in other images), got {n_neighbors}"
+        )
+
+
+def feature_neighbours(features: Tensor, valid: Tensor, n_neighbors: int, *, knn: str = "exact", seed: int = 0,
+                       chunk_elements: int = 1 << 22, blocks: Tensor | None = None):
+    """The feature part's search of :func:`local_feature_graph`: each valid node's ``n_neighbors``
+    nearest valid nodes of *other* images, ``(sq_dist (M, k), index (M, k))`` in node order.
+
+    With ``blocks`` (``(n_img,)`` a label per image, e.g. its held-out fold) the exact search
+    also keeps each node's nearest nodes within every block
+    (:class:`rgbdpose.embedding.knn.BlockNeighbours`), so that the folds' graphs and their
+    held-out images' out-of-sample neighbours need no search of their own; it returns
+    ``((sq_dist, index), BlockNeighbours or None)`` (None under the approximate search).
+    """
+    if knn not in KNN_METHODS:
+        raise ValueError(f"expected knn in {KNN_METHODS}, got {knn!r}")
+    _check_neighbour_count(valid, n_neighbors)
+    node_img, node_kp = valid.nonzero(as_tuple=True)
+    f = features[node_img, node_kp]
+    with stage("knn"):
+        if knn == "exact" or f.is_cuda:
+            if blocks is not None:
+                return knn_search(f, f, n_neighbors, node_img, node_img, chunk_elements=chunk_elements,
+                                  database_blocks=blocks.to(node_img.device)[node_img])
+            found = knn_search(f, f, n_neighbors, node_img, node_img, chunk_elements=chunk_elements)
+        else:
+            found = approximate_knn(f, n_neighbors, node_img, seed=seed)
+    return (found, None) if blocks is not None else found
+
+
 def local_feature_graph(
     features: Tensor,
     locations: Tensor,
@@ -164,6 +202,7 @@ def local_feature_graph(
     knn: str = "exact",
     seed: int = 0,
     return_sigma_f: bool = False,
+    neighbours: tuple[Tensor, Tensor] | None = None,
 ):
     """Sparse affinity over all valid local features of the training images.
 
@@ -188,6 +227,9 @@ def local_feature_graph(
             docs/embedding.md). On CUDA both are the exact search.
         seed: seeds the approximate search (its insertion order).
         return_sigma_f: also return the resolved ``sigma_f`` float.
+        neighbours: the feature part's neighbours if already known, ``(sq_dist (M, k),
+            index (M, k))`` as :func:`feature_neighbours` returns them (e.g. a fold's, from
+            :class:`rgbdpose.embedding.knn.BlockNeighbours`); None searches.
 
     Returns:
         ``(M, M)`` symmetric coalesced sparse COO affinity, zero diagonal, dtype of
@@ -210,12 +252,7 @@ def local_feature_graph(
     device, dtype = features.device, features.dtype
     node_img, node_kp = valid.nonzero(as_tuple=True)
     m = node_img.shape[0]
-    counts = valid.sum(dim=1)
-    max_other = int((m - counts).min().item()) if n_img else 0
-    if not 1 <= n_neighbors <= max_other:
-        raise ValueError(
-            f"expected 1 <= n_neighbors <= {max_other} (the fewest valid nodes in other images), got {n_neighbors}"
-        )
+    _check_neighbour_count(valid, n_neighbors)
 
     # Global node id of each (image, keypoint) slot; -1 at invalid slots.
     slot_id = torch.full((n_img, k_max), -1, dtype=torch.long, device=device)
@@ -227,12 +264,13 @@ def local_feature_graph(
     s_rows, s_cols, s_vals = slot_id[bi, pi], slot_id[bi, pj], s[bi, pi, pj]
 
     # Feature part: kNN among nodes of other images.
-    f = features[node_img, node_kp]
-    with stage("knn"):
-        if knn == "exact" or f.is_cuda:
-            d2f, nbr = knn_search(f, f, n_neighbors, node_img, node_img, chunk_elements=chunk_elements)
-        else:
-            d2f, nbr = approximate_knn(f, n_neighbors, node_img, seed=seed)
+    if neighbours is None:
+        d2f, nbr = feature_neighbours(features, valid, n_neighbors, knn=knn, seed=seed, chunk_elements=chunk_elements)
+    else:
+        d2f, nbr = neighbours
+        if d2f.shape != (m, n_neighbors) or nbr.shape != (m, n_neighbors):
+            raise ValueError(f"expected neighbours as two ({m}, {n_neighbors}) tensors, got {tuple(d2f.shape)} and "
+                             f"{tuple(nbr.shape)}")
     sig_f = resolve_bandwidth(sigma_f, d2f.sqrt(), "sigma_f")
     u_rows = torch.arange(m, device=device).repeat_interleave(n_neighbors)
     u_cols = nbr.reshape(-1)

@@ -15,11 +15,12 @@ from __future__ import annotations
 
 import logging
 from contextlib import contextmanager
+from dataclasses import dataclass
 
 import torch
 from torch import Tensor
 
-__all__ = ["FAISS_MISSING", "approximate_knn", "knn_recall", "knn_search", "require_faiss"]
+__all__ = ["BlockNeighbours", "FAISS_MISSING", "approximate_knn", "knn_recall", "knn_search", "require_faiss"]
 
 
 def knn_search(
@@ -30,7 +31,8 @@ def knn_search(
     database_groups: Tensor | None = None,
     chunk_elements: int = 1 << 22,
     search_dtype: torch.dtype | None = torch.float32,
-) -> tuple[Tensor, Tensor]:
+    database_blocks: Tensor | None = None,
+):
     """Exact k nearest neighbours by Euclidean distance, chunked over the queries.
 
     Args:
@@ -45,15 +47,25 @@ def knn_search(
             float64 on CPU); the returned distances are recomputed exactly in the input dtype
             for the selected pairs. None searches in the input dtype. Near-ties closer than
             float32 precision may pick a different (equally near) neighbour.
+        database_blocks: ``(N,)`` int block label per database row (e.g. the held-out fold of
+            its image): also keep every query's ``k`` nearest rows *within each block*, from
+            the same distances (see :class:`BlockNeighbours`).
 
     Returns:
-        ``(sq_dist (Q, k), index (Q, k))``: squared distances (ascending) and database indices.
+        ``(sq_dist (Q, k), index (Q, k))``: squared distances (ascending) and database indices;
+        with ``database_blocks``, ``((sq_dist, index), BlockNeighbours)``. The first pair is
+        the same either way.
     """
     q, n = queries.shape[0], database.shape[0]
     chunk = max(1, int(chunk_elements // max(n, 1)))
     out_d, out_i = [], []
     sdt = search_dtype if search_dtype is not None and queries.dtype.is_floating_point else queries.dtype
     qsearch, dsearch = queries.to(sdt), database.to(sdt)
+    if database_blocks is not None:
+        if database_blocks.shape != (n,):
+            raise ValueError(f"expected database_blocks of shape ({n},), got {tuple(database_blocks.shape)}")
+        blocks = [(b, torch.nonzero(database_blocks == b).flatten()) for b in torch.unique(database_blocks).tolist()]
+        per_block = {b: ([], [], []) for b, _ in blocks}
     for s in range(0, q, chunk):
         qs = qsearch[s : s + chunk]
         d2 = torch.cdist(qs, dsearch)
@@ -64,7 +76,64 @@ def knn_search(
         val, ind = _exact_sorted(queries[s : s + chunk], database, ind)
         out_d.append(val)
         out_i.append(ind)
-    return torch.cat(out_d), torch.cat(out_i)
+        if database_blocks is not None:
+            for b, cols in blocks:
+                dist, j = torch.topk(d2.index_select(1, cols), min(n_neighbors, cols.numel()), dim=1, largest=False)
+                bv, bi = _exact_sorted(queries[s : s + chunk], database, cols[j])
+                per_block[b][0].append(bv)
+                per_block[b][1].append(bi)
+                per_block[b][2].append(torch.isfinite(dist).all(1) & (dist.shape[1] == n_neighbors))
+    found = (torch.cat(out_d), torch.cat(out_i))
+    if database_blocks is None:
+        return found
+    return found, BlockNeighbours(database_blocks, {b: torch.cat(v[0]) for b, v in per_block.items()},
+                                  {b: torch.cat(v[1]) for b, v in per_block.items()},
+                                  {b: torch.cat(v[2]) for b, v in per_block.items()})
+
+
+@dataclass(frozen=True)
+class BlockNeighbours:
+    """Every query's ``k`` nearest database rows within each block of the database, from one search.
+
+    Made by :func:`knn_search` with ``database_blocks``. A search restricted to the rows of some
+    blocks (a held-out fold's training part, its graph or its held-out images' out-of-sample
+    neighbours) is then a lookup: within one block the lists are what :func:`knn_search` on that
+    block's rows would return (the same exact distances; an equally near neighbour may differ where
+    two float32 distances tie); across blocks the union's ``k`` nearest are among the blocks'.
+
+    Attributes:
+        blocks: ``(N,)`` block label of each database row.
+        sq_dist: label -> ``(Q, k)`` exact squared distances, ascending.
+        index: label -> ``(Q, k)`` database indices.
+        complete: label -> ``(Q,)`` bool: the query has ``k`` eligible rows in the block.
+    """
+
+    blocks: Tensor
+    sq_dist: dict
+    index: dict
+    complete: dict
+
+    def among(self, queries: Tensor, labels, n_neighbors: int) -> tuple[Tensor, Tensor] | None:
+        """The ``n_neighbors`` nearest rows of the blocks ``labels`` for the query indices ``queries``.
+
+        Returns ``(sq_dist, index)``, ``(len(queries), n_neighbors)``, with ``index`` counted
+        among the selected rows in database order (the ids a search over just those rows would
+        return), or None when a block was not searched or holds fewer than ``n_neighbors``
+        eligible rows for a query, or ``n_neighbors`` exceeds the kept lists.
+        """
+        labels = sorted({int(b) for b in labels})
+        if not labels or any(b not in self.index for b in labels):
+            return None
+        if any(self.index[b].shape[1] < n_neighbors or not bool(self.complete[b][queries].all()) for b in labels):
+            return None
+        d = torch.cat([self.sq_dist[b][queries, :n_neighbors] for b in labels], 1)
+        i = torch.cat([self.index[b][queries, :n_neighbors] for b in labels], 1)
+        if len(labels) > 1:
+            order = torch.argsort(d, dim=1, stable=True)[:, :n_neighbors]
+            d, i = d.gather(1, order), i.gather(1, order)
+        keep = torch.isin(self.blocks, torch.tensor(labels, dtype=self.blocks.dtype, device=self.blocks.device))
+        local = torch.cumsum(keep.long(), 0) - 1
+        return d, local[i]
 
 
 def _exact_sorted(queries: Tensor, database: Tensor, ind: Tensor) -> tuple[Tensor, Tensor]:

@@ -48,6 +48,7 @@ def embed_out_of_sample(
     ridge: float = 1e-8,
     chunk_elements: int = 1 << 22,
     exclude: tuple[Tensor, Tensor] | None = None,
+    neighbours: tuple[Tensor, Tensor] | None = None,
 ) -> Tensor:
     """Embed the local features of test images into a fixed training embedding.
 
@@ -66,6 +67,9 @@ def embed_out_of_sample(
         exclude: optional ``(image_ids (B,), train_node_ids (M,))``: a feature of image b never
             takes a training node with the same id as a neighbour. With the training images
             themselves as input this embeds each one with itself left out.
+        neighbours: the training neighbours if already known, ``(sq_dist (B*K, n), index
+            (B*K, n))`` per slot in row-major order, ascending, as the search would return them
+            (rows of invalid slots are ignored); None searches.
 
     Returns:
         ``(B, K, d)`` embedded features, zeros at invalid slots; dtype of ``train_embedding``.
@@ -116,7 +120,13 @@ def embed_out_of_sample(
                 f"{tuple(image_ids.shape)} and {tuple(node_ids.shape)}"
             )
         groups = dict(query_groups=image_ids.to(train_features.device).repeat_interleave(k), database_groups=node_ids.to(train_features.device))
-    d2, nbr = knn_search(flat, train_features, n_neighbors, chunk_elements=chunk_elements, **groups)
+    if neighbours is None:
+        d2, nbr = knn_search(flat, train_features, n_neighbors, chunk_elements=chunk_elements, **groups)
+    else:
+        d2, nbr = neighbours
+        if d2.shape != (b * k, n_neighbors) or nbr.shape != (b * k, n_neighbors):
+            raise ValueError(f"expected neighbours as two ({b * k}, {n_neighbors}) tensors, got {tuple(d2.shape)} "
+                             f"and {tuple(nbr.shape)}")
     u = torch.exp(-d2.to(dtype) / (2.0 * sig_f**2)) * valid.reshape(-1, 1).to(dtype)  # (B*K, n)
     du = u.sum(dim=1).reshape(b, k)
     # U Yhat: weighted sum of the neighbours' embeddings.

@@ -106,16 +106,25 @@ def _stage_name(group: str, fold: dict | None) -> str:
 
 
 def _embed(group: str, train: FeatureSet, cfg: Config, cache: StageCache, feature_key: str,
-           fold: dict | None = None) -> tuple:
-    """The group's embedding (or, with ``fold``, that of a held-out fold's training part), cached."""
+           fold: dict | None = None, blocks=None, local_neighbours=None) -> tuple:
+    """The group's embedding (or, with ``fold``, that of a held-out fold's training part), cached.
+
+    ``blocks`` (the held-out fold of each image): a fitted (not cached) embedding keeps its
+    nodes' neighbours within each fold (``local_.block_neighbours_``) for :func:`fold_kernels`;
+    ``local_neighbours``: a fold's graph neighbours taken from those (no search of its own)."""
     settings = cfg.embedding
+    fitted = []
 
     def compute():
-        return CategoryEmbedding(settings, seed=cfg.seed).fit(train).to_state()
+        fitted.append(CategoryEmbedding(settings, seed=cfg.seed).fit(train, blocks=blocks,
+                                                                      local_neighbours=local_neighbours))
+        return fitted[0].to_state()
 
     name = _stage_name(group, fold)
     state, reused = cache.get_or_compute(name, _embedding_key(cfg, feature_key, fold), compute)
     embedding = CategoryEmbedding.from_state(state)
+    if fitted:  # the state holds no neighbour lists: the fitted estimator's are carried over
+        embedding.local_.block_neighbours_ = fitted[0].local_.block_neighbours_
     for t in embedding.train_embeddings():
         check_finite(t, "embedding", name, train.paths)
     return embedding, state, reused
@@ -172,6 +181,16 @@ class KernelStores:
         return fresh
 
 
+def _fold_blocks(train: FeatureSet, cfg: Config):
+    """The held-out fold of each training image when :func:`fold_kernels` refits folds, else None:
+    the category's embedding then keeps its nodes' neighbours within each fold, which make the
+    folds' graphs and held-out neighbours without a search of their own."""
+    r = cfg.regression
+    if r.heldout == "loo" or r.fold_embedding != "refit":
+        return None
+    return heldout_groups(r.heldout, train.videos, r.cv, cfg.seed)
+
+
 def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Config, cache: StageCache,
                  feature_key: str, stores: KernelStores | None = None) -> FoldKernels | None:
     """The held-out folds embedded like the test video (``regression.fold_embedding=refit``): per
@@ -182,22 +201,28 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
     if r.heldout == "loo" or r.fold_embedding != "refit":
         return None
     groups = heldout_groups(r.heldout, train.videos, r.cv, cfg.seed)
+    local = kernels.embedding.local_  # a freshly fitted one kept its nodes' neighbours per fold
     folds = []
     for tr, ho in heldout_folds(groups):
         label = int(groups[ho[0]])
         fold = {"scheme": r.heldout, "label": label, "cv": r.cv if r.heldout == "kfold" else None}
         part = train.subset(tr)
+        rest = sorted(set(groups.tolist()) - {label})  # the blocks of the fold's training part
         with warnings.catch_warnings():
             # "auto" dimensions are capped for the fold's smaller graph too; the category's own
             # warning (about the final model) has been given already
             warnings.filterwarnings("ignore", message="embedding dimensions of category")
             try:
-                emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold)
+                emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold,
+                                   local_neighbours=local.part_neighbours(tr, rest))
             except ValueError as err:
                 raise ExperimentError(
                     f"the held-out fold {label} of {group} ({r.heldout}: its embedding is fitted on {len(tr)} "
                     f"training images of the {len(train)}): {err}") from err
         held = train.subset(ho)
+        found = local.heldout_neighbours(ho, rest, held.valid)
+        if found is not None:  # the held-out images' neighbours among the part's nodes, from the same search
+            emb.local_.provide_neighbours(held.gb, found)
         kern = (stores or KernelStores(None)).stage(emb, part, held, cfg, group, fold, feature_key)
         folds.append((tr.to(kernels.device), ho.to(kernels.device), kern, held))
     return FoldKernels(folds, kernels, "refit")
@@ -221,14 +246,16 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
     methods = [m for m in cfg.methods if spec(m).kernels]
     if not methods:
         return False, False
+    needs_folds = any(build_regressor(m, cfg).needs_folds() for m in methods)
     with timer("embedding"):
-        embedding, fit.embedding, reused = _embed(res.group, train, cfg, embed_cache, feature_key)
+        embedding, fit.embedding, reused = _embed(res.group, train, cfg, embed_cache, feature_key,
+                                                  blocks=_fold_blocks(train, cfg) if needs_folds else None)
     with timer("kernels"):
         stores = KernelStores(kernel_cache)
         kernels = _kernels(embedding, train, test, cfg, res.group, stores, feature_key)
         res.kernel_stats = kernels.stats(test)
     folds = None
-    if any(build_regressor(m, cfg).needs_folds() for m in methods):
+    if needs_folds:
         with timer("folds"):
             folds = fold_kernels(res.group, train, kernels, cfg, embed_cache, feature_key, stores)
     for m in methods:
