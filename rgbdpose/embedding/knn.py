@@ -65,7 +65,7 @@ def knn_search(
         if database_blocks.shape != (n,):
             raise ValueError(f"expected database_blocks of shape ({n},), got {tuple(database_blocks.shape)}")
         blocks = [(b, torch.nonzero(database_blocks == b).flatten()) for b in torch.unique(database_blocks).tolist()]
-        per_block = {b: ([], [], []) for b, _ in blocks}
+        per_block = {b: ([], [], [], []) for b, _ in blocks}
     for s in range(0, q, chunk):
         qs = qsearch[s : s + chunk]
         d2 = torch.cdist(qs, dsearch)
@@ -79,16 +79,15 @@ def knn_search(
         if database_blocks is not None:
             for b, cols in blocks:
                 dist, j = torch.topk(d2.index_select(1, cols), min(n_neighbors, cols.numel()), dim=1, largest=False)
-                bv, bi = _exact_sorted(queries[s : s + chunk], database, cols[j])
+                bv, bi, order = _exact_sorted(queries[s : s + chunk], database, cols[j], return_order=True)
                 per_block[b][0].append(bv)
                 per_block[b][1].append(bi)
-                per_block[b][2].append(torch.isfinite(dist).all(1) & (dist.shape[1] == n_neighbors))
+                per_block[b][2].append(dist.gather(1, order))
+                per_block[b][3].append(torch.isfinite(dist).all(1) & (dist.shape[1] == n_neighbors))
     found = (torch.cat(out_d), torch.cat(out_i))
     if database_blocks is None:
         return found
-    return found, BlockNeighbours(database_blocks, {b: torch.cat(v[0]) for b, v in per_block.items()},
-                                  {b: torch.cat(v[1]) for b, v in per_block.items()},
-                                  {b: torch.cat(v[2]) for b, v in per_block.items()})
+    return found, BlockNeighbours(database_blocks, *({b: torch.cat(v[f]) for b, v in per_block.items()} for f in range(4)))
 
 
 @dataclass(frozen=True)
@@ -105,12 +104,15 @@ class BlockNeighbours:
         blocks: ``(N,)`` block label of each database row.
         sq_dist: label -> ``(Q, k)`` exact squared distances, ascending.
         index: label -> ``(Q, k)`` database indices.
+        search_dist: label -> ``(Q, k)`` the search's own (float32) distances of those rows,
+            by which :meth:`among` selects, as the search does.
         complete: label -> ``(Q,)`` bool: the query has ``k`` eligible rows in the block.
     """
 
     blocks: Tensor
     sq_dist: dict
     index: dict
+    search_dist: dict
     complete: dict
 
     def among(self, queries: Tensor, labels, n_neighbors: int) -> tuple[Tensor, Tensor] | None:
@@ -126,20 +128,25 @@ class BlockNeighbours:
             return None
         if any(self.index[b].shape[1] < n_neighbors or not bool(self.complete[b][queries].all()) for b in labels):
             return None
-        d = torch.cat([self.sq_dist[b][queries, :n_neighbors] for b in labels], 1)
-        i = torch.cat([self.index[b][queries, :n_neighbors] for b in labels], 1)
-        if len(labels) > 1:
-            order = torch.argsort(d, dim=1, stable=True)[:, :n_neighbors]
-            d, i = d.gather(1, order), i.gather(1, order)
+        d = torch.cat([self.sq_dist[b][queries] for b in labels], 1)
+        i = torch.cat([self.index[b][queries] for b in labels], 1)
+        # as the search over those rows: the k smallest search distances, then sorted exactly
+        _, pick = torch.topk(torch.cat([self.search_dist[b][queries] for b in labels], 1), n_neighbors, dim=1,
+                             largest=False)
+        d, order = d.gather(1, pick).sort(dim=1)
+        i = i.gather(1, pick).gather(1, order)
         keep = torch.isin(self.blocks, torch.tensor(labels, dtype=self.blocks.dtype, device=self.blocks.device))
         local = torch.cumsum(keep.long(), 0) - 1
         return d, local[i]
 
 
-def _exact_sorted(queries: Tensor, database: Tensor, ind: Tensor) -> tuple[Tensor, Tensor]:
-    """Exact squared distances of the pairs ``(row, ind)``, in the input dtype, ascending."""
+def _exact_sorted(queries: Tensor, database: Tensor, ind: Tensor, return_order: bool = False):
+    """Exact squared distances of the pairs ``(row, ind)``, in the input dtype, ascending (and,
+    with ``return_order``, the permutation of ``ind``'s columns that sorts them)."""
     val = (queries[:, None, :] - _rows(database, ind)).square().sum(-1)
     val, order = val.sort(dim=1)
+    if return_order:
+        return val, ind.gather(1, order), order
     return val, ind.gather(1, order)
 
 
