@@ -87,6 +87,13 @@ def test_package_stages_open_their_ranges():
     with StageClock() as clock:
         local_feature_graph(feats, locs, valid, sigma_x=0.3, n_neighbors=4)
     assert {"graph", "knn"} <= set(clock.seconds) and set(clock.seconds) <= set(STAGES)
+    # an embedding that searches once for its folds too: the search is still inside the graph's range
+    from rgbdpose.embedding.estimators import LocalFeatureEmbedding
+
+    with StageClock() as clock:
+        LocalFeatureEmbedding(n_components=3, n_neighbors=4, solver="eigh").fit(
+            feats, locs, valid, blocks=torch.tensor([0, 0, 0, 1, 1, 1]))
+    assert clock.calls["graph"] == 1 and clock.calls["knn"] == 1 and clock.seconds["graph"] >= clock.seconds["knn"]
 
 
 def test_ranges_appear_in_the_profiler_and_in_the_tensorboard_trace(tmp_path):

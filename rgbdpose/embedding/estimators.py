@@ -169,17 +169,18 @@ class LocalFeatureEmbedding(_StateMixin):
         _check_n_components(self.n_components, m, "valid training features")
         use_prior = self.pose_prior and poses is not None
         self.block_neighbours_ = None
-        if neighbours is None and blocks is not None:
-            if blocks.shape != valid.shape[:1]:
-                raise ValueError(f"expected blocks of shape ({valid.shape[0]},), got {tuple(blocks.shape)}")
-            neighbours, self.block_neighbours_ = feature_neighbours(features, valid, self.n_neighbors, knn=self.knn,
-                                                                    seed=self.seed, blocks=blocks)
-        a, sig_f = local_feature_graph(
-            features, locations, valid, poses if use_prior else None,
-            sigma_x=self.sigma_x, sigma_f=self.sigma_f, n_neighbors=self.n_neighbors, alpha=self.alpha,
-            sigma_theta=self.sigma_theta if use_prior else None, symmetrize=self.symmetrize, knn=self.knn,
-            seed=self.seed, return_sigma_f=True, neighbours=neighbours,
-        )  # fmt: skip
+        with stage("graph"):  # the graph's range holds its neighbour search, wherever that is made
+            if neighbours is None and blocks is not None:
+                if blocks.shape != valid.shape[:1]:
+                    raise ValueError(f"expected blocks of shape ({valid.shape[0]},), got {tuple(blocks.shape)}")
+                neighbours, self.block_neighbours_ = feature_neighbours(
+                    features, valid, self.n_neighbors, knn=self.knn, seed=self.seed, blocks=blocks)
+            a, sig_f = local_feature_graph(
+                features, locations, valid, poses if use_prior else None,
+                sigma_x=self.sigma_x, sigma_f=self.sigma_f, n_neighbors=self.n_neighbors, alpha=self.alpha,
+                sigma_theta=self.sigma_theta if use_prior else None, symmetrize=self.symmetrize, knn=self.knn,
+                seed=self.seed, return_sigma_f=True, neighbours=neighbours,
+            )  # fmt: skip
         y, ev = laplacian_eigenmaps(
             a, self.n_components, solver=self.solver, dense_max_nodes=self.dense_max_nodes, seed=self.seed,
             return_eigenvalues=True,
