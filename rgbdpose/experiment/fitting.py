@@ -212,16 +212,18 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
             # "auto" dimensions are capped for the fold's smaller graph too; the category's own
             # warning (about the final model) has been given already
             warnings.filterwarnings("ignore", message="embedding dimensions of category")
+            nb = local.part_neighbours(tr, rest)  # None: the fold searches for itself
             try:
-                emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold,
-                                   local_neighbours=local.part_neighbours(tr, rest))
+                emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold, local_neighbours=nb)
             except ValueError as err:
                 raise ExperimentError(
                     f"the held-out fold {label} of {group} ({r.heldout}: its embedding is fitted on {len(tr)} "
                     f"training images of the {len(train)}): {err}") from err
         held = train.subset(ho)
-        found = local.heldout_neighbours(ho, rest, held.valid)
-        if found is not None:  # the held-out images' neighbours among the part's nodes, from the same search
+        # the held-out images' neighbours among the part's nodes (numbered as the fold's fit numbers
+        # them: checked by part_neighbours), from the same search
+        found = None if nb is None else local.heldout_neighbours(ho, rest, held.valid)
+        if found is not None:
             emb.local_.provide_neighbours(held.gb, found)
         kern = (stores or KernelStores(None)).stage(emb, part, held, cfg, group, fold, feature_key)
         folds.append((tr.to(kernels.device), ho.to(kernels.device), kern, held))
