@@ -13,7 +13,8 @@ processes do not oversubscribe the machine (the run's ``threads`` setting overri
 Every rank leaves the group together (:meth:`DistContext.close`: a barrier, then
 ``destroy_process_group``) right after the gather of the results, before rank 0 writes
 anything: a rank that tears its side down while another still holds the group open can
-take the job down with SIGABRT. A rank that fails exits with an error, and torchrun then
+take the job down with SIGABRT (``train.py`` then also skips the interpreter's teardown under
+torchrun: ``os._exit`` once everything is written). A rank that fails exits with an error, and torchrun then
 stops the remaining workers; any collective waits at most :data:`TIMEOUT` for the other
 ranks in any case.
 """
