@@ -198,9 +198,9 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
     held-out images embedded out of sample. None under ``heldout=loo`` or with shared folds (the
     regressor then slices ``kernels``)."""
     r = cfg.regression
-    if r.heldout == "loo" or r.fold_embedding != "refit":
+    groups = _fold_blocks(train, cfg)
+    if groups is None:
         return None
-    groups = heldout_groups(r.heldout, train.videos, r.cv, cfg.seed)
     local = kernels.embedding.local_  # a freshly fitted one kept its nodes' neighbours per fold
     folds = []
     for tr, ho in heldout_folds(groups):
