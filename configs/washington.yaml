@@ -13,7 +13,9 @@ data:
   test_videos: [2]
   frame_step: 1
   skip_bad: true
-  crop_size: 128
+  # the frozen protocol's crop (configs/protocol/panel-v1.yaml, configs/default.yaml): the real
+  # set's object crops span about the same 60-200 pixels as the rendered ones
+  crop_size: 96
 embedding:
   # the paper's 100 and 75 where a category is large enough; a category with fewer training
   # images (a subset of the data, data.frame_step > 1) gets the largest that fits, with a warning

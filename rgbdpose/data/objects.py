@@ -16,7 +16,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-__all__ = ["Part", "ObjectSpec", "CATEGORY_SYMMETRY", "DEFAULT_CATEGORIES", "PALETTE", "make_instance", "to_rgba",
+__all__ = ["Part", "ObjectSpec", "CATEGORY_SYMMETRY", "DEFAULT_CATEGORIES", "STRIPED_CATEGORIES", "PALETTE", "make_instance", "to_rgba",
            "make_textureless"]
 
 # Category -> n-fold rotational symmetry about the vertical axis (1 none, 0 continuous).
@@ -32,8 +32,18 @@ CATEGORY_SYMMETRY: dict[str, int] = {
     "toy_truck": 1,
     "stapler": 1,
     "water_bottle": 1,
+    # The texture-only control set (data.turntable.variant=texture-only): solids of revolution whose
+    # yaw only their painted stripes tell (symmetry 1: the stripes break the shape's symmetry).
+    "striped_bottle": 1,
+    "striped_can": 1,
+    "striped_drum": 1,
+    "striped_tower": 1,
 }
-DEFAULT_CATEGORIES: tuple[str, ...] = tuple(sorted(CATEGORY_SYMMETRY))
+#: The embedded set's categories (the striped control objects are rendered only by their variant).
+DEFAULT_CATEGORIES: tuple[str, ...] = ("ball", "bunny", "coffee_mug", "cup", "duck", "flashlight", "food_box",
+                                       "stapler", "teddy_bear", "toy_truck", "water_bottle")
+#: The texture-only control set's categories.
+STRIPED_CATEGORIES: tuple[str, ...] = ("striped_bottle", "striped_can", "striped_drum", "striped_tower")
 
 #: Colours of objects and occluders; each instance draws its own order of them.
 PALETTE = np.array(
@@ -259,10 +269,61 @@ def _water_bottle(rng: np.random.Generator, a: Colour, b: Colour, c: Colour) -> 
     ]
 
 
+# -- the texture-only control objects: coaxial cylinders with thin vertical stripes ------------
+#: Radial half-thickness of a stripe (m). With its half-width of at most 8 mm on a radius of at
+#: least 2.8 cm, a stripe stands at most 2·0.2 + 8²/(2·28) = 1.5 mm off the surface: under one
+#: disparity step of the depth sensor at 0.9 m (z²/(f·b)/8 ≈ 2.4 mm), so depth hardly sees it.
+STRIPE_HALF_THICKNESS = 0.0002
+
+
+def _stripes(rng: np.random.Generator, r: float, z0: float, h: float, colours) -> list[Part]:
+    """Three vertical stripes on a cylinder of radius ``r`` spanning z in [z0, z0 + h], at
+    azimuths 0°, U(80°, 140°) and U(190°, 260°), each its own colour, width and height: an
+    arrangement with no rotational symmetry, so the colour image tells the yaw."""
+    t = STRIPE_HALF_THICKNESS
+    az = (0.0, rng.uniform(80, 140), rng.uniform(190, 260))
+    parts = []
+    for a, col in zip(az, colours):
+        w, frac = rng.uniform(0.005, 0.008), rng.uniform(0.45, 0.9)
+        phi = math.radians(a)
+        zc = z0 + h * rng.uniform(frac / 2, 1 - frac / 2)
+        parts.append(Part("box", (t, w, h * frac / 2), ((r + t) * math.cos(phi), (r + t) * math.sin(phi), zc),
+                          (0, 0, phi), rgba=to_rgba(col)))
+    return parts
+
+
+def _striped_can(rng: np.random.Generator, a: Colour, b: Colour, c: Colour) -> list[Part]:
+    r, h = rng.uniform(0.035, 0.05), rng.uniform(0.09, 0.13)
+    return [Part("cylinder", (r, h), (0, 0, h / 2), rgba=to_rgba(a)), *_stripes(rng, r, 0.0, h, (b, c, 1 - a))]
+
+
+def _striped_drum(rng: np.random.Generator, a: Colour, b: Colour, c: Colour) -> list[Part]:
+    r, h = rng.uniform(0.055, 0.075), rng.uniform(0.05, 0.08)
+    return [Part("cylinder", (r, h), (0, 0, h / 2), rgba=to_rgba(a)), *_stripes(rng, r, 0.0, h, (b, c, 1 - a))]
+
+
+def _striped_bottle(rng: np.random.Generator, a: Colour, b: Colour, c: Colour) -> list[Part]:
+    r, h = rng.uniform(0.028, 0.038), rng.uniform(0.14, 0.2)
+    neck = rng.uniform(0.03, 0.05)
+    return [Part("cylinder", (r, h), (0, 0, h / 2), rgba=to_rgba(a)),
+            Part("cylinder", (r * 0.45, neck), (0, 0, h + neck / 2), rgba=to_rgba(a)),
+            *_stripes(rng, r, 0.0, h, (b, c, 1 - a))]
+
+
+def _striped_tower(rng: np.random.Generator, a: Colour, b: Colour, c: Colour) -> list[Part]:
+    r0, h0 = rng.uniform(0.045, 0.06), rng.uniform(0.05, 0.07)
+    r1, h1 = r0 * rng.uniform(0.55, 0.75), rng.uniform(0.05, 0.08)
+    return [Part("cylinder", (r0, h0), (0, 0, h0 / 2), rgba=to_rgba(a)),
+            Part("cylinder", (r1, h1), (0, 0, h0 + h1 / 2), rgba=to_rgba(b)),
+            *_stripes(rng, r0, 0.0, h0, (b, c, 1 - a))]
+
+
 _BUILDERS = {
     "ball": _ball, "food_box": _food_box, "coffee_mug": _coffee_mug, "cup": _cup, "duck": _duck,
     "teddy_bear": _teddy_bear, "bunny": _bunny, "flashlight": _flashlight, "toy_truck": _toy_truck,
     "stapler": _stapler, "water_bottle": _water_bottle,
+    "striped_bottle": _striped_bottle, "striped_can": _striped_can, "striped_drum": _striped_drum,
+    "striped_tower": _striped_tower,
 }
 
 

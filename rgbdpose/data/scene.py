@@ -226,7 +226,7 @@ class SceneRenderer:
 
     def render_crop(self, cam: Camera, yaw_world_deg: float, rng: np.random.Generator, *,
                     noise: SensorNoise, margin_frac: float = 0.08, margin_px: int = 4,
-                    rgb_noise: float = 2.0, light_jitter: bool = True, occluders: Sequence[Part] = (),
+                    rgb_noise: float = 2.0, light_jitter: bool = True, flat: bool = False, occluders: Sequence[Part] = (),
                     coverage: tuple[float, float] = (0.0, 1.0),
                     rgb_model: Callable[[np.ndarray, tuple[int, int]], np.ndarray] | None = None) -> dict:
         """Render the loaded object at a world yaw and crop around its mask.
@@ -239,6 +239,8 @@ class SceneRenderer:
 
         Args:
             rgb_noise: std of the Gaussian noise added to the 8-bit colours (clean set).
+            flat: ambient light alone (no diffuse, no specular term, no jitter): every surface
+                shows its own colour, whatever its normal.
             occluders: candidate world-frame occluder parts, tried in order.
             coverage: (lo, hi) accepted hidden fraction.
             rgb_model: ``f(rgb float (H, W, 3) in [0, 1], loc) -> uint8 (H, W, 3)``, the
@@ -263,7 +265,10 @@ class SceneRenderer:
         x1 = min(cam.width, int(math.ceil(uv[:, 0].max())) + pad)
         y1 = min(cam.height, int(math.ceil(uv[:, 1].max())) + pad)
         # Per-frame light: direction from the camera's side, jittered; intensity jittered.
-        if light_jitter:
+        if flat:
+            light = dict(lightDirection=[0.0, 0.0, 1.0], lightColor=[1, 1, 1], lightDistance=2.0,
+                         lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0)
+        elif light_jitter:
             az = math.radians(rng.uniform(-70, 70))
             el = math.radians(rng.uniform(30, 75))
             gain = rng.uniform(0.8, 1.1)

@@ -11,7 +11,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, Optional, Tuple
 
-from rgbdpose.data.turntable_settings import RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings, hard_variant
+from rgbdpose.data.turntable_settings import RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings, variant_settings
 from rgbdpose.settings import positive_int, setting, validate
 
 _RENDER = TurntableSettings()
@@ -37,7 +37,10 @@ class EmbeddedSetSettings:
     #: object), a 160×120 sensor (small crops), the kinect colour camera with twice its per-video
     #: drift and noise, a per-video noise gain, no occluders, noisier depth (HARD_OVERRIDES,
     #: docs/data.md). It sets its own colour camera, so rgb_degradation makes no difference to it.
-    #: Rendered and cached as a separate set.
+    #: shape-only, texture-only, shape-texture: the controlled variants (CONTROLLED_VARIANTS,
+    #: docs/data.md), lit by ambient light alone, whose yaw is told by the shape only (asymmetric
+    #: shapes, one colour each), by painted stripes only (solids of revolution), or by both.
+    #: Each is rendered and cached as a separate set.
     variant: Literal[TURNTABLE_VARIANTS] = "default"
 
     def __post_init__(self) -> None:
@@ -46,10 +49,8 @@ class EmbeddedSetSettings:
     def render_settings(self) -> TurntableSettings:
         """The renderer's settings of this choice (everything else at the renderer's defaults)."""
         kw = {k: getattr(self, k) for k in ("instances_per_category", "views_per_video", "seed", "rgb_degradation")}
-        if self.categories is not None:
-            kw["categories"] = tuple(self.categories)
-        settings = TurntableSettings(**kw)
-        return hard_variant(settings) if self.variant == "hard" else settings
+        cats = None if self.categories is None else tuple(self.categories)
+        return variant_settings(TurntableSettings(**kw), self.variant, cats)
 
 
 @dataclass(frozen=True)

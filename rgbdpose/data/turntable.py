@@ -58,7 +58,7 @@ from .objects import CATEGORY_SYMMETRY, make_instance
 from .occluders import occluder_candidates
 from .scene import SceneRenderer
 from .turntable_settings import (HARD_OVERRIDES, RENDERER_VERSION, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
-                                 hard_variant)
+                                 hard_variant, variant_settings)
 
 # The settings and the contact sheets are re-exported, so this module is the set's one entry point.
 __all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "TURNTABLE_VARIANTS", "hard_variant",
@@ -127,7 +127,7 @@ def _render_task(args) -> tuple[int, dict[str, float]]:
             extra = dict(rgb_model=camera_model, occluders=occluder_candidates(spec, cam, st.occluders, occ_rng),
                          coverage=(st.occluders.coverage_min, st.occluders.coverage_max))
         res = r.render_crop(cam, spec.ref_yaw_deg + pose, rng, noise=noise, margin_frac=st.crop_margin_frac,
-                            margin_px=st.crop_margin_px, rgb_noise=st.rgb_noise, **extra)
+                            margin_px=st.crop_margin_px, rgb_noise=st.rgb_noise, flat=st.flat_shading, **extra)
         stem = out / f"{name}_{video}_{frame}"
         if res["coverage"] > 0:
             hidden[stem.name] = round(res["coverage"], 4)
@@ -241,14 +241,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--rgb-degradation", default=d.rgb_degradation, choices=RGB_DEGRADATIONS,
                     help="kinect: Kinect v1 colour camera model and partial occluders")
     ap.add_argument("--variant", default="default", choices=TURNTABLE_VARIANTS,
-                    help="hard: textureless objects, 160x120 frames, stronger colour drift and noise, noisier depth")
+                    help="hard: textureless objects, 160x120 frames, stronger colour drift and noise, noisier depth; "
+                         "shape-only / texture-only / shape-texture: the controlled variants (docs/data.md)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
     st = dataclasses.replace(d, views_per_video=a.views, seed=a.seed, instances_per_category=a.instances,
                              categories=tuple(a.categories), rgb_degradation=a.rgb_degradation)
-    if a.variant == "hard":
-        st = hard_variant(st)
+    st = variant_settings(st, a.variant, tuple(a.categories) if a.categories != list(d.categories) else None)
     if a.hole_rate is not None:
         st = dataclasses.replace(st, hole_rate=a.hole_rate)
     t0 = time.perf_counter()

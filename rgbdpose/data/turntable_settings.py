@@ -18,12 +18,12 @@ import numpy as np
 
 from .camera import Camera, camera_for
 from .colour_camera import KinectRGB, recording_gains
-from .objects import CATEGORY_SYMMETRY, DEFAULT_CATEGORIES
+from .objects import CATEGORY_SYMMETRY, DEFAULT_CATEGORIES, STRIPED_CATEGORIES
 from .occluders import Occluders
 from .sensor import SensorNoise
 
 __all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "TURNTABLE_VARIANTS", "HARD_KINECT_RGB",
-           "HARD_OVERRIDES", "hard_variant"]
+           "HARD_OVERRIDES", "hard_variant", "CONTROLLED_VARIANTS", "ASYMMETRIC_CATEGORIES", "variant_settings"]
 
 #: Bump when the renderer's output changes for the same settings (it is part of the cache key).
 RENDERER_VERSION = "1"
@@ -36,7 +36,7 @@ RGB_DEGRADATIONS = ("none", "kinect")
 _DEGRADATION_FIELDS = ("rgb_degradation", "kinect_rgb", "occluders")
 #: Settings that only the "hard" variant moves, with their defaults: left out of ``to_dict`` (the
 #: cache key, settings.json) while at the default, so the clean and kinect sets keep their keys.
-_VARIANT_FIELDS = {"textureless": False, "video_noise_ev": 0.0}
+_VARIANT_FIELDS = {"textureless": False, "video_noise_ev": 0.0, "flat_shading": False}
 _SENSOR = SensorNoise()
 
 
@@ -111,6 +111,7 @@ class TurntableSettings:
     occluders: Occluders = Occluders()
     textureless: bool = False
     video_noise_ev: float = 0.0
+    flat_shading: bool = False
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.categories if c not in CATEGORY_SYMMETRY]
@@ -197,8 +198,9 @@ class TurntableSettings:
 
 
 # -- the "hard" variant -----------------------------------------------------------------------
-#: Values of ``data.turntable.variant``.
-TURNTABLE_VARIANTS = ("default", "hard")
+#: Values of ``data.turntable.variant``: the embedded set, the hard set, and the three controlled
+#: variants whose pose information is placed on purpose (:data:`CONTROLLED_VARIANTS`).
+TURNTABLE_VARIANTS = ("default", "hard", "shape-only", "texture-only", "shape-texture")
 
 #: The hard set's colour camera: the "kinect" model with twice the per-video exposure and
 #: white-balance drift, 1.4× its shot- and 1.5× its read-noise std (before the per-video
@@ -230,3 +232,40 @@ HARD_OVERRIDES: dict = dict(
 def hard_variant(settings: TurntableSettings = TurntableSettings()) -> TurntableSettings:
     """The "hard" variant of ``settings`` (:data:`HARD_OVERRIDES`); cached under its own key."""
     return dataclasses.replace(settings, **HARD_OVERRIDES)
+
+
+# -- the controlled variants: where the pose information is, by construction -------------------
+#: The asymmetric shapes of the shape-only and shape-texture variants: objects whose geometry
+#: tells the yaw (a handle, a head, a cab, a lamp; no symmetric body). Box- and mesh-built.
+ASYMMETRIC_CATEGORIES: tuple[str, ...] = ("coffee_mug", "duck", "flashlight", "stapler", "toy_truck")
+
+#: What each controlled variant sets (the seed, poses, cameras and sensors stay as given). All
+#: three are lit by ambient light alone (``flat_shading``), so that the colour image holds the
+#: silhouette and the painted colours, never shading:
+#:   shape-only: the asymmetric shapes in one uniform colour each: the yaw is in the shape
+#:       (the depth image; the colour image has only the silhouette);
+#:   texture-only: solids of revolution with three vertical stripes each (STRIPED_CATEGORIES):
+#:       the yaw is in the paint only; the stripes stand under one disparity step off the
+#:       surface, so depth holds no yaw;
+#:   shape-texture: the asymmetric shapes with their own multi-coloured parts (and the duck's
+#:       texture): the yaw is in both.
+CONTROLLED_VARIANTS: dict[str, dict] = {
+    "shape-only": dict(categories=ASYMMETRIC_CATEGORIES, textureless=True, flat_shading=True),
+    "texture-only": dict(categories=STRIPED_CATEGORIES, flat_shading=True),
+    "shape-texture": dict(categories=ASYMMETRIC_CATEGORIES, flat_shading=True),
+}
+
+
+def variant_settings(settings: TurntableSettings, variant: str, categories: tuple[str, ...] | None = None
+                     ) -> TurntableSettings:
+    """``settings`` as the named variant of :data:`TURNTABLE_VARIANTS`; ``categories`` (if given)
+    replaces the variant's own categories."""
+    if variant not in TURNTABLE_VARIANTS:
+        raise ValueError(f"data.turntable.variant must be one of {', '.join(TURNTABLE_VARIANTS)}, got {variant!r}")
+    if variant == "hard":
+        settings = hard_variant(settings)
+    elif variant in CONTROLLED_VARIANTS:
+        settings = dataclasses.replace(settings, **CONTROLLED_VARIANTS[variant])
+    if categories is not None:
+        settings = dataclasses.replace(settings, categories=tuple(categories))
+    return settings

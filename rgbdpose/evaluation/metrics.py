@@ -36,6 +36,7 @@ __all__ = [
     "FUSED_METHODS",
     "SINGLE_KERNEL_METHODS",
     "PredictionTable",
+    "check_paired",
     "angular_error",
     "collapse_flags",
     "compare_to_baseline",
@@ -134,6 +135,23 @@ def summarize(
     }
 
 
+def check_paired(acc_a, acc_b, n_boot: int, level: float, who: str) -> tuple[np.ndarray, np.ndarray]:
+    """The two accuracy vectors of a paired bootstrap as float64 arrays, after checking them and its settings."""
+    a = np.asarray(acc_a, dtype=np.float64).reshape(-1)
+    b = np.asarray(acc_b, dtype=np.float64).reshape(-1)
+    if a.shape != b.shape:
+        raise ValueError(f"acc_a and acc_b must have the same length, got {a.size} and {b.size}")
+    if a.size == 0:
+        raise ValueError(f"{who} got no images")
+    if not (np.isfinite(a).all() and np.isfinite(b).all()):
+        raise ValueError(f"{who} got non-finite accuracies")
+    if int(n_boot) != n_boot or n_boot < 1:
+        raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
+    if not 0.0 < level < 1.0:
+        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    return a, b
+
+
 def paired_bootstrap(
     acc_a,
     acc_b,
@@ -168,18 +186,7 @@ def paired_bootstrap(
         >>> round(r["diff"], 6), round(r["low"], 6), round(r["high"], 6)
         (2.0, 2.0, 2.0)
     """
-    a = np.asarray(acc_a, dtype=np.float64).reshape(-1)
-    b = np.asarray(acc_b, dtype=np.float64).reshape(-1)
-    if a.shape != b.shape:
-        raise ValueError(f"acc_a and acc_b must have the same length, got {a.size} and {b.size}")
-    if a.size == 0:
-        raise ValueError("paired_bootstrap got no images")
-    if not (np.isfinite(a).all() and np.isfinite(b).all()):
-        raise ValueError("paired_bootstrap got non-finite accuracies")
-    if int(n_boot) != n_boot or n_boot < 1:
-        raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
+    a, b = check_paired(acc_a, acc_b, n_boot, level, "paired_bootstrap")
     if categories is None:
         codes = np.zeros(a.size, dtype=np.int64)
     else:

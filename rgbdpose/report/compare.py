@@ -4,6 +4,11 @@ Command line::
 
     python -m rgbdpose.report.compare RUN_DIR... [--baseline RUN|METHOD] [--out DIR]
                                       [--n-boot 2000] [--seed 0]
+    python -m rgbdpose.report.compare RUN_DIR... --pool-by data.turntable.seed [--protocol FILE]
+
+With ``--pool-by KEY`` the runs that differ only in ``KEY`` (a panel of renders) are pooled
+instead (:mod:`rgbdpose.report.panel`: a row per render, a pooled row from the three-level
+bootstrap, Holm's correction; ``panel.md``, ``panel.json``, ``panel.png``).
 
 Each argument is a run folder (it holds ``metrics.json``, ``predictions.csv`` and
 ``config.yaml``) or a folder above runs (every run folder below it is taken, in sorted order).
@@ -307,6 +312,36 @@ def _default_out(args: Sequence[str], runs: list[Path]) -> Path:
     return Path(os.path.commonpath([str(r.resolve().parent) for r in runs]))
 
 
+def _pool_main(a: argparse.Namespace) -> int:
+    """``--pool-by KEY``: the panels' per-render and pooled comparisons (:mod:`rgbdpose.report.panel`)."""
+    from .panel import DEFAULT_COMPARISONS, format_panel_markdown, pool_panels, present_comparisons, write_panel
+
+    try:
+        paths = find_runs(a.runs)
+        runs = [load_run(p) for p in paths]
+        available = list(runs[0].predictions.pred_deg)
+        comps, opts = present_comparisons(DEFAULT_COMPARISONS, available), dict(n_boot=a.n_boot, seed=a.seed)
+        if a.protocol:
+            from rgbdpose.experiment.panel import load_protocol
+
+            proto = load_protocol(a.protocol)
+            comps = proto["comparisons"]
+            opts = {k: proto["analysis"][k] for k in ("n_boot", "seed", "level", "alpha")}
+        elif a.baseline:
+            comps = [{"method": m, "baseline": a.baseline} for m in available if m != a.baseline]
+        if not comps:
+            raise ValueError(f"no comparison of the protocol's family has both its methods in these runs ({available})")
+        pooled = pool_panels(runs, comps, key=a.pool_by, **opts)
+    except (FileNotFoundError, ValueError, KeyError, TypeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    out = Path(a.out) if a.out else _default_out(a.runs, paths)
+    files = write_panel(pooled, out)
+    print(format_panel_markdown(pooled))
+    print("wrote " + ", ".join(map(str, files)))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m rgbdpose.report.compare", description=__doc__.split("\n\n")[0])
     ap.add_argument("runs", nargs="+", help="run folders, or folders above them")
@@ -315,7 +350,14 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", default=None, help="where compare.md, compare.csv, compare_seeds.csv and compare.png go")
     ap.add_argument("--n-boot", type=int, default=2000, help="bootstrap replicates")
     ap.add_argument("--seed", type=int, default=0, help="bootstrap seed")
+    ap.add_argument("--pool-by", default=None, metavar="KEY",
+                    help="pool runs that differ only in this config key (e.g. data.turntable.seed) into panels: "
+                         "per-render and pooled differences, three-level bootstrap, Holm (rgbdpose.report.panel)")
+    ap.add_argument("--protocol", default=None, help="with --pool-by: take the comparisons and the analysis "
+                                                     "from this protocol file (configs/protocol/)")
     a = ap.parse_args(argv)
+    if a.pool_by is not None:
+        return _pool_main(a)
     try:
         paths = find_runs(a.runs)
         runs = [load_run(p) for p in paths]

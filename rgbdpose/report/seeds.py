@@ -21,7 +21,7 @@ from collections.abc import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["SEED_KEY", "changed_settings", "seed_groups", "seed_spread", "format_seeds_markdown",
+__all__ = ["SEED_KEY", "flatten_config", "changed_settings", "seed_groups", "seed_spread", "format_seeds_markdown",
            "format_seeds_csv"]
 
 #: Config keys that differ between any two runs without changing what they measure (every
@@ -46,6 +46,11 @@ def _flatten(d: Mapping, prefix: str = "") -> dict:
     return out
 
 
+def flatten_config(config: Mapping) -> dict:
+    """A nested config as ``{dotted key: value}``."""
+    return _flatten(config)
+
+
 def _comparable(config: Mapping) -> dict:
     """The config as ``{dotted key: value}``, without the keys that never change a result."""
     return {k: v for k, v in _flatten(config).items() if k not in IGNORED_KEYS}
@@ -61,20 +66,23 @@ def changed_settings(configs: Sequence[Mapping]) -> dict[str, list]:
     return {k: [f.get(k) for f in flat] for k in keys if len({repr(f.get(k)) for f in flat}) > 1}
 
 
-def seed_groups(configs: Sequence[Mapping]) -> list[list[int]]:
-    """Indices of the runs that share every setting but ``seed``: one list per group of two or more runs.
+def seed_groups(configs: Sequence[Mapping], key: str = SEED_KEY, min_size: int = 2) -> list[list[int]]:
+    """Indices of the runs that share every setting but ``key``: one list per group of ``min_size`` or more runs.
 
     Args:
         configs: each run's config (nested dicts, as in ``config.yaml``).
+        key: the dotted config key that may differ within a group (``seed``, or the render seed
+            ``data.turntable.seed`` of a panel).
+        min_size: the smallest group returned.
 
     Returns:
         The groups in the order of their first run, each in the order of the runs.
     """
     groups: dict[str, list[int]] = {}
     for i, config in enumerate(configs):
-        key = repr(sorted((k, repr(v)) for k, v in _comparable(config).items() if k != SEED_KEY))
-        groups.setdefault(key, []).append(i)
-    return [g for g in groups.values() if len(g) > 1]
+        rest = repr(sorted((k, repr(v)) for k, v in _comparable(config).items() if k != key))
+        groups.setdefault(rest, []).append(i)
+    return [g for g in groups.values() if len(g) >= min_size]
 
 
 def _stats(values: Sequence[float]) -> dict:

@@ -1,0 +1,158 @@
+"""Run a panel of renders under a frozen protocol, then pool it: ``python -m rgbdpose.experiment.panel``.
+
+A protocol (``configs/protocol/*.yaml``, docs/protocol.md) names the configuration, the render
+variants with their development and confirmation seeds, the family of comparisons and the
+analysis. This command runs ``train.py`` once per (variant, seed) of the chosen split into
+``OUT/<variant>/seed-<seed>/`` (a finished run is kept and skipped, so an interrupted panel
+resumes), ``--jobs`` runs at a time with one thread each, then pools every variant's renders
+(:func:`rgbdpose.report.panel.pool_panels`, Holm over the whole family) into ``OUT/panel.md``,
+``panel.json`` and ``panel.png``::
+
+    python -m rgbdpose.experiment.panel configs/protocol/panel-v1.yaml --split confirmation \\
+        [--variants default,hard] [--out runs/panel-v1-confirmation] [--jobs 2] [--report-only]
+
+Each run renders its own set (cached under ``data.cache_dir``), so a panel's cost is its renders
+plus its runs; ``--jobs 2`` keeps both cores busy (one render or fit each).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+from omegaconf import OmegaConf
+
+__all__ = ["load_protocol", "panel_jobs", "run_panel", "report_panel", "main"]
+
+SPLITS = ("development", "confirmation")
+
+
+def load_protocol(path: str | os.PathLike) -> dict:
+    """Read and check a protocol file; errors name the file and the key."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"protocol {path} does not exist")
+    proto = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    for key in ("name", "config", "variants", "comparisons", "analysis"):
+        if key not in proto:
+            raise ValueError(f"protocol {path}: missing key {key!r}")
+    for name, v in proto["variants"].items():
+        for split in SPLITS:
+            seeds = v.get(split)
+            if not isinstance(seeds, list) or not all(isinstance(s, int) for s in seeds):
+                raise ValueError(f"protocol {path}: variants.{name}.{split} must be a list of integer seeds")
+        dev, conf = set(v["development"]), set(v["confirmation"])
+        if dev & conf:
+            raise ValueError(f"protocol {path}: variant {name} uses seeds {sorted(dev & conf)} for development and "
+                             "confirmation")
+    for c in proto["comparisons"]:
+        if set(c) != {"method", "baseline"}:
+            raise ValueError(f"protocol {path}: each comparison needs exactly 'method' and 'baseline', got {c}")
+    proto["path"] = str(path)
+    return proto
+
+
+def panel_jobs(proto: dict, split: str, variants: list[str] | None, out: Path) -> list[tuple[str, int, list[str], Path]]:
+    """(variant, seed, train.py arguments, run folder) of every run of the split."""
+    if split not in SPLITS:
+        raise ValueError(f"--split must be one of {', '.join(SPLITS)}, got {split!r}")
+    names = list(proto["variants"]) if not variants else variants
+    unknown = [v for v in names if v not in proto["variants"]]
+    if unknown:
+        raise ValueError(f"--variants: {', '.join(unknown)} not in the protocol ({', '.join(proto['variants'])})")
+    jobs = []
+    for name in names:
+        v = proto["variants"][name]
+        for seed in v[split]:
+            folder = out / name / f"seed-{seed}"
+            args = ["--config", proto["config"], *proto.get("overrides", []), *v.get("overrides", []),
+                    f"data.turntable.seed={seed}", f"out={folder}"]
+            jobs.append((name, seed, args, folder))
+    return jobs
+
+
+def _run_one(job, env: dict) -> tuple[str, int, float, int]:
+    name, seed, args, folder = job
+    if (folder / "metrics.json").is_file():
+        return name, seed, 0.0, 0
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    log = folder.parent / f"seed-{seed}.log"
+    t0 = time.perf_counter()
+    cmd = [sys.executable, "-c", "from rgbdpose.cli import train_main; raise SystemExit(train_main())", *args]
+    with open(log, "w") as fh:
+        code = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
+    return name, seed, time.perf_counter() - t0, code
+
+
+def run_panel(proto: dict, split: str, out: Path, variants: list[str] | None = None, jobs: int = 2) -> list[dict]:
+    """Run every missing run of the split, ``jobs`` at a time; returns one record per run."""
+    todo = panel_jobs(proto, split, variants, out)
+    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
+    done, t_start = [], time.perf_counter()
+    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
+        for i, (name, seed, secs, code) in enumerate(pool.map(lambda j: _run_one(j, env), todo), 1):
+            status = "kept" if secs == 0.0 and code == 0 else ("ok" if code == 0 else f"FAILED ({code})")
+            print(f"[{i}/{len(todo)}] {name} seed {seed}: {status} {secs:.0f} s "
+                  f"(panel {time.perf_counter() - t_start:.0f} s)", flush=True)
+            done.append({"variant": name, "seed": seed, "seconds": secs, "code": code})
+    failed = [d for d in done if d["code"] != 0]
+    if failed:
+        raise RuntimeError("runs failed: " + ", ".join(f"{d['variant']} seed {d['seed']} (see {out / d['variant']}/"
+                                                       f"seed-{d['seed']}.log)" for d in failed))
+    return done
+
+
+def report_panel(proto: dict, split: str, out: Path, variants: list[str] | None = None) -> dict:
+    """Pool the finished runs of the split per variant and write ``OUT/panel.{md,json,png}``."""
+    from rgbdpose.report.compare import load_run
+    from rgbdpose.report.panel import pool_panels, write_panel
+
+    jobs = panel_jobs(proto, split, variants, out)
+    runs, panels = [], {}
+    for name, seed, _, folder in jobs:
+        if not (folder / "metrics.json").is_file():
+            raise FileNotFoundError(f"run {folder} has not finished (no metrics.json); run the panel first")
+        panels.setdefault(name, []).append(len(runs))
+        runs.append(load_run(folder))
+    extra = {name: v["comparisons"] for name, v in proto["variants"].items() if v.get("comparisons")}
+    a = proto["analysis"]
+    pooled = pool_panels(runs, proto["comparisons"], n_boot=a["n_boot"], seed=a["seed"], level=a["level"],
+                         alpha=a["alpha"], panels=panels, extra=extra)
+    pooled.update(protocol=proto["name"], protocol_file=proto["path"], split=split)
+    paths = write_panel(pooled, out)
+    print(f"wrote {', '.join(map(str, paths))}")
+    return pooled
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m rgbdpose.experiment.panel", description=__doc__.split("\n\n")[0])
+    ap.add_argument("protocol", help="a protocol file, e.g. configs/protocol/panel-v1.yaml")
+    ap.add_argument("--split", default="development", choices=SPLITS,
+                    help="development renders decide; confirmation renders only report")
+    ap.add_argument("--variants", default=None, help="comma-separated variants of the protocol (default: all)")
+    ap.add_argument("--out", default=None, help="default: runs/<protocol name>-<split>")
+    ap.add_argument("--jobs", type=int, default=2, help="runs at a time, one thread each")
+    ap.add_argument("--report-only", action="store_true", help="pool the finished runs without running any")
+    a = ap.parse_args(argv)
+    try:
+        proto = load_protocol(a.protocol)
+        variants = a.variants.split(",") if a.variants else None
+        out = Path(a.out or f"runs/{proto['name']}-{a.split}")
+        if not a.report_only:
+            run_panel(proto, a.split, out, variants, a.jobs)
+        from rgbdpose.report.panel import format_panel_markdown
+
+        print(format_panel_markdown(report_panel(proto, a.split, out, variants)))
+    except (FileNotFoundError, ValueError, RuntimeError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
