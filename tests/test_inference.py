@@ -1,0 +1,101 @@
+"""Predicting new frames with a trained run reproduces the run's own test predictions."""
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rgbdpose.angles import circular_distance
+from rgbdpose.cli.predict import predict_main
+from rgbdpose.config import load_config
+from rgbdpose.errors import ExperimentError
+from rgbdpose.experiment import run_training
+from rgbdpose.inference import PoseModel, read_crop
+from test_experiment import SMALL
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("run") / "r"
+    cfg = load_config(REPO / "configs" / "default.yaml",
+                      SMALL + ["methods=[dhog,gsgb,mkr,mkl-f,mkl-learned]", "report.figures=false",
+                               "report.tensorboard=false", f"data.cache_dir={tmp_path_factory.mktemp('cache')}",
+                               f"out={out}"])
+    run_training(cfg, echo=lambda *_: None)
+    return out
+
+
+def _predictions(run):
+    rows = list(csv.DictReader(open(run / "predictions.csv")))
+    table = {}
+    for r in rows:
+        table.setdefault(r["path"], {})[r["method"]] = float(r["pred_deg"])
+    return table
+
+
+def _gap(a, b):
+    import torch
+
+    return float(circular_distance(torch.tensor(a) - torch.tensor(b)).abs().max())
+
+
+def test_api_reproduces_the_runs_predictions(run):
+    table = _predictions(run)
+    for category in ("coffee_mug", "food_box"):
+        model = PoseModel.load(run, category)
+        assert set(model.methods) == {"dHOG", "gsGB", "MKR", "MKL-F", "MKL-learned"}
+        stems = sorted(p for p in table if f"/{category}/" in p)
+        assert stems
+        pred = model.predict_batch([read_crop(s) for s in stems])
+        for m in model.methods:
+            # predictions.csv keeps 3 decimals
+            assert _gap(pred[m], [table[s][m] for s in stems]) < 1.5e-3, m
+        one = model.predict(*read_crop(stems[0]))  # a frame alone: the same as in the batch
+        assert all(abs(one[m] - pred[m][0]) < 1e-4 for m in model.methods)  # float rounding of the batch
+
+
+def test_arrays_in_other_forms_give_the_same_yaw(run):
+    table = _predictions(run)
+    stem = sorted(p for p in table if "/coffee_mug/" in p)[0]
+    rgb, depth, mask = read_crop(stem)
+    model = PoseModel.load(run, "coffee_mug")
+    a = model.predict(rgb, depth, mask)
+    b = model.predict(rgb.transpose(2, 0, 1) / 255.0, depth.astype(np.float64) / 1000.0, mask)
+    assert all(abs(a[m] - b[m]) < 1e-4 for m in a)
+
+
+def test_command_writes_csv_and_json(run, tmp_path):
+    table = _predictions(run)
+    root = Path(next(iter(table))).parents[2]  # the dataset root
+    out = tmp_path / "p.json"
+    assert predict_main(["--run", str(run), "--methods", "MKL-F,gsGB", "--out", str(out), str(root / "food_box")]) == 0
+    rows = json.loads(out.read_text())
+    assert {r["category"] for r in rows} == {"food_box"}
+    assert len(rows) == len(list((root / "food_box").rglob("*_crop.png")))  # every video's frames in the folder
+    for r in rows:
+        if r["frame"] in table:
+            assert abs(r["MKL-F"] - table[r["frame"]]["MKL-F"]) < 2e-3
+    out_csv = tmp_path / "p.csv"
+    assert predict_main(["--run", str(run), "--category", "coffee_mug", "--out", str(out_csv),
+                         sorted(table)[0] + "_crop.png"]) == 0
+    assert out_csv.read_text().startswith("frame,category,")
+
+
+def test_bad_inputs_get_one_line_naming_them(run, tmp_path, capsys):
+    bad = tmp_path / "x_1_2_3_crop.png"
+    bad.write_bytes(b"not a png")
+    (tmp_path / "x_1_2_3_depthcrop.png").write_bytes(b"nope")
+    assert predict_main(["--run", str(run), "--category", "coffee_mug", str(bad)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    # one error line naming the file (then the commands' usual "--debug" hint)
+    assert len([ln for ln in err if ln.startswith("error:")]) == 1 and str(bad) in err[0]
+    assert predict_main(["--run", str(run), str(tmp_path / "missing_1_1_1")]) == 2
+    assert "missing_1_1_1" in capsys.readouterr().err
+    with pytest.raises(ExperimentError, match="has no model for 'duck'"):
+        PoseModel.load(run, "duck")
+    with pytest.raises(ValueError, match="expected depth of shape"):
+        PoseModel.load(run, "coffee_mug").predict(np.zeros((10, 10, 3), np.uint8), np.zeros((5, 5), np.uint16))
