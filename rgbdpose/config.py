@@ -80,14 +80,18 @@ class Config:
     #: Run folder; null = runs/<timestamp> (default_run_dir). In a sweep (train.py -m) the
     #: parent folder of the sweep's runs, which go to <out>/<swept values> (kernels.normalize=none).
     out: Optional[str] = None
+    #: Where tensors live: auto = CUDA when available, else the CPU.
     device: Literal["auto", "cpu", "cuda"] = "auto"
+    #: Seed of everything random in a run (iterative eigensolvers, folds, learned starts, the CNN).
     seed: int = 0
+    #: torch.use_deterministic_algorithms(True, warn_only=True) for the run (docs/usage.md "Resuming, determinism").
     deterministic: bool = False
     #: torch's CPU threads per process, set once at run start (rgbdpose.experiment.environment
     #: .apply_threads): null = leave torch's choice (under torchrun: CPUs / processes per node),
     #: "auto" = the CPUs in this process's affinity (divided by the processes per node under
     #: torchrun), or a number. On a machine shared with other CPU-bound work use 1.
     threads: Any = setting(None, check=_threads)
+    #: Progress bars (tqdm) on standard error.
     progress: bool = True
     data: DataSettings = field(default_factory=DataSettings)
     features: FeatureSettings = field(default_factory=FeatureSettings)

@@ -24,8 +24,12 @@ class EmbeddedSetSettings:
     """The embedded rendered turntable set (used when ``data.root`` is null): the fields of
     :class:`TurntableSettings` a run may choose, with its defaults."""
 
+    #: Instances rendered per category (<category>_1, _2, ...).
     instances_per_category: int = setting(_RENDER.instances_per_category, check=positive_int)
+    #: Annotated views per video (one turn of the turntable, 360° / views apart).
     views_per_video: int = setting(_RENDER.views_per_video, check=positive_int)
+    #: The render seed: instance shapes, colours, start angles, camera jitter, sensor noise.
+    #: Another seed is another render of the same layout (the panels of docs/protocol.md).
     seed: int = _RENDER.seed
     #: Categories to render; null = every category of the renderer.
     categories: Optional[Tuple[str, ...]] = None
@@ -63,9 +67,11 @@ class DataSettings:
     root_required: bool = False
     #: Where rendered data, features and embeddings are cached.
     cache_dir: str = "data_cache"
+    #: Categories to read and fit (null = every category found).
     categories: Optional[Tuple[str, ...]] = None
     #: The protocol: train on the 30° and 60° elevations (videos 1 and 4), test on 45° (2).
     train_videos: Tuple[int, ...] = (1, 4)
+    #: The test videos (45° elevation in the protocol).
     test_videos: Tuple[int, ...] = (2,)
     #: Keep every n-th annotated frame (the real set is annotated on every 5th frame).
     frame_step: int = setting(1, check=positive_int)

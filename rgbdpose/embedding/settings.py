@@ -26,11 +26,13 @@ class EmbeddingSettings:
     #: features - 1), with one warning line naming the value used. An explicit number that
     #: does not fit is an error.
     gb_dim: Any = setting(PAPER_DIMS["gb_dim"], check=positive_or("auto", integer=True))
+    #: Dimensions of the dHOG embedding (the paper's 75; auto = the largest that fits a small category).
     dhog_dim: Any = setting(PAPER_DIMS["dhog_dim"], check=positive_or("auto", integer=True))
     #: Spatial affinity bandwidth, in crop-normalised coordinates ([0, 1]).
     sigma_x: float = setting(0.25, check=positive)
     #: Feature affinity bandwidth: a number, or "median" (median kNN distance).
     sigma_f: Any = setting(1.1, check=positive_or("median"))
+    #: Inter-image neighbours of each local feature in the local-feature graph (kNN, symmetrised).
     n_neighbors: int = setting(10, check=positive_int)
     #: Weight of the intra-image spatial affinity against the inter-image feature affinity (the
     #: key was ``embedding.alpha`` before; ``regression.alpha`` is the ridge λ).
@@ -41,8 +43,11 @@ class EmbeddingSettings:
     #: it, the training images' depth coordinates are ordered by their own poses while a test
     #: image's cannot be, and fusion lost 3-5 points to that mismatch (docs/fusion.md).
     dhog_pose_prior: Optional[bool] = False
+    #: Bandwidth (degrees) of the pose-manifold prior exp(-d(θ_p, θ_q)² / 2σ_θ²).
     sigma_theta: float = setting(30.0, check=positive)
+    #: Eigensolver: eigh (dense), lobpcg or eigsh (sparse, iterative); auto picks by graph size.
     solver: Literal["auto", "eigh", "lobpcg", "eigsh"] = "auto"
+    #: Bandwidth of the dHOG graph's RBF affinity: a number, or median (the median pairwise distance).
     dhog_sigma: Any = setting("median", check=positive_or("median"))
     #: The dHOG out-of-sample point is the affinity-weighted mean of this many most similar
     #: training images (null = all). Over all of them the mean shrinks test points to the

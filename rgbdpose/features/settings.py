@@ -20,15 +20,19 @@ class FeatureSettings:
 
     #: Keypoints per RGB crop (the paper's 45), at least ``min_distance`` px apart.
     n_keypoints: int = setting(45, check=positive_int)
+    #: Smallest distance (px, in the crop_size frame) between two keypoints.
     min_distance: int = 5
     #: Geometric Blur's blur growth: sigma = gb_alpha * r + gb_beta (Berg & Malik 2001).
     gb_alpha: float = 0.5
+    #: Geometric Blur's base blur (px): the beta of sigma = gb_alpha * r + gb_beta.
     gb_beta: float = 1.0
     #: Crop size at which Berg's radii (0, 4, 8, 16, 32, 50) px apply; scaled for crop_size.
     gb_reference_size: int = 96
     #: The dHOG grid (cells x cells) and its orientation bins (the paper's 9 x 9).
     dhog_cells: int = setting(9, check=positive_int)
+    #: Unsigned orientation bins of the dHOG (the paper's 9).
     dhog_orientations: int = setting(9, check=positive_int)
+    #: Block normalisation of the dHOG (skimage.feature.hog's names; L2-Hys clips at 0.2).
     dhog_block_norm: Literal["L1", "L1-sqrt", "L2", "L2-Hys"] = "L2-Hys"
     #: Images per descriptor batch (memory, not results).
     batch_size: int = setting(64, check=positive_int)

@@ -25,6 +25,7 @@ class KernelSettings:
     #: Bandwidths are the median heuristic times these factors (the fixed values; with
     #: regression.select=grid each method chooses among scale_grid on held-out training data).
     rgb_bandwidth_scale: float = setting(1.0, check=positive)
+    #: The depth kernel G's bandwidth as a multiple of its median heuristic.
     depth_bandwidth_scale: float = setting(1.0, check=positive)
     #: Scales at which both kernels are computed for selection (the fixed scales are added).
     scale_grid: Tuple[float, ...] = setting((0.25, 0.5, 1.0, 2.0, 4.0), check=_scales)

@@ -42,7 +42,9 @@ def _sectors(v) -> str | None:
 class GuardSettings:
     """The optimiser of a learned kernel and its guard against fitting the objective."""
 
+    #: Optimiser steps of the learned kernel.
     steps: int = setting(200, check=_steps)
+    #: Learning rate of the optimiser (Adam).
     lr: float = setting(0.05, check=positive)
     #: The held-out loss: cosine (1 - cos of the angle, blind to shrinkage) or mse.
     loss: Literal["cosine", "mse"] = "cosine"
@@ -65,10 +67,13 @@ class GuardSettings:
 class LearnedSettings:
     """The optimiser of learned MKL (docs/regression.md)."""
 
+    #: Optimiser steps of learned MKL (L-BFGS iterations, or Adam steps).
     steps: int = setting(300, check=positive_int)
+    #: Learning rate of learned MKL's optimiser.
     lr: float = setting(0.05, check=positive)
     #: Learn λ and the two bandwidth scales with η (by gradient on the held-out loss).
     learn_alpha: bool = True
+    #: Learn the two kernels' bandwidth scales with η.
     learn_bandwidths: bool = True
     #: Evaluations of the exact visual kernel in the search of its scale (each one pass over
     #: the feature pairs, and one Adam run of `steps` (the first) or `steps` / 2 (the others)).
@@ -95,12 +100,14 @@ class RegressionSettings:
     #: and the bandwidth scales of its kernels on the held-out training error; fixed: λ = alpha
     #: and the fixed bandwidth scales for every method (the earlier protocol).
     select: Literal["grid", "fixed"] = "fixed"
+    #: The λ grid of select=grid (relative to each kernel's mean diagonal).
     alpha_grid: Tuple[float, ...] = setting(DEFAULT_ALPHA_GRID, check=positive_list)
     #: Ridge penalty λ with select=fixed, and the start of learned MKL's λ.
     alpha: float = setting(0.01, check=positive)
     #: Held-out scheme of the selection, MKL-M and learned weights: cross-elevation (fit on one
     #: training elevation, score the other) | loo (exact leave-one-out) | kfold (cv folds).
     heldout: Literal["cross-elevation", "loo", "kfold"] = "cross-elevation"
+    #: Folds of heldout=kfold.
     cv: int = setting(5, check=positive_int)
     #: refit: each held-out fold gets its own embedding and kernels, fitted on the fold's
     #: training images, and its held-out images are embedded out of sample like the test

@@ -21,7 +21,9 @@ def _non_negative_int(v) -> str | None:
 class ReportSettings:
     """What a run writes besides its metrics (docs/reports.md)."""
 
+    #: Write the figures (figures/*.png) of the run.
     figures: bool = True
+    #: Write TensorBoard event files (tb/).
     tensorboard: bool = True
     #: Test images per category in the pose-arrow figure.
     n_arrow_samples: int = setting(8, check=_non_negative_int)

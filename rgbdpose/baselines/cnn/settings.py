@@ -60,8 +60,11 @@ class CNNBaselineSettings(CNNSettings):
     ``lr`` is chosen from ``lr_grid`` on a cross-elevation split of the training videos (never
     the test video), and the crops are resized to ``input_size``."""
 
+    #: The peak learning rate of Adam; null = chosen from lr_grid on the training videos.
     lr: Optional[float] = setting(None, check=_optional_positive)
+    #: The learning rates tried when lr is null (fit one training video, score the other).
     lr_grid: Tuple[float, ...] = setting((3e-3, 1e-3, 3e-4), check=positive_list)
+    #: Side (px) of the square RGB-D planes the network sees.
     input_size: int = setting(64, check=positive_int)
 
     def training(self, seed: int) -> CNNSettings:
