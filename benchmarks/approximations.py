@@ -44,7 +44,7 @@ from rgbdpose.embedding.knn import approximate_knn, knn_recall, knn_search  # no
 from rgbdpose.evaluation.metrics import angular_error, pose_accuracy  # noqa: E402
 from rgbdpose.kernels.settings import KernelSettings  # noqa: E402
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
-from rgbdpose.methods import names, spec  # noqa: E402
+from rgbdpose.regression.registry import names, spec  # noqa: E402
 from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 
 #: (label, settings of approximate_knn) of every search compared with the exact one. The

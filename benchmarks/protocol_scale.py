@@ -70,7 +70,7 @@ from rgbdpose.features.descriptors import FeatureSet, compute_features  # noqa: 
 from rgbdpose.features.settings import FeatureSettings  # noqa: E402
 from rgbdpose.kernels.settings import KernelSettings  # noqa: E402
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
-from rgbdpose.methods import names  # noqa: E402
+from rgbdpose.regression.registry import names  # noqa: E402
 from rgbdpose.profiling import StageClock  # noqa: E402
 from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings  # noqa: E402

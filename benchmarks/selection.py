@@ -46,7 +46,7 @@ from rgbdpose.experiment.environment import Timer  # noqa: E402
 from rgbdpose.experiment.fitting import _embed, fold_kernels, kernel_settings  # noqa: E402
 from rgbdpose.experiment.inputs import feature_description, load_features, open_datasets, resolve_data_root, split_groups  # noqa: E402
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
-from rgbdpose.methods import names  # noqa: E402
+from rgbdpose.regression.registry import names  # noqa: E402
 from rgbdpose.regression import angles_to_targets, grouped_heldout_residuals  # noqa: E402
 from rgbdpose.regression.heldout import ridge_path_predictions  # noqa: E402
 from rgbdpose.regression.pose import PoseRegressor  # noqa: E402

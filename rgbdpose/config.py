@@ -33,7 +33,7 @@ from rgbdpose.data.settings import DataSettings
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.features.settings import FeatureSettings
 from rgbdpose.kernels.settings import KernelSettings
-from rgbdpose.methods import DEFAULT_METHODS, METHOD_NAMES
+from rgbdpose.regression.registry import DEFAULT_METHODS, METHOD_NAMES
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.report.settings import ReportSettings
 from rgbdpose.settings import SettingsError, from_config, schema_instance, schema_of, setting, validate
@@ -75,7 +75,7 @@ def _threads(v) -> str | None:
 class Config:
     """A run: the methods, where it writes, and every stage's settings (each defined in its stage)."""
 
-    #: Config names of rgbdpose.methods.REGISTRY; the default is its ``default`` rows.
+    #: Config names of rgbdpose.regression.registry.REGISTRY; the default is its ``default`` rows.
     methods: Tuple[str, ...] = setting(DEFAULT_METHODS, check=_methods)
     #: Run folder; null = runs/<timestamp> (default_run_dir). In a sweep (train.py -m) the
     #: parent folder of the sweep's runs, which go to <out>/<swept values> (kernels.normalize=none).

@@ -34,7 +34,7 @@ from rgbdpose.errors import ExperimentError
 from rgbdpose.experiment.artifacts import load_checkpoint
 from rgbdpose.features.descriptors import FeatureSet, compute_features
 from rgbdpose.kernels.stage import ImageKernels
-from rgbdpose.methods import spec
+from rgbdpose.regression.registry import spec
 from rgbdpose.regression.pose import PoseRegressor
 
 __all__ = ["PoseModel", "read_crop", "crop_stem"]

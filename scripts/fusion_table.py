@@ -18,7 +18,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from rgbdpose.methods import BASELINE, REGISTRY  # noqa: E402
+from rgbdpose.regression.registry import BASELINE, REGISTRY  # noqa: E402
 
 #: Columns: the registry's methods on the image kernels (the CNN and nearest-pose baselines are
 #: not in the fusion rows), those a row has, in registry order; the fused ones also get their

@@ -11,7 +11,7 @@ from omegaconf import OmegaConf
 from rgbdpose.evaluation.metrics import FUSED_METHODS, SINGLE_KERNEL_METHODS, collapse_flags, per_category_means
 from rgbdpose.experiment.results import GroupResult, Labels
 from rgbdpose.experiment.summary import NOTES, compute_metrics
-from rgbdpose.methods import REGISTRY
+from rgbdpose.regression.registry import REGISTRY
 from rgbdpose.report import TensorBoardLogger, format_collapse, format_table
 
 NO_FLAG_LINE = ("collapse guard: no fused method more than 2.0 points below the worse single kernel "

@@ -50,7 +50,7 @@ def test_bad_input():
 from scipy import stats
 
 from rgbdpose.evaluation.metrics import FUSED_METHODS, PredictionTable, compare_to_baseline, paired_bootstrap, read_predictions
-from rgbdpose.methods import LABELS
+from rgbdpose.regression.registry import LABELS
 
 
 def _two_level_data(seed=0):
@@ -136,7 +136,7 @@ def test_bootstrap_seeded_and_checked():
 
 def test_fused_methods_are_config_methods():
     # every method on both kernels except the nearest-pose baseline, the paper's three among them
-    from rgbdpose.methods import REGISTRY
+    from rgbdpose.regression.registry import REGISTRY
 
     both = {m.key for m in REGISTRY if m.kernels == ("rgb", "depth") and m.regressor.name != "nearest-pose"}
     assert {"MKR", "MKL-F", "MKL-M"} <= set(FUSED_METHODS) == both <= set(LABELS)

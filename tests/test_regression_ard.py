@@ -196,7 +196,8 @@ def test_coordinates_of_the_kernel_stage_give_its_kernels_at_the_start(synthetic
     from rgbdpose.embedding.category import CategoryEmbedding
     from rgbdpose.embedding.settings import EmbeddingSettings
     from rgbdpose.features.descriptors import FeatureSet
-    from rgbdpose.kernels.stage import FoldKernels, ImageKernels
+    from rgbdpose.kernels.stage import ImageKernels
+    from rgbdpose.regression.fold_kernels import FoldKernels
     from rgbdpose.regression.ard import coordinates_of, fold_coordinates_of, query_coordinates_of
     from rgbdpose.regression.heldout import heldout_folds
 

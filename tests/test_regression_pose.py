@@ -11,7 +11,7 @@ from rgbdpose.errors import NotFittedError
 from rgbdpose.evaluation.metrics import pose_accuracy
 from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.kernels.stage import ImageKernels
-from rgbdpose.methods import KERNEL_METHODS
+from rgbdpose.regression.registry import KERNEL_METHODS
 from rgbdpose.regression.pose import PoseRegressor
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 

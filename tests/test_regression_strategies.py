@@ -4,7 +4,7 @@ and estimators it stands for."""
 import pytest
 import torch
 
-from rgbdpose.methods import REGISTRY, spec
+from rgbdpose.regression.registry import REGISTRY, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets
 from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_weights
 from rgbdpose.regression.strategies import (ClosedFormWeighting, FixedWeighting, JointWeighting, KernelRidgeFit,

@@ -11,7 +11,8 @@ import torch
 from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.features.descriptors import FeatureSet
-from rgbdpose.kernels.stage import FoldKernels, ImageKernels
+from rgbdpose.kernels.stage import ImageKernels
+from rgbdpose.regression.fold_kernels import FoldKernels
 from rgbdpose.regression import angles_to_targets
 from rgbdpose.regression.heldout import fold_residuals, heldout_folds
 from rgbdpose.regression.learned import heldout_loss

@@ -210,7 +210,7 @@ def sweep_info(configs, swept: list[str]) -> dict:
         ``{"keys": [...], "methods": [...]}``: the swept keys as config paths, in the sweep's
         order, and the ``metrics.json`` keys of the methods any job fits, in registry order.
     """
-    from rgbdpose.methods import REGISTRY
+    from rgbdpose.regression.registry import REGISTRY
 
     names = {str(m) for c in configs for m in c.methods}
     return {"keys": [k.lstrip("+~") for k in swept], "methods": [m.key for m in REGISTRY if m.name in names]}

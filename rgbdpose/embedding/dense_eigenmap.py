@@ -32,7 +32,7 @@ import torch
 from torch import Tensor
 
 from rgbdpose.angles import circular_distance
-from rgbdpose.kernels.ard import scaled_sq_dist
+from rgbdpose.distances import scaled_sq_dist
 
 from .eigenmaps import deterministic_sign
 from .graph import median

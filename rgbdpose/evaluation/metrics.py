@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from rgbdpose.angles import circular_distance
-from rgbdpose.methods import BASELINE, REGISTRY
+from rgbdpose.regression.registry import BASELINE, REGISTRY
 
 __all__ = [
     "COLLAPSE_MARGIN",

@@ -19,7 +19,7 @@ from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.errors import ExperimentError
 from rgbdpose.features.descriptors import FeatureSet
 from rgbdpose.kernels.stage import ImageKernels
-from rgbdpose.methods import spec
+from rgbdpose.regression.registry import spec
 from rgbdpose.regression.pose import PoseRegressor
 
 from .artifacts import FEATURES_VERSION, eval_dir, load_checkpoint, write_results

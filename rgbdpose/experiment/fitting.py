@@ -16,8 +16,9 @@ from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.errors import ExperimentError
 from rgbdpose.features.descriptors import FeatureSet
 from rgbdpose.kernels.settings import KernelSettings
-from rgbdpose.kernels.stage import FoldKernels, ImageKernels
-from rgbdpose.methods import spec
+from rgbdpose.kernels.stage import ImageKernels
+from rgbdpose.regression.fold_kernels import FoldKernels
+from rgbdpose.regression.registry import spec
 from rgbdpose.regression.heldout import heldout_folds, heldout_groups
 from rgbdpose.regression.pose import eta_sweep, PoseRegressor
 from rgbdpose.regression.strategies import LearnedSearch

@@ -25,37 +25,9 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
-from omegaconf import OmegaConf
+from rgbdpose.report.panel import SPLITS, load_protocol
 
-__all__ = ["load_protocol", "panel_jobs", "run_panel", "report_panel", "main"]
-
-SPLITS = ("development", "confirmation")
-
-
-def load_protocol(path: str | os.PathLike) -> dict:
-    """Read and check a protocol file; errors name the file and the key."""
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"protocol {path} does not exist")
-    proto = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
-    for key in ("name", "config", "variants", "comparisons", "analysis"):
-        if key not in proto:
-            raise ValueError(f"protocol {path}: missing key {key!r}")
-    for name, v in proto["variants"].items():
-        for split in SPLITS:
-            seeds = v.get(split)
-            if not isinstance(seeds, list) or not all(isinstance(s, int) for s in seeds):
-                raise ValueError(f"protocol {path}: variants.{name}.{split} must be a list of integer seeds")
-        dev, conf = set(v["development"]), set(v["confirmation"])
-        if dev & conf:
-            raise ValueError(f"protocol {path}: variant {name} uses seeds {sorted(dev & conf)} for development and "
-                             "confirmation")
-    for c in proto["comparisons"]:
-        if set(c) != {"method", "baseline"}:
-            raise ValueError(f"protocol {path}: each comparison needs exactly 'method' and 'baseline', got {c}")
-    proto["path"] = str(path)
-    return proto
-
+__all__ = ["load_protocol", "panel_jobs", "run_panel", "report_panel", "main"]  # load_protocol: report.panel's
 
 def panel_jobs(proto: dict, split: str, variants: list[str] | None, out: Path) -> list[tuple[str, int, list[str], Path]]:
     """(variant, seed, train.py arguments, run folder) of every run of the split."""

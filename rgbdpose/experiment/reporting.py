@@ -11,7 +11,7 @@ import torch
 
 from rgbdpose.config import Config, to_container
 from rgbdpose.data import RGBDObjectDataset, collate
-from rgbdpose.methods import ARROW_RGB, ARROW_RGBD, REGISTRY, by_key
+from rgbdpose.regression.registry import ARROW_RGB, ARROW_RGBD, REGISTRY, by_key
 
 from .results import GroupResult
 

@@ -8,7 +8,7 @@ from collections import defaultdict
 import numpy as np
 
 from rgbdpose.config import Config
-from rgbdpose.methods import BASELINE, spec
+from rgbdpose.regression.registry import BASELINE, spec
 from rgbdpose.evaluation.metrics import (
     FUSED_METHODS,
     PredictionTable,

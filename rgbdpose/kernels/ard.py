@@ -14,17 +14,9 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from rgbdpose.distances import scaled_sq_dist
+
 __all__ = ["ard_rbf_kernel", "scaled_sq_dist"]
-
-
-def scaled_sq_dist(za: Tensor, zb: Tensor) -> Tensor:
-    """``(A, B)`` squared distances of the rows, by the expansion ``|a|^2 + |b|^2 - 2 a.b``.
-
-    Clamped at 0 (rounding can make the expansion slightly negative; the true value is >= 0, so
-    a zero gradient below 0 is the gradient of the exact function there). Never ``(A, B, d)``.
-    """
-    d2 = za.square().sum(-1)[:, None] + zb.square().sum(-1)[None, :] - 2.0 * za @ zb.T
-    return d2.clamp_min(0.0)
 
 
 def ard_rbf_kernel(za: Tensor, zb: Tensor, sigmas) -> Tensor:

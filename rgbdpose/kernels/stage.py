@@ -34,7 +34,7 @@ from rgbdpose.kernels.random_features import orthogonal_frequencies, rff_mean_ma
 from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.settings import from_config
 
-__all__ = ["ImageKernels", "FoldKernels", "STORE_VERSION"]
+__all__ = ["ImageKernels", "STORE_VERSION"]
 
 #: The format of :meth:`ImageKernels.store` (bumped when it, or the values it holds, change).
 STORE_VERSION = 1
@@ -169,7 +169,7 @@ class ImageKernels:
             self._rgb[scale] = (None, set_kernel_diag(self._Y, self.train_valid, sig).double())
         return self._rgb[scale][1]
 
-    def _gamma_depth(self, depth_scale) -> Tensor:
+    def depth_gamma(self, depth_scale) -> Tensor:
         s = depth_scale if isinstance(depth_scale, Tensor) else torch.tensor(float(depth_scale), dtype=torch.float64)
         s = s.to(torch.float64) * self.sigma_depth
         return 1.0 / (2.0 * s * s)
@@ -253,7 +253,7 @@ class ImageKernels:
         if raw is None:
             raise ValueError("these ImageKernels were rebuilt for prediction only: no training kernels")
         K = self._normalise(raw, diag, diag, None, "rgb")
-        G = self._normalise(torch.exp(-self.sq_dist_Z * self._gamma_depth(d)), None, None, None, "depth")
+        G = self._normalise(torch.exp(-self.sq_dist_Z * self.depth_gamma(d)), None, None, None, "depth")
         return K, G
 
     @property
@@ -269,7 +269,7 @@ class ImageKernels:
         return self.train_valid.device
 
     # ------------------------------------------------------------------ test kernels
-    def _test_memo(self, features) -> tuple[dict, Tensor, Tensor | None, dict]:
+    def test_memo(self, features) -> tuple[dict, Tensor, Tensor | None, dict]:
         """The memo of ``features``: its raw visual rows by scale, depth distances, local
         coordinates (None until a pass needs them: :meth:`_memo_local`) and the rows' bandwidth
         slopes (seeded from a loaded store when it holds these images)."""
@@ -282,14 +282,14 @@ class ImageKernels:
 
     def _memo_local(self, features) -> Tensor:
         """The memoised features' local coordinates, embedded out of sample on first use."""
-        self._test_memo(features)
+        self.test_memo(features)
         if self._memo[3] is None:
             self._memo[3] = self._test_local(features)
         return self._memo[3]
 
-    def _test_rows(self, features, scales) -> tuple[dict, Tensor]:
+    def extend_test_rows(self, features, scales) -> tuple[dict, Tensor]:
         """The raw test-vs-train visual kernels and test diagonals at ``scales``, and the depth distances."""
-        rows, d2, _, _ = self._test_memo(features)
+        rows, d2, _, _ = self.test_memo(features)
         # every scale the training kernel has, with the asked ones, in one pass over the pairs
         new = sorted(({float(x) for x in scales} | set(self._rgb)) - set(rows))
         if self.settings.set_kernel == "rff":
@@ -312,7 +312,7 @@ class ImageKernels:
         differentiable in a scale given as a tensor that requires grad, as in :meth:`train`."""
         r, d = self._scales(rgb_scale, depth_scale)
         if isinstance(r, Tensor):
-            rows, d2, _, slopes = self._test_memo(features)
+            rows, d2, _, slopes = self.test_memo(features)
             key = float(r.detach())
             rawKt, dt, diag = self._exact_rgb(lambda: self._memo_local(features), features.valid, r, slopes,
                                               rows_diag=key not in rows)
@@ -321,14 +321,14 @@ class ImageKernels:
             if key not in rows:
                 rows[key] = (rawKt.detach(), dt.detach())
         else:
-            rows, d2 = self._test_rows(features, [r])
+            rows, d2 = self.extend_test_rows(features, [r])
             rawKt, dt = rows[r]
             diag = self._rgb_diag(r).to(rawKt.device)
         K_train = G_train = None
         if self.settings.normalize == "center":
             K_train, G_train = self.train(r, d)
         Kt = self._normalise(rawKt, dt, diag, K_train, "rgb")
-        Gt = torch.exp(-d2 * self._gamma_depth(d).to(d2.device))
+        Gt = torch.exp(-d2 * self.depth_gamma(d).to(d2.device))
         Gt = self._normalise(Gt, None, None, G_train, "depth")
         return Kt, Gt
 
@@ -431,82 +431,3 @@ class ImageKernels:
     @classmethod
     def from_state(cls, state: dict, embedding) -> "ImageKernels":
         return cls(embedding, None, from_config(KernelSettings, state["settings"]), _state=state)
-
-
-class FoldKernels:
-    """The kernels of a grouped held-out scheme, one entry per fold.
-
-    A held-out error is only an estimate of the test error if a held-out image reaches the
-    kernels the way a test image does. With ``refit`` folds (the default) each fold has its
-    own embedding, fitted on the fold's training images alone, its own kernel stage (bandwidths
-    from the median heuristic of those images), and its held-out images embedded out of sample
-    like the test video: no held-out label reaches its kernel rows (the local graph's
-    pose prior uses the fold's training poses only). ``shared`` folds slice the kernels of the
-    whole training set instead: the earlier behaviour, kept as an ablation; the held-out rows
-    then come from an embedding that saw their images and, with the pose prior, their poses.
-
-    Args:
-        folds: per fold ``(train index, held-out index, kernels, held-out features)``, where
-            ``kernels`` is the fold's :class:`ImageKernels` and ``held-out features`` the
-            fold's held-out :class:`rgbdpose.features.descriptors.FeatureSet` (None for shared folds).
-        full: the :class:`ImageKernels` of the whole training set (shared folds slice it;
-            ``refit`` folds use it only to be extended in step).
-    """
-
-    def __init__(self, folds: list, full: ImageKernels, mode: str):
-        self.folds = folds
-        self.full = full
-        self.mode = mode
-
-    @classmethod
-    def shared(cls, kernels: ImageKernels, groups: Tensor) -> "FoldKernels":
-        from rgbdpose.regression.heldout import heldout_folds
-
-        return cls([(tr, ho, None, None) for tr, ho in heldout_folds(groups)], kernels, "shared")
-
-    def add_rgb_scales(self, scales) -> None:
-        """The folds' kernels at new visual scales, in one pass each. Shared folds are slices of
-        the whole set's kernels, which are extended; refit folds have their own, and the whole
-        set's kernel at a scale is made only when a method is refitted there (``full.train``
-        computes it on demand): a widened grid axis costs no pass over the whole set's pairs."""
-        if self.mode == "shared":
-            self.full.add_rgb_scales(scales)
-        for _, _, kern, feats in self.folds:
-            if kern is not None:
-                kern.add_rgb_scales(scales)
-                kern._test_rows(feats, scales)
-
-    def pairs_at(self, rgb_scale):
-        """``depth_scale -> self.pairs(rgb_scale, depth_scale)`` for a search that varies the depth
-        scale at one visual scale (learned MKL's inner run): the visual kernels and the depth
-        distances are looked up once, each call only exponentiates (the same values, to the bit)."""
-        if self.mode == "shared" or self.full.settings.normalize == "center" or isinstance(rgb_scale, Tensor):
-            return lambda depth_scale: self.pairs(rgb_scale, depth_scale)
-        fixed = []
-        for tr, ho, kern, feats in self.folds:
-            K, Kt = kern.train(rgb_scale, None)[0], kern.test(feats, rgb_scale, None)[0]
-            fixed.append((tr, ho, kern, K, Kt, kern.sq_dist_Z, kern._test_memo(feats)[1]))
-
-        def at(depth_scale):
-            out = []
-            for tr, ho, kern, K, Kt, D, Dt in fixed:
-                g = kern._gamma_depth(depth_scale)
-                # as ImageKernels.train and .test build G (their depth normalisation is the identity
-                # outside "center")
-                out.append((tr, ho, [K, torch.exp(-D * g)], [Kt, torch.exp(-Dt * g.to(Dt.device))]))
-            return out
-
-        return at
-
-    def pairs(self, rgb_scale, depth_scale) -> list[tuple[Tensor, Tensor, list[Tensor], list[Tensor]]]:
-        """Per fold ``(train index, held-out index, [K_tr, G_tr], [K_ho, G_ho])`` at the scales."""
-        out = []
-        if self.mode == "shared":
-            K, G = self.full.train(rgb_scale, depth_scale)
-            for tr, ho, _, _ in self.folds:
-                tr, ho = tr.to(K.device), ho.to(K.device)
-                out.append((tr, ho, [K[tr][:, tr], G[tr][:, tr]], [K[ho][:, tr], G[ho][:, tr]]))
-            return out
-        for tr, ho, kern, feats in self.folds:
-            out.append((tr, ho, list(kern.train(rgb_scale, depth_scale)), list(kern.test(feats, rgb_scale, depth_scale))))
-        return out

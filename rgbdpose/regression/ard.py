@@ -222,7 +222,7 @@ def ard_kernels(train: Coordinates, rgb_log_scales: Tensor, depth_log_scales: Te
 def ard_fold_pairs(folds: Sequence[FoldCoordinates], rgb_log_scales: Tensor, depth_log_scales: Tensor,
                    normalize: str = "none") -> list:
     """Per fold ``(train index, held-out index, [K_tr, G_tr], [K_ho, G_ho])``, as
-    :meth:`rgbdpose.kernels.stage.FoldKernels.pairs` gives them, at the ARD bandwidths."""
+    :meth:`rgbdpose.regression.fold_kernels.FoldKernels.pairs` gives them, at the ARD bandwidths."""
     out = []
     for f in folds:
         tr = list(ard_kernels(f.train, rgb_log_scales, depth_log_scales, None, normalize))
@@ -377,7 +377,7 @@ def query_coordinates_of(kernels, features) -> Coordinates:
 
 
 def fold_coordinates_of(fold_kernels) -> list[FoldCoordinates]:
-    """The :class:`FoldCoordinates` of a :class:`rgbdpose.kernels.stage.FoldKernels` (refit or shared)."""
+    """The :class:`FoldCoordinates` of a :class:`rgbdpose.regression.fold_kernels.FoldKernels` (refit or shared)."""
     out = []
     full = coordinates_of(fold_kernels.full)
     for tr, ho, kern, feats in fold_kernels.folds:

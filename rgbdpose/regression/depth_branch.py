@@ -46,7 +46,7 @@ from torch import Tensor
 from rgbdpose.embedding.dense_eigenmap import (dense_eigenmap, image_affinity, median_distance,
                                                weighted_mean_out_of_sample)
 from rgbdpose.errors import NotFittedError
-from rgbdpose.kernels.ard import scaled_sq_dist
+from rgbdpose.distances import scaled_sq_dist
 from rgbdpose.settings import positive, positive_int, setting, validate
 
 from .circular import angles_to_targets, targets_to_angles

@@ -160,7 +160,7 @@ def fold_path_predictions(folds, V: Tensor, alphas: Sequence[float] | Tensor) ->
     Args:
         folds: per fold ``(train index (p,), held-out index (q,), K_tr (p, p), K_ho (q, p))``;
             the held-out indices cover the samples once. The fold's kernels may come from
-            the fold's own embedding (:class:`rgbdpose.kernels.stage.FoldKernels`).
+            the fold's own embedding (:class:`rgbdpose.regression.fold_kernels.FoldKernels`).
         V: ``(n, t)`` targets.
         alphas: ``(L,)`` ridge penalties > 0.
 

@@ -166,7 +166,7 @@ def learn_hyperparameters(
     Args:
         build: maps a list of scalar scale tensors to P training kernels ``(n, n)``, or with
             ``folds`` to per-fold ``(train index, held-out index, [P K_tr], [P K_ho])`` (the
-            kernels of :class:`rgbdpose.kernels.stage.FoldKernels`).
+            kernels of :class:`rgbdpose.regression.fold_kernels.FoldKernels`).
         targets: ``(n, 2)`` unit-circle targets.
         groups: held-out groups of the full kernels (None = closed-form leave-one-out); unused
             with ``folds``.

@@ -308,7 +308,7 @@ def _m_measure(kernels, targets, alpha, groups, seed):
 
 #: The closed-form weightings by name, each called as ``f(kernels, targets, alpha, groups, seed)``
 #: (``groups`` None: exact leave-one-out where the scheme holds data out). The pipeline's
-#: methods (``rgbdpose.methods``, column ``weighting``) and learned MKL's ``init`` read this one
+#: methods (``rgbdpose.regression.registry``, column ``weighting``) and learned MKL's ``init`` read this one
 #: table: a new closed-form scheme is one function and one entry here.
 CLOSED_FORM_WEIGHTS: dict[str, Callable[..., Tensor]] = {
     "average": lambda ks, V, alpha, groups, seed: average_weights(ks, V),

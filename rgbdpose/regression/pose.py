@@ -32,8 +32,8 @@ import numpy as np
 import torch
 
 from rgbdpose.errors import NotFittedError
-from rgbdpose.kernels.stage import FoldKernels
-from rgbdpose.methods import KERNEL_METHODS, MethodSpec, spec
+from .fold_kernels import FoldKernels
+from .registry import KERNEL_METHODS, MethodSpec, spec
 from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import fold_residuals, heldout_groups, heldout_residuals, path_angular_error
 from rgbdpose.regression.learned import heldout_loss, learn_hyperparameters
@@ -321,7 +321,7 @@ class PoseRegressor:
         Args:
             train: the category's training :class:`rgbdpose.features.descriptors.FeatureSet` (poses, videos).
             kernels: its :class:`rgbdpose.kernels.stage.ImageKernels`.
-            folds: the held-out folds' kernels (:class:`rgbdpose.kernels.stage.FoldKernels`,
+            folds: the held-out folds' kernels (:class:`rgbdpose.regression.fold_kernels.FoldKernels`,
                 each fold embedded on its own training part); None slices ``kernels`` instead
                 (``shared`` folds). Unused under ``heldout="loo"`` (exact leave-one-out).
         """

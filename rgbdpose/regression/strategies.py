@@ -1,6 +1,6 @@
 """The behaviour of a pose method, as three small objects its registry row carries.
 
-A row of :data:`rgbdpose.methods.REGISTRY` names its method and holds
+A row of :data:`rgbdpose.regression.registry.REGISTRY` names its method and holds
 
 * a **weighting** (how the (rgb, depth) kernel weights η are obtained): its weights at the
   configured λ (:meth:`Weighting.weights`) and, for a grid search, the held-out error of every
@@ -24,7 +24,7 @@ predictions behind every search come from :func:`heldout_path`: exact leave-one-
 kernel, or the folds of a grouped scheme (:mod:`rgbdpose.regression.heldout`).
 
 This module imports nothing from the kernel stage (:mod:`rgbdpose.kernels.stage`, which it is
-handed) or :mod:`rgbdpose.methods`; the two end-to-end searches reach the kernel functions
+handed) or :mod:`rgbdpose.regression.registry`; the two end-to-end searches reach the kernel functions
 through :mod:`.ard` and :mod:`.depth_branch`.
 """
 

@@ -17,11 +17,11 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
 from rgbdpose.atomic import atomic_write
-from rgbdpose.methods import COLORS
+from rgbdpose.regression.registry import COLORS
 
 __all__ = ["SPARE_COLORS", "method_color", "new_figure", "save_figure", "as_angles", "as_vector"]
 
-#: Colours for methods the registry (:mod:`rgbdpose.methods`) gives none, used in turn.
+#: Colours for methods the registry (:mod:`rgbdpose.regression.registry`) gives none, used in turn.
 SPARE_COLORS = ["#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02"]
 
 

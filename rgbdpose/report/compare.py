@@ -322,7 +322,7 @@ def _pool_main(a: argparse.Namespace) -> int:
         available = list(runs[0].predictions.pred_deg)
         comps, opts = present_comparisons(DEFAULT_COMPARISONS, available), dict(n_boot=a.n_boot, seed=a.seed)
         if a.protocol:
-            from rgbdpose.experiment.panel import load_protocol
+            from .panel import load_protocol
 
             proto = load_protocol(a.protocol)
             comps = proto["comparisons"]

@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from omegaconf import OmegaConf
+
 from rgbdpose.atomic import write_text
 from rgbdpose.evaluation.metrics import paired_bootstrap
 from rgbdpose.evaluation.pooled import holm, panel_bootstrap
@@ -34,7 +36,7 @@ from .canvas import method_color, new_figure, save_figure
 from .seeds import changed_settings, flatten_config, seed_groups
 from .table import method_label
 
-__all__ = ["CHANCE", "DEFAULT_COMPARISONS", "RENDER_KEY", "resolve_method", "present_comparisons", "pool_panels", "format_panel_markdown",
+__all__ = ["SPLITS", "load_protocol", "CHANCE", "DEFAULT_COMPARISONS", "RENDER_KEY", "resolve_method", "present_comparisons", "pool_panels", "format_panel_markdown",
            "panel_plot", "write_panel"]
 
 #: The config key that tells one render of a panel from another.
@@ -47,11 +49,40 @@ DEFAULT_COMPARISONS = tuple({"method": m, "baseline": b} for m, b in (
     ("mkl-learned", "mkl-f")))
 
 
+#: A protocol's render splits: development renders decide, confirmation renders only report.
+SPLITS = ("development", "confirmation")
+
+
+def load_protocol(path: str | os.PathLike) -> dict:
+    """Read and check a protocol file; errors name the file and the key."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"protocol {path} does not exist")
+    proto = OmegaConf.to_container(OmegaConf.load(path), resolve=True)
+    for key in ("name", "config", "variants", "comparisons", "analysis"):
+        if key not in proto:
+            raise ValueError(f"protocol {path}: missing key {key!r}")
+    for name, v in proto["variants"].items():
+        for split in SPLITS:
+            seeds = v.get(split)
+            if not isinstance(seeds, list) or not all(isinstance(s, int) for s in seeds):
+                raise ValueError(f"protocol {path}: variants.{name}.{split} must be a list of integer seeds")
+        dev, conf = set(v["development"]), set(v["confirmation"])
+        if dev & conf:
+            raise ValueError(f"protocol {path}: variant {name} uses seeds {sorted(dev & conf)} for development and "
+                             "confirmation")
+    for c in proto["comparisons"]:
+        if set(c) != {"method", "baseline"}:
+            raise ValueError(f"protocol {path}: each comparison needs exactly 'method' and 'baseline', got {c}")
+    proto["path"] = str(path)
+    return proto
+
+
 def resolve_method(name: str, available: Sequence[str]) -> str:
     """The result key (``MKL-F``) of a method named by key or by config name (``mkl-f``), or ``chance``."""
     if name == CHANCE or name in available:
         return name
-    from rgbdpose.methods import spec  # the registry maps config names to result keys
+    from rgbdpose.regression.registry import spec  # the registry maps config names to result keys
 
     try:
         key = spec(name).key

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from rgbdpose.methods import LABELS, TABLE_ORDER
+from rgbdpose.regression.registry import LABELS, TABLE_ORDER
 
 __all__ = [
     "METHOD_ORDER",

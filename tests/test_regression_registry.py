@@ -2,9 +2,9 @@
 
 import pytest
 
-from rgbdpose import methods
+from rgbdpose.regression import registry as methods
 from rgbdpose.config import ConfigError, load_config
-from rgbdpose.methods import REGISTRY, spec
+from rgbdpose.regression.registry import REGISTRY, spec
 
 
 def test_rows_are_unique_and_complete():

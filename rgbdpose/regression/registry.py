@@ -32,7 +32,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from rgbdpose.regression.strategies import (ARDSearch, ClosedFormWeighting, CNNFit, ConfiguredSearch,
+from .strategies import (ARDSearch, ClosedFormWeighting, CNNFit, ConfiguredSearch,
                                             DepthBranchSearch, FixedWeighting, GridSearch, JointWeighting,
                                             KernelRidgeFit, LearnedSearch, LearnedWeighting, MMeasureWeighting,
                                             MultiKernelRidgeFit, NearestPoseFit, NoWeighting, RegressorFit, Search,

@@ -1,0 +1,34 @@
+"""The layer contract (.importlinter) holds, and it would catch an upward import."""
+
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+LINT = Path(sys.executable).with_name("lint-imports")
+
+pytestmark = pytest.mark.skipif(not LINT.exists(), reason="import-linter is not installed (pip install -e '.[dev]')")
+
+
+def _lint(root: Path) -> subprocess.CompletedProcess:
+    return subprocess.run([str(LINT), "--config", str(root / ".importlinter")], cwd=root, capture_output=True,
+                          text=True, timeout=300, env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
+
+
+def test_the_package_keeps_its_layers():
+    p = _lint(REPO)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-2000:]
+    assert "1 kept, 0 broken" in p.stdout
+
+
+def test_an_upward_import_breaks_the_contract(tmp_path):
+    shutil.copytree(REPO / "rgbdpose", tmp_path / "rgbdpose", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(REPO / ".importlinter", tmp_path / ".importlinter")
+    hog = tmp_path / "rgbdpose" / "features" / "hog.py"
+    hog.write_text(hog.read_text() + "\nfrom rgbdpose.regression import registry  # noqa: E402,F401 (upward on purpose)\n")
+    p = _lint(tmp_path)
+    assert p.returncode != 0
+    assert "BROKEN" in p.stdout and "rgbdpose.features.hog -> rgbdpose.regression.registry" in p.stdout
