@@ -133,15 +133,22 @@ def test_tensorboard_holds_metrics_learning_and_figures(first_run):
     mean = ea.Scalars("hparam/MKL-F/mean")[0].value  # an HParams metric; the table is text
     assert mean == pytest.approx(m["methods"]["MKL-F"]["mean"], rel=1e-5)
     assert not [t for t in tags["scalars"] if t.startswith(("metrics/", "kernels/"))]  # no one-point cards
-    assert {"metrics/table/text_summary", "kernels/stats/text_summary"} <= set(tags["tensors"])
+    assert {"headline/1_results/text_summary", "headline/2_accuracy_per_category/text_summary",
+            "headline/3_weights_lambda_scales/text_summary", "kernels/stats/text_summary"} <= set(tags["tensors"])
+    # the headline table sorts first among the text cards
+    assert sorted(t for t in tags["tensors"] if t.endswith("text_summary"))[0] == "headline/1_results/text_summary"
     learn = [t for t in tags["scalars"] if t.startswith("MKL-learned/") and t.endswith("/loss") and "rgb_search" not in t]
     # the inner optimisations of every evaluation of the visual-scale search, one after the other
     n = len(ea.Scalars(learn[0]))
     assert learn and n >= 20 + 1
     # every learned hyperparameter is a curve beside eta and the loss, per category
     prefix = learn[0][: -len("loss")]
-    for name in ("eta_rgb", "lambda", "rgb_scale", "depth_scale", "lr"):
+    for name in ("eta_rgb", "log10_lambda", "log10_rgb_scale", "log10_depth_scale"):
         assert len(ea.Scalars(prefix + name)) == n, name
+    assert prefix + "lr" not in tags["scalars"]  # L-BFGS's constant step size is no curve
+    # no chosen value that means nothing: dHOG has no visual scale, gsGB no depth scale
+    assert not {"hparam/dHOG/rgb_scale", "hparam/gsGB/depth_scale"} & set(tags["scalars"])
+    assert {"hparam/dHOG/depth_scale", "hparam/gsGB/rgb_scale"} <= set(tags["scalars"])
     assert len(ea.Scalars(prefix + "rgb_search/rgb_scale")) >= 1
     assert {"figures/per_category", "figures/pose_arrows"} <= set(tags["images"])
 

@@ -378,7 +378,7 @@ def test_tensorboard_scalars_images_hparams(tmp_path):
     exp = plugin_data_pb2.HParamsPluginData.FromString(content["_hparams_/experiment"])
     assert [mi.name.tag for mi in exp.experiment.metric_infos] == ["accuracy/median"]
     assert ea.Scalars("accuracy/median")[0].value == pytest.approx(81.5)
-    (txt,) = ea.Tensors("metrics/table/text_summary")
+    (txt,) = ea.Tensors("headline/1_results/text_summary")
     table_md = txt.tensor_proto.string_val[0].decode()
     assert "| MKL-M (RGB+D) | 70.12 | 61.50 | 4.00 |" in table_md
     # Everything went into one run folder (no sub-run as SummaryWriter.add_hparams makes).
@@ -447,7 +447,9 @@ def test_tensorboard_metrics_are_text_not_one_point_scalars_by_default(tmp_path)
     ea = _accumulator(tmp_path)
     assert flat["metrics/MKL-M/median"] == pytest.approx(50.125 + 20)
     assert ea.Tags()["scalars"] == []
-    assert "metrics/table/text_summary" in ea.Tags()["tensors"]
+    assert "headline/1_results/text_summary" in ea.Tags()["tensors"]
+    (txt,) = ea.Tensors("headline/2_accuracy_per_category/text_summary")
+    assert txt.tensor_proto.string_val[0].decode().startswith("| category |")
 
 
 def test_tensorboard_learning_logs_every_learned_hyperparameter_as_a_curve(tmp_path):
@@ -470,10 +472,11 @@ def test_tensorboard_learning_logs_every_learned_hyperparameter_as_a_curve(tmp_p
 
     assert curve("loss") == pytest.approx(hist["loss"])
     assert curve("eta_rgb") == pytest.approx([0.5, 0.6, 0.7, 0.7])
-    assert curve("lambda") == pytest.approx(hist["alpha"])
-    assert curve("rgb_scale") == pytest.approx([2.0, 2.0, 3.0, 3.0])
-    assert curve("depth_scale") == pytest.approx([1.0, 1.5, 1.25, 1.2])
-    assert curve("lr") == pytest.approx(hist["lr"])
+    # λ and the scales span decades where they run away: log10 curves
+    assert curve("log10_lambda") == pytest.approx(np.log10(hist["alpha"]))
+    assert curve("log10_rgb_scale") == pytest.approx(np.log10([2.0, 2.0, 3.0, 3.0]))
+    assert curve("log10_depth_scale") == pytest.approx(np.log10([1.0, 1.5, 1.25, 1.2]))
+    assert curve("lr") == pytest.approx(hist["lr"])  # it changes, so it is a curve
     assert curve("rgb_search/rgb_scale") == pytest.approx([2.0, 3.0])
     assert curve("rgb_search/grad_u") == pytest.approx([-1.0, 0.25])
     assert curve("rgb_search/loss") == pytest.approx([0.5, 0.2])

@@ -109,11 +109,18 @@ def selected_hparams(metrics: dict) -> dict:
     """Per method, the median over groups of the chosen λ and scales (TensorBoard hparams metrics)."""
     out = {}
     for key, per_group in (metrics.get("hyperparameters") or {}).items():
-        for name in ("alpha", "rgb_scale", "depth_scale"):
+        for name in _hparam_choices(key):
             out[f"hparam/{key}/{name}"] = float(np.median([h[name] for h in per_group.values()]))
     for key, d in (metrics.get("significance") or {}).items():
         out[f"hparam/{key}/minus_gsGB"] = float(d["diff"])
     return out
+
+
+def _hparam_choices(key: str) -> tuple[str, ...]:
+    """The chosen values that mean something for a method: λ, and the scale of each kernel it uses
+    (dHOG has no visual scale, gsGB no depth scale)."""
+    kernels = _kernel_names(key)
+    return ("alpha", *(f"{k}_scale" for k in ("rgb", "depth") if k in kernels))
 
 
 def metric_columns(methods: Sequence[str] | None = None) -> list[str]:
@@ -130,7 +137,7 @@ def metric_columns(methods: Sequence[str] | None = None) -> list[str]:
     cols = [f"hparam/{m.key}/mean" for m in specs] + [f"hparam/{m.key}/median" for m in specs]
     for m in specs:
         if m.kernels:
-            cols += [f"hparam/{m.key}/{name}" for name in ("alpha", "rgb_scale", "depth_scale")]
+            cols += [f"hparam/{m.key}/{name}" for name in _hparam_choices(m.key)]
     cols += [f"hparam/{m.key}/minus_gsGB" for m in specs if len(m.kernels) == 2]
     return cols
 
@@ -168,16 +175,18 @@ def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict, 
         for tag, path in figs.items():
             tb.log_figure(f"figures/{tag}", path)
         hm = {f"hparam/{k}/{stat}": v[stat] for k, v in metrics["methods"].items() for stat in ("mean", "median")}
+        # the swept keys are ticked, and always the methods (one run: nothing else varies)
         tb.log_hparams(hparams(cfg, swept), {**hm, **selected_hparams(metrics)},
-                       columns=metric_columns(methods), differs=hparam_names(swept))
+                       columns=metric_columns(methods), differs=list(dict.fromkeys(["methods", *hparam_names(swept)])))
         stats = metrics.get("kernel_stats") or {}
         if stats:  # train/test scale or mismatch shows as a gap between the pairs
             rows = [f"| {group} | {kernel} | {st['mean']:.4g} | {st['std']:.4g} |"
                     for group, per in stats.items() for kernel, st in per.items()]
             tb.writer.add_text("kernels/stats", "| group | kernel | mean | std |\n|---|---|---|---|\n"
                                + "\n".join(rows), 0)
-        if cfg.report.projector and results and results[0].projector is not None:
-            _log_projector(tb, results[0], train_ds)
+        if cfg.report.projector:
+            for step, r in enumerate(r for r in results if r.projector is not None):
+                _log_projector(tb, r, train_ds, step)
 
 
 def _thumbs(ds: RGBDObjectDataset, paths: list[str], size: int = 32) -> torch.Tensor:
@@ -185,13 +194,18 @@ def _thumbs(ds: RGBDObjectDataset, paths: list[str], size: int = 32) -> torch.Te
     return collate([ds[by_path[p]] for p in paths], size=(size, size))["rgb"]
 
 
-def _log_projector(tb, r: GroupResult, train_ds: RGBDObjectDataset) -> None:
+def _log_projector(tb, r: GroupResult, train_ds: RGBDObjectDataset, step: int = 0) -> None:
+    """One category's training images in the projector, with their frame, instance, video and pose
+    (so the points can be coloured by angle)."""
     coords = r.projector
     n = min(len(coords), 300)
     idx = np.linspace(0, len(coords) - 1, n).round().astype(int)
     paths = [r.train_paths[i] for i in idx]
-    labels = [p.rsplit("/", 1)[-1] for p in paths]
-    tb.log_embedding(coords[idx], labels, _thumbs(train_ds, paths), tag=f"embedding/{r.group}")
+    recs = {rec.path: rec for rec in train_ds.records}
+    rows = [[p.rsplit("/", 1)[-1], recs[p].instance, recs[p].video, f"{recs[p].pose:.0f}",
+             f"{30 * int(recs[p].pose // 30)}-{30 * int(recs[p].pose // 30) + 30}"] for p in paths]
+    tb.log_embedding(coords[idx], rows, _thumbs(train_ds, paths), tag=f"embedding/{r.group}",
+                     metadata_header=["frame", "instance", "video", "pose_deg", "pose_bin_30"], step=step)
 
 
 def _pose_arrows(path: Path, results, trues: np.ndarray, preds: dict, n: int, test_ds) -> bool:

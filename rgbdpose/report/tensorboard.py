@@ -2,14 +2,17 @@
 
 Tags written (``<m>`` is a method key such as ``MKL-F``):
 
-- ``metrics/table`` (text): the Markdown results table. With ``scalars=True`` also the one-point
+- ``headline/1_results``, ``headline/2_accuracy_per_category``, ``headline/3_weights_lambda_scales``
+  (text, first in the Text tab): the results table, each method's mean accuracy per category,
+  and per method and category the η, λ and bandwidth scales its fit used (with their log10).
+  With ``scalars=True`` also the one-point
   scalars ``metrics/<m>/median``, ``metrics/<m>/mean``, ``metrics/<m>/std`` and, when present,
   ``metrics/<m>/symmetry_aware_median`` and ``.../symmetry_aware_mean``; with
   ``per_category=True`` also ``per_category/<m>/<cat>`` (the per-category mean).
 - ``metrics/collapse`` (text), when the metrics have a ``collapse`` section: the number of
   collapsed fused methods (``n_flagged``) and the collapse-guard line of the printed table.
-- ``<tag>/loss``, ``<tag>/eta_<kernel>``, ``<tag>/lambda``, ``<tag>/<kernel>_scale`` and
-  ``<tag>/lr`` per step, and ``<tag>/rgb_search/{rgb_scale,loss,grad_u}`` per evaluation of the
+- ``<tag>/loss``, ``<tag>/eta_<kernel>``, ``<tag>/log10_lambda``, ``<tag>/log10_<kernel>_scale``
+  and ``<tag>/lr`` (only where it changes) per step, and ``<tag>/rgb_search/{rgb_scale,loss,grad_u}`` per evaluation of the
   visual-scale search, from a learned-MKL history.
 - any image tag given to :meth:`TensorBoardLogger.log_figure`.
 - the hparams plugin session (hyperparameters and ``hparam/...`` metrics), in this same run.
@@ -34,6 +37,7 @@ from torch.utils.tensorboard import SummaryWriter
 from torch.utils.tensorboard.summary import hparams as _hparams_summary
 
 from .charts import history_arrays, weight_names
+from .run_tables import choices_table, per_category_table
 from .table import format_collapse, format_markdown_table, load_metrics
 
 __all__ = ["TensorBoardLogger", "flatten_metrics"]
@@ -51,6 +55,14 @@ def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "metrics") -> dict
             if v is not None and math.isfinite(float(v)):
                 flat[f"{prefix}/{m}/{stat}"] = float(v)
     return flat
+
+
+def _log10(v) -> float:
+    """log10 of a positive value; 0, negative and non-finite values stay visible as -inf, nan, inf."""
+    v = float(v)
+    if v > 0:
+        return math.log10(v)
+    return -math.inf if v == 0 else math.nan
 
 
 def _hparam_value(v: Any) -> int | float | str | bool:
@@ -131,7 +143,7 @@ class TensorBoardLogger:
             metrics: the ``metrics.json`` dict or its path.
             step: global step.
             per_category: with ``scalars``, also log ``per_category/<method>/<cat>`` (per-category mean).
-            table: log the Markdown table as text under ``metrics/table``.
+            table: log the Markdown tables as text under ``headline/``.
             scalars: log ``metrics/<method>/median|mean|std`` (and symmetry-aware) scalars.
 
         A ``collapse`` section (:func:`rgbdpose.evaluation.metrics.collapse_flags`) is logged as text under
@@ -149,8 +161,11 @@ class TensorBoardLogger:
                 for cat, c in (s.get("per_category") or {}).items():
                     if c.get("mean") is not None:
                         self.writer.add_scalar(f"per_category/{m}/{cat}", float(c["mean"]), step)
-        if table:
-            self.writer.add_text("metrics/table", format_markdown_table(metrics), step)
+        if table:  # "headline/1_…" sorts first in the Text tab
+            self.writer.add_text("headline/1_results", format_markdown_table(metrics), step)
+            self.writer.add_text("headline/2_accuracy_per_category", per_category_table(metrics), step)
+            if metrics.get("hyperparameters"):
+                self.writer.add_text("headline/3_weights_lambda_scales", choices_table(metrics), step)
         edges = metrics.get("selection_edges")
         if edges and edges.get("of"):
             lines = [f"{k}: " + ", ".join(f"{a} {v['on_edge']}/{v['of']}" for a, v in e.items())
@@ -173,9 +188,9 @@ class TensorBoardLogger:
     ) -> None:
         """Log a learned-MKL history: every learned quantity as a curve over the steps.
 
-        Tags: ``<tag>/loss``, ``<tag>/eta_<kernel>`` (the weights), ``<tag>/lambda`` (the ridge
-        λ, ``alpha``), ``<tag>/<kernel>_scale`` (the bandwidths, ``scales``), ``<tag>/lr``, each
-        at steps 0..S−1; and, per evaluation of the visual-scale search (``rgb_search``),
+        Tags: ``<tag>/loss``, ``<tag>/eta_<kernel>`` (the weights), ``<tag>/log10_lambda`` (the
+        ridge λ, ``alpha``), ``<tag>/log10_<kernel>_scale`` (the bandwidths, ``scales``; both span
+        decades, so log10), ``<tag>/lr`` where it changes, each at steps 0..S−1; and, per evaluation of the visual-scale search (``rgb_search``),
         ``<tag>/rgb_search/rgb_scale``, ``.../loss`` and ``.../grad_u`` at steps 0..E−1.
 
         Args:
@@ -211,10 +226,14 @@ class TensorBoardLogger:
             for s, row in enumerate(weights):
                 for nm, v in zip(names, row):
                     add(f"{tag}/eta_{nm}", float(v), s)
-        for key, name in (("alpha", "lambda"), ("lr", "lr")):
-            for s, v in enumerate(history.get(key) or ()):
+        for s, v in enumerate(history.get("alpha") or ()):
+            if v is not None:
+                add(f"{tag}/log10_lambda", _log10(v), s)
+        lrs = [v for v in (history.get("lr") or ()) if v is not None]
+        if len(set(lrs)) > 1:  # a constant learning rate (L-BFGS's 1.0) is no curve
+            for s, v in enumerate(history.get("lr") or ()):
                 if v is not None:
-                    add(f"{tag}/{name}", float(v), s)
+                    add(f"{tag}/lr", float(v), s)
         scales = history.get("scales")
         if scales:
             rows = np.asarray(scales, dtype=np.float64)
@@ -222,7 +241,7 @@ class TensorBoardLogger:
             names = weight_names(rows.shape[1], kernel_names)
             for s, row in enumerate(rows):
                 for nm, v in zip(names, row):
-                    add(f"{tag}/{nm}_scale", float(v), s)
+                    add(f"{tag}/log10_{nm}_scale", _log10(v), s)
         # One event per step holding every curve's value at it (the Summary proto holds several
         # tagged values; TensorBoard reads each tag as its own scalar curve, as from add_scalar):
         # a seventh of add_scalar's events and of its per-call work, which was most of the
