@@ -9,7 +9,7 @@ Measured in one process, so the ratios hold on a loaded machine too:
 3. Each method's fit with ``select="grid"`` against ``select="fixed"`` (shared folds).
 4. The run's selection: the kernel stage as ``train.py`` runs it (the training kernel at the grid,
    then the test images' rows, their out-of-sample embedding included), the fold stage (the
-   held-out folds embedded like the test, ``fold_embedding=refit``) and every default method's
+   held-out folds embedded like the test) and every default method's
    grid search on them, in the run's order. Two ratios: the fit stage over the training kernel
    alone (the stricter one this benchmark first reported), and the fold and fit stages together
    over the whole kernel stage: what issue 21 measured as the fit stage over the kernel stage in
@@ -114,7 +114,7 @@ def main(argv=None) -> None:
     rows["fit"] = fits
 
     # the run's own fit stage: every default method's search on folds embedded like the test
-    # (regression.fold_embedding=refit; their embeddings come from the cache after a first run),
+    # (embedded like the test; their embeddings come from the cache after a first run),
     # on a fresh kernel stage: the shared-fold searches above widened `kern`'s scale axis, and a
     # later search starts from the scales the kernel stage holds
     run_kern, t_run_kern = timed(lambda: ImageKernels(emb, train, grid_settings))

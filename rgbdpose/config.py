@@ -36,10 +36,12 @@ from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.regression.registry import DEFAULT_METHODS, METHOD_NAMES
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.report.settings import ReportSettings
-from rgbdpose.settings import SettingsError, from_config, schema_instance, schema_of, setting, validate
+from rgbdpose.settings import RETIRED_KEYS, SettingsError, drop_retired, from_config, schema_instance, schema_of, setting, validate
 
 __all__ = [
     "ConfigError",
+    "RETIRED_KEYS",
+    "drop_retired",
     "Config",
     "settings",
     "load_config",
@@ -203,7 +205,8 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
         p = Path(path)
         if not p.is_file():
             raise ConfigError(f"config file {p} does not exist")
-        stages.append((f"in {p}", lambda: OmegaConf.load(p)))
+        stages.append((f"in {p}", lambda: OmegaConf.create(
+            drop_retired(OmegaConf.to_container(OmegaConf.load(p), resolve=False), f"in {p}"))))
     if overrides:
         stages.append(("in the command-line overrides", lambda: OmegaConf.from_dotlist(list(overrides))))
     for where, load in stages:

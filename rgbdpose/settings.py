@@ -31,6 +31,8 @@ from typing import Any, Callable, Literal, Optional, Union
 from omegaconf import OmegaConf
 
 __all__ = [
+    "RETIRED_KEYS",
+    "drop_retired",
     "SettingsError",
     "setting",
     "positive",
@@ -234,3 +236,34 @@ def to_dict(obj: Any) -> dict:
         return v
 
     return plain(obj)
+
+
+#: Keys retired from the configuration (2026-12-22), each with the one value a run could still
+#: mean by it (None: any value, the key had no effect): ``regression.fold_embedding`` (folds are
+#: always embedded like the test), ``regression.learned.optimizer`` (learned MKL's inner optimiser
+#: is L-BFGS) and ``regression.learned.lr`` (L-BFGS takes no learning rate). A run folder written
+#: before then still loads: such a key holding that value is dropped; another value is an error.
+RETIRED_KEYS: dict[str, Any] = {"regression.fold_embedding": "refit", "regression.learned.optimizer": "lbfgs",
+                                "regression.learned.lr": None}
+
+
+def drop_retired(node: dict, where: str, prefix: str = "") -> dict:
+    """A copy of a plain config dict without its retired keys (``prefix``: the dict's own dotted path).
+
+    Example:
+        >>> drop_retired({"regression": {"fold_embedding": "refit", "alpha": 0.1}}, "in run.yaml")
+        {'regression': {'alpha': 0.1}}
+    """
+    out = {}
+    for k, v in (node or {}).items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out[k] = drop_retired(v, where, key + ".")
+        elif key in RETIRED_KEYS:
+            keep = RETIRED_KEYS[key]
+            if keep is not None and v != keep:
+                raise SettingsError(f"{key}={v} {where}: this key was retired (only {keep!r} remains, now always on); "
+                                  f"remove it")
+        else:
+            out[k] = v
+    return out

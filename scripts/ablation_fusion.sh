@@ -23,7 +23,7 @@ run crop-128 data.crop_size=128 features.gb_reference_size=160 "$FAST"
 run sigma-old embedding.sigma_x=0.1 embedding.sigma_f=median "$FAST"
 # the selection schemes
 run grid-refit regression.select=grid "$FAST"
-run grid-shared regression.select=grid regression.fold_embedding=shared regression.bracket=false "$FAST"
+# grid-shared needed regression.fold_embedding=shared, retired on 2026-12-22; its row stays in docs/fusion.md.
 # the fusion questions of docs/fusion.md
 run depth-prior embedding.dhog_pose_prior=true "$FAST"
 run raw-dhog kernels.depth_features=raw "$FAST"

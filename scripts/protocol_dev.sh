@@ -21,8 +21,9 @@ mkdir -p "$OUT"
 OLD=(kernels.normalize=cosine embedding.dhog_oos_neighbors=20 embedding.sigma_x=0.1 embedding.sigma_f=median
      data.crop_size=128 features.gb_reference_size=160 regression.learned.loss=mse)
 run fixed "${OLD[@]}" regression.select=fixed "$ALL"
-run xelev-refit "${OLD[@]}" regression.select=grid regression.heldout=cross-elevation regression.fold_embedding=refit "$ALL"
-run xelev-shared "${OLD[@]}" regression.select=grid regression.heldout=cross-elevation regression.fold_embedding=shared "$ALL"
-run kfold-refit "${OLD[@]}" regression.select=grid regression.heldout=kfold regression.fold_embedding=refit "$FAST"
-run fixed-config regression.heldout=kfold regression.fold_embedding=shared "$FAST"
+run xelev-refit "${OLD[@]}" regression.select=grid regression.heldout=cross-elevation "$ALL"
+# xelev-shared (folds sliced from the whole set's kernels) needs regression.fold_embedding=shared, retired
+# on 2026-12-22 (folds are always embedded like the test); its numbers stay in docs/selection.md.
+run kfold-refit "${OLD[@]}" regression.select=grid regression.heldout=kfold "$FAST"
+run fixed-config regression.heldout=kfold "$FAST"  # ran with shared folds (retired since); fixed λ reads no fold
 run new-default "$ALL"

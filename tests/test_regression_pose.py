@@ -72,8 +72,7 @@ def test_heldout_schemes_go_through_the_regressor(data, kernels):
     K, G = kernels.train()
     V = angles_to_targets(train.poses)
     for heldout, groups in (("cross-elevation", train.videos), ("kfold", kfold_groups(len(train), 4, 0))):
-        reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout=heldout, cv=4,
-                                                        fold_embedding="shared")).fit(train, kernels)
+        reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout=heldout, cv=4)).fit(train, kernels)
         torch.testing.assert_close(reg.weights_, m_measure_weights([K, G], V, alpha=0.01, groups=groups), atol=1e-5, rtol=1e-5)
     # loo M-measure equals the M-measure of exact closed-form leave-one-out MSEs
     mse = torch.stack([loo_residuals(k, V, 0.01).pow(2).sum(-1).mean() for k in (K, G)])

@@ -106,11 +106,11 @@ def test_grid_search_brackets_an_optimum_outside_the_first_grid(train, emb_kwarg
     the choice equals the argmin of a dense reference search over λ at the chosen scale."""
     kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train), train, cosine)
     high = tuple(float(x) for x in np.logspace(0, 1, 4))  # 1 ... 10: far too much ridge here
-    reg = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high, fold_embedding="shared")).fit(train, kern)
+    reg = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high)).fit(train, kern)
     assert reg.alpha_rel_ < 1.0 and not reg.edges_["alpha"]
     grid = reg.search_grid_["alpha_rel"]
     assert min(grid) < reg.alpha_rel_ < max(grid)
-    fixed = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high, bracket=False, fold_embedding="shared"))
+    fixed = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high, bracket=False))
     fixed.fit(train, kern)
     assert fixed.edges_["alpha"] and fixed.alpha_rel_ == 1.0  # the unwidened search ends on its edge
     best = min((r for r in reg.selection_ if r["rgb_scale"] == reg.rgb_scale_), key=lambda r: r["heldout_error_deg"])
@@ -118,13 +118,14 @@ def test_grid_search_brackets_an_optimum_outside_the_first_grid(train, emb_kwarg
 
 
 def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train, emb_kwargs, cosine):
-    """With nothing else learned (one Adam step of lr 1e-12: η, λ and the depth scale stay), learned MKL's
-    visual scale is a search on the exact dL/du: it lands at the minimum of the held-out loss
+    """With little else learned (λ fixed, one L-BFGS iteration of η and the depth scale at each
+    visual scale; the reference below holds them at their start), learned MKL's visual scale is a
+    search on the exact dL/du: it lands at the minimum of the held-out loss
     over a dense reference grid of scales, between the grid's nodes, and not on a bound."""
     emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
     kern = ImageKernels(emb, train, cosine)
-    learned = LearnedSettings(steps=1, lr=1e-12, learn_alpha=False, scale_evaluations=12)  # inner parameters stay
-    reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, fold_embedding="shared", learned=learned))
+    learned = LearnedSettings(steps=1, learn_alpha=False, scale_evaluations=12)  # one inner iteration, λ fixed
+    reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, learned=learned))
     reg.fit(train, kern)
     V = angles_to_targets(train.poses.double())
     folds = FoldKernels.shared(kern, train.videos)
@@ -178,8 +179,8 @@ def test_learned_visual_scale_out_of_budget_is_reported_on_an_edge(train, emb_kw
     emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
     kern = ImageKernels(emb, train, cosine)
     for budget, flagged in ((1, True), (12, False)):
-        learned = LearnedSettings(steps=1, lr=1e-12, learn_alpha=False, scale_evaluations=budget)
-        reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, fold_embedding="shared", learned=learned))
+        learned = LearnedSettings(steps=1, learn_alpha=False, scale_evaluations=budget)
+        reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, learned=learned))
         reg.fit(train, kern)
         search = reg.history_["rgb_search"]
         assert len(search) <= budget
@@ -187,8 +188,8 @@ def test_learned_visual_scale_out_of_budget_is_reported_on_an_edge(train, emb_kw
         assert reg.hyperparameters()["on_edge"]["rgb_scale"] is flagged
     # from far above this set's optimum the steps downhill grow: s / 2, / 4, / 16, ...
     far = ImageKernels(emb, train, replace(cosine, rgb_bandwidth_scale=30.0))
-    learned = LearnedSettings(steps=1, lr=1e-12, learn_alpha=False, scale_evaluations=12)
-    reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, fold_embedding="shared", learned=learned))
+    learned = LearnedSettings(steps=1, learn_alpha=False, scale_evaluations=12)
+    reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, learned=learned))
     search = reg.fit(train, far).history_["rgb_search"]
     steps = np.diff(np.log([e["rgb_scale"] for e in search]))[:3]
     np.testing.assert_allclose(steps, -math.log(2.0) * np.array([1.0, 2.0, 4.0]), rtol=1e-9)
@@ -222,7 +223,7 @@ def test_a_grid_search_does_not_depend_on_the_methods_before_it(train, emb_kwarg
     holds: scales another method's search (or a learned value) added leave the choice and the
     searched grid unchanged. Before, later methods of a run searched the earlier ones' widened axes."""
     emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
-    settings = RegressionSettings(select="grid", fold_embedding="shared")
+    settings = RegressionSettings(select="grid")
     fresh = PoseRegressor("mkr", settings).fit(train, ImageKernels(emb, train, cosine))
     used = ImageKernels(emb, train, cosine)
     used.add_rgb_scales([2.0**-5, 0.37, 23.0])  # as an earlier search or learned scale leaves it

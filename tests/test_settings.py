@@ -81,7 +81,7 @@ def test_the_run_config_is_the_stages_settings():
 
 @pytest.mark.parametrize("override, message", [
     ("regression.heldout=bootstrap", "regression.heldout='bootstrap' is not one of " + ", ".join(HELDOUT_SCHEMES)),
-    ("regression.learned.lr=0", "regression.learned.lr must be > 0"),
+    ("regression.learned.steps=0", "regression.learned.steps must be"),
     ("embedding.solver=qr", "embedding.solver='qr' is not one of auto, eigh, lobpcg, eigsh"),
     ("cnn.warmup=1", r"cnn.warmup must be in \[0, 1\)"),
     ("kernels.seed=1", "Key 'seed' not in"),
@@ -89,3 +89,18 @@ def test_the_run_config_is_the_stages_settings():
 def test_config_errors_come_from_the_stage_checks(override, message):
     with pytest.raises(ConfigError, match=message):
         load_config(overrides=[override])
+
+
+def test_a_run_folder_from_before_the_retired_keys_still_loads(tmp_path):
+    # config.yaml of a run written before 2026-12-22 holds the retired keys at their one remaining value
+    from rgbdpose.config import ConfigError, load_config
+    from rgbdpose.settings import RETIRED_KEYS
+
+    old = tmp_path / "config.yaml"
+    old.write_text("regression:\n  alpha: 0.02\n  fold_embedding: refit\n  learned:\n    lr: 0.05\n    optimizer: lbfgs\n")
+    cfg = load_config(old)
+    assert cfg.regression.alpha == 0.02 and not hasattr(cfg.regression, "fold_embedding")
+    assert set(RETIRED_KEYS) == {"regression.fold_embedding", "regression.learned.optimizer", "regression.learned.lr"}
+    old.write_text("regression:\n  fold_embedding: shared\n")
+    with pytest.raises(ValueError, match="regression.fold_embedding=shared .*retired"):
+        load_config(old)

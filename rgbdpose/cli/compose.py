@@ -308,7 +308,9 @@ def file_content(path: Path | None) -> dict:
     raw = OmegaConf.load(path) if path.is_file() else None
     needs_root = raw is not None and OmegaConf.select(raw, "data.root_required", default=False)
     load_config(path, ["data.root=<given on the command line>"] if needs_root else None)
-    content = OmegaConf.to_container(OmegaConf.load(path), resolve=False)
+    from rgbdpose.config import drop_retired
+
+    content = drop_retired(OmegaConf.to_container(OmegaConf.load(path), resolve=False), f"in {path}")
     return content or {}
 
 

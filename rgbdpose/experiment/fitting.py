@@ -187,17 +187,17 @@ def _fold_blocks(train: FeatureSet, cfg: Config):
     the category's embedding then keeps its nodes' neighbours within each fold, which make the
     folds' graphs and held-out neighbours without a search of their own."""
     r = cfg.regression
-    if r.heldout == "loo" or r.fold_embedding != "refit":
+    if r.heldout == "loo":
         return None
     return heldout_groups(r.heldout, train.videos, r.cv, cfg.seed)
 
 
 def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Config, cache: StageCache,
                  feature_key: str, stores: KernelStores | None = None) -> FoldKernels | None:
-    """The held-out folds embedded like the test video (``regression.fold_embedding=refit``): per
-    fold, an embedding and kernel stage fitted on the fold's training images only, and the
-    held-out images embedded out of sample. None under ``heldout=loo`` or with shared folds (the
-    regressor then slices ``kernels``)."""
+    """The held-out folds embedded like the test video: per fold, an embedding and kernel stage
+    fitted on the fold's training images only, and the held-out images embedded out of sample.
+    None under ``heldout=loo``. (A :class:`PoseRegressor` fitted without them, outside a run,
+    slices ``kernels`` instead: ``FoldKernels.shared``.)"""
     r = cfg.regression
     groups = _fold_blocks(train, cfg)
     if groups is None:

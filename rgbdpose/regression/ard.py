@@ -26,8 +26,8 @@ their start.
 
 A caveat the design rests on: dimension ``c`` of a fold's embedding and of the whole training
 set's embedding are the c-th Laplacian eigenvectors of two different graphs. The learned
-relevances transfer from the folds to the final fit by index; with ``fold_embedding="shared"``
-(the folds sliced from the whole set's coordinates) the dimensions are the same ones.
+relevances transfer from the folds to the final fit by index; with shared folds
+(``FoldKernels.shared``, the folds sliced from the whole set's coordinates) the dimensions are the same ones.
 
 Wiring: :func:`coordinates_of`, :func:`query_coordinates_of` and :func:`fold_coordinates_of` read
 the coordinates out of the kernel stage's objects; :class:`ARDPoseRegressor` is the estimator.

@@ -36,6 +36,9 @@ __all__ = [
     "learned_weights",
 ]
 
+#: Adam's learning rate in the Python API (``optimizer="adam"``; a run uses L-BFGS, which takes none).
+ADAM_LR = 0.05
+
 
 @dataclass
 class LearnedHyperparameters:
@@ -154,7 +157,7 @@ def learn_hyperparameters(
     learn_alpha: bool = True,
     learn_scales: bool = True,
     steps: int = LearnedSettings.steps,
-    lr: float = LearnedSettings.lr,
+    lr: float = ADAM_LR,
     max_lr_drops: int = 3,
     init_weights: Tensor | None = None,
     folds: bool = False,
@@ -316,7 +319,7 @@ def learned_weights(
     groups: Sequence[int] | Tensor | None = None,
     objective: str | None = None,
     steps: int = LearnedSettings.steps,
-    lr: float = LearnedSettings.lr,
+    lr: float = ADAM_LR,
     seed: int = 0,
     learn_alpha: bool = False,
     init: str | Tensor = "uniform",

@@ -40,7 +40,7 @@ from rgbdpose.regression.learned import heldout_loss, learn_hyperparameters
 from rgbdpose.regression.mkl import combine_kernels
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.regression.strategies import fold_combine, heldout_path, mean_diag
-from rgbdpose.settings import from_config
+from rgbdpose.settings import drop_retired, from_config
 
 __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "eta_sweep"]
 
@@ -171,7 +171,7 @@ def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learne
         starts.append(starts[-1] + len(e["result"].history["loss"]))
     history["rgb_search"] = [dict({k: (e[k] if math.isfinite(e[k]) else None) for k in ("rgb_scale", "loss", "grad_u")},
                                   start=st) for e, st in zip(evals, starts)]
-    history["optimizer"] = learned.optimizer  # what one entry of the curves is (a step, or an evaluation)
+    history["optimizer"] = "lbfgs"  # what one entry of the curves is (a step, or an evaluation)
     return best, history
 
 
@@ -283,8 +283,8 @@ class PoseRegressor:
             return learn_hyperparameters(
                 lambda sc: at(sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
                 scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
-                steps=steps, lr=learned.lr, folds=folds is not None, init_weights=weights0, loss=learned.loss,
-                optimizer=learned.optimizer,
+                steps=steps, folds=folds is not None, init_weights=weights0, loss=learned.loss,
+                optimizer="lbfgs",
             )  # fmt: skip
 
         if not init_scales:
@@ -395,6 +395,7 @@ class PoseRegressor:
     def from_state(cls, state: dict) -> "PoseRegressor":
         params = state["params"]
         settings = params["settings"] if "settings" in params else _flat_params(params)
+        settings = drop_retired(settings, "in a saved model", "regression.")
         obj = cls(params["method"], from_config(RegressionSettings, settings), seed=params.get("seed", 0))
         h = state["hyperparameters"]
         obj.alpha_, obj.rgb_scale_, obj.depth_scale_ = h["alpha"], h["rgb_scale"], h["depth_scale"]
@@ -410,7 +411,7 @@ class PoseRegressor:
 
 def _flat_params(p: dict) -> dict:
     """The settings of a checkpoint written when PoseRegressor took loose keyword arguments."""
-    learned = {"steps": p["learned_steps"], "lr": p["learned_lr"], "learn_alpha": p.get("learn_alpha", True),
+    learned = {"steps": p["learned_steps"], "learn_alpha": p.get("learn_alpha", True),
                "learn_bandwidths": p.get("learn_bandwidths", True)}
     return {"select": p.get("select", "fixed"), "alpha_grid": p.get("alpha_grid", RegressionSettings().alpha_grid),
             "alpha": p["alpha"], "heldout": p["heldout"], "cv": p["cv"], "learned": learned}

@@ -69,8 +69,6 @@ class LearnedSettings:
 
     #: Optimiser steps of learned MKL (L-BFGS iterations, or Adam steps).
     steps: int = setting(300, check=positive_int)
-    #: Learning rate of learned MKL's optimiser.
-    lr: float = setting(0.05, check=positive)
     #: Learn λ and the two bandwidth scales with η (by gradient on the held-out loss).
     learn_alpha: bool = True
     #: Learn the two kernels' bandwidth scales with η.
@@ -81,12 +79,6 @@ class LearnedSettings:
     #: The held-out objective: mse (of the unit-circle targets) or cosine (1 - cos of the
     #: angle between prediction and target: blind to shrinkage, like the pose error).
     loss: Literal["mse", "cosine"] = "cosine"
-    #: The inner optimiser of η, λ and the depth scale at each visual scale: lbfgs (at most
-    #: `steps` iterations, strong-Wolfe line search, to a stationary point, which the visual-scale
-    #: search's derivative assumes; chosen on the development set: level with adam, +0.24
-    #: [-0.10, +0.65], at less than half its cost, docs/benchmarks.md) or adam (`steps` steps at
-    #: `lr`, the default until 2026-12-18).
-    optimizer: Literal["adam", "lbfgs"] = "lbfgs"
 
     def __post_init__(self) -> None:
         validate(self, "regression.learned")
@@ -109,12 +101,6 @@ class RegressionSettings:
     heldout: Literal["cross-elevation", "loo", "kfold"] = "cross-elevation"
     #: Folds of heldout=kfold.
     cv: int = setting(5, check=positive_int)
-    #: refit: each held-out fold gets its own embedding and kernels, fitted on the fold's
-    #: training images, and its held-out images are embedded out of sample like the test
-    #: video; shared: the held-out rows are sliced from the whole training set's kernels
-    #: (the earlier behaviour: the embedding saw the held-out images and, with the pose
-    #: prior, their poses). Unused under heldout=loo.
-    fold_embedding: Literal["refit", "shared"] = "refit"
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.pose.SEARCH_LIMITS).
     bracket: bool = True

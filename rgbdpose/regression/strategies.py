@@ -358,7 +358,7 @@ def _stop_summary(history: dict) -> dict:
 class ARDSearch(LearnedSearch):
     """``mkl-ard``: learned MKL's search first, then η, λ and one bandwidth per embedding dimension of
     K and G (:func:`rgbdpose.regression.ard.learn_ard`) from its solution, on the same held-out folds
-    (embedded like the test under ``fold_embedding=refit``), guarded by the monitor split
+    (embedded like the test in a run), guarded by the monitor split
     (``regression.ard``). Step 0 evaluates learned MKL's kernels, so zero steps reproduce it."""
 
     name: ClassVar[str] = "ard"
