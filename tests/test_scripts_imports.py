@@ -10,7 +10,8 @@ from pathlib import Path
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
-FILES = sorted([*REPO.glob("benchmarks/*.py"), *REPO.glob("scripts/*.py"), REPO / "train.py", REPO / "eval.py"])
+FILES = sorted([*REPO.glob("benchmarks/*.py"), *REPO.glob("scripts/*.py"), REPO / "train.py", REPO / "eval.py",
+                REPO / "predict.py"])
 
 
 def _rgbdpose_imports(path: Path) -> list[tuple[str, str, int]]:

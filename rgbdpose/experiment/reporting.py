@@ -175,9 +175,9 @@ def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict, 
         for tag, path in figs.items():
             tb.log_figure(f"figures/{tag}", path)
         hm = {f"hparam/{k}/{stat}": v[stat] for k, v in metrics["methods"].items() for stat in ("mean", "median")}
-        # the swept keys are ticked, and always the methods (one run: nothing else varies)
+        # the keys that vary are ticked: a sweep's swept keys; a single run's methods (nothing varies)
         tb.log_hparams(hparams(cfg, swept), {**hm, **selected_hparams(metrics)},
-                       columns=metric_columns(methods), differs=list(dict.fromkeys(["methods", *hparam_names(swept)])))
+                       columns=metric_columns(methods), differs=hparam_names(swept) if swept else ["methods"])
         stats = metrics.get("kernel_stats") or {}
         if stats:  # train/test scale or mismatch shows as a gap between the pairs
             rows = [f"| {group} | {kernel} | {st['mean']:.4g} | {st['std']:.4g} |"
