@@ -203,7 +203,7 @@ def test_sift_local_descriptor_through_the_same_stages(cosine):
 def test_eta_sweep_under_every_heldout_scheme(data, kernels, heldout):
     """The weight sweep chooses λ per η with the run's held-out scheme (loo has no groups); its
     η = 1 end is a ridge on K alone at the λ that scheme picks."""
-    from rgbdpose.regression.pose import eta_sweep
+    from rgbdpose.regression.sweep import eta_sweep
 
     train, test, _ = data
     pred, alphas = eta_sweep(kernels, train, test, [0.0, 0.5, 1.0], RegressionSettings(heldout=heldout, cv=3))
@@ -232,9 +232,9 @@ def test_visual_scale_search_stops_at_a_derivative_that_is_not_finite(monkeypatc
     (not a choice) and records the derivative as None, instead of stepping to a NaN scale."""
     import types
 
-    import rgbdpose.regression.pose as pose_mod
+    import rgbdpose.regression.search as search_mod
 
-    monkeypatch.setattr(pose_mod, "_heldout_loss", lambda built_rgb, *a: built_rgb)
+    monkeypatch.setattr(search_mod, "fused_heldout_loss", lambda built_rgb, *a: built_rgb)
 
     def kernels_at(r, d):
         if isinstance(r, torch.Tensor) and r.requires_grad:
@@ -246,7 +246,7 @@ def test_visual_scale_search_stops_at_a_derivative_that_is_not_finite(monkeypatc
                                      history={"loss": [0.0], "weights": [[0.5, 0.5]], "alpha": [0.01], "scales": [[1.0]], "lr": [1.0]})
 
     learned = types.SimpleNamespace(steps=10, scale_evaluations=5, loss="mse", optimizer="lbfgs")
-    best, history = pose_mod._learn_rgb_scale(kernels_at, inner, None, True, [1.0, 1.0], 0.01, learned)
+    best, history = search_mod.learn_rgb_scale(kernels_at, inner, None, True, [1.0, 1.0], 0.01, learned)
     scales = [e["rgb_scale"] for e in history["rgb_search"]]
     assert scales == pytest.approx([1.0, 0.5, 0.125])
     assert history["rgb_search"][-1]["grad_u"] is None

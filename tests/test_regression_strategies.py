@@ -7,9 +7,9 @@ import torch
 from rgbdpose.regression.registry import REGISTRY, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets
 from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_weights
-from rgbdpose.regression.strategies import (ClosedFormWeighting, FixedWeighting, JointWeighting, KernelRidgeFit,
-                                            MMeasureWeighting, MultiKernelRidgeFit, NearestPoseFit, Weighting,
-                                            heldout_path)
+from rgbdpose.regression.strategies import KernelRidgeFit, MultiKernelRidgeFit, NearestPoseFit
+from rgbdpose.regression.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, MMeasureWeighting,
+                                            Weighting, heldout_path)
 
 
 def _kernels(n=24, seed=0):
@@ -169,7 +169,7 @@ def test_end_to_end_searches_refuse_what_they_cannot_learn_on(synthetic_split):
 def test_m_measure_candidates_keep_each_kernels_path_across_a_grid(monkeypatch):
     """A grid search's memo makes one single-kernel path per (kernel, scale, λ grid), and the errors
     and weights are those computed without it."""
-    import rgbdpose.regression.strategies as st
+    import rgbdpose.regression.weightings as st
 
     K1, G1, V = _kernels(seed=1)
     K2, G2, _ = _kernels(seed=2)
@@ -228,7 +228,7 @@ def test_mean_diagonals_without_the_full_kernels():
     """The λ scales of the grid's candidates, from diagonals and row norms: MKR's equals the mean
     diagonal of M Mᵀ to rounding, a weighted sum's equals it exactly."""
     from rgbdpose.regression.mkl import weighted_sum
-    from rgbdpose.regression.strategies import _combined_mean_diag, mean_diag, mkr_effective, mkr_mean_diag
+    from rgbdpose.regression.weightings import _combined_mean_diag, mean_diag, mkr_effective, mkr_mean_diag
 
     g = torch.Generator().manual_seed(3)
     X, Z = torch.randn(40, 6, generator=g, dtype=torch.float64), torch.randn(40, 3, generator=g, dtype=torch.float64)

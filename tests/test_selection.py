@@ -17,7 +17,7 @@ from rgbdpose.regression import angles_to_targets
 from rgbdpose.regression.heldout import fold_residuals, heldout_folds
 from rgbdpose.regression.learned import heldout_loss
 from rgbdpose.regression.pose import PoseRegressor
-from rgbdpose.regression.pose import _widen, SEARCH_LIMITS
+from rgbdpose.regression.search import SEARCH_LIMITS, widen_axis
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 
 PRIOR = dict(pose_prior=True, sigma_theta=30.0)  # added to the synthetic data's embedding settings
@@ -95,10 +95,10 @@ def test_fold_residuals_equal_a_direct_ridge_fit():
 
 
 def test_widen_extends_an_edge_and_stops_at_the_limit():
-    assert _widen([1.0, 2.0, 4.0], 1.0, 0.1, 100.0, 2.0, 1) == [0.5, 1.0, 2.0, 4.0]
-    assert _widen([1.0, 2.0, 4.0], 4.0, 0.1, 100.0, 2.0, 2) == [1.0, 2.0, 4.0, 8.0, 16.0]
-    assert _widen([1.0, 2.0, 4.0], 2.0, 0.1, 100.0, 2.0, 1) is None  # interior: nothing to do
-    assert _widen([1.0, 2.0, 4.0], 4.0, 0.1, 4.0, 2.0, 1) is None  # at the hard limit
+    assert widen_axis([1.0, 2.0, 4.0], 1.0, 0.1, 100.0, 2.0, 1) == [0.5, 1.0, 2.0, 4.0]
+    assert widen_axis([1.0, 2.0, 4.0], 4.0, 0.1, 100.0, 2.0, 2) == [1.0, 2.0, 4.0, 8.0, 16.0]
+    assert widen_axis([1.0, 2.0, 4.0], 2.0, 0.1, 100.0, 2.0, 1) is None  # interior: nothing to do
+    assert widen_axis([1.0, 2.0, 4.0], 4.0, 0.1, 4.0, 2.0, 1) is None  # at the hard limit
 
 
 def test_grid_search_brackets_an_optimum_outside_the_first_grid(train, emb_kwargs, cosine):
@@ -205,14 +205,14 @@ def test_learned_visual_scale_stops_where_the_loss_is_flat(train, emb_kwargs, co
     folds = FoldKernels.shared(kern, train.videos)
     V = angles_to_targets(train.poses.double())
     from rgbdpose.regression.learned import LearnedHyperparameters
-    from rgbdpose.regression.pose import _learn_rgb_scale
+    from rgbdpose.regression.search import learn_rgb_scale
 
     def inner(r, d0, alpha0, weights0, steps):  # the inner run ends with all weight on depth
         return LearnedHyperparameters(weights=torch.tensor([1e-9, 1.0 - 1e-9], dtype=torch.float64), alpha=0.05,
                                       scales=[1.0], history={"loss": [0.0], "weights": [[0.0, 1.0]], "alpha": [0.05],
                                                                        "scales": [[1.0]], "lr": [0.05]})
 
-    best, history = _learn_rgb_scale(folds.pairs, inner, V, True, [1.0, 1.0], 0.05, LearnedSettings(scale_evaluations=5))
+    best, history = learn_rgb_scale(folds.pairs, inner, V, True, [1.0, 1.0], 0.05, LearnedSettings(scale_evaluations=5))
     assert [e["rgb_scale"] for e in history["rgb_search"]] == [1.0]
     assert history["rgb_search"][0]["grad_u"] != 0.0
     assert not best["unbracketed"] and not best["on_limit"]

@@ -16,12 +16,11 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from rgbdpose.angles import circular_distance
+from rgbdpose.errors import NotFittedError
 from rgbdpose.profiling import stage
 
 from .eigenmaps import laplacian_eigenmaps
-from rgbdpose.angles import circular_distance
-from rgbdpose.errors import NotFittedError
-
 from .graph import feature_neighbours, local_feature_graph, resolve_bandwidth
 from .out_of_sample import embed_out_of_sample
 from .settings import PAPER_DIMS

@@ -31,6 +31,8 @@ import numpy as np
 from rgbdpose.angles import circular_distance
 from rgbdpose.regression.registry import BASELINE, REGISTRY
 
+from .pooled import check_paired, paired_bootstrap  # the bootstraps live with the panel's (re-exported here)
+
 __all__ = [
     "COLLAPSE_MARGIN",
     "FUSED_METHODS",
@@ -132,98 +134,6 @@ def summarize(
         "std_over_categories": float(np.std(cat_means)),
         "per_category": per_category,
         "symmetry_aware": {"median": float(np.median(acc_sym)), "mean": float(np.mean(acc_sym))},
-    }
-
-
-def check_paired(acc_a, acc_b, n_boot: int, level: float, who: str) -> tuple[np.ndarray, np.ndarray]:
-    """The two accuracy vectors of a paired bootstrap as float64 arrays, after checking them and its settings."""
-    a = np.asarray(acc_a, dtype=np.float64).reshape(-1)
-    b = np.asarray(acc_b, dtype=np.float64).reshape(-1)
-    if a.shape != b.shape:
-        raise ValueError(f"acc_a and acc_b must have the same length, got {a.size} and {b.size}")
-    if a.size == 0:
-        raise ValueError(f"{who} got no images")
-    if not (np.isfinite(a).all() and np.isfinite(b).all()):
-        raise ValueError(f"{who} got non-finite accuracies")
-    if int(n_boot) != n_boot or n_boot < 1:
-        raise ValueError(f"n_boot must be a positive integer, got {n_boot!r}")
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"level must be in (0, 1), got {level!r}")
-    return a, b
-
-
-def paired_bootstrap(
-    acc_a,
-    acc_b,
-    categories: Sequence[str] | None = None,
-    n_boot: int = 2000,
-    seed: int = 0,
-    level: float = 0.95,
-) -> dict:
-    """Paired two-level bootstrap of the mean per-image difference ``acc_a − acc_b``.
-
-    One replicate draws as many categories as there are, with replacement; every drawn
-    category (each draw independently) then draws as many of its images as it has, with
-    replacement; the replicate's statistic is the mean difference over all drawn images, the
-    same pooled mean as the observed one. The interval is the percentile interval of the
-    replicates (``numpy.quantile``, linear interpolation, as ``scipy.stats.bootstrap``'s
-    ``method="percentile"``). With one category (or ``categories=None``) it is the ordinary
-    paired image bootstrap.
-
-    Args:
-        acc_a, acc_b: (N,) per-image accuracies of two methods on the same N test images.
-        categories: (N,) category of each image, or None for one group.
-        n_boot: number of replicates, >= 1.
-        seed: seed of the numpy generator; the same seed gives the same interval.
-        level: coverage of the interval, in (0, 1).
-
-    Returns:
-        ``{"diff": observed mean difference, "low": …, "high": …, "level": level,
-        "n_boot": n_boot, "n": N, "n_categories": C}`` (plain floats and ints).
-
-    Example:
-        >>> r = paired_bootstrap([80.0, 90.0, 70.0], [78.0, 88.0, 68.0], ["a", "a", "b"])
-        >>> round(r["diff"], 6), round(r["low"], 6), round(r["high"], 6)
-        (2.0, 2.0, 2.0)
-    """
-    a, b = check_paired(acc_a, acc_b, n_boot, level, "paired_bootstrap")
-    if categories is None:
-        codes = np.zeros(a.size, dtype=np.int64)
-    else:
-        cats = np.asarray(list(categories))
-        if cats.shape != a.shape:
-            raise ValueError(f"categories must have one entry per image, got {cats.size} for {a.size} images")
-        _, codes = np.unique(cats, return_inverse=True)
-    d = a - b
-    n_boot = int(n_boot)
-    rng = np.random.default_rng(seed)
-    groups = [d[codes == c] for c in range(int(codes.max()) + 1)]
-    n_cat = len(groups)
-    # Level 1: how often each category is drawn in each replicate, (B, C).
-    draws = rng.integers(0, n_cat, size=(n_boot, n_cat))
-    counts = np.zeros((n_boot, n_cat), dtype=np.int64)
-    np.add.at(counts, (np.repeat(np.arange(n_boot), n_cat), draws.ravel()), 1)
-    total = np.zeros(n_boot)
-    size = counts @ np.array([g.size for g in groups], dtype=np.int64)
-    # Level 2: every draw of category c is its own resample of c's images; all draws of c
-    # across all replicates are made at once and their sums scattered to their replicates.
-    for c, g in enumerate(groups):
-        m = int(counts[:, c].sum())
-        if m == 0:
-            continue
-        sums = g[rng.integers(0, g.size, size=(m, g.size))].sum(axis=1)
-        np.add.at(total, np.repeat(np.arange(n_boot), counts[:, c]), sums)
-    reps = total / size
-    alpha = (1.0 - level) / 2.0
-    low, high = np.quantile(reps, [alpha, 1.0 - alpha])
-    return {
-        "diff": float(d.mean()),
-        "low": float(low),
-        "high": float(high),
-        "level": float(level),
-        "n_boot": n_boot,
-        "n": int(d.size),
-        "n_categories": n_cat,
     }
 
 

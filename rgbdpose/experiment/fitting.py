@@ -20,7 +20,8 @@ from rgbdpose.kernels.stage import ImageKernels
 from rgbdpose.regression.fold_kernels import FoldKernels
 from rgbdpose.regression.registry import spec
 from rgbdpose.regression.heldout import heldout_folds, heldout_groups
-from rgbdpose.regression.pose import eta_sweep, PoseRegressor
+from rgbdpose.regression.pose import PoseRegressor
+from rgbdpose.regression.sweep import eta_sweep
 from rgbdpose.regression.strategies import LearnedSearch
 
 from .environment import Timer, group_seed

@@ -25,154 +25,22 @@ descriptors on (docs/learning.md); their searches build the kernels they fit and
 from __future__ import annotations
 
 import itertools
-import math
-from typing import Sequence
 
 import numpy as np
 import torch
 
 from rgbdpose.errors import NotFittedError
-from .fold_kernels import FoldKernels
-from .registry import KERNEL_METHODS, MethodSpec, spec
-from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
-from rgbdpose.regression.heldout import fold_residuals, heldout_groups, heldout_residuals, path_angular_error
-from rgbdpose.regression.learned import heldout_loss, learn_hyperparameters
-from rgbdpose.regression.mkl import combine_kernels
+from rgbdpose.regression import angles_to_targets, targets_to_angles
+from rgbdpose.regression.heldout import heldout_groups
+from rgbdpose.regression.learned import learn_hyperparameters
 from rgbdpose.regression.settings import RegressionSettings
-from rgbdpose.regression.strategies import fold_combine, heldout_path, mean_diag
 from rgbdpose.settings import drop_retired, from_config
 
-__all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "eta_sweep"]
+from .fold_kernels import FoldKernels
+from .registry import KERNEL_METHODS, MethodSpec, spec
+from .search import SEARCH_LIMITS, learn_rgb_scale, on_edge, widen_axis
 
-
-#: Documented hard limits of a bracketing search: an axis is widened geometrically (λ by a
-#: decade of its grid's spacing, a scale by a factor 2) while its best value sits on an edge, up
-#: to these bounds. λ is relative to the mean diagonal of the regularised kernel.
-SEARCH_LIMITS = {"alpha_rel": (1e-8, 1e4), "scale": (2.0**-6, 2.0**6)}
-
-#: Learned MKL's visual-scale search stops where |dL/du| <= this times the loss: the loss is
-#: stationary in u (a step of log 2 would change it by under about 0.01 %), which is also
-#: where a kernel of weight ~0 leaves it (a flat loss is not walked to a limit).
-STATIONARY_RTOL = 1e-4
-
-
-def _widen(values: list, best, lo: float, hi: float, factor: float, count: int) -> list | None:
-    """``values`` widened beyond ``best`` when it is an edge (``count`` steps of ``factor``), or None."""
-    v = sorted(values)
-    if best == v[0] and v[0] / factor >= lo * (1 - 1e-9):
-        return [v[0] / factor**k for k in range(count, 0, -1) if v[0] / factor**k >= lo * (1 - 1e-9)] + v
-    if best == v[-1] and v[-1] * factor <= hi * (1 + 1e-9):
-        return v + [v[-1] * factor**k for k in range(1, count + 1) if v[-1] * factor**k <= hi * (1 + 1e-9)]
-    return None
-
-
-def _on_edge(values, best) -> bool:
-    return len(values) > 1 and (best == min(values) or best == max(values))
-
-
-def _heldout_loss(built_rgb, built_depth, weights, alpha, V, on_folds: bool, loss: str) -> torch.Tensor:
-    """Learned MKL's held-out MSE from the visual kernels of ``built_rgb`` and the depth kernels of
-    ``built_depth`` (both as :meth:`ImageKernels.train` or :meth:`FoldKernels.pairs` return them)."""
-    w = weights.to(torch.float64)
-    if not on_folds:
-        K = w[0] * built_rgb[0] + w[1] * built_depth[1]
-        return heldout_loss(heldout_residuals(K, V, alpha, None), V, loss)
-    pairs = [(tr, ho, w[0] * kr[0] + w[1] * kd[1], w[0] * hr[0] + w[1] * hd[1])
-             for (tr, ho, kr, hr), (_, _, kd, hd) in zip(built_rgb, built_depth)]
-    return heldout_loss(fold_residuals(pairs, V, alpha), V, loss)
-
-
-def _learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learned):
-    """The visual log-scale u of learned MKL, by a secant search on the exact dL/du.
-
-    L(u) is the held-out loss after the inner Adam run over (η, log λ, log depth scale) at u.
-    At that run's end the inner parameters are stationary, so dL/du is the partial derivative
-    (the envelope theorem), computed exactly through :func:`rgbdpose.kernels.exact_set_kernel`
-    (its dK/dσ comes with the forward pass). One visual-kernel pass per evaluation: u steps by
-    log 2 downhill, the step doubling each time, until the derivative changes sign (a bracket; the
-    only limit is ``SEARCH_LIMITS["scale"]``, reported if reached), then regula falsi inside the
-    bracket, at most ``learned.scale_evaluations`` evaluations in all, ending early where the
-    loss is stationary (``STATIONARY_RTOL``). The evaluation with the lowest loss wins; one
-    found before any bracket, at the outermost scale visited, is reported as on an edge (the
-    budget, not an optimum, ended the search).
-    """
-    lo, hi = (math.log(x) for x in SEARCH_LIMITS["scale"])
-    evals = []
-
-    def evaluate(u):
-        r = torch.tensor(math.exp(u), dtype=torch.float64, requires_grad=True)
-        built_rgb = kernels_at(r, None)  # the exact visual kernels, with their graph to r
-        prev = min((e for e in evals if math.isfinite(e["loss"])), key=lambda e: e["loss"]) if evals else None
-        res = inner(math.exp(u), prev["result"].scales[0] if prev else init_scales[1],
-                    prev["result"].alpha if prev else alpha0, prev["result"].weights if prev else None,
-                    learned.steps if prev is None else max(1, learned.steps // 2))
-        d = torch.tensor(res.scales[0], dtype=torch.float64)
-        loss = _heldout_loss(built_rgb, kernels_at(math.exp(u), d), res.weights, torch.tensor(res.alpha), V, on_folds,
-                             learned.loss)
-        (g,) = torch.autograd.grad(loss, r)
-        e = {"u": u, "rgb_scale": math.exp(u), "loss": float(loss.detach()), "grad_u": float(g) * math.exp(u),
-             "result": res, "on_limit": u <= lo + 1e-9 or u >= hi - 1e-9}
-        evals.append(e)
-        return e
-
-    def stationary(e) -> bool:
-        return abs(e["grad_u"]) <= STATIONARY_RTOL * abs(e["loss"])  # False for a NaN derivative
-
-    def usable(e) -> bool:
-        # a derivative that is not finite (an ill-conditioned solve far out on the scale axis)
-        # ends the search at the evaluations made: it can neither bracket nor step
-        return math.isfinite(e["grad_u"]) and math.isfinite(e["loss"])
-
-    a = evaluate(math.log(init_scales[0]))
-    budget = max(1, learned.scale_evaluations)
-    b, step = None, math.log(2.0)
-    while len(evals) < budget and usable(a) and not stationary(a):
-        u = min(hi, max(lo, a["u"] - math.copysign(step, a["grad_u"])))
-        if u == a["u"]:
-            break  # at a documented limit
-        c = evaluate(u)
-        if not usable(c):
-            break
-        if math.copysign(1, c["grad_u"]) != math.copysign(1, a["grad_u"]):
-            b = c
-            break
-        a, step = c, 2.0 * step  # the steps grow (s x2, x4, x16, ...): a bracket in few passes
-    side = 0
-    while b is not None and len(evals) < budget:
-        # regula falsi on dL/du = 0 between a and b, with the Illinois halving against stagnation
-        ga, gb = a["grad_u"], b["grad_u"]
-        u = (a["u"] * gb - b["u"] * ga) / (gb - ga)
-        if abs(u - a["u"]) < 0.02 or abs(u - b["u"]) < 0.02:
-            break
-        c = evaluate(u)
-        if not usable(c) or stationary(c):
-            break
-        if math.copysign(1, c["grad_u"]) == math.copysign(1, ga):
-            a, side = c, side - 1
-            if side < -1:
-                b = dict(b, grad_u=b["grad_u"] / 2)
-        else:
-            b, side = c, side + 1
-            if side > 1:
-                a = dict(a, grad_u=a["grad_u"] / 2)
-    best = min((e for e in evals if math.isfinite(e["loss"])), key=lambda e: e["loss"])
-    # Without a bracket the search stopped on its budget while the derivative still pointed
-    # outward: when the best evaluation is the outermost one, the optimum may lie beyond it, so
-    # the value is reported as on an edge (like a limit), not as a choice.
-    outer = max(evals, key=lambda e: -math.copysign(1, evals[0]["grad_u"]) * e["u"])
-    best["unbracketed"] = b is None and not stationary(evals[-1]) and best is outer
-    history = {k: [] for k in ("loss", "weights", "alpha", "scales", "lr")}
-    for e in evals:
-        for k in ("loss", "weights", "alpha", "lr"):
-            history[k] += e["result"].history[k]
-        history["scales"] += [[e["rgb_scale"], x[0]] for x in e["result"].history["scales"]]
-    starts = [0]
-    for e in evals[:-1]:
-        starts.append(starts[-1] + len(e["result"].history["loss"]))
-    history["rgb_search"] = [dict({k: (e[k] if math.isfinite(e[k]) else None) for k in ("rgb_scale", "loss", "grad_u")},
-                                  start=st) for e, st in zip(evals, starts)]
-    history["optimizer"] = "lbfgs"  # what one entry of the curves is (a step, or an evaluation)
-    return best, history
+__all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "SEARCH_LIMITS"]
 
 
 class PoseRegressor:
@@ -247,24 +115,24 @@ class PoseRegressor:
             if not self.settings.bracket:
                 break
             grown = False
-            wider = _widen(rel, best[2], a_lo, a_hi, step, 3)
+            wider = widen_axis(rel, best[2], a_lo, a_hi, step, 3)
             if wider is not None:
                 rel, grown = wider, True
             if "rgb" in uses and s.set_kernel != "rff":
-                wider = _widen(r_axis, best[0], s_lo, s_hi, 2.0, 1)
+                wider = widen_axis(r_axis, best[0], s_lo, s_hi, 2.0, 1)
                 if wider is not None:
                     (folds or kernels).add_rgb_scales(wider)
                     r_axis, grown = wider, True
             if "depth" in uses:
-                wider = _widen(d_axis, best[1], s_lo, s_hi, 2.0, 1)
+                wider = widen_axis(d_axis, best[1], s_lo, s_hi, 2.0, 1)
                 if wider is not None:  # G is a closed form at any scale: nothing to precompute
                     d_axis, grown = wider, True
             if not grown:
                 break
         rows = [{"rgb_scale": r, "depth_scale": d, "alpha_rel": a, "heldout_error_deg": seen[(r, d, a)][0]}
                 for r, d in itertools.product(r_axis, d_axis) for a in rel]
-        edges = {"alpha": _on_edge(rel, best[2]), "rgb_scale": "rgb" in uses and _on_edge(r_axis, best[0]),
-                 "depth_scale": "depth" in uses and _on_edge(d_axis, best[1])}
+        edges = {"alpha": on_edge(rel, best[2]), "rgb_scale": "rgb" in uses and on_edge(r_axis, best[0]),
+                 "depth_scale": "depth" in uses and on_edge(d_axis, best[1])}
         out = {"rgb_scale": best[0], "depth_scale": best[1], "alpha_rel": best[2],
                "heldout_error_deg": seen[best][0], "weights": seen[best][1]}
         return {"best": out, "table": rows, "edges": edges,
@@ -272,7 +140,7 @@ class PoseRegressor:
 
     def _learn(self, kernels, V, folds, init_scales) -> None:
         """Learned MKL: η, λ and the depth scale by Adam on the held-out loss; the visual scale by a
-        bracketing secant search on the exact derivative of that loss (see :func:`_learn_rgb_scale`)."""
+        bracketing secant search on the exact derivative of that loss (see :func:`rgbdpose.regression.search.learn_rgb_scale`)."""
         s, learned = kernels.settings, self.settings.learned
 
         def kernels_at(r, d):
@@ -292,7 +160,7 @@ class PoseRegressor:
             self.weights_, self.alpha_, self.history_ = res.weights.cpu(), res.alpha, res.history
             self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
             return
-        best, history = _learn_rgb_scale(kernels_at, inner, V, folds is not None, init_scales, self.settings.alpha,
+        best, history = learn_rgb_scale(kernels_at, inner, V, folds is not None, init_scales, self.settings.alpha,
                                          learned)
         self.weights_ = best["result"].weights.cpu()
         self.alpha_ = best["result"].alpha
@@ -415,40 +283,3 @@ def _flat_params(p: dict) -> dict:
                "learn_bandwidths": p.get("learn_bandwidths", True)}
     return {"select": p.get("select", "fixed"), "alpha_grid": p.get("alpha_grid", RegressionSettings().alpha_grid),
             "alpha": p["alpha"], "heldout": p["heldout"], "cv": p["cv"], "learned": learned}
-
-
-def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: RegressionSettings = RegressionSettings(),
-              *, seed: int = 0, folds: FoldKernels | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Test predictions for fixed weights η = (η_rgb, 1 − η_rgb) over a grid, at the fixed scales.
-
-    For each η, λ is chosen on held-out training data (``settings.select="grid"``) or fixed;
-    only the *reader* of the result may look at test accuracy (the oracle of the weight-sweep
-    figure). The held-out errors come from ``folds`` (as in :meth:`PoseRegressor.fit`; None:
-    shared folds of ``settings.heldout``) on the relative λ grid as given.
-
-    Returns:
-        ``(len(eta_grid), m)`` predicted degrees, and the ``(len(eta_grid),)`` λ used.
-    """
-    select = settings.select
-    V = angles_to_targets(train.poses.double()).to(kernels.device)
-    K, G = kernels.train()
-    Kt, Gt = kernels.test(test)
-    if select == "grid" and settings.heldout != "loo" and folds is None:
-        groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed)
-        folds = FoldKernels.shared(kernels, groups.to(V.device))
-    pairs = folds.pairs(None, None) if (select == "grid" and settings.heldout != "loo") else None
-    rel = torch.tensor(settings.alpha_grid, dtype=torch.float64)
-    preds, alphas = [], []
-    for e in eta_grid:
-        w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
-        Kc = combine_kernels([K, G], w)
-        if select == "grid":
-            cf = None if pairs is None else fold_combine(pairs, w)
-            err = path_angular_error(heldout_path(Kc, cf, V, rel * mean_diag(Kc)), V)
-            a = float(rel[int(torch.argmin(err))]) * mean_diag(Kc)
-        else:
-            a = settings.alpha
-        reg = KernelRidge(alpha=a).fit(Kc, V)
-        preds.append(targets_to_angles(reg.predict(combine_kernels([Kt, Gt], w))).cpu().numpy())
-        alphas.append(a)
-    return np.stack(preds), np.asarray(alphas)

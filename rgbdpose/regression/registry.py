@@ -32,11 +32,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from .strategies import (ARDSearch, ClosedFormWeighting, CNNFit, ConfiguredSearch,
-                                            DepthBranchSearch, FixedWeighting, GridSearch, JointWeighting,
-                                            KernelRidgeFit, LearnedSearch, LearnedWeighting, MMeasureWeighting,
-                                            MultiKernelRidgeFit, NearestPoseFit, NoWeighting, RegressorFit, Search,
-                                            Weighting)
+from .strategies import (ARDSearch, CNNFit, ConfiguredSearch, DepthBranchSearch, GridSearch, KernelRidgeFit,
+                         LearnedSearch, MultiKernelRidgeFit, NearestPoseFit, RegressorFit, Search)
+from .weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, LearnedWeighting, MMeasureWeighting,
+                         NoWeighting, Weighting)
 
 __all__ = [
     "MethodSpec",

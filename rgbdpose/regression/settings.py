@@ -102,7 +102,7 @@ class RegressionSettings:
     #: Folds of heldout=kfold.
     cv: int = setting(5, check=positive_int)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
-    #: edge, up to documented hard limits (rgbdpose.regression.pose.SEARCH_LIMITS).
+    #: edge, up to documented hard limits (rgbdpose.regression.search.SEARCH_LIMITS).
     bracket: bool = True
     learned: LearnedSettings = field(default_factory=LearnedSettings)
     #: mkl-ard's optimiser and guard (docs/learning.md): Adam steps from mkl-learned's solution,

@@ -2,9 +2,8 @@
 
 A row of :data:`rgbdpose.regression.registry.REGISTRY` names its method and holds
 
-* a **weighting** (how the (rgb, depth) kernel weights η are obtained): its weights at the
-  configured λ (:meth:`Weighting.weights`) and, for a grid search, the held-out error of every
-  relative λ at one pair of bandwidth scales (:meth:`Weighting.candidate_errors`);
+* a **weighting** (how the (rgb, depth) kernel weights η are obtained;
+  :mod:`rgbdpose.regression.weightings`);
 * a **search** (how the hyperparameters are chosen): :class:`GridSearch` (λ and the scales on
   held-out training data under ``regression.select=grid``, else the configured values),
   :class:`LearnedSearch` (η, λ and the scales by gradient descent), :class:`ARDSearch` (after
@@ -40,214 +39,14 @@ from .ard import ARDSettings, ARDStart, ard_kernels, coordinates_of, fold_coordi
 from .depth_branch import DepthBranchSettings, DepthBranchStart, DepthFold, depth_branch_kernels, learn_depth_branch
 from .early_stopping import monitor_mask
 from .estimators import KernelRidge, MultiKernelRidge
-from .heldout import fold_path_predictions, path_angular_error, ridge_path_predictions
-from .mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_from_mse, weighted_sum
+from .mkl import combine_kernels
 from .nearest import NearestPose
+from .weightings import mean_diag, mkr_mean_diag
 
 __all__ = [
-    "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
-    "LearnedWeighting", "NoWeighting",
     "Search", "GridSearch", "LearnedSearch", "ConfiguredSearch", "ARDSearch", "DepthBranchSearch",
     "RegressorFit", "KernelRidgeFit", "MultiKernelRidgeFit", "NearestPoseFit", "CNNFit",
-    "heldout_path", "fold_combine", "mean_diag", "mkr_effective", "mkr_mean_diag",
 ]
-
-
-# ------------------------------------------------------------------ held-out helpers
-def fold_combine(pairs, weights) -> list:
-    """Per-fold ``(tr, ho, K_tr, K_ho)`` of the weighted kernel sum."""
-    w = weights.to(torch.float64)
-    return [(tr, ho, weighted_sum(ktr, w.to(ktr[0])), weighted_sum(kho, w.to(kho[0]))) for tr, ho, ktr, kho in pairs]
-
-
-def _fold_single(pairs, m: int) -> list:
-    return [(tr, ho, ktr[m], kho[m]) for tr, ho, ktr, kho in pairs]
-
-
-def _fold_mkr(pairs) -> list:
-    """MKR's effective kernel on each fold: M Mᵀ with M = [K | G] on the fold's training columns."""
-    out = []
-    for tr, ho, ktr, kho in pairs:
-        M_tr, M_ho = torch.cat(ktr, 1), torch.cat(kho, 1)
-        out.append((tr, ho, M_tr @ M_tr.T, M_ho @ M_tr.T))
-    return out
-
-
-def heldout_path(full, folds, V, alphas) -> torch.Tensor:
-    """Held-out predictions ``(L, n, t)``: exact leave-one-out on ``full`` when ``folds`` is None."""
-    if folds is None:
-        return ridge_path_predictions(full, V, alphas, None)
-    return fold_path_predictions(folds, V, alphas)
-
-
-def mkr_effective(K, G) -> torch.Tensor:
-    """MKR's effective kernel M Mᵀ with M = [K | G] (paper eq. 3 in its dual form)."""
-    M = torch.cat([K, G], 1)
-    return M @ M.T
-
-
-def mean_diag(K) -> float:
-    return float(torch.diagonal(K).mean().clamp_min(1e-12))
-
-
-def mkr_mean_diag(K, G) -> float:
-    """The mean diagonal of MKR's effective kernel, ``mean_i ‖[K | G]_i‖²``, without forming it (the
-    λ scale of MKR's search and of its refit: an (n, 2n) x (2n, n) product saved per candidate)."""
-    return float((K.square().sum(1) + G.square().sum(1)).mean().clamp_min(1e-12))
-
-
-def _combined_mean_diag(K, G, w) -> float:
-    """``mean_diag(weighted_sum([K, G], w))`` from the two diagonals alone (the same values: the sum
-    is elementwise)."""
-    return float(weighted_sum([torch.diagonal(K), torch.diagonal(G)], w.to(K.dtype)).mean().clamp_min(1e-12))
-
-
-def _m_measure(K, G, pairs, V, alphas_of, memo=None) -> tuple[torch.Tensor, torch.Tensor]:
-    """M-measure weights ``(L, 2)`` at every λ of the grid (Qiu & Lane 2009: η_m ∝ Σ_h M_h − M_m, with
-    M_m the held-out MSE of kernel m alone), and the MSEs.
-
-    ``memo``: ``(key of K, key of G, store)``: kernel m's MSE path is kept in ``store`` under its
-    key (a grid search keys K by its visual scale and G by its depth scale, so a 5 x 5 grid makes
-    10 single-kernel paths, not 50)."""
-    mse = []
-    for m, k in enumerate((K, G)):
-        key = None if memo is None else (m, memo[m])
-        if key is not None and key in memo[2]:
-            mse.append(memo[2][key])
-            continue
-        pred = heldout_path(k, None if pairs is None else _fold_single(pairs, m), V, alphas_of(k))
-        mse.append((pred - V).pow(2).sum(-1).mean(-1))
-        if key is not None:
-            memo[2][key] = mse[-1]
-    mse = torch.stack(mse, 1)
-    return m_measure_from_mse(mse), mse
-
-
-def _combined_errors(K, G, pairs, V, rel, w) -> tuple[list, list]:
-    """Held-out errors of the kernel ridge on ``w``-weighted kernels at every relative λ of ``rel``."""
-    if pairs is None:  # leave-one-out reads the whole combined kernel
-        Kc = weighted_sum([K, G], w.to(K.dtype))
-        err = path_angular_error(heldout_path(Kc, None, V, rel * mean_diag(Kc)), V)
-    else:  # the folds' kernels, λ relative to the whole kernel's mean diagonal
-        err = path_angular_error(heldout_path(None, fold_combine(pairs, w), V, rel * _combined_mean_diag(K, G, w)), V)
-    return err.tolist(), [w] * len(rel)
-
-
-# ------------------------------------------------------------------ weightings
-class Weighting:
-    """How a method's (rgb, depth) kernel weights are obtained.
-
-    Attributes:
-        name: the weighting's name in the registry and the docs (``"f-measure"``, ...).
-        heldout: the weights read held-out errors, so the fit needs the held-out folds.
-        combines: the weights combine the kernels into one (a point η_rgb on the (rgb, depth) line).
-    """
-
-    name: ClassVar[str] = ""
-    heldout: ClassVar[bool] = False
-    combines: ClassVar[bool] = True
-
-    def weights(self, K, G, V, alpha: float, pairs, videos=None) -> torch.Tensor | None:
-        """The ``(2,)`` weights at the configured λ (``pairs``: the folds' kernels, None for
-        leave-one-out; ``videos``: the training images' video ids, for a weighting that holds out
-        whole videos), or None when the method combines no kernels."""
-        raise NotImplementedError(f"the {self.name!r} weighting has no weights at a fixed λ")
-
-    def candidate_errors(self, K, G, V, pairs, rel: torch.Tensor, alpha: float, videos=None,
-                         memo=None) -> tuple[list, list]:
-        """Held-out errors (degrees) and weights at every relative λ of ``rel`` for one scale pair.
-
-        The default: the weights at the configured ``alpha``, then the combined kernel's path.
-        ``memo``: ``(visual scale, depth scale, dict)`` of a grid search, where a weighting may keep
-        what one kernel alone determines across the candidates (the same dict for the whole search).
-        """
-        return _combined_errors(K, G, pairs, V, rel, self.weights(K, G, V, alpha, pairs, videos))
-
-
-@dataclass(frozen=True)
-class FixedWeighting(Weighting):
-    """Constant weights (the single-kernel and nearest-pose methods)."""
-
-    values: tuple[float, float]
-    name: ClassVar[str] = "fixed"
-    combines: ClassVar[bool] = False
-
-    def weights(self, K, G, V, alpha, pairs, videos=None):
-        return torch.tensor(self.values, dtype=torch.float64)
-
-
-@dataclass(frozen=True)
-class ClosedFormWeighting(Weighting):
-    """Weights from the kernels and targets alone, by name in
-    :data:`rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS` (F-measure, average, centred alignment)."""
-
-    name: str
-
-    def weights(self, K, G, V, alpha, pairs, videos=None):
-        return CLOSED_FORM_WEIGHTS[self.name]([K, G], V, alpha, None, 0)
-
-
-@dataclass(frozen=True)
-class MMeasureWeighting(Weighting):
-    """The M-measure (Qiu & Lane 2009): each kernel's held-out ridge MSE; in a grid search the
-    weights are recomputed at every λ from the two single-kernel paths."""
-
-    name: ClassVar[str] = "m-measure"
-    heldout: ClassVar[bool] = True
-
-    def weights(self, K, G, V, alpha, pairs, videos=None):
-        return _m_measure(K, G, pairs, V, lambda k: [alpha])[0][0]
-
-    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None):
-        # the weights at every λ from the two single-kernel paths (each kept for the other
-        # candidates at its scale), then the combined kernel's held-out error at that λ
-        lam = tuple(rel.tolist())
-        keys = None if memo is None else ((memo[0], lam), (memo[1], lam), memo[2])
-        w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * mean_diag(k), keys)
-        err = []
-        for j, a in enumerate(rel.tolist()):
-            if pairs is None:
-                Kc = weighted_sum([K, G], w_all[j].to(K.dtype))
-                path = heldout_path(Kc, None, V, [a * mean_diag(Kc)])
-            else:
-                path = heldout_path(None, fold_combine(pairs, w_all[j]), V, [a * _combined_mean_diag(K, G, w_all[j])])
-            err.append(float(path_angular_error(path, V)[0]))
-        return err, list(w_all)
-
-
-@dataclass(frozen=True)
-class JointWeighting(Weighting):
-    """No weights: MKR's joint ridge on [K | G] (paper eq. 3); held out on its effective kernel."""
-
-    name: ClassVar[str] = "joint"
-    combines: ClassVar[bool] = False
-
-    def weights(self, K, G, V, alpha, pairs, videos=None):
-        return None
-
-    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None):
-        if pairs is None:
-            eff = mkr_effective(K, G)
-            err = path_angular_error(heldout_path(eff, None, V, rel * mkr_mean_diag(K, G)), V)
-        else:
-            err = path_angular_error(heldout_path(None, _fold_mkr(pairs), V, rel * mkr_mean_diag(K, G)), V)
-        return err.tolist(), [None] * len(rel)
-
-
-@dataclass(frozen=True)
-class LearnedWeighting(Weighting):
-    """η on the simplex by gradient descent on a held-out ridge loss (with :class:`LearnedSearch`)."""
-
-    name: ClassVar[str] = "learned"
-    heldout: ClassVar[bool] = True
-
-
-@dataclass(frozen=True)
-class NoWeighting(Weighting):
-    """No kernels at all (the CNN)."""
-
-    name: ClassVar[str] = "none"
-    combines: ClassVar[bool] = False
 
 
 # ------------------------------------------------------------------ searches
