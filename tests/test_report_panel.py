@@ -12,7 +12,8 @@ from rgbdpose.evaluation.pooled import holm, panel_bootstrap
 from rgbdpose.experiment import panel as panel_cli
 from rgbdpose.experiment import run_training
 from rgbdpose.report import compare
-from rgbdpose.report.panel import CHANCE, format_panel_markdown, pool_panels, resolve_method, write_panel
+from rgbdpose.report.panel import (CHANCE, format_panel_markdown, format_panel_summary, pool_panels, resolve_method,
+                                   write_panel)
 from test_experiment import SMALL
 
 REPO = Path(__file__).resolve().parents[1]
@@ -58,6 +59,10 @@ def test_pooled_numbers_come_from_the_runs(renders, tmp_path):
     assert [row["pooled"]["p_holm"], chance["p_holm"]] == adj
     md = format_panel_markdown(pooled)
     assert "MKL-F − gsGB" in md and "render 2" in md and "Holm" in md
+    # the pooled means are the means over every image of the panel
+    assert panel["means"]["dHOG"] == pytest.approx(dhog.mean())
+    summary = format_panel_summary(pooled)
+    assert summary.splitlines()[2].startswith(f"| {panel['name']} | 3 | {dhog.mean():.2f} |")
     paths = write_panel(pooled, tmp_path)
     assert all(p.is_file() for p in paths)
     assert json.loads((tmp_path / "panel.json").read_text())["family_size"] == 2

@@ -37,7 +37,7 @@ from .seeds import changed_settings, flatten_config, seed_groups
 from .table import method_label
 
 __all__ = ["SPLITS", "load_protocol", "CHANCE", "DEFAULT_COMPARISONS", "RENDER_KEY", "resolve_method", "present_comparisons", "pool_panels", "format_panel_markdown",
-           "panel_plot", "write_panel"]
+           "format_panel_summary", "panel_plot", "write_panel"]
 
 #: The config key that tells one render of a panel from another.
 RENDER_KEY = "data.turntable.seed"
@@ -172,7 +172,10 @@ def pool_panels(runs: Sequence, comparisons: Sequence[Mapping] = DEFAULT_COMPARI
             row = {"method": m, "baseline": b, "per_render": per, "pooled": pooled}
             rows.append(row)
             family.append(row)
-        out.append({"name": name, "renders": renders, "runs": [str(r.path) for r in members], "comparisons": rows})
+        means = {m: float(np.mean(np.concatenate([r.predictions.accuracy(m) for r in members])))
+                 for m in available if all(m in r.predictions.pred_deg for r in members)}
+        out.append({"name": name, "renders": renders, "runs": [str(r.path) for r in members], "means": means,
+                    "comparisons": rows})
     adj, sig = holm([row["pooled"]["p"] for row in family], alpha)
     for row, p, s in zip(family, adj, sig):
         row["pooled"].update(p_holm=p, significant=s)
@@ -182,6 +185,33 @@ def pool_panels(runs: Sequence, comparisons: Sequence[Mapping] = DEFAULT_COMPARI
 
 def _label(key: str) -> str:
     return "chance (50 %)" if key == CHANCE else key
+
+
+def format_panel_summary(pooled: dict, comparisons: Sequence[tuple[str, str]] | None = None, digits: int = 2) -> str:
+    """One row per panel: its renders, dHOG's and gsGB's pooled mean, and each comparison's pooled Δ [interval].
+
+    ``comparisons``: (method, baseline) result keys for the columns (default: the first panel's).
+    A ``*`` marks a Δ significant after Holm's correction over the whole family.
+    """
+    panels = pooled["panels"]
+    if comparisons is None:
+        comparisons = [(c["method"], c["baseline"]) for c in panels[0]["comparisons"]]
+    pct = round(100 * pooled["level"])
+    head = ["panel", "renders", "dHOG", "gsGB", *(f"{method_label(m).split(' ')[0]} − {_label(b)}" for m, b in comparisons)]
+    lines = ["| " + " | ".join(head) + " |", "| --- | ---: |" + " ---: |" * (len(head) - 2)]
+    for panel in panels:
+        by = {(c["method"], c["baseline"]): c["pooled"] for c in panel["comparisons"]}
+        cells = [panel["name"], str(len(panel["renders"])),
+                 *(f"{panel['means'][k]:.{digits}f}" if k in panel.get("means", {}) else "–" for k in ("dHOG", "gsGB"))]
+        for key in comparisons:
+            p = by.get(key)
+            cells.append("–" if p is None else f"{p['diff']:+.{digits}f} [{p['low']:+.{digits}f}, {p['high']:+.{digits}f}]"
+                         + ("*" if p["significant"] else ""))
+        lines.append("| " + " | ".join(cells) + " |")
+    lines.append(f"\n*Mean accuracy (%) pooled over the panel's test images; Δ = pooled difference with the "
+                 f"{pct} % interval of the three-level bootstrap; * = significant after Holm over all "
+                 f"{pooled['family_size']} comparisons of the protocol.*")
+    return "\n".join(lines) + "\n"
 
 
 def format_panel_markdown(pooled: dict, digits: int = 2) -> str:
@@ -211,32 +241,34 @@ def format_panel_markdown(pooled: dict, digits: int = 2) -> str:
 
 
 def panel_plot(pooled: dict, path: str | os.PathLike, *, dpi: int = 110) -> Path:
-    """Per panel, each comparison's per-render differences as points and the pooled interval as a bar."""
+    """Per panel, each comparison's per-render differences as dots and the pooled interval as a bar
+    (a diamond at the pooled Δ, black-edged where significant after Holm); one subplot a panel."""
     panels = pooled["panels"]
+    ncols = min(4, len(panels))
+    nrows = -(-len(panels) // ncols)
     n_rows = max(len(p["comparisons"]) for p in panels)
-    fig = new_figure(max(6.0, 3.2 * len(panels)), 0.9 + 0.42 * n_rows)
+    fig = new_figure(4.4 * ncols, nrows * (0.9 + 0.32 * n_rows))
     for j, panel in enumerate(panels):
-        ax = fig.add_subplot(1, len(panels), j + 1)
+        ax = fig.add_subplot(nrows, ncols, j + 1)
         comps = panel["comparisons"]
         for i, row in enumerate(comps):
             y = len(comps) - 1 - i
             c = method_color(row["method"], i)
             p = row["pooled"]
             ax.plot([p["low"], p["high"]], [y, y], color=c, linewidth=4, alpha=0.35, solid_capstyle="butt")
-            ax.plot([p["diff"]], [y], marker="D", color=c, markersize=6, markeredgecolor="black" if p["significant"]
-                    else c)
+            ax.plot([p["diff"]], [y], marker="D", color=c, markersize=6,
+                    markeredgecolor="black" if p["significant"] else c)
             xs = [r["diff"] for r in row["per_render"]]
             jitter = np.linspace(-0.18, 0.18, len(xs)) if len(xs) > 1 else [0.0]
-            ax.scatter(xs, np.asarray(jitter) + y, s=12, color=c, alpha=0.8, zorder=3)
+            ax.scatter(xs, np.asarray(jitter) + y, s=10, color=c, alpha=0.8, zorder=3)
         ax.axvline(0.0, color="black", linewidth=0.8)
         ax.set_yticks(range(len(comps)))
-        ax.set_yticklabels([f"{method_label(r['method'])} − {_label(r['baseline'])}" for r in reversed(comps)]
-                           if j == 0 else [], fontsize=7)
+        ax.set_yticklabels([f"{r['method']} − {_label(r['baseline'])}" for r in reversed(comps)], fontsize=6)
         ax.set_title(f"{panel['name']} ({len(panel['renders'])} renders)", fontsize=8)
-        ax.set_xlabel("Δ mean accuracy (points)", fontsize=8)
-        ax.tick_params(axis="x", labelsize=7)
+        ax.set_xlabel("Δ mean accuracy (points)", fontsize=7)
+        ax.tick_params(axis="x", labelsize=6)
         ax.grid(axis="x", alpha=0.3)
-    fig.suptitle("per-render Δ (dots), pooled Δ (diamond; black edge = significant after Holm) and its interval",
+    fig.suptitle("per-render Δ (dots), pooled Δ (diamond; black edge = significant after Holm) and its 95 % interval",
                  fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path, dpi=dpi)
@@ -246,6 +278,6 @@ def write_panel(pooled: dict, out: str | os.PathLike) -> list[Path]:
     """Write ``panel.md``, ``panel.json`` and ``panel.png`` into ``out`` (atomically); returns their paths."""
     out = Path(out)
     md, js = out / "panel.md", out / "panel.json"
-    write_text(md, format_panel_markdown(pooled))
+    write_text(md, format_panel_summary(pooled) + "\n" + format_panel_markdown(pooled))
     write_text(js, json.dumps(pooled, indent=1, default=str) + "\n")
     return [md, js, panel_plot(pooled, out / "panel.png")]
