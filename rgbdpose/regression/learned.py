@@ -29,12 +29,87 @@ from .settings import LearnedSettings, RegressionSettings
 from .validation import check_kernels_and_targets, working_dtype
 
 __all__ = [
+    "LEARNED_RANGES",
+    "BoundedLog",
+    "marginal_likelihood_loss",
     "heldout_loss",
     "LearnedHyperparameters",
     "learn_hyperparameters",
     "LearnedWeights",
     "learned_weights",
 ]
+
+#: The ranges a bounded learned value stays in (``regression.learned.bounded``), and why:
+#:
+#: * ``alpha_rel``: λ relative to the mean diagonal of the fused training kernel at the start,
+#:   1e-4 ... 10, the range of the λ grid every grid-searched method chooses from
+#:   (``DEFAULT_ALPHA_GRID``). Below it the ridge interpolates the training targets (the
+#:   effective degrees of freedom approach n, and the held-out loss of near-duplicate turntable
+#:   frames rewards that); above it every prediction shrinks towards the mean kernel row.
+#: * ``scale``: a bandwidth as a multiple of its median heuristic, 1/4 ... 4, the kernel stage's
+#:   scale grid. At a scale s the kernel's value at the median distance is exp(−1/(2 s²)):
+#:   3.4e-4 at 1/4 (most pairs carry nothing: the kernel tends to the identity, an
+#:   interpolator) and 0.969 at 4 (within 3 % of constant over half the pairs: the
+#:   near-quadratic regime 1 − d²/2σ², where λ, η and σ trade off along a flat valley).
+LEARNED_RANGES = {"alpha_rel": (1e-4, 10.0), "scale": (0.25, 4.0)}
+
+#: A bounded value this close to an end of its range (as a fraction of the log-range) is
+#: reported on an edge: not a choice.
+EDGE_FRACTION = 0.01
+
+
+class BoundedLog:
+    """A positive value kept in ``[lo, hi]``: ``log x = log lo + (log hi − log lo)·sigmoid(u)``.
+
+    Smooth and monotone in the free parameter ``u``, so gradient descent on ``u`` never leaves
+    the range; the value's gradient vanishes only at the ends (where it is reported on an edge).
+    A start outside the range is clamped to just inside it.
+    """
+
+    def __init__(self, lo: float, hi: float):
+        if not (0 < lo < hi and math.isfinite(hi)):
+            raise ValueError(f"expected 0 < lo < hi < inf, got lo={lo!r}, hi={hi!r}")
+        self.lo, self.hi = math.log(lo), math.log(hi)
+
+    def free(self, x: float) -> float:
+        """The ``u`` of a value ``x`` (clamped to 1e-6 of the log-range inside it)."""
+        t = (math.log(x) - self.lo) / (self.hi - self.lo)
+        t = min(1 - 1e-6, max(1e-6, t))
+        return math.log(t / (1 - t))
+
+    def value(self, u: Tensor) -> Tensor:
+        return torch.exp(self.lo + (self.hi - self.lo) * torch.sigmoid(u))
+
+    def on_edge(self, x: float) -> bool:
+        t = (math.log(x) - self.lo) / (self.hi - self.lo)
+        return t <= EDGE_FRACTION or t >= 1 - EDGE_FRACTION
+
+
+def marginal_likelihood_loss(K: Tensor, V: Tensor, alpha) -> Tensor:
+    """The negative log marginal likelihood per target value of a Gaussian process, differentiable.
+
+    The targets' columns are independent outputs with covariance c·(K + λI) and a constant mean
+    (the training mean, subtracted); the output scale c takes its maximum-likelihood value
+    c* = tr(Yᵀ(K + λI)⁻¹Y) / (n t) in closed form, so the value depends on the kernel's shape
+    and on λ relative to it, not on the kernel's magnitude (Rasmussen & Williams 2006, eq. 2.30
+    and §5.4.1, with c profiled out). Through a Cholesky factor; a factor that fails raises
+    ``torch.linalg.LinAlgError``.
+
+    Returns:
+        ``−log p(Y) / (n t)`` at c*: ½ log(2π c*) + ½ + log|K + λI| / (2n).
+    """
+    Y = V.to(torch.float64)
+    Y = Y - Y.mean(0, keepdim=True)
+    n, t = Y.shape
+    A = K.to(torch.float64) + alpha * torch.eye(n, dtype=torch.float64, device=K.device)
+    L, info = torch.linalg.cholesky_ex(0.5 * (A + A.T))
+    if int(info) != 0:
+        raise torch.linalg.LinAlgError(f"marginal likelihood: K + λI is not positive definite (λ = {float(alpha):.3g})")
+    Z = torch.cholesky_solve(Y, L)
+    c = (Y * Z).sum() / (n * t)
+    logdet = 2.0 * torch.log(torch.diagonal(L)).sum()
+    return 0.5 * torch.log(2 * math.pi * c) + 0.5 + logdet / (2 * n)
+
 
 #: Adam's learning rate in the Python API (``optimizer="adam"``; a run uses L-BFGS, which takes none).
 ADAM_LR = 0.05
@@ -163,8 +238,10 @@ def learn_hyperparameters(
     folds: bool = False,
     loss: str = "mse",
     optimizer: str = "adam",
+    objective: str = "heldout",
+    bounds: dict | None = None,
 ) -> LearnedHyperparameters:
-    """Adam (or L-BFGS) on the held-out MSE over (η, log λ, log scales).
+    """Adam (or L-BFGS) on the held-out loss (or the marginal likelihood) over (η, λ, scales).
 
     Args:
         build: maps a list of scalar scale tensors to P training kernels ``(n, n)``, or with
@@ -187,13 +264,25 @@ def learn_hyperparameters(
         optimizer: ``"adam"`` (``steps`` steps at ``lr``) or ``"lbfgs"`` (at most ``steps``
             iterations with a strong-Wolfe line search, ending where the gradient or the step
             vanishes; ``lr`` unused; the history has one entry per loss evaluation).
+        objective: ``"heldout"`` (the held-out ``loss`` of the folds, or of leave-one-out when
+            ``groups`` is None) or ``"marginal-likelihood"`` (:func:`marginal_likelihood_loss`
+            of the full training kernel; not with ``folds``).
+        bounds: None (λ and the scales as unbounded log-parameters) or ``{"alpha_rel": (lo,
+            hi), "scale": (lo, hi)}`` (e.g. :data:`LEARNED_RANGES`): each value a
+            :class:`BoundedLog`; λ's range is relative to the mean diagonal of the fused
+            training kernel at the start (fixed for the run, so λ's gradient is λ's own).
 
     Returns:
-        :class:`LearnedHyperparameters`.
+        :class:`LearnedHyperparameters`; with ``bounds``, ``history["on_edge"]`` says which
+        of λ and the scales ended within ``EDGE_FRACTION`` of an end of their range.
     """
     _check_schedule(steps, lr, alpha)
     if optimizer not in ("adam", "lbfgs"):
         raise ValueError(f"expected optimizer 'adam' or 'lbfgs', got {optimizer!r}")
+    if objective not in ("heldout", "marginal-likelihood"):
+        raise ValueError(f"expected objective 'heldout' or 'marginal-likelihood', got {objective!r}")
+    if objective == "marginal-likelihood" and folds:
+        raise ValueError("the marginal likelihood is of the full training kernel: build must not return folds")
     V = targets.detach().to(torch.float64)
     dev = V.device
     if init_weights is None:
@@ -201,25 +290,47 @@ def learn_hyperparameters(
     else:
         logits = simplex_logits(torch.as_tensor(init_weights, dtype=torch.float64, device=dev), n_kernels)
     logits.requires_grad_(True)
-    log_alpha = torch.tensor(math.log(alpha), dtype=torch.float64, device=dev, requires_grad=learn_alpha)
-    log_scales = [torch.tensor(math.log(s), dtype=torch.float64, device=dev, requires_grad=learn_scales) for s in scales]
-    params = [logits] + ([log_alpha] if learn_alpha else []) + (log_scales if learn_scales else [])
-
-    def current_alpha() -> Tensor:
-        # a fixed λ is used as given (exp(log λ) is not bit-exact)
-        return log_alpha.exp() if learn_alpha else torch.tensor(float(alpha), dtype=torch.float64, device=dev)
-
-    def current_scales() -> list[Tensor]:
-        return [x.exp() for x in log_scales]
 
     def combine(ks) -> Tensor:
         return weighted_sum([k.to(torch.float64) for k in ks], torch.softmax(logits, 0))
+
+    if bounds is not None:
+        with torch.no_grad():  # λ's range is relative to the fused kernel's mean diagonal at the start
+            built0 = build([torch.tensor(float(x), dtype=torch.float64, device=dev) for x in scales])
+            diag0 = (torch.stack([combine(ktr).diagonal().mean() for _, _, ktr, _ in built0]).mean() if folds
+                     else combine(built0).diagonal().mean())
+        diag0 = float(diag0)
+        if not (math.isfinite(diag0) and diag0 > 0):
+            raise ValueError(f"learn_hyperparameters: the fused kernel's mean diagonal is {diag0!r}, not > 0")
+        alpha_map = BoundedLog(bounds["alpha_rel"][0] * diag0, bounds["alpha_rel"][1] * diag0)
+        scale_map = BoundedLog(*bounds["scale"])
+        free_alpha = torch.tensor(alpha_map.free(alpha), dtype=torch.float64, device=dev, requires_grad=learn_alpha)
+        free_scales = [torch.tensor(scale_map.free(s), dtype=torch.float64, device=dev, requires_grad=learn_scales)
+                       for s in scales]
+    else:
+        free_alpha = torch.tensor(math.log(alpha), dtype=torch.float64, device=dev, requires_grad=learn_alpha)
+        free_scales = [torch.tensor(math.log(s), dtype=torch.float64, device=dev, requires_grad=learn_scales)
+                       for s in scales]
+    params = [logits] + ([free_alpha] if learn_alpha else []) + (free_scales if learn_scales else [])
+
+    def current_alpha() -> Tensor:
+        # a fixed λ is used as given (exp(log λ) is not bit-exact)
+        if not learn_alpha:
+            return torch.tensor(float(alpha), dtype=torch.float64, device=dev)
+        return alpha_map.value(free_alpha) if bounds is not None else free_alpha.exp()
+
+    def current_scales() -> list[Tensor]:
+        if not learn_scales:  # a fixed scale is used as given
+            return [torch.tensor(float(x), dtype=torch.float64, device=dev) for x in scales]
+        return [scale_map.value(x) if bounds is not None else x.exp() for x in free_scales]
 
     def loss_fn() -> Tensor:
         built = build(current_scales())
         if folds:
             pairs = [(tr, ho, combine(ktr), combine(kho)) for tr, ho, ktr, kho in built]
             return heldout_loss(fold_residuals(pairs, V, current_alpha()), V, loss)
+        if objective == "marginal-likelihood":
+            return marginal_likelihood_loss(combine(built), V, current_alpha())
         return heldout_loss(heldout_residuals(combine(built), V, current_alpha(), groups), V, loss)
 
     history: dict[str, list] = {"loss": [], "weights": [], "alpha": [], "scales": [], "lr": []}
@@ -236,11 +347,15 @@ def learn_hyperparameters(
     else:
         _descend(params, loss_fn, record, steps, float(lr), max_lr_drops)
     history["optimizer"] = optimizer
+    history["objective"] = objective
+    alpha_end, scales_end = float(current_alpha().detach()), [float(s.detach()) for s in current_scales()]
+    if bounds is not None:
+        history["bounds"] = {"alpha": [math.exp(alpha_map.lo), math.exp(alpha_map.hi)],
+                             "scale": [math.exp(scale_map.lo), math.exp(scale_map.hi)]}
+        history["on_edge"] = {"alpha": learn_alpha and alpha_map.on_edge(alpha_end),
+                              "scales": [learn_scales and scale_map.on_edge(x) for x in scales_end]}
     return LearnedHyperparameters(
-        weights=torch.softmax(logits, 0).detach(),
-        alpha=float(current_alpha().detach()),
-        scales=[float(s.detach()) for s in current_scales()],
-        history=history,
+        weights=torch.softmax(logits, 0).detach(), alpha=alpha_end, scales=scales_end, history=history,
     )
 
 

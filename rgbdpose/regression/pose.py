@@ -32,7 +32,7 @@ import torch
 from rgbdpose.errors import NotFittedError
 from rgbdpose.regression import angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import heldout_groups
-from rgbdpose.regression.learned import learn_hyperparameters
+from rgbdpose.regression.learned import LEARNED_RANGES, learn_hyperparameters
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.settings import drop_retired, from_config
 
@@ -146,13 +146,18 @@ class PoseRegressor:
         def kernels_at(r, d):
             return kernels.train(r, d) if folds is None else folds.pairs(r, d)
 
+        if learned.objective != "heldout":
+            folds = None  # leave-one-out and the marginal likelihood read every training image
+        bounds = LEARNED_RANGES if learned.bounded else None
+
         def inner(r, d0, alpha0, weights0, steps):
             at = (lambda d: kernels.train(r, d)) if folds is None else folds.pairs_at(r)
             return learn_hyperparameters(
                 lambda sc: at(sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
                 scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
                 steps=steps, folds=folds is not None, init_weights=weights0, loss=learned.loss,
-                optimizer="lbfgs",
+                optimizer="lbfgs", bounds=bounds,
+                objective="marginal-likelihood" if learned.objective == "marginal-likelihood" else "heldout",
             )  # fmt: skip
 
         if not init_scales:
@@ -166,7 +171,9 @@ class PoseRegressor:
         self.alpha_ = best["result"].alpha
         self.rgb_scale_, self.depth_scale_ = best["rgb_scale"], best["result"].scales[0]
         self.history_ = history
-        self.edges_ = {"alpha": False, "rgb_scale": best["on_limit"] or best["unbracketed"], "depth_scale": False}
+        ends = best["result"].history.get("on_edge") or {"alpha": False, "scales": [False]}
+        self.edges_ = {"alpha": bool(ends["alpha"]), "rgb_scale": best["on_limit"] or best["unbracketed"],
+                       "depth_scale": bool(ends["scales"][0])}
 
     # ------------------------------------------------------------------ fit / predict
     def folds_for(self, train, kernels) -> FoldKernels | None:

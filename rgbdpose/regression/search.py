@@ -14,7 +14,7 @@ import math
 import torch
 
 from .heldout import fold_residuals, heldout_residuals
-from .learned import heldout_loss
+from .learned import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
 
 __all__ = ["SEARCH_LIMITS", "STATIONARY_RTOL", "widen_axis", "on_edge", "fused_heldout_loss", "learn_rgb_scale"]
 
@@ -44,12 +44,17 @@ def on_edge(values, best) -> bool:
     return len(values) > 1 and (best == min(values) or best == max(values))
 
 
-def fused_heldout_loss(built_rgb, built_depth, weights, alpha, V, on_folds: bool, loss: str) -> torch.Tensor:
-    """Learned MKL's held-out MSE from the visual kernels of ``built_rgb`` and the depth kernels of
-    ``built_depth`` (both as :meth:`ImageKernels.train` or :meth:`FoldKernels.pairs` return them)."""
+def fused_heldout_loss(built_rgb, built_depth, weights, alpha, V, on_folds: bool, loss: str,
+                       objective: str = "heldout") -> torch.Tensor:
+    """Learned MKL's objective from the visual kernels of ``built_rgb`` and the depth kernels of
+    ``built_depth`` (both as :meth:`ImageKernels.train` or :meth:`FoldKernels.pairs` return them):
+    the held-out ``loss``, or with ``objective="marginal-likelihood"`` the negative log evidence
+    of the full training kernel."""
     w = weights.to(torch.float64)
     if not on_folds:
         K = w[0] * built_rgb[0] + w[1] * built_depth[1]
+        if objective == "marginal-likelihood":
+            return marginal_likelihood_loss(K, V, alpha)
         return heldout_loss(heldout_residuals(K, V, alpha, None), V, loss)
     pairs = [(tr, ho, w[0] * kr[0] + w[1] * kd[1], w[0] * hr[0] + w[1] * hd[1])
              for (tr, ho, kr, hr), (_, _, kd, hd) in zip(built_rgb, built_depth)]
@@ -64,13 +69,14 @@ def learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learned
     (the envelope theorem), computed exactly through :func:`rgbdpose.kernels.exact_set_kernel`
     (its dK/dσ comes with the forward pass). One visual-kernel pass per evaluation: u steps by
     log 2 downhill, the step doubling each time, until the derivative changes sign (a bracket; the
-    only limit is ``SEARCH_LIMITS["scale"]``, reported if reached), then regula falsi inside the
+    only limit is ``LEARNED_RANGES["scale"]`` with ``learned.bounded``, else ``SEARCH_LIMITS["scale"]``,
+    reported if reached), then regula falsi inside the
     bracket, at most ``learned.scale_evaluations`` evaluations in all, ending early where the
     loss is stationary (``STATIONARY_RTOL``). The evaluation with the lowest loss wins; one
     found before any bracket, at the outermost scale visited, is reported as on an edge (the
     budget, not an optimum, ended the search).
     """
-    lo, hi = (math.log(x) for x in SEARCH_LIMITS["scale"])
+    lo, hi = (math.log(x) for x in (LEARNED_RANGES if learned.bounded else SEARCH_LIMITS)["scale"])
     evals = []
 
     def evaluate(u):
@@ -82,7 +88,7 @@ def learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learned
                     learned.steps if prev is None else max(1, learned.steps // 2))
         d = torch.tensor(res.scales[0], dtype=torch.float64)
         loss = fused_heldout_loss(built_rgb, kernels_at(math.exp(u), d), res.weights, torch.tensor(res.alpha), V, on_folds,
-                             learned.loss)
+                                  learned.loss, learned.objective)
         (g,) = torch.autograd.grad(loss, r)
         e = {"u": u, "rgb_scale": math.exp(u), "loss": float(loss.detach()), "grad_u": float(g) * math.exp(u),
              "result": res, "on_limit": u <= lo + 1e-9 or u >= hi - 1e-9}

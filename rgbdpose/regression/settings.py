@@ -79,6 +79,14 @@ class LearnedSettings:
     #: The held-out objective: mse (of the unit-circle targets) or cosine (1 - cos of the
     #: angle between prediction and target: blind to shrinkage, like the pose error).
     loss: Literal["mse", "cosine"] = "cosine"
+    #: What the values are learned on: heldout (the held-out loss under regression.heldout,
+    #: cross-elevation folds by default) | loo (the closed-form leave-one-out loss of all
+    #: training images) | marginal-likelihood (the Gaussian-process evidence of all training
+    #: images, Rasmussen & Williams 2006 ch. 5; `loss` unused). docs/learning.md.
+    objective: Literal["heldout", "loo", "marginal-likelihood"] = "heldout"
+    #: Keep λ and the bandwidth scales inside rgbdpose.regression.learned.LEARNED_RANGES (a
+    #: smooth reparametrisation; false: unbounded log-parameters, the earlier behaviour).
+    bounded: bool = True
 
     def __post_init__(self) -> None:
         validate(self, "regression.learned")

@@ -129,7 +129,8 @@ class LearnedSearch(Search):
     name: ClassVar[str] = "learned"
 
     def reads_heldout(self, settings):
-        return True
+        # leave-one-out and the marginal likelihood read the full training kernels, not folds
+        return settings.learned.objective == "heldout"
 
     def run(self, reg, kernels, V, folds):
         learned, s = reg.settings.learned, kernels.settings
@@ -161,6 +162,9 @@ class ARDSearch(LearnedSearch):
     (``regression.ard``). Step 0 evaluates learned MKL's kernels, so zero steps reproduce it."""
 
     name: ClassVar[str] = "ard"
+
+    def reads_heldout(self, settings):
+        return True  # its per-dimension bandwidths are learned on the folds' coordinates
 
     def run(self, reg, kernels, V, folds):
         _need_folds("ard", folds)
