@@ -18,6 +18,17 @@ from rgbdpose.kernels.settings import KernelSettings
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+@pytest.fixture(scope="module")
+def one_thread():
+    """One intra-op thread for a module of tiny matrices (n <= a few hundred): on a loaded 2-core
+    machine two threads only spin against each other (300 Adam steps went from 0.4 s to 5 s);
+    the caller's setting comes back afterwards."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
 @pytest.fixture(autouse=True)
 def _seed():
     torch.manual_seed(0)

@@ -271,12 +271,17 @@ def _torchrun(cache_dir, out, extra=()):
 
 
 def test_torchrun_two_gloo_processes_match_single_process(first_run, cache_dir, tmp_path):
+    """Two ranks of one thread each and one process of two threads: every method's metrics and
+    weights (MKL-learned's learned values included) agree to 1e-6 (issue 31)."""
     out = tmp_path / "dist"
     done = _torchrun(cache_dir, out)
     assert done.returncode == 0, (done.stdout[-2000:], done.stderr[-2000:])
     m = json.loads((out / "metrics.json").read_text())
-    assert m["run"]["processes"] == 2 and m["run"]["threads"] >= 1
-    _approx(_methods(out / "metrics.json"), _methods(first_run / "metrics.json"))
+    assert m["run"]["processes"] == 2 and m["run"]["threads"] == 1
+    single = json.loads((first_run / "metrics.json").read_text())
+    assert single["run"]["processes"] == 1 and single["run"]["threads"] == min(2, os.cpu_count() or 1)
+    _approx(_methods(out / "metrics.json"), _methods(first_run / "metrics.json"), tol=1e-6)
+    _approx(m["hyperparameters"], single["hyperparameters"], tol=1e-6)
 
 
 @pytest.fixture

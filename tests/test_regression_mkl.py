@@ -22,15 +22,7 @@ from rgbdpose.regression.mkl import (
 D = torch.float64
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _single_thread():
-    # The matrices here are tiny (n <= 72); on a loaded 2-core machine intra-op threads only
-    # spin against each other (300 Adam steps went from 0.4 s to 5 s), so run single-threaded
-    # and restore the caller's setting afterwards.
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_thread")  # tiny matrices: one thread (conftest.py)
 
 
 def _three_by_three():

@@ -245,7 +245,8 @@ def test_visual_scale_search_stops_at_a_derivative_that_is_not_finite(monkeypatc
         return types.SimpleNamespace(scales=[1.0], alpha=0.01, weights=torch.tensor([0.5, 0.5], dtype=torch.float64),
                                      history={"loss": [0.0], "weights": [[0.5, 0.5]], "alpha": [0.01], "scales": [[1.0]], "lr": [1.0]})
 
-    learned = types.SimpleNamespace(steps=10, scale_evaluations=5, loss="mse", optimizer="lbfgs")
+    learned = types.SimpleNamespace(steps=10, scale_evaluations=5, loss="mse", optimizer="lbfgs", bounded=False,
+                                    objective="heldout")  # the unbounded range reaches 0.125
     best, history = search_mod.learn_rgb_scale(kernels_at, inner, None, True, [1.0, 1.0], 0.01, learned)
     scales = [e["rgb_scale"] for e in history["rgb_search"]]
     assert scales == pytest.approx([1.0, 0.5, 0.125])

@@ -187,8 +187,9 @@ def test_learned_visual_scale_out_of_budget_is_reported_on_an_edge(train, emb_kw
         assert reg.edges_["rgb_scale"] is flagged
         assert reg.hyperparameters()["on_edge"]["rgb_scale"] is flagged
     # from far above this set's optimum the steps downhill grow: s / 2, / 4, / 16, ...
+    # (unbounded: the bounded search would clamp a start of 30 to its range's end, 4)
     far = ImageKernels(emb, train, replace(cosine, rgb_bandwidth_scale=30.0))
-    learned = LearnedSettings(steps=1, learn_alpha=False, scale_evaluations=12)
+    learned = LearnedSettings(steps=1, learn_alpha=False, scale_evaluations=12, bounded=False)
     reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, learned=learned))
     search = reg.fit(train, far).history_["rgb_search"]
     steps = np.diff(np.log([e["rgb_scale"] for e in search]))[:3]

@@ -32,6 +32,21 @@ variants:
     overrides: [regression.learned.objective=marginal-likelihood, regression.learned.bounded=true]
     development: [1, 2, 3]
     confirmation: []
+  # added after the four above had run (same renders): fewer learned values per category
+  weights-only:   # η alone on the held-out folds, λ and the scales fixed at the closed-form methods' values
+    overrides: [regression.learned.objective=heldout, regression.learned.learn_alpha=false,
+                regression.learned.learn_bandwidths=false]
+    development: [1, 2, 3]
+    confirmation: []
+  weights-only-loo:
+    overrides: [regression.learned.objective=loo, regression.learned.learn_alpha=false,
+                regression.learned.learn_bandwidths=false]
+    development: [1, 2, 3]
+    confirmation: []
+  weights-lambda:  # η and a bounded λ on the held-out folds, the scales fixed
+    overrides: [regression.learned.objective=heldout, regression.learned.learn_bandwidths=false]
+    development: [1, 2, 3]
+    confirmation: []
   hard-unbounded:
     overrides: [data.turntable.variant=hard, data.crop_size=64, features.min_distance=3,
                 regression.learned.objective=heldout, regression.learned.bounded=false]

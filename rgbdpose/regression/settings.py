@@ -69,7 +69,7 @@ class LearnedSettings:
 
     #: Optimiser steps of learned MKL (L-BFGS iterations, or Adam steps).
     steps: int = setting(300, check=positive_int)
-    #: Learn λ and the two bandwidth scales with η (by gradient on the held-out loss).
+    #: Learn λ with η (by gradient on the objective; false: λ = regression.alpha).
     learn_alpha: bool = True
     #: Learn the two kernels' bandwidth scales with η.
     learn_bandwidths: bool = True
