@@ -26,6 +26,9 @@ SMALL = [
     "embedding.dhog_dim=4",
     "embedding.n_neighbors=5",
     "regression.learned.steps=20",
+    # every value learned MKL can learn (λ and both bandwidths besides η; the default learns η only)
+    "regression.learned.learn_alpha=true",
+    "regression.learned.learn_bandwidths=true",
     "progress=false",
     "report.n_arrow_samples=4",
 ]

@@ -105,6 +105,9 @@ def test_evidence_recovers_the_generating_bandwidth_and_noise():
     assert res.scales[0] == pytest.approx(s_true, rel=0.15)
     assert res.alpha == pytest.approx(lam_true, rel=0.5)
     assert res.history["on_edge"] == {"alpha": False, "scales": [False]}
+    # the objective's name is "criterion": "objective" is a guarded descent's curve, and a history
+    # holding it is drawn as one (rgbdpose.report.learning_curves)
+    assert res.history["criterion"] == "marginal-likelihood" and "objective" not in res.history
     with pytest.raises(ValueError, match="folds"):
         learn_hyperparameters(build, Y, None, n_kernels=1, scales=[1.0], folds=True, objective="marginal-likelihood")
 
@@ -144,7 +147,8 @@ def test_every_objective_recovers_pose_with_values_in_range(synthetic_split, ker
     from rgbdpose.evaluation.metrics import pose_accuracy
 
     train, test, _ = synthetic_split
-    settings = RegressionSettings(learned=LearnedSettings(steps=30, objective=objective))
+    settings = RegressionSettings(learned=LearnedSettings(steps=30, objective=objective, learn_alpha=True,
+                                                          learn_bandwidths=True))
     reg = PoseRegressor("mkl-learned", settings).fit(train, kernels)
     acc = pose_accuracy(reg.predict(test, kernels), test.poses.numpy())
     assert np.median(acc) > 90, (objective, np.median(acc))

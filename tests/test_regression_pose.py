@@ -120,7 +120,10 @@ def test_states_of_the_keyword_era_still_load(data, kernels):
     state["params"] = {"method": "mkl-m", "alpha": 0.02, "select": "fixed", "alpha_grid": [0.1, 1.0],
                        "heldout": "kfold", "cv": 4, "learned_steps": 300, "learned_lr": 0.05, "seed": 0}
     back = PoseRegressor.from_state(state)
-    assert back.settings == RegressionSettings(select="fixed", alpha=0.02, alpha_grid=(0.1, 1.0), heldout="kfold", cv=4)
+    # that era learned λ and both scales, unbounded
+    era = LearnedSettings(learn_alpha=True, learn_bandwidths=True, bounded=False)
+    assert back.settings == RegressionSettings(select="fixed", alpha=0.02, alpha_grid=(0.1, 1.0), heldout="kfold", cv=4,
+                                               learned=era)
     np.testing.assert_array_equal(back.predict(test, kernels), reg.predict(test, kernels))
     old = emb.to_state()
     old["params"] = {k: v for k, v in old["params"].items() if k != "dhog_pose_prior"}

@@ -83,7 +83,7 @@ def _fit_pair(synthetic_split, cosine, method: str, steps: int):
     train, test, emb = synthetic_split
     kernels = ImageKernels(emb, train, cosine)
     guard = GuardSettings(steps=steps, patience=5)
-    settings = RegressionSettings(learned=LearnedSettings(steps=15, scale_evaluations=2), ard=guard, depth_e2e=guard)
+    settings = RegressionSettings(learned=LearnedSettings(steps=15, scale_evaluations=2, learn_alpha=True, learn_bandwidths=True), ard=guard, depth_e2e=guard)
     regs = {m: PoseRegressor(m, settings).fit(train, kernels) for m in ("mkl-learned", method)}
     return regs, kernels, train, test
 
@@ -213,7 +213,7 @@ def test_ard_on_folds_with_fewer_embedding_dimensions_than_the_whole_set(synthet
     folds = fold_kernels("obj", train, kernels, cfg, StageCache(tmp_path, "embeddings", "t"), "k")
     fold_dims = folds.folds[0][2]._Z.shape[-1]
     assert fold_dims < kernels._Z.shape[-1]  # the case: 29 against 59 here
-    settings = RegressionSettings(learned=LearnedSettings(steps=10, scale_evaluations=2),
+    settings = RegressionSettings(learned=LearnedSettings(steps=10, scale_evaluations=2, learn_alpha=True, learn_bandwidths=True),
                                   ard=GuardSettings(steps=2, patience=None, monitor_sectors=0))
     ard = PoseRegressor("mkl-ard", settings).fit(train, kernels, folds)
     u = ard.learned_["depth_log_scales"]

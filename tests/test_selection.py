@@ -124,7 +124,7 @@ def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train, emb_kwa
     over a dense reference grid of scales, between the grid's nodes, and not on a bound."""
     emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
     kern = ImageKernels(emb, train, cosine)
-    learned = LearnedSettings(steps=1, learn_alpha=False, scale_evaluations=12)  # one inner iteration, λ fixed
+    learned = LearnedSettings(steps=1, learn_alpha=False, learn_bandwidths=True, scale_evaluations=12)  # one inner iteration, λ fixed
     reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, learned=learned))
     reg.fit(train, kern)
     V = angles_to_targets(train.poses.double())
@@ -179,7 +179,7 @@ def test_learned_visual_scale_out_of_budget_is_reported_on_an_edge(train, emb_kw
     emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
     kern = ImageKernels(emb, train, cosine)
     for budget, flagged in ((1, True), (12, False)):
-        learned = LearnedSettings(steps=1, learn_alpha=False, scale_evaluations=budget)
+        learned = LearnedSettings(steps=1, learn_alpha=False, learn_bandwidths=True, scale_evaluations=budget)
         reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, learned=learned))
         reg.fit(train, kern)
         search = reg.history_["rgb_search"]
@@ -189,7 +189,7 @@ def test_learned_visual_scale_out_of_budget_is_reported_on_an_edge(train, emb_kw
     # from far above this set's optimum the steps downhill grow: s / 2, / 4, / 16, ...
     # (unbounded: the bounded search would clamp a start of 30 to its range's end, 4)
     far = ImageKernels(emb, train, replace(cosine, rgb_bandwidth_scale=30.0))
-    learned = LearnedSettings(steps=1, learn_alpha=False, scale_evaluations=12, bounded=False)
+    learned = LearnedSettings(steps=1, learn_alpha=False, learn_bandwidths=True, scale_evaluations=12, bounded=False)
     reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, learned=learned))
     search = reg.fit(train, far).history_["rgb_search"]
     steps = np.diff(np.log([e["rgb_scale"] for e in search]))[:3]

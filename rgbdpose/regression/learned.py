@@ -347,7 +347,7 @@ def learn_hyperparameters(
     else:
         _descend(params, loss_fn, record, steps, float(lr), max_lr_drops)
     history["optimizer"] = optimizer
-    history["objective"] = objective
+    history["criterion"] = objective  # ("objective" is a guarded descent's curve, rgbdpose.report.learning_curves)
     alpha_end, scales_end = float(current_alpha().detach()), [float(s.detach()) for s in current_scales()]
     if bounds is not None:
         history["bounds"] = {"alpha": [math.exp(alpha_map.lo), math.exp(alpha_map.hi)],

@@ -164,6 +164,8 @@ class PoseRegressor:
             res = inner(None, s.depth_bandwidth_scale, self.settings.alpha, None, learned.steps)
             self.weights_, self.alpha_, self.history_ = res.weights.cpu(), res.alpha, res.history
             self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
+            ends = res.history.get("on_edge") or {"alpha": False}
+            self.edges_ = {"alpha": bool(ends["alpha"]), "rgb_scale": False, "depth_scale": False}
             return
         best, history = learn_rgb_scale(kernels_at, inner, V, folds is not None, init_scales, self.settings.alpha,
                                          learned)
@@ -271,6 +273,9 @@ class PoseRegressor:
         params = state["params"]
         settings = params["settings"] if "settings" in params else _flat_params(params)
         settings = drop_retired(settings, "in a saved model", "regression.")
+        if isinstance(settings.get("learned"), dict) and "bounded" not in settings["learned"]:
+            # saved before learned values had bounds (2026-12-22): it was learned unbounded
+            settings = dict(settings, learned=dict(settings["learned"], bounded=False))
         obj = cls(params["method"], from_config(RegressionSettings, settings), seed=params.get("seed", 0))
         h = state["hyperparameters"]
         obj.alpha_, obj.rgb_scale_, obj.depth_scale_ = h["alpha"], h["rgb_scale"], h["depth_scale"]

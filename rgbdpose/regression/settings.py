@@ -69,10 +69,11 @@ class LearnedSettings:
 
     #: Optimiser steps of learned MKL (L-BFGS iterations, or Adam steps).
     steps: int = setting(300, check=positive_int)
-    #: Learn λ with η (by gradient on the objective; false: λ = regression.alpha).
-    learn_alpha: bool = True
-    #: Learn the two kernels' bandwidth scales with η.
-    learn_bandwidths: bool = True
+    #: Learn λ with η (by gradient on the objective, inside LEARNED_RANGES; false: λ = regression.alpha,
+    #: the closed-form methods' λ). Off by default: chosen on the development panel (docs/learning.md).
+    learn_alpha: bool = False
+    #: Learn the two kernels' bandwidth scales with η (off by default, as learn_alpha).
+    learn_bandwidths: bool = False
     #: Evaluations of the exact visual kernel in the search of its scale (each one pass over
     #: the feature pairs, and one Adam run of `steps` (the first) or `steps` / 2 (the others)).
     scale_evaluations: int = setting(5, check=positive_int)
