@@ -69,7 +69,7 @@ def _approx(a, b, tol=1e-2):
 @pytest.fixture(scope="session")
 def first_run(cache_dir, tmp_path_factory):
     out = tmp_path_factory.mktemp("run") / "a"
-    run_training(_cfg(cache_dir, out), echo=lambda *_: None)
+    run_training(_cfg(cache_dir, out, ["threads=2"]), echo=lambda *_: None)  # one process, two threads
     return out
 
 
@@ -282,7 +282,7 @@ def test_torchrun_two_gloo_processes_match_single_process(first_run, cache_dir, 
     m = json.loads((out / "metrics.json").read_text())
     assert m["run"]["processes"] == 2 and m["run"]["threads"] == 1
     single = json.loads((first_run / "metrics.json").read_text())
-    assert single["run"]["processes"] == 1 and single["run"]["threads"] == min(2, os.cpu_count() or 1)
+    assert single["run"]["processes"] == 1 and single["run"]["threads"] == 2
     _approx(_methods(out / "metrics.json"), _methods(first_run / "metrics.json"), tol=1e-6)
     _approx(m["hyperparameters"], single["hyperparameters"], tol=1e-6)
 

@@ -53,6 +53,10 @@ DEFAULT_COMPARISONS = tuple({"method": m, "baseline": b} for m, b in (
 SPLITS = ("development", "confirmation")
 
 
+def _renders(n: int) -> str:
+    return f"{n} render" + ("" if n == 1 else "s")
+
+
 def load_protocol(path: str | os.PathLike) -> dict:
     """Read and check a protocol file; errors name the file and the key."""
     path = Path(path)
@@ -220,7 +224,7 @@ def format_panel_markdown(pooled: dict, digits: int = 2) -> str:
     lines = []
     for panel in pooled["panels"]:
         renders = panel["renders"]
-        lines += [f"### {panel['name']} ({len(renders)} renders: {pooled['key']} = {', '.join(map(str, renders))})", "",
+        lines += [f"### {panel['name']} ({_renders(len(renders))}: {pooled['key']} = {', '.join(map(str, renders))})", "",
                   "| comparison | " + " | ".join(f"render {r}" for r in renders)
                   + f" | pooled Δ [{pct}%] | p (Holm) |",
                   "| --- |" + " ---: |" * (len(renders) + 2)]
@@ -264,7 +268,7 @@ def panel_plot(pooled: dict, path: str | os.PathLike, *, dpi: int = 110) -> Path
         ax.axvline(0.0, color="black", linewidth=0.8)
         ax.set_yticks(range(len(comps)))
         ax.set_yticklabels([f"{r['method']} − {_label(r['baseline'])}" for r in reversed(comps)], fontsize=6)
-        ax.set_title(f"{panel['name']} ({len(panel['renders'])} renders)", fontsize=8)
+        ax.set_title(f"{panel['name']} ({_renders(len(panel['renders']))})", fontsize=8)
         ax.set_xlabel("Δ mean accuracy (points)", fontsize=7)
         ax.tick_params(axis="x", labelsize=6)
         ax.grid(axis="x", alpha=0.3)
