@@ -137,7 +137,7 @@ def test_tensorboard_holds_metrics_learning_and_figures(first_run):
     assert mean == pytest.approx(m["methods"]["MKL-F"]["mean"], rel=1e-5)
     assert not [t for t in tags["scalars"] if t.startswith(("metrics/", "kernels/"))]  # no one-point cards
     assert {"headline/1_results/text_summary", "headline/2_accuracy_per_category/text_summary",
-            "headline/3_weights_lambda_scales/text_summary", "kernels/stats/text_summary"} <= set(tags["tensors"])
+            "headline/3_weights_alpha_scales/text_summary", "kernels/stats/text_summary"} <= set(tags["tensors"])
     # the headline table sorts first among the text cards
     assert sorted(t for t in tags["tensors"] if t.endswith("text_summary"))[0] == "headline/1_results/text_summary"
     learn = [t for t in tags["scalars"] if t.startswith("MKL-learned/") and t.endswith("/loss") and "rgb_search" not in t]
@@ -146,7 +146,7 @@ def test_tensorboard_holds_metrics_learning_and_figures(first_run):
     assert learn and n >= 20 + 1
     # every learned hyperparameter is a curve beside eta and the loss, per category
     prefix = learn[0][: -len("loss")]
-    for name in ("eta_rgb", "log10_lambda", "log10_rgb_scale", "log10_depth_scale"):
+    for name in ("eta_rgb", "log10_alpha", "log10_rgb_scale", "log10_depth_scale"):
         assert len(ea.Scalars(prefix + name)) == n, name
     assert prefix + "lr" not in tags["scalars"]  # L-BFGS's constant step size is no curve
     # no chosen value that means nothing: dHOG has no visual scale, gsGB no depth scale

@@ -473,7 +473,7 @@ def test_tensorboard_learning_logs_every_learned_hyperparameter_as_a_curve(tmp_p
     assert curve("loss") == pytest.approx(hist["loss"])
     assert curve("eta_rgb") == pytest.approx([0.5, 0.6, 0.7, 0.7])
     # λ and the scales span decades where they run away: log10 curves
-    assert curve("log10_lambda") == pytest.approx(np.log10(hist["alpha"]))
+    assert curve("log10_alpha") == pytest.approx(np.log10(hist["alpha"]))
     assert curve("log10_rgb_scale") == pytest.approx(np.log10([2.0, 2.0, 3.0, 3.0]))
     assert curve("log10_depth_scale") == pytest.approx(np.log10([1.0, 1.5, 1.25, 1.2]))
     assert curve("lr") == pytest.approx(hist["lr"])  # it changes, so it is a curve

@@ -28,11 +28,11 @@ NOTES = {
     "median, mean": "over all pooled test images",
     "std_over_categories": "std across categories of the per-category mean",
     "symmetry_aware": "delta to the nearest symmetric-equivalent angle (symmetry.json)",
-    "hyperparameters": "per method and group: ridge lambda (absolute), bandwidth scales, kernel weights, "
+    "hyperparameters": "per method and group: alpha, the ridge λ (absolute), bandwidth scales, kernel weights, "
     "chosen on the training videos only (regression.select)",
     "oracle": "best fixed eta_rgb per group chosen on the TEST video: an upper bound, not a method",
     "kernel_stats": "off-diagonal mean/std/min/max of the training kernels K, G and of the test rows",
-    "selection_edges": "chosen values (lambda, scales) on an edge of their final search axis, per method; an "
+    "selection_edges": "chosen values (alpha, scales) on an edge of their final search axis, per method; an "
     "edge is widened until the optimum is interior or a hard limit (rgbdpose.regression.search.SEARCH_LIMITS) holds",
     "significance": "per fused method: mean accuracy difference from gsGB with a paired two-level bootstrap "
     "95% interval (categories, then test images within categories)",

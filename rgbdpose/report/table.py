@@ -361,7 +361,7 @@ def format_selection(metrics: Mapping[str, Any] | str | os.PathLike, digits: int
     if not hyper:
         return ""
     sig = metrics.get("significance") or {}
-    header = ["Method", "lambda", "rgb scale", "depth scale", "eta_rgb", "on edge", "mean - gsGB [95% CI]"]
+    header = ["Method", "alpha", "rgb scale", "depth scale", "eta_rgb", "on edge", "mean - gsGB [95% CI]"]
     edges = (metrics.get("selection_edges") or {}).get("per_method", {})
     rows = []
     for key in [k for k in ordered_methods(metrics["methods"]) if k in hyper]:

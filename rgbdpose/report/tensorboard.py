@@ -2,7 +2,7 @@
 
 Tags written (``<m>`` is a method key such as ``MKL-F``):
 
-- ``headline/1_results``, ``headline/2_accuracy_per_category``, ``headline/3_weights_lambda_scales``
+- ``headline/1_results``, ``headline/2_accuracy_per_category``, ``headline/3_weights_alpha_scales``
   (text, first in the Text tab): the results table, each method's mean accuracy per category,
   and per method and category the η, λ and bandwidth scales its fit used (with their log10).
   With ``scalars=True`` also the one-point
@@ -11,7 +11,7 @@ Tags written (``<m>`` is a method key such as ``MKL-F``):
   ``per_category=True`` also ``per_category/<m>/<cat>`` (the per-category mean).
 - ``metrics/collapse`` (text), when the metrics have a ``collapse`` section: the number of
   collapsed fused methods (``n_flagged``) and the collapse-guard line of the printed table.
-- ``<tag>/loss``, ``<tag>/eta_<kernel>``, ``<tag>/log10_lambda``, ``<tag>/log10_<kernel>_scale``
+- ``<tag>/loss``, ``<tag>/eta_<kernel>``, ``<tag>/log10_alpha``, ``<tag>/log10_<kernel>_scale``
   and ``<tag>/lr`` (only where it changes) per step, and ``<tag>/rgb_search/{rgb_scale,loss,grad_u}`` per evaluation of the
   visual-scale search, from a learned-MKL history.
 - any image tag given to :meth:`TensorBoardLogger.log_figure`.
@@ -165,7 +165,7 @@ class TensorBoardLogger:
             self.writer.add_text("headline/1_results", format_markdown_table(metrics), step)
             self.writer.add_text("headline/2_accuracy_per_category", per_category_table(metrics), step)
             if metrics.get("hyperparameters"):
-                self.writer.add_text("headline/3_weights_lambda_scales", choices_table(metrics), step)
+                self.writer.add_text("headline/3_weights_alpha_scales", choices_table(metrics), step)
         edges = metrics.get("selection_edges")
         if edges and edges.get("of"):
             lines = [f"{k}: " + ", ".join(f"{a} {v['on_edge']}/{v['of']}" for a, v in e.items())
@@ -188,7 +188,7 @@ class TensorBoardLogger:
     ) -> None:
         """Log a learned-MKL history: every learned quantity as a curve over the steps.
 
-        Tags: ``<tag>/loss``, ``<tag>/eta_<kernel>`` (the weights), ``<tag>/log10_lambda`` (the
+        Tags: ``<tag>/loss``, ``<tag>/eta_<kernel>`` (the weights), ``<tag>/log10_alpha`` (the
         ridge λ, ``alpha``), ``<tag>/log10_<kernel>_scale`` (the bandwidths, ``scales``; both span
         decades, so log10), ``<tag>/lr`` where it changes, each at steps 0..S−1; and, per evaluation of the visual-scale search (``rgb_search``),
         ``<tag>/rgb_search/rgb_scale``, ``.../loss`` and ``.../grad_u`` at steps 0..E−1.
@@ -228,7 +228,7 @@ class TensorBoardLogger:
                     add(f"{tag}/eta_{nm}", float(v), s)
         for s, v in enumerate(history.get("alpha") or ()):
             if v is not None:
-                add(f"{tag}/log10_lambda", _log10(v), s)
+                add(f"{tag}/log10_alpha", _log10(v), s)
         lrs = [v for v in (history.get("lr") or ()) if v is not None]
         if len(set(lrs)) > 1:  # a constant learning rate (L-BFGS's 1.0) is no curve
             for s, v in enumerate(history.get("lr") or ()):
