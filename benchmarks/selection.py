@@ -17,7 +17,7 @@ Measured in one process, so the ratios hold on a loaded machine too:
    already made the test rows. Issue 21's target: at most 3x at a protocol-sized (600-image)
    category, e.g.
    ``--data-root data_cache/turntable-d5942f720e68/rgbd-dataset --category coffee_mug`` after
-   ``python train.py regression.select=grid data.turntable.instances_per_category=6
+   ``python train.py regression.tuning=grid data.turntable.instances_per_category=6
    "data.turntable.categories=[coffee_mug]"`` has rendered and cached it.
 
 Usage::
@@ -77,7 +77,7 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     # select=grid: the kernel stage at the scale grid and every method's per-method search
     # (under the default select=fixed the stage computes one scale only)
-    overrides = [f"data.cache_dir={args.cache_dir}", f"data.categories=[{args.category}]", "regression.select=grid"]
+    overrides = [f"data.cache_dir={args.cache_dir}", f"data.categories=[{args.category}]", "regression.tuning=grid"]
     overrides += [f"data.root={args.data_root}"] if args.data_root else []
     cfg = load_config(ROOT / "configs" / "default.yaml", overrides + (QUICK_OVERRIDES if args.quick else []))
     timer = Timer()
@@ -108,8 +108,8 @@ def main(argv=None) -> None:
 
     fits = {}
     for m in METHODS:
-        _, tg = timed(lambda: PoseRegressor(m, RegressionSettings(select="grid")).fit(train, kern))
-        _, tf = timed(lambda: PoseRegressor(m, RegressionSettings(select="fixed", learned=LearnedSettings(learn_alpha=False))).fit(train, kern))
+        _, tg = timed(lambda: PoseRegressor(m, RegressionSettings(tuning="grid")).fit(train, kern))
+        _, tf = timed(lambda: PoseRegressor(m, RegressionSettings(tuning="fixed", learned=LearnedSettings(learn_alpha=False))).fit(train, kern))
         fits[m] = {"grid_s": tg, "fixed_s": tf}
     rows["fit"] = fits
 

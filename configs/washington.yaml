@@ -7,7 +7,7 @@ device: auto
 seed: 0
 data:
   root: null
-  root_required: true
+  require_root: true
   cache_dir: data_cache
   train_videos: [1, 4]
   test_videos: [2]

@@ -36,11 +36,13 @@ from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.regression.registry import DEFAULT_METHODS, METHOD_NAMES
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.report.settings import ReportSettings
-from rgbdpose.settings import RETIRED_KEYS, SettingsError, drop_retired, from_config, schema_instance, schema_of, setting, validate
+from rgbdpose.settings import RENAMED_KEYS, RETIRED_KEYS, SettingsError, drop_retired, renamed_key_error, from_config, schema_instance, schema_of, setting, validate
 
 __all__ = [
     "ConfigError",
     "RETIRED_KEYS",
+    "RENAMED_KEYS",
+    "check_override",
     "drop_retired",
     "Config",
     "settings",
@@ -114,7 +116,7 @@ def _schema() -> DictConfig:
 
 
 def _validate(cfg: DictConfig) -> None:
-    if cfg.data.root_required and cfg.data.root is None:
+    if cfg.data.require_root and cfg.data.root is None:
         raise ConfigError(
             "data.root is required by this config (the path of the RGB-D Object dataset's "
             "rgbd-dataset/ folder): add data.root=/path/to/rgbd-dataset"
@@ -177,6 +179,13 @@ def finalize_config(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
+def check_override(item: str) -> None:
+    """Raise :class:`ConfigError` for a ``key=value`` override whose key was renamed or retired."""
+    msg = renamed_key_error(item)
+    if msg is not None:
+        raise ConfigError(f"override {item!r}: {msg}")
+
+
 def load_config(path: str | os.PathLike | None = None, overrides: list[str] | None = None) -> Config:
     """Load the schema defaults, then the YAML file, then ``key=value`` overrides.
 
@@ -199,6 +208,7 @@ def load_config(path: str | os.PathLike | None = None, overrides: list[str] | No
     for item in overrides or []:
         if "=" not in item:
             raise ConfigError(f"override {item!r} is not of the form key=value")
+        check_override(item)
     # Merge the file and the overrides separately, so that an error names its true source.
     stages = []
     if path is not None:

@@ -21,6 +21,8 @@ import sys
 import typing
 from pathlib import Path
 
+from rgbdpose.settings import RENAMED_KEYS, RETIRED_KEYS
+
 __all__ = ["config_rows", "field_comments", "render_reference", "main"]
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "config.md"
@@ -141,6 +143,14 @@ def render_reference() -> str:
                 default = r["default"].replace("|", "\\|")
                 lines.append(f"| `{r['key']}` | {r['type']} | `{default}` | {meaning} |")
         lines.append("")
+    lines += ["## Renamed and retired keys", "",
+              "A file or saved run that uses an old name loads under the new one; on the command line an old",
+              "name is an error that gives the new one. A retired key is accepted in a file at its one remaining value.", "",
+              "| old key | now |", "| --- | --- |"]
+    lines += [f"| `{old}` | `{new}` |" for old, new in RENAMED_KEYS.items()]
+    lines += [f"| `{old}` | retired" + (f" (always `{keep}`)" if keep is not None else "") + " |"
+              for old, keep in RETIRED_KEYS.items()]
+    lines.append("")
     return "\n".join(lines)
 
 

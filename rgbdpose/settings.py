@@ -32,6 +32,8 @@ from omegaconf import OmegaConf
 
 __all__ = [
     "RETIRED_KEYS",
+    "RENAMED_KEYS",
+    "renamed_key_error",
     "drop_retired",
     "SettingsError",
     "setting",
@@ -247,16 +249,47 @@ RETIRED_KEYS: dict[str, Any] = {"regression.fold_embedding": "refit", "regressio
                                 "regression.learned.lr": None}
 
 
+#: Keys renamed on 2026-12-22 (issue 32: names that say what they are), old -> new. A file or a
+#: saved model that uses an old name loads under the new one; the command line says the new name.
+RENAMED_KEYS: dict[str, str] = {
+    "embedding.sigma_x": "embedding.spatial_bandwidth",
+    "embedding.sigma_f": "embedding.feature_bandwidth",
+    "features.gb_alpha": "features.gb_blur_slope",
+    "features.gb_beta": "features.gb_blur_base",
+    "regression.select": "regression.tuning",
+    "regression.bracket": "regression.widen_at_edges",
+    "data.root_required": "data.require_root",
+}
+
+
+def renamed_key_error(override: str) -> str | None:
+    """The message for a command-line override ``key=value`` that uses a renamed or retired key, else None."""
+    key = override.split("=", 1)[0].lstrip("+~")
+    if key in RENAMED_KEYS:
+        return f"{key} was renamed to {RENAMED_KEYS[key]} (2026-12-22): use {RENAMED_KEYS[key]}=..."
+    if key in RETIRED_KEYS:
+        keep = RETIRED_KEYS[key]
+        return f"{key} was retired" + (f" (only {keep!r} remains, now always on)" if keep is not None else "") + ": remove it"
+    return None
+
+
 def drop_retired(node: dict, where: str, prefix: str = "") -> dict:
-    """A copy of a plain config dict without its retired keys (``prefix``: the dict's own dotted path).
+    """A copy of a plain config dict without its retired keys and with renamed keys under their new
+    names (``prefix``: the dict's own dotted path).
 
     Example:
         >>> drop_retired({"regression": {"fold_embedding": "refit", "alpha": 0.1}}, "in run.yaml")
         {'regression': {'alpha': 0.1}}
+        >>> drop_retired({"regression": {"select": "grid"}}, "in run.yaml")
+        {'regression': {'tuning': 'grid'}}
     """
     out = {}
     for k, v in (node or {}).items():
         key = f"{prefix}{k}"
+        if key in RENAMED_KEYS:
+            k = RENAMED_KEYS[key].rsplit(".", 1)[-1]  # renames stay within their section
+            if k in (node or {}):
+                raise SettingsError(f"{key} and its new name {RENAMED_KEYS[key]} both appear {where}: keep the new one")
         if isinstance(v, dict):
             out[k] = drop_retired(v, where, key + ".")
         elif key in RETIRED_KEYS:

@@ -20,9 +20,9 @@ run defaults
 run normalize-cosine kernels.normalize=cosine "$FAST"
 run dhog-oos-20 embedding.dhog_oos_neighbors=20 "$FAST"
 run crop-128 data.crop_size=128 features.gb_reference_size=160 "$FAST"
-run sigma-old embedding.sigma_x=0.1 embedding.sigma_f=median "$FAST"
+run sigma-old embedding.spatial_bandwidth=0.1 embedding.feature_bandwidth=median "$FAST"
 # the selection schemes
-run grid-refit regression.select=grid "$FAST"
+run grid-refit regression.tuning=grid "$FAST"
 # grid-shared needed regression.fold_embedding=shared, retired on 2026-12-22; its row stays in docs/fusion.md.
 # the fusion questions of docs/fusion.md
 run depth-prior embedding.dhog_pose_prior=true "$FAST"

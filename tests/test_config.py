@@ -26,7 +26,7 @@ def test_yaml_file_then_override(tmp_path):
         ("seed=abc", "seed"),  # wrong type
         ("methods=[mkl-x]", "mkl-x"),  # unknown method
         ("device=tpu", "device"),
-        ("embedding.sigma_f=-1", "sigma_f"),
+        ("embedding.feature_bandwidth=-1", "feature_bandwidth"),
         ("regression.alpha=0", "regression.alpha"),
         ("embedding.dhog_dim=0", "embedding.dhog_dim"),
         ("embedding.gb_dim=large", "embedding.gb_dim"),
@@ -64,7 +64,7 @@ def test_missing_file_and_required_root(tmp_path):
     with pytest.raises(ConfigError, match="does not exist"):
         load_config(tmp_path / "nope.yaml")
     p = tmp_path / "w.yaml"
-    p.write_text("data:\n  root: null\n  root_required: true\n")
+    p.write_text("data:\n  root: null\n  require_root: true\n")
     with pytest.raises(ConfigError, match="data.root"):
         load_config(p)
     assert load_config(p, ["data.root=/x"]).data.root == "/x"
@@ -101,7 +101,7 @@ def test_train_and_test_videos_must_not_overlap_for_training():
     ("kernels.normalize=l2", "kernels.normalize"),
     ("kernels.train_rows=both", "kernels.train_rows"),
     ("kernels.depth_features=pca", "kernels.depth_features"),
-    ("regression.select=bayes", "regression.select"),
+    ("regression.tuning=bayes", "regression.tuning"),
     ("kernels.scale_grid=[1.0,-2.0]", "kernels.scale_grid"),
     ("regression.alpha_grid=[]", "regression.alpha_grid"),
 ])
@@ -112,7 +112,7 @@ def test_fusion_settings_are_checked(override, message):
 
 def test_fusion_settings_defaults():
     cfg = load_config(None, [])
-    assert cfg.regression.select == "fixed" and cfg.kernels.train_rows == "in-sample"
+    assert cfg.regression.tuning == "fixed" and cfg.kernels.train_rows == "in-sample"
     assert cfg.kernels.depth_features == "embedding" and cfg.embedding.dhog_pose_prior is False
     assert list(cfg.kernels.scale_grid) == [0.25, 0.5, 1.0, 2.0, 4.0]
 
@@ -154,3 +154,38 @@ def test_default_yaml_is_the_code_defaults():
     assert load_config(path) == Config()
     # and it restates no stage default a user would not edit (each default is written once)
     assert set(yaml.safe_load(path.read_text())) <= {"methods", "seed", "data"}
+
+
+def test_renamed_keys_load_from_files_and_saved_states_and_are_named_on_the_command_line(tmp_path):
+    """Each key renamed for readability (issue 32) loads under its new name from a file, an old run's
+    config or a saved model, and an old name on the command line is an error that gives the new one."""
+    from rgbdpose.config import RENAMED_KEYS
+    from rgbdpose.regression.pose import PoseRegressor
+
+    old = tmp_path / "old.yaml"
+    old.write_text("embedding:\n  sigma_x: 0.3\n  sigma_f: 0.9\nfeatures:\n  gb_alpha: 0.6\n  gb_beta: 2.0\n"
+                   "regression:\n  select: grid\n  bracket: false\n")
+    cfg = load_config(old)
+    assert (cfg.embedding.spatial_bandwidth, cfg.embedding.feature_bandwidth) == (0.3, 0.9)
+    assert (cfg.features.gb_blur_slope, cfg.features.gb_blur_base) == (0.6, 2.0)
+    assert cfg.regression.tuning == "grid" and cfg.regression.widen_at_edges is False
+    for key, new in RENAMED_KEYS.items():
+        with pytest.raises(ConfigError, match=f"{key} was renamed to {new}"):
+            load_config(None, [f"{key}=1"])
+    both = tmp_path / "both.yaml"
+    both.write_text("regression:\n  select: grid\n  tuning: fixed\n")
+    with pytest.raises(Exception, match="keep the new one"):
+        load_config(both)
+    with pytest.raises(ConfigError, match="retired"):
+        load_config(None, ["regression.fold_embedding=shared"])
+    # a saved model's settings from before the renames
+    import torch
+
+    from rgbdpose.regression.estimators import KernelRidge
+
+    ridge = KernelRidge(alpha=0.1).fit(torch.eye(3, dtype=torch.float64), torch.ones(3, 2, dtype=torch.float64))
+    state = {"params": {"method": "gsgb", "seed": 0, "settings": {"select": "grid", "bracket": False, "alpha": 0.1}},
+             "hyperparameters": {"alpha": 0.1, "rgb_scale": 1.0, "depth_scale": 1.0, "weights": None},
+             "regressor": ridge.to_state()}
+    back = PoseRegressor.from_state(state)
+    assert back.settings.tuning == "grid" and back.settings.widen_at_edges is False

@@ -9,7 +9,7 @@ from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.features.descriptors import FeatureSet
 
-SMALL = dict(n_neighbors=3, sigma_x=0.2)
+SMALL = dict(n_neighbors=3, spatial_bandwidth=0.2)
 
 
 def features(n: int, k: int, seed: int = 0) -> FeatureSet:

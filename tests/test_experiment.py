@@ -441,7 +441,8 @@ def test_cache_keys_change_only_for_sift_and_the_approximate_search(tmp_path):
 
     exact = _cfg(tmp_path, tmp_path / "o").embedding.to_dict()
     assert exact["knn"] == "exact" and "knn_backend" not in _cache_settings(exact)
-    old_names = {"spatial_weight": "alpha"}  # keyed by the name the caches were made with
+    # keyed by the names the caches were made with
+    old_names = {"spatial_weight": "alpha", "spatial_bandwidth": "sigma_x", "feature_bandwidth": "sigma_f"}
     assert _cache_settings(exact) == {old_names.get(k, k): v for k, v in exact.items()
                                       if not (k == "dhog_pose_prior" and v is None)}
     approx = {**exact, "knn": "approx"}

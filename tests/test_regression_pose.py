@@ -26,18 +26,18 @@ def kernels(data, cosine):
     return ImageKernels(emb, train, cosine)
 
 
-@pytest.mark.parametrize("select", ["grid", "fixed"])
+@pytest.mark.parametrize("tuning", ["grid", "fixed"])
 @pytest.mark.parametrize("method", ["dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned", "mkl-avg", "mkl-ca"])
-def test_methods_recover_pose(data, kernels, method, select):
+def test_methods_recover_pose(data, kernels, method, tuning):
     train, test, emb = data
-    reg = PoseRegressor(method, RegressionSettings(select=select, learned=LearnedSettings(steps=30))).fit(train, kernels)
+    reg = PoseRegressor(method, RegressionSettings(tuning=tuning, learned=LearnedSettings(steps=30))).fit(train, kernels)
     acc = pose_accuracy(reg.predict(test, kernels), test.poses.numpy())
     assert np.median(acc) > 90, (method, np.median(acc))
     if reg.weights_ is not None:
         assert reg.weights_.sum().item() == pytest.approx(1.0)
         assert (reg.weights_ >= 0).all()
     h = reg.hyperparameters()
-    if select == "fixed" and method != "mkl-learned":
+    if tuning == "fixed" and method != "mkl-learned":
         assert h["alpha"] == 0.01 and h["rgb_scale"] == 1.0 and h["depth_scale"] == 1.0
 
 
@@ -45,7 +45,7 @@ def test_grid_selection_is_the_heldout_argmin(data, kernels):
     """The chosen (scales, λ) has the smallest held-out error of the searched table, and refitting
     gsGB by hand at those values gives the same predictions."""
     train, test, _ = data
-    reg = PoseRegressor("gsgb", RegressionSettings(select="grid")).fit(train, kernels)
+    reg = PoseRegressor("gsgb", RegressionSettings(tuning="grid")).fit(train, kernels)
     table = reg.selection_
     grid = reg.search_grid_  # the final axes, after any widening of an edge
     assert len(table) == len(grid["rgb_scale"]) * len(grid["alpha_rel"])
@@ -72,11 +72,11 @@ def test_heldout_schemes_go_through_the_regressor(data, kernels):
     K, G = kernels.train()
     V = angles_to_targets(train.poses)
     for heldout, groups in (("cross-elevation", train.videos), ("kfold", kfold_groups(len(train), 4, 0))):
-        reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout=heldout, cv=4)).fit(train, kernels)
+        reg = PoseRegressor("mkl-m", RegressionSettings(tuning="fixed", heldout=heldout, cv=4)).fit(train, kernels)
         torch.testing.assert_close(reg.weights_, m_measure_weights([K, G], V, alpha=0.01, groups=groups), atol=1e-5, rtol=1e-5)
     # loo M-measure equals the M-measure of exact closed-form leave-one-out MSEs
     mse = torch.stack([loo_residuals(k, V, 0.01).pow(2).sum(-1).mean() for k in (K, G)])
-    reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", heldout="loo")).fit(train, kernels)
+    reg = PoseRegressor("mkl-m", RegressionSettings(tuning="fixed", heldout="loo")).fit(train, kernels)
     torch.testing.assert_close(reg.weights_, m_measure_from_mse(mse))
 
 
@@ -115,14 +115,14 @@ def test_states_of_the_keyword_era_still_load(data, kernels):
     settings (as RegressionSettings) and predicts the same; so does an embedding state whose
     params predate dhog_pose_prior (it followed pose_prior)."""
     train, test, emb = data
-    reg = PoseRegressor("mkl-m", RegressionSettings(select="fixed", alpha=0.02, heldout="kfold", cv=4)).fit(train, kernels)
+    reg = PoseRegressor("mkl-m", RegressionSettings(tuning="fixed", alpha=0.02, heldout="kfold", cv=4)).fit(train, kernels)
     state = reg.to_state()
     state["params"] = {"method": "mkl-m", "alpha": 0.02, "select": "fixed", "alpha_grid": [0.1, 1.0],
                        "heldout": "kfold", "cv": 4, "learned_steps": 300, "learned_lr": 0.05, "seed": 0}
     back = PoseRegressor.from_state(state)
     # that era learned λ and both scales, unbounded
     era = LearnedSettings(learn_alpha=True, learn_bandwidths=True, bounded=False)
-    assert back.settings == RegressionSettings(select="fixed", alpha=0.02, alpha_grid=(0.1, 1.0), heldout="kfold", cv=4,
+    assert back.settings == RegressionSettings(tuning="fixed", alpha=0.02, alpha_grid=(0.1, 1.0), heldout="kfold", cv=4,
                                                learned=era)
     np.testing.assert_array_equal(back.predict(test, kernels), reg.predict(test, kernels))
     old = emb.to_state()
@@ -136,8 +136,8 @@ def test_errors(data, kernels, emb_kwargs, cosine):
         PoseRegressor("mkr").predict(test, kernels)
     with pytest.raises(ValueError, match="unknown method"):
         PoseRegressor("svm").fit(train, kernels)
-    with pytest.raises(ValueError, match="select"):
-        RegressionSettings(select="bayes")
+    with pytest.raises(ValueError, match="tuning"):
+        RegressionSettings(tuning="bayes")
     one_video = train.subset(torch.nonzero(train.videos == 1).flatten())
     emb1 = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(one_video)
     with pytest.raises(ValueError, match="cross-elevation"):

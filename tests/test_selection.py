@@ -106,11 +106,11 @@ def test_grid_search_brackets_an_optimum_outside_the_first_grid(train, emb_kwarg
     the choice equals the argmin of a dense reference search over λ at the chosen scale."""
     kern = ImageKernels(CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train), train, cosine)
     high = tuple(float(x) for x in np.logspace(0, 1, 4))  # 1 ... 10: far too much ridge here
-    reg = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high)).fit(train, kern)
+    reg = PoseRegressor("gsgb", RegressionSettings(tuning="grid", alpha_grid=high)).fit(train, kern)
     assert reg.alpha_rel_ < 1.0 and not reg.edges_["alpha"]
     grid = reg.search_grid_["alpha_rel"]
     assert min(grid) < reg.alpha_rel_ < max(grid)
-    fixed = PoseRegressor("gsgb", RegressionSettings(select="grid", alpha_grid=high, bracket=False))
+    fixed = PoseRegressor("gsgb", RegressionSettings(tuning="grid", alpha_grid=high, widen_at_edges=False))
     fixed.fit(train, kern)
     assert fixed.edges_["alpha"] and fixed.alpha_rel_ == 1.0  # the unwidened search ends on its edge
     best = min((r for r in reg.selection_ if r["rgb_scale"] == reg.rgb_scale_), key=lambda r: r["heldout_error_deg"])
@@ -224,7 +224,7 @@ def test_a_grid_search_does_not_depend_on_the_methods_before_it(train, emb_kwarg
     holds: scales another method's search (or a learned value) added leave the choice and the
     searched grid unchanged. Before, later methods of a run searched the earlier ones' widened axes."""
     emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
-    settings = RegressionSettings(select="grid")
+    settings = RegressionSettings(tuning="grid")
     fresh = PoseRegressor("mkr", settings).fit(train, ImageKernels(emb, train, cosine))
     used = ImageKernels(emb, train, cosine)
     used.add_rgb_scales([2.0**-5, 0.37, 23.0])  # as an earlier search or learned scale leaves it

@@ -80,8 +80,10 @@ def train_main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
     def go():
-        from rgbdpose.config import ConfigError, default_run_dir
+        from rgbdpose.config import ConfigError, check_override, default_run_dir
 
+        for item in args.overrides:
+            check_override(item)
         content = file_content(config_file(args))
         jobs, swept = sweep_jobs(args.overrides, args.multirun)
         rank, world = int(os.environ.get("RANK", "0")), int(os.environ.get("WORLD_SIZE", "1"))
@@ -141,8 +143,10 @@ def eval_main(argv: list[str] | None = None) -> int:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
 
     def go():
-        from rgbdpose.config import ConfigError
+        from rgbdpose.config import ConfigError, check_override
 
+        for item in args.overrides:
+            check_override(item)
         run = Path(args.run)
         path = Path(args.config) if args.config else run / "config.yaml"
         if not path.is_file():

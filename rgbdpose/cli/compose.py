@@ -304,9 +304,9 @@ def file_content(path: Path | None) -> dict:
     if path is None:
         return {}
     # a missing file, a typo or a bad value in it: one line naming the file. A file that asks for
-    # data.root (root_required) is checked with a stand-in root: the command line gives the real one.
+    # data.root (require_root) is checked with a stand-in root: the command line gives the real one.
     raw = OmegaConf.load(path) if path.is_file() else None
-    needs_root = raw is not None and OmegaConf.select(raw, "data.root_required", default=False)
+    needs_root = raw is not None and OmegaConf.select(raw, "data.require_root", default=False)
     load_config(path, ["data.root=<given on the command line>"] if needs_root else None)
     from rgbdpose.config import drop_retired
 

@@ -64,7 +64,7 @@ class DataSettings:
     #: Root of an RGB-D Object dataset (``rgbd-dataset/``); null = render the embedded set.
     root: Optional[str] = None
     #: Set by configs for real data: a null root is then an error, not the embedded set.
-    root_required: bool = False
+    require_root: bool = False
     #: Where rendered data, features and embeddings are cached.
     cache_dir: str = "data_cache"
     #: Categories to read and fit (null = every category found).

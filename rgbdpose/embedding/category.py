@@ -17,7 +17,7 @@ from rgbdpose.embedding.estimators import GlobalEmbedding, LocalFeatureEmbedding
 from rgbdpose.embedding.settings import PAPER_DIMS, EmbeddingSettings
 from rgbdpose.errors import NotFittedError
 from rgbdpose.features.descriptors import FeatureSet
-from rgbdpose.settings import from_config
+from rgbdpose.settings import drop_retired, from_config
 
 __all__ = ["CategoryEmbedding"]
 
@@ -88,8 +88,8 @@ class CategoryEmbedding:
         poses = train.poses if s.pose_prior else None
         self.local_ = LocalFeatureEmbedding(
             n_components=self.gb_dim_,
-            sigma_x=s.sigma_x,
-            sigma_f=s.sigma_f,
+            sigma_x=s.spatial_bandwidth,
+            sigma_f=s.feature_bandwidth,
             n_neighbors=s.n_neighbors,
             alpha=s.spatial_weight,
             pose_prior=s.pose_prior,
@@ -149,6 +149,7 @@ class CategoryEmbedding:
         params.setdefault("dhog_pose_prior", None)
         if "alpha" in params:
             params["spatial_weight"] = params.pop("alpha")
+        params = drop_retired(params, "in a saved embedding", "embedding.")  # sigma_x, sigma_f: renamed
         obj = cls(from_config(EmbeddingSettings, params), seed=seed)
         obj.local_ = LocalFeatureEmbedding.from_state(state["local"])
         obj.global_ = GlobalEmbedding.from_state(state["global"])

@@ -28,10 +28,10 @@ class EmbeddingSettings:
     gb_dim: Any = setting(PAPER_DIMS["gb_dim"], check=positive_or("auto", integer=True))
     #: Dimensions of the dHOG embedding (the paper's 75; auto = the largest that fits a small category).
     dhog_dim: Any = setting(PAPER_DIMS["dhog_dim"], check=positive_or("auto", integer=True))
-    #: Spatial affinity bandwidth, in crop-normalised coordinates ([0, 1]).
-    sigma_x: float = setting(0.25, check=positive)
-    #: Feature affinity bandwidth: a number, or "median" (median kNN distance).
-    sigma_f: Any = setting(1.1, check=positive_or("median"))
+    #: Spatial affinity bandwidth (the paper's σ_x), in crop-normalised coordinates ([0, 1]).
+    spatial_bandwidth: float = setting(0.25, check=positive)
+    #: Feature affinity bandwidth (the paper's σ_f): a number, or "median" (median kNN distance).
+    feature_bandwidth: Any = setting(1.1, check=positive_or("median"))
     #: Inter-image neighbours of each local feature in the local-feature graph (kNN, symmetrised).
     n_neighbors: int = setting(10, check=positive_int)
     #: Weight of the intra-image spatial affinity against the inter-image feature affinity (the

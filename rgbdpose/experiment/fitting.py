@@ -62,7 +62,7 @@ class GroupFit:
 
 def kernel_settings(cfg: Config) -> KernelSettings:
     """The kernel stage's settings; the scale grid only matters when methods select on it."""
-    return cfg.kernels if cfg.regression.select == "grid" else replace(cfg.kernels, scale_grid=())
+    return cfg.kernels if cfg.regression.tuning == "grid" else replace(cfg.kernels, scale_grid=())
 
 
 def build_regressor(method: str, cfg: Config) -> PoseRegressor:
@@ -75,14 +75,19 @@ def build_regressor(method: str, cfg: Config) -> PoseRegressor:
 APPROX_KNN_BACKEND = "faiss-hnsw"
 
 
+#: Embedding settings renamed since caches were keyed by them: new name -> the name in the key.
+CACHE_NAMES = {"spatial_weight": "alpha", "spatial_bandwidth": "sigma_x", "feature_bandwidth": "sigma_f"}
+
+
 def _cache_settings(settings: dict) -> dict:
     """Settings that key the embedding cache: a later setting at its neutral default (None) is left
     out, so that caches made before it existed stay valid. An approximate-search embedding also
     names its search backend (the faiss HNSW search replaced an older approximate one, so its
     graphs differ); exact-search embeddings keep their old keys."""
     out = {k: v for k, v in settings.items() if not (k == "dhog_pose_prior" and v is None)}
-    # embedding.spatial_weight was embedding.alpha: keyed by its old name, so caches stay valid
-    out = {("alpha" if k == "spatial_weight" else k): v for k, v in out.items()}
+    # keyed by the names the caches were made with, so they stay valid: embedding.spatial_weight
+    # was embedding.alpha, spatial_bandwidth and feature_bandwidth were sigma_x and sigma_f
+    out = {CACHE_NAMES.get(k, k): v for k, v in out.items()}
     if settings.get("knn") == "approx":
         out["knn_backend"] = APPROX_KNN_BACKEND
     return out

@@ -107,7 +107,8 @@ def _feature_key_settings(settings: FeatureSettings) -> dict:
     d = settings.to_dict()
     if d["local"] == "gb":
         del d["local"], d["sift_patch"]
-    return d
+    # keyed by the names the caches were made with (renamed 2026-12-22), so they stay valid
+    return {{"gb_blur_slope": "gb_alpha", "gb_blur_base": "gb_beta"}.get(k, k): v for k, v in d.items()}
 
 
 def feature_description(ds: RGBDObjectDataset, idx: list[int], cfg: Config) -> dict:

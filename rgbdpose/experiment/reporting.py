@@ -51,7 +51,7 @@ _HPARAMS: dict[str, tuple[str, Callable]] = {
     "knn": ("embedding.knn", str),
     "set_kernel": ("kernels.set_kernel", str),
     "rff_frequencies": ("kernels.rff_frequencies", int),
-    "select": ("regression.select", str),
+    "tuning": ("regression.tuning", str),
     "train_rows": ("kernels.train_rows", str),
     "depth_features": ("kernels.depth_features", str),
     "dhog_pose_prior": ("embedding.dhog_pose_prior", str),

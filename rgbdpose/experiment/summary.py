@@ -29,7 +29,7 @@ NOTES = {
     "std_over_categories": "std across categories of the per-category mean",
     "symmetry_aware": "delta to the nearest symmetric-equivalent angle (symmetry.json)",
     "hyperparameters": "per method and group: alpha, the ridge λ (absolute), bandwidth scales, kernel weights, "
-    "chosen on the training videos only (regression.select)",
+    "chosen on the training videos only (regression.tuning)",
     "oracle": "best fixed eta_rgb per group chosen on the TEST video: an upper bound, not a method",
     "kernel_stats": "off-diagonal mean/std/min/max of the training kernels K, G and of the test rows",
     "selection_edges": "chosen values (alpha, scales) on an edge of their final search axis, per method; an "

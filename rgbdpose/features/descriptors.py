@@ -114,7 +114,7 @@ def compute_features(batch: dict, settings: FeatureSettings = FeatureSettings())
             if s.local == "sift":
                 d = sift_descriptors(rgb[sl], k, v, patch_size=sift_side)
             else:
-                d = geometric_blur(rgb[sl], k, v, alpha=s.gb_alpha, beta=s.gb_beta, radii=radii, points=DEFAULT_POINTS)
+                d = geometric_blur(rgb[sl], k, v, alpha=s.gb_blur_slope, beta=s.gb_blur_base, radii=radii, points=DEFAULT_POINTS)
         with stage("dhog"):
             h = dhog(
                 depth[sl],

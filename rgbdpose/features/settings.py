@@ -22,10 +22,11 @@ class FeatureSettings:
     n_keypoints: int = setting(45, check=positive_int)
     #: Smallest distance (px, in the crop_size frame) between two keypoints.
     min_distance: int = 5
-    #: Geometric Blur's blur growth: sigma = gb_alpha * r + gb_beta (Berg & Malik 2001).
-    gb_alpha: float = 0.5
-    #: Geometric Blur's base blur (px): the beta of sigma = gb_alpha * r + gb_beta.
-    gb_beta: float = 1.0
+    #: Geometric Blur's blur growth with the distance r from the centre: the α of Berg & Malik's
+    #: (2001) σ = α r + β.
+    gb_blur_slope: float = 0.5
+    #: Geometric Blur's base blur (px): the β of σ = α r + β.
+    gb_blur_base: float = 1.0
     #: Crop size at which Berg's radii (0, 4, 8, 16, 32, 50) px apply; scaled for crop_size.
     gb_reference_size: int = 96
     #: The dHOG grid (cells x cells) and its orientation bins (the paper's 9 x 9).

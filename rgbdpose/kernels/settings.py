@@ -23,7 +23,7 @@ class KernelSettings:
     #: center: cosine, then centring in feature space (both kernels).
     normalize: Literal["cosine", "none", "trace", "center"] = "none"
     #: Bandwidths are the median heuristic times these factors (the fixed values; with
-    #: regression.select=grid each method chooses among scale_grid on held-out training data).
+    #: regression.tuning=grid each method chooses among scale_grid on held-out training data).
     rgb_bandwidth_scale: float = setting(1.0, check=positive)
     #: The depth kernel G's bandwidth as a multiple of its median heuristic.
     depth_bandwidth_scale: float = setting(1.0, check=positive)

@@ -5,14 +5,14 @@ stored as given, ``fit`` returns ``self``, fitted state ends in ``_``. It takes 
 :class:`rgbdpose.kernels.stage.ImageKernels` (shared by every method) and never builds an
 embedding or a kernel itself.
 
-Per method, with ``select="grid"`` (the default), λ and the bandwidth scales of the kernels
+Per method, with ``tuning="grid"`` (an option; the default is ``"fixed"``), λ and the bandwidth scales of the kernels
 the method uses are chosen on held-out *training* data (the cross-elevation scheme: fit on one
 training elevation, score the other), never on the test video: the score is the mean angular
 error of the held-out predictions. λ is searched relative to the mean diagonal of the kernel
 being regularised, because MKR's effective kernel K Kᵀ + G Gᵀ is on another scale than a
 normalised kernel (for cosine-normalised kernels the two coincide). Each (scales) candidate
 costs one eigendecomposition per held-out fit; every λ then follows from it
-(:func:`rgbdpose.regression.heldout.ridge_path_predictions`). ``select="fixed"`` keeps the
+(:func:`rgbdpose.regression.heldout.ridge_path_predictions`). ``tuning="fixed"`` keeps the
 configured λ and scales (the ablation row of the fixed-λ protocol).
 
 ``"mkl-learned"`` learns η (on the simplex) and, with ``learn_alpha`` / ``learn_bandwidths``,
@@ -52,7 +52,7 @@ class PoseRegressor:
             weights, paper eq. 4), ``"mkl-learned"``, ``"mkl-avg"`` (equal weights),
             ``"mkl-ca"`` (centred alignment), and the nearest-pose baselines.
         settings: :class:`rgbdpose.regression.settings.RegressionSettings`: the selection mode
-            (``select="grid"``: λ and scales chosen on held-out training data; ``"fixed"``),
+            (``tuning="grid"``: λ and scales chosen on held-out training data; ``"fixed"``),
             the relative λ grid, the fixed λ (also learned MKL's start), the held-out scheme
             and the learned-MKL optimiser.
         seed: seeds the k-fold split.
@@ -112,7 +112,7 @@ class PoseRegressor:
                     seen.update({(r, d, a): (e, w) for a, e, w in zip(todo, err, ws)})
             cands = [(r, d, a) for r, d in itertools.product(r_axis, d_axis) for a in rel]
             best = min(cands, key=lambda c: seen[c][0])  # the first of equals, in grid order
-            if not self.settings.bracket:
+            if not self.settings.widen_at_edges:
                 break
             grown = False
             wider = widen_axis(rel, best[2], a_lo, a_hi, step, 3)
@@ -293,5 +293,5 @@ def _flat_params(p: dict) -> dict:
     """The settings of a checkpoint written when PoseRegressor took loose keyword arguments."""
     learned = {"steps": p["learned_steps"], "learn_alpha": p.get("learn_alpha", True),
                "learn_bandwidths": p.get("learn_bandwidths", True)}
-    return {"select": p.get("select", "fixed"), "alpha_grid": p.get("alpha_grid", RegressionSettings().alpha_grid),
+    return {"tuning": p.get("select", "fixed"), "alpha_grid": p.get("alpha_grid", RegressionSettings().alpha_grid),
             "alpha": p["alpha"], "heldout": p["heldout"], "cv": p["cv"], "learned": learned}

@@ -100,10 +100,11 @@ class RegressionSettings:
     #: grid: every method chooses λ (relative to its kernel's mean diagonal, from alpha_grid)
     #: and the bandwidth scales of its kernels on the held-out training error; fixed: λ = alpha
     #: and the fixed bandwidth scales for every method (the earlier protocol).
-    select: Literal["grid", "fixed"] = "fixed"
-    #: The λ grid of select=grid (relative to each kernel's mean diagonal).
+    tuning: Literal["grid", "fixed"] = "fixed"
+    #: The λ grid of tuning=grid (relative to each kernel's mean diagonal).
     alpha_grid: Tuple[float, ...] = setting(DEFAULT_ALPHA_GRID, check=positive_list)
-    #: Ridge penalty λ with select=fixed, and the start of learned MKL's λ.
+    #: The ridge penalty λ (alpha, as in scikit-learn's KernelRidge) with tuning=fixed, and the
+    #: start of learned MKL's λ.
     alpha: float = setting(0.01, check=positive)
     #: Held-out scheme of the selection, MKL-M and learned weights: cross-elevation (fit on one
     #: training elevation, score the other) | loo (exact leave-one-out) | kfold (cv folds).
@@ -112,7 +113,7 @@ class RegressionSettings:
     cv: int = setting(5, check=positive_int)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.search.SEARCH_LIMITS).
-    bracket: bool = True
+    widen_at_edges: bool = True
     learned: LearnedSettings = field(default_factory=LearnedSettings)
     #: mkl-ard's optimiser and guard (docs/learning.md): Adam steps from mkl-learned's solution,
     #: early-stopped on the monitor split. Few steps by default: one step costs seconds at 300

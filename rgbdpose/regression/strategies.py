@@ -5,7 +5,7 @@ A row of :data:`rgbdpose.regression.registry.REGISTRY` names its method and hold
 * a **weighting** (how the (rgb, depth) kernel weights η are obtained;
   :mod:`rgbdpose.regression.weightings`);
 * a **search** (how the hyperparameters are chosen): :class:`GridSearch` (λ and the scales on
-  held-out training data under ``regression.select=grid``, else the configured values),
+  held-out training data under ``regression.tuning=grid``, else the configured values),
   :class:`LearnedSearch` (η, λ and the scales by gradient descent), :class:`ARDSearch` (after
   it, one bandwidth per embedding dimension), :class:`DepthBranchSearch` (the depth branch from
   the dHOG descriptor on) or :class:`ConfiguredSearch` (the configured values; the nearest-pose
@@ -102,16 +102,16 @@ class ConfiguredSearch(Search):
 
 @dataclass(frozen=True)
 class GridSearch(Search):
-    """``regression.select=grid``: λ and the scales of the kernels the method reads, on held-out
-    training data over a grid that brackets its optimum; ``select=fixed``: the configured values."""
+    """``regression.tuning=grid``: λ and the scales of the kernels the method reads, on held-out
+    training data over a grid that brackets its optimum; ``tuning=fixed``: the configured values."""
 
     name: ClassVar[str] = "grid"
 
     def reads_heldout(self, settings):
-        return settings.select == "grid"
+        return settings.tuning == "grid"
 
     def run(self, reg, kernels, V, folds):
-        if reg.settings.select != "grid":
+        if reg.settings.tuning != "grid":
             return _configured(reg, kernels, V, folds)
         search = reg._grid_search(kernels, V, folds)
         best = search["best"]

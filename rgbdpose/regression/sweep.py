@@ -22,7 +22,7 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
               *, seed: int = 0, folds: FoldKernels | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Test predictions for fixed weights η = (η_rgb, 1 − η_rgb) over a grid, at the fixed scales.
 
-    For each η, λ is chosen on held-out training data (``settings.select="grid"``) or fixed;
+    For each η, λ is chosen on held-out training data (``settings.tuning="grid"``) or fixed;
     only the *reader* of the result may look at test accuracy (the oracle of the weight-sweep
     figure). The held-out errors come from ``folds`` (as in :meth:`PoseRegressor.fit`; None:
     shared folds of ``settings.heldout``) on the relative λ grid as given.
@@ -30,7 +30,7 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
     Returns:
         ``(len(eta_grid), m)`` predicted degrees, and the ``(len(eta_grid),)`` λ used.
     """
-    select = settings.select
+    select = settings.tuning
     V = angles_to_targets(train.poses.double()).to(kernels.device)
     K, G = kernels.train()
     Kt, Gt = kernels.test(test)
