@@ -43,7 +43,7 @@ from rgbdpose.cache import StageCache, cache_key  # noqa: E402
 from rgbdpose.config import load_config  # noqa: E402
 from rgbdpose.experiment.artifacts import EMBEDDING_VERSION, FEATURES_VERSION  # noqa: E402
 from rgbdpose.experiment.environment import Timer  # noqa: E402
-from rgbdpose.experiment.fitting import _embed, fold_kernels, kernel_settings  # noqa: E402
+from rgbdpose.experiment.fitting import embed_group, fold_kernels, kernel_settings  # noqa: E402
 from rgbdpose.experiment.inputs import feature_description, load_features, open_datasets, resolve_data_root, split_groups  # noqa: E402
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
 from rgbdpose.regression.registry import names  # noqa: E402
@@ -90,7 +90,7 @@ def main(argv=None) -> None:
     test, _ = load_features(test_ds, te, f"{args.category}-test", cfg, fcache, cpu)
     ecache = StageCache(cfg.data.cache_dir, "embeddings", EMBEDDING_VERSION)
     fkey = cache_key(feature_description(train_ds, tr, cfg))
-    emb, _, _ = _embed(args.category, train, cfg, ecache, fkey)
+    emb, _, _ = embed_group(args.category, train, cfg, ecache, fkey)
 
     grid_settings = kernel_settings(cfg)
     one = type(grid_settings)(**{**grid_settings.to_dict(), "scale_grid": ()})

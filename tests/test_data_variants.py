@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from rgbdpose.data.objects import (CATEGORY_SYMMETRY, DEFAULT_CATEGORIES, STRIPED_CATEGORIES, _part_points,
+from rgbdpose.data.objects import (CATEGORY_SYMMETRY, DEFAULT_CATEGORIES, STRIPED_CATEGORIES, part_points,
                                    make_instance)
 from rgbdpose.data.settings import EmbeddedSetSettings
 from rgbdpose.data.turntable import ensure_turntable
@@ -54,7 +54,7 @@ def test_stripes_stand_under_one_disparity_step_and_break_the_symmetry(category)
         assert len(stripes) == 3 and body.kind == "cylinder"
         r = body.dims[0]
         for p in stripes:
-            pts = _part_points(p)
+            pts = part_points(p)
             radial = np.hypot(pts[:, 0], pts[:, 1])
             assert radial.max() - r < step  # the depth sensor cannot resolve a stripe
             assert radial.min() > r - 1e-9 or radial.max() > r  # on the surface, not inside

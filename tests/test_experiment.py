@@ -160,14 +160,14 @@ def test_guarded_histories_reach_tensorboard_beside_their_start(tmp_path):
     """mkl-ard / mkl-depth-e2e histories: objective and monitor side by side, the mkl-learned start apart."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    from rgbdpose.experiment.reporting import _log_history
+    from rgbdpose.experiment.reporting import log_history
     from rgbdpose.report import TensorBoardLogger
 
     hist = {"objective": [0.5, 0.4, 0.45], "monitor": [0.6, 0.55, 0.58], "penalty": [0.0] * 3, "lr": [0.05] * 3,
             "weights": [[0.5, 0.5], [0.6, 0.4], [0.7, 0.3]], "rgb_log_scales": [[0.0, 0.1]] * 3,
             "best_step": 1, "stopped_step": 2, "start": {"loss": [1.0, 0.9], "weights": [[0.5, 0.5], [0.4, 0.6]]}}
     with TensorBoardLogger(tmp_path / "tb") as tb:
-        _log_history(tb, hist, "MKL-ARD/duck", ("rgb", "depth"))
+        log_history(tb, hist, "MKL-ARD/duck", ("rgb", "depth"))
     ea = EventAccumulator(str(tmp_path / "tb"), size_guidance={"scalars": 0})
     ea.Reload()
     assert [e.value for e in ea.Scalars("MKL-ARD/duck/monitor")] == pytest.approx(hist["monitor"])
@@ -349,11 +349,11 @@ def test_threads_are_applied_at_run_start_printed_and_restored(monkeypatch, tmp_
         for value, expected in ((1, 1), (3, 3), ("auto", len(os.sched_getaffinity(0)))):
             lines = []
             cfg = load_config(None, [f"threads={value}", f"out={tmp_path / 'run'}", "progress=false"])
-            run = runner._start(cfg, lines.append)
+            run = runner.start_run(cfg, lines.append)
             assert torch.get_num_threads() == expected == run.threads
             assert f"{expected} thread(s) each" in lines[0]
         torch.set_num_threads(2)
-        runner._start(load_config(None, [f"out={tmp_path / 'run'}"]), lambda *_: None)
+        runner.start_run(load_config(None, [f"out={tmp_path / 'run'}"]), lambda *_: None)
         assert torch.get_num_threads() == 2  # null leaves torch's setting alone
     finally:
         torch.set_num_threads(before)
@@ -427,24 +427,24 @@ def test_cache_keys_change_only_for_sift_and_the_approximate_search(tmp_path):
     """The merge of faiss and SIFT (and the rename of embedding.alpha) keeps every older feature and exact-search embedding key:
     the new settings join a key only when they change what is cached."""
     from rgbdpose.cache import cache_key
-    from rgbdpose.experiment.fitting import _cache_settings
-    from rgbdpose.experiment.inputs import _feature_key_settings
+    from rgbdpose.experiment.fitting import cache_settings
+    from rgbdpose.experiment.inputs import feature_key_settings
 
     # The fields of FeatureSettings before features.local / sift_patch existed (main at 85566ce).
     old_fields = {"batch_size", "dhog_block_norm", "dhog_cells", "dhog_orientations", "gb_alpha", "gb_beta",
                   "gb_reference_size", "min_distance", "n_keypoints"}
-    gb = _feature_key_settings(_cfg(tmp_path, tmp_path / "o").features)
+    gb = feature_key_settings(_cfg(tmp_path, tmp_path / "o").features)
     assert set(gb) == old_fields
-    assert _feature_key_settings(_cfg(tmp_path, tmp_path / "o", ["features.sift_patch=24"]).features) == gb
-    sift = _feature_key_settings(_cfg(tmp_path, tmp_path / "o", ["features.local=sift"]).features)
+    assert feature_key_settings(_cfg(tmp_path, tmp_path / "o", ["features.sift_patch=24"]).features) == gb
+    sift = feature_key_settings(_cfg(tmp_path, tmp_path / "o", ["features.local=sift"]).features)
     assert sift == {**gb, "local": "sift", "sift_patch": 40}
 
     exact = _cfg(tmp_path, tmp_path / "o").embedding.to_dict()
-    assert exact["knn"] == "exact" and "knn_backend" not in _cache_settings(exact)
+    assert exact["knn"] == "exact" and "knn_backend" not in cache_settings(exact)
     # keyed by the names the caches were made with
     old_names = {"spatial_weight": "alpha", "spatial_bandwidth": "sigma_x", "feature_bandwidth": "sigma_f"}
-    assert _cache_settings(exact) == {old_names.get(k, k): v for k, v in exact.items()
+    assert cache_settings(exact) == {old_names.get(k, k): v for k, v in exact.items()
                                       if not (k == "dhog_pose_prior" and v is None)}
     approx = {**exact, "knn": "approx"}
-    assert _cache_settings(approx) == {**_cache_settings(exact), "knn": "approx", "knn_backend": "faiss-hnsw"}
-    assert cache_key(_cache_settings(approx)) != cache_key({**_cache_settings(exact), "knn": "approx"})
+    assert cache_settings(approx) == {**cache_settings(exact), "knn": "approx", "knn_backend": "faiss-hnsw"}
+    assert cache_key(cache_settings(approx)) != cache_key({**cache_settings(exact), "knn": "approx"})

@@ -129,10 +129,10 @@ def test_cuda_matches_cpu():
 
 @pytest.mark.parametrize("n", [2, 3, 10, 11, 1000, 1001])
 def test_median_is_torch_quantile_to_the_bit_and_numpy_median(n):
-    from rgbdpose.kernels.image import _median
+    from rgbdpose.kernels.image import even_median
 
     g = torch.Generator().manual_seed(n)
     for dt in (torch.float32, torch.float64):
         x = torch.rand(n, generator=g, dtype=dt)
-        assert float(_median(x)) == float(torch.quantile(x, 0.5))
-        assert float(_median(x)) == pytest.approx(float(np.median(x.numpy())), rel=1e-6)
+        assert float(even_median(x)) == float(torch.quantile(x, 0.5))
+        assert float(even_median(x)) == pytest.approx(float(np.median(x.numpy())), rel=1e-6)

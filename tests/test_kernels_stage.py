@@ -251,7 +251,7 @@ def test_widening_refit_folds_makes_no_pass_over_the_whole_set(data, emb_kwargs,
     before = full.passes
     fk.add_rgb_scales([8.0])
     assert full.passes == before  # nothing computed on the whole set
-    assert all(8.0 in kern._rgb for _, _, kern, _ in folds)  # the folds have the new scale
+    assert all(8.0 in kern.rgb_scales() for _, _, kern, _ in folds)  # the folds have the new scale
     K8 = full.train(8.0)[0]  # made on demand
     assert full.passes == before + 1
     torch.testing.assert_close(K8, ImageKernels(emb, train, cosine).train(8.0)[0], rtol=0, atol=0)
@@ -259,7 +259,7 @@ def test_widening_refit_folds_makes_no_pass_over_the_whole_set(data, emb_kwargs,
     shared = FoldKernels.shared(full, train.videos)
     n = full.passes
     shared.add_rgb_scales([16.0])
-    assert full.passes == n + 1 and full._rgb[16.0][0] is not None
+    assert full.passes == n + 1 and 16.0 in full.rgb_scales(computed=True)
 
 
 @pytest.mark.parametrize("scale", [1.0, 2.0])
@@ -269,7 +269,7 @@ def test_a_stage_with_slopes_answers_a_gradient_at_its_nodes_without_a_pass(data
     makes one."""
     train, test, emb = data
     plain, sloped = ImageKernels(emb, train, cosine), ImageKernels(emb, train, cosine, slopes=True)
-    assert scale in plain._rgb and scale in sloped._rgb  # nodes of the stage (the scale grid)
+    assert scale in plain.rgb_scales() and scale in sloped.rgb_scales()  # nodes of the stage (the scale grid)
     plain.test(test), sloped.test(test)
     n_plain, n_sloped = plain.passes, sloped.passes
     K0, Kt0, g0 = _learn_step(plain, test, scale)
@@ -293,16 +293,16 @@ def test_folds_from_the_shared_neighbour_search_equal_their_own_searches(data, e
     import rgbdpose.embedding.graph as graph_mod
     import rgbdpose.embedding.out_of_sample as oos_mod
     from rgbdpose.config import Config
-    from rgbdpose.experiment.fitting import _embed, _fold_blocks, fold_kernels
+    from rgbdpose.experiment.fitting import embed_group, fold_blocks, fold_kernels
 
     train, _, _ = data
     cfg = replace(Config(), embedding=EmbeddingSettings(**emb_kwargs))
-    blocks = _fold_blocks(train, cfg)
+    blocks = fold_blocks(train, cfg)
     assert torch.equal(blocks, train.videos.long())  # cross-elevation: a fold per video
     cache = StageCache(tmp_path / "e", "embeddings", "t")
-    shared, _, reused = _embed("obj", train, cfg, cache, "k", blocks=blocks)
+    shared, _, reused = embed_group("obj", train, cfg, cache, "k", blocks=blocks)
     assert not reused and shared.local_.block_neighbours_ is not None
-    again, _, reused = _embed("obj", train, cfg, cache, "k", blocks=blocks)
+    again, _, reused = embed_group("obj", train, cfg, cache, "k", blocks=blocks)
     assert reused and again.local_.block_neighbours_ is None  # a cached state holds no lists
     plain = CategoryEmbedding(cfg.embedding).fit(train)
     assert torch.equal(shared.train_embeddings()[0], plain.train_embeddings()[0])

@@ -115,7 +115,7 @@ def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, 
     ard = regs["mkl-ard"]
     h = ard.hyperparameters()["learned"]
     assert h["steps_taken"] == 3 and len(ard.history_["objective"]) == 4
-    assert len(ard.learned_["rgb_log_scales"]) == kernels._Y.shape[-1]
+    assert len(ard.learned_["rgb_log_scales"]) == kernels.visual_coordinates.shape[-1]
     est = ARDPoseRegressor(ARDSettings(guard=ard.settings.ard, normalize="cosine")).fit(
         fold_coordinates_of(ard.folds_for(train, kernels)), coordinates_of(kernels), train.poses,
         ARDStart.from_regressor(regs["mkl-learned"]))
@@ -132,7 +132,7 @@ def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(syntheti
 
     from rgbdpose.regression.depth_branch import DepthBranchRegressor, DepthBranchStart, DepthFold
     from rgbdpose.regression.pose import PoseRegressor
-    from rgbdpose.regression.strategies import _branch_settings
+    from rgbdpose.regression.strategies import branch_settings
 
     regs, kernels, train, test = _fit_pair(synthetic_split, cosine, method="mkl-depth-e2e", steps=4)
     reg = regs["mkl-depth-e2e"]
@@ -142,7 +142,7 @@ def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(syntheti
     # the same fit by the estimator of rgbdpose.regression.depth_branch
     x, folds = train.dhog.double(), reg.folds_for(train, kernels)
     pairs = folds.pairs(1.0, None)
-    est = DepthBranchRegressor(_branch_settings(reg, kernels)).fit(
+    est = DepthBranchRegressor(branch_settings(reg, kernels)).fit(
         [DepthFold(tr, ho, x[tr], x[ho], train.poses[tr]) for tr, ho, _, _ in pairs], x, train.poses,
         DepthBranchStart(alpha=reg.settings.alpha), visual=[(ktr[0], kho[0]) for _, _, ktr, kho in pairs],
         visual_train=kernels.train(1.0, None)[0])
@@ -203,7 +203,7 @@ def test_ard_on_folds_with_fewer_embedding_dimensions_than_the_whole_set(synthet
     from rgbdpose.kernels.stage import ImageKernels
     from rgbdpose.regression.pose import PoseRegressor
     from rgbdpose.regression.settings import GuardSettings, LearnedSettings, RegressionSettings
-    from rgbdpose.regression.strategies import _pad_log_scales
+    from rgbdpose.regression.strategies import pad_log_scales
 
     train, test, _ = synthetic_split
     cfg = replace(Config(), embedding=EmbeddingSettings(**{**emb_kwargs, "dhog_dim": "auto"}))
@@ -211,24 +211,24 @@ def test_ard_on_folds_with_fewer_embedding_dimensions_than_the_whole_set(synthet
         emb = CategoryEmbedding(cfg.embedding).fit(train)
     kernels = ImageKernels(emb, train, cfg.kernels)
     folds = fold_kernels("obj", train, kernels, cfg, StageCache(tmp_path, "embeddings", "t"), "k")
-    fold_dims = folds.folds[0][2]._Z.shape[-1]
-    assert fold_dims < kernels._Z.shape[-1]  # the case: 29 against 59 here
+    fold_dims = folds.folds[0][2].depth_coordinates.shape[-1]
+    assert fold_dims < kernels.depth_coordinates.shape[-1]  # the case: 29 against 59 here
     settings = RegressionSettings(learned=LearnedSettings(steps=10, scale_evaluations=2, learn_alpha=True, learn_bandwidths=True),
                                   ard=GuardSettings(steps=2, patience=None, monitor_sectors=0))
     ard = PoseRegressor("mkl-ard", settings).fit(train, kernels, folds)
     u = ard.learned_["depth_log_scales"]
-    assert u.shape == (kernels._Z.shape[-1],)
+    assert u.shape == (kernels.depth_coordinates.shape[-1],)
     start = math.log(ard.learned_["start"]["depth_scale"])
     assert torch.all(u[fold_dims:] == start) and not torch.all(u[:fold_dims] == start)
     assert ard.predict(test, kernels).shape == (len(test),)
-    torch.testing.assert_close(_pad_log_scales(torch.tensor([1.0, 2.0]), 4, 0.5), torch.tensor([1.0, 2.0, 0.5, 0.5]))
+    torch.testing.assert_close(pad_log_scales(torch.tensor([1.0, 2.0]), 4, 0.5), torch.tensor([1.0, 2.0, 0.5, 0.5]))
 
 
 def test_mean_diagonals_without_the_full_kernels():
     """The λ scales of the grid's candidates, from diagonals and row norms: MKR's equals the mean
     diagonal of M Mᵀ to rounding, a weighted sum's equals it exactly."""
     from rgbdpose.regression.mkl import weighted_sum
-    from rgbdpose.regression.weightings import _combined_mean_diag, mean_diag, mkr_effective, mkr_mean_diag
+    from rgbdpose.regression.weightings import combined_mean_diag, mean_diag, mkr_effective, mkr_mean_diag
 
     g = torch.Generator().manual_seed(3)
     X, Z = torch.randn(40, 6, generator=g, dtype=torch.float64), torch.randn(40, 3, generator=g, dtype=torch.float64)
@@ -236,4 +236,4 @@ def test_mean_diagonals_without_the_full_kernels():
     assert mkr_mean_diag(K, G) == pytest.approx(mean_diag(mkr_effective(K, G)), rel=1e-14)
     for w in ([0.3, 0.7], [1.0, 0.0], [0.05, 0.95]):
         w = torch.tensor(w, dtype=torch.float64)
-        assert _combined_mean_diag(K, G, w) == mean_diag(weighted_sum([K, G], w))
+        assert combined_mean_diag(K, G, w) == mean_diag(weighted_sum([K, G], w))

@@ -116,7 +116,7 @@ def _mesh_vertices(rel: str) -> np.ndarray:
     return _MESH_CACHE[rel]
 
 
-def _part_points(part: Part) -> np.ndarray:
+def part_points(part: Part) -> np.ndarray:
     """Points whose hull bounds the part, in the object frame."""
     if part.kind == "mesh":
         local = _mesh_vertices(part.mesh) * np.asarray(part.dims)
@@ -348,7 +348,7 @@ def make_textureless(spec: ObjectSpec) -> ObjectSpec:
     Labels, logos, stickers, wheels and handles in a second colour disappear with it: the
     yaw of such an object is then told by its geometry (and shading) alone.
     """
-    vol = [float(np.prod(np.ptp(_part_points(p_), axis=0))) for p_ in spec.parts]
+    vol = [float(np.prod(np.ptp(part_points(p_), axis=0))) for p_ in spec.parts]
     rgba = spec.parts[int(np.argmax(vol))].rgba
     parts = tuple(dataclasses.replace(p_, rgba=rgba, texture=False) for p_ in spec.parts)
     return dataclasses.replace(spec, parts=parts)
@@ -364,7 +364,7 @@ def make_instance(category: str, instance: int, seed: int, textureless: bool = F
     rng = np.random.default_rng([seed, _key(category), instance])
     parts = tuple(_build(category, rng))
     ref = float(rng.uniform(0, 360))
-    pts = np.concatenate([_part_points(p_) for p_ in parts])
+    pts = np.concatenate([part_points(p_) for p_ in parts])
     lo, hi = pts.min(0), pts.max(0)
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])])
     spec = ObjectSpec(category, instance, parts, CATEGORY_SYMMETRY[category], ref, corners)

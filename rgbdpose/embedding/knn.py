@@ -281,12 +281,12 @@ def approximate_knn(
     if bool(short.any()):
         q = short.nonzero(as_tuple=True)[0]
         _, nbr[q] = knn_search(xc[q], xc, k, g[q], g, search_dtype=None)
-    d2 = _pair_sq_dist(x, nbr.to(x.device))
+    d2 = pair_sq_dist(x, nbr.to(x.device))
     d2, o = d2.sort(dim=1)
     return d2, nbr.to(x.device).gather(1, o)
 
 
-def _pair_sq_dist(x: Tensor, nbr: Tensor, chunk_elements: int = 1 << 22) -> Tensor:
+def pair_sq_dist(x: Tensor, nbr: Tensor, chunk_elements: int = 1 << 22) -> Tensor:
     """Exact ``||x_i - x_nbr[i, j]||^2`` in the input dtype, ``(M, k)``.
 
     As ``|a|^2 + |b|^2 - 2 a.b`` over row blocks: the gathered ``(rows, k, F)`` neighbour block

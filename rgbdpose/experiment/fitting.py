@@ -79,7 +79,7 @@ APPROX_KNN_BACKEND = "faiss-hnsw"
 CACHE_NAMES = {"spatial_weight": "alpha", "spatial_bandwidth": "sigma_x", "feature_bandwidth": "sigma_f"}
 
 
-def _cache_settings(settings: dict) -> dict:
+def cache_settings(settings: dict) -> dict:
     """Settings that key the embedding cache: a later setting at its neutral default (None) is left
     out, so that caches made before it existed stay valid. An approximate-search embedding also
     names its search backend (the faiss HNSW search replaced an older approximate one, so its
@@ -102,7 +102,7 @@ def kernel_weights(reg: PoseRegressor) -> dict | None:
 
 def _embedding_key(cfg: Config, feature_key: str, fold: dict | None) -> dict:
     """What an embedding depends on (its cache key; the kernel cache's key builds on it)."""
-    key = {"features": feature_key, "settings": _cache_settings(cfg.embedding.to_dict()), "seed": cfg.seed}
+    key = {"features": feature_key, "settings": cache_settings(cfg.embedding.to_dict()), "seed": cfg.seed}
     if fold is not None:
         key["fold"] = fold
     return key
@@ -112,7 +112,7 @@ def _stage_name(group: str, fold: dict | None) -> str:
     return group if fold is None else f"{group}-fold-{fold['scheme']}-{fold['label']}"
 
 
-def _embed(group: str, train: FeatureSet, cfg: Config, cache: StageCache, feature_key: str,
+def embed_group(group: str, train: FeatureSet, cfg: Config, cache: StageCache, feature_key: str,
            fold: dict | None = None, blocks=None, local_neighbours=None) -> tuple:
     """The group's embedding (or, with ``fold``, that of a held-out fold's training part), cached.
 
@@ -188,7 +188,7 @@ class KernelStores:
         return fresh
 
 
-def _fold_blocks(train: FeatureSet, cfg: Config):
+def fold_blocks(train: FeatureSet, cfg: Config):
     """The held-out fold of each training image when :func:`fold_kernels` refits folds, else None:
     the category's embedding then keeps its nodes' neighbours within each fold, which make the
     folds' graphs and held-out neighbours without a search of their own."""
@@ -205,7 +205,7 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
     None under ``heldout=loo``. (A :class:`PoseRegressor` fitted without them, outside a run,
     slices ``kernels`` instead: ``FoldKernels.shared``.)"""
     r = cfg.regression
-    groups = _fold_blocks(train, cfg)
+    groups = fold_blocks(train, cfg)
     if groups is None:
         return None
     local = kernels.embedding.local_  # a freshly fitted one kept its nodes' neighbours per fold
@@ -221,7 +221,7 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
             warnings.filterwarnings("ignore", message="embedding dimensions of category")
             nb = local.part_neighbours(tr, rest)  # None: the fold searches for itself
             try:
-                emb, _, _ = _embed(group, part, cfg, cache, feature_key, fold, local_neighbours=nb)
+                emb, _, _ = embed_group(group, part, cfg, cache, feature_key, fold, local_neighbours=nb)
             except ValueError as err:
                 raise ExperimentError(
                     f"the held-out fold {label} of {group} ({r.heldout}: its embedding is fitted on {len(tr)} "
@@ -257,8 +257,8 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
         return False, False
     needs_folds = any(build_regressor(m, cfg).needs_folds() for m in methods)
     with timer("embedding"):
-        embedding, fit.embedding, reused = _embed(res.group, train, cfg, embed_cache, feature_key,
-                                                  blocks=_fold_blocks(train, cfg) if needs_folds else None)
+        embedding, fit.embedding, reused = embed_group(res.group, train, cfg, embed_cache, feature_key,
+                                                  blocks=fold_blocks(train, cfg) if needs_folds else None)
     with timer("kernels"):
         stores = KernelStores(kernel_cache)
         kernels = _kernels(embedding, train, test, cfg, res.group, stores, feature_key)

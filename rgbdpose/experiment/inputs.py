@@ -100,7 +100,7 @@ def eval_groups(test_ds: RGBDObjectDataset, level: str) -> dict[str, list[int]]:
     return dict(_indices_by_group(test_ds, level))
 
 
-def _feature_key_settings(settings: FeatureSettings) -> dict:
+def feature_key_settings(settings: FeatureSettings) -> dict:
     """The descriptor settings that key the feature cache. With the default Geometric Blur the
     later ``local`` and ``sift_patch`` settings are left out (``sift_patch`` does not change GB
     features), so that caches made before they existed stay valid."""
@@ -116,7 +116,7 @@ def feature_description(ds: RGBDObjectDataset, idx: list[int], cfg: Config) -> d
     return {
         "root": str(Path(ds.root).resolve()),
         "images": [ds.records[i].path for i in idx],
-        "settings": _feature_key_settings(cfg.features),
+        "settings": feature_key_settings(cfg.features),
         "crop_size": cfg.data.crop_size,
     }
 

@@ -147,7 +147,7 @@ def _kernel_names(key: str) -> tuple[str, ...]:
     return m.kernels if m is not None and m.kernels else ("rgb", "depth")
 
 
-def _log_history(tb, hist: dict, tag: str, kernel_names) -> None:
+def log_history(tb, hist: dict, tag: str, kernel_names) -> None:
     """One method's learning history: a guarded descent's objective and monitor curves side by side
     (``mkl-ard``, ``mkl-depth-e2e``; the learned-MKL run ARD started from under ``<tag>/start``),
     else learned MKL's curves."""
@@ -171,7 +171,7 @@ def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict, 
         tb.log_metrics(metrics)  # the table as text; its numbers are the hparams metrics below
         for r in results:
             for key, hist in r.histories.items():
-                _log_history(tb, hist, f"{key}/{r.group}", _kernel_names(key))
+                log_history(tb, hist, f"{key}/{r.group}", _kernel_names(key))
         for tag, path in figs.items():
             tb.log_figure(f"figures/{tag}", path)
         hm = {f"hparam/{k}/{stat}": v[stat] for k, v in metrics["methods"].items() for stat in ("mean", "median")}

@@ -29,7 +29,7 @@ from .inputs import open_datasets, resolve_data_root, split_groups
 from .reporting import write_reports
 from .summary import compute_metrics
 
-__all__ = ["run_training"]
+__all__ = ["run_training", "start_run"]
 
 
 @dataclass
@@ -47,7 +47,7 @@ class _Run:
     root: Path | None = None
 
 
-def _start(cfg: Config, echo: Callable[[str], None]) -> _Run:
+def start_run(cfg: Config, echo: Callable[[str], None]) -> _Run:
     """Seeds, processes, torch's threads, the run folder with its config, and the data root
     (rendered by rank 0)."""
     check_protocol(cfg)
@@ -128,7 +128,7 @@ def run_training(cfg: Config, echo: Callable[[str], None] = print, sweep: dict |
 
 def _train(cfg: Config, echo: Callable[[str], None], sweep: dict | None = None) -> Path:
     t_start = time.perf_counter()
-    run = _start(cfg, echo)
+    run = start_run(cfg, echo)
     train_ds, test_ds = open_datasets(cfg, run.root)
     symmetry = load_symmetry(run.root)
     groups = split_groups(train_ds, test_ds, cfg.data.model_level)

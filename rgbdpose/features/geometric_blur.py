@@ -125,7 +125,7 @@ def _check_rings(radii, points, alpha, beta):
                          f"alpha={alpha}, beta={beta}, radii={tuple(radii)}")
 
 
-def _check_keypoints(keypoints, valid, image):
+def check_keypoints(keypoints, valid, image):
     b, _, h, w = image.shape
     if not isinstance(keypoints, torch.Tensor):
         raise TypeError(f"expected keypoints to be a torch.Tensor, got "
@@ -203,7 +203,7 @@ def geometric_blur(
     _check_rings(radii, points, alpha, beta)
     if samples_per_sigma is not None and not samples_per_sigma > 0:
         raise ValueError(f"expected samples_per_sigma > 0 or None, got {samples_per_sigma!r}")
-    valid = _check_keypoints(keypoints, valid, image)
+    valid = check_keypoints(keypoints, valid, image)
     b, _, h, w = image.shape
     k = keypoints.shape[1]
     dtype, device = image.dtype, image.device

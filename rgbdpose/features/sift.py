@@ -19,7 +19,7 @@ from typing import Optional
 import torch
 
 from .edges import check_image, to_grey
-from .geometric_blur import _check_keypoints
+from .geometric_blur import check_keypoints
 
 __all__ = ["SIFT_DIM", "sift_descriptors"]
 
@@ -57,7 +57,7 @@ def sift_descriptors(
     from kornia.feature import SIFTDescriptor, extract_patches_simple, laf_from_center_scale_ori
 
     check_image(image)
-    valid = _check_keypoints(keypoints, valid, image)
+    valid = check_keypoints(keypoints, valid, image)
     if not isinstance(patch_size, int) or isinstance(patch_size, bool) or patch_size < 8 or patch_size % 2:
         raise ValueError(f"expected patch_size to be an even int >= 8, got {patch_size!r}")
     b, k = keypoints.shape[:2]

@@ -38,7 +38,7 @@ import torch
 from torch import Tensor
 from torch.autograd.function import once_differentiable
 
-from rgbdpose.kernels.image import (_check_sets, _check_sigma, _inverse_counts, _masked, _pair_sq_dist, _pair_sums,
+from rgbdpose.kernels.image import (check_sets, check_sigma, inverse_counts, zero_invalid, pair_sq_dist, pair_sums,
                                    default_chunk_size, set_kernel_diag)
 from rgbdpose.profiling import stage
 
@@ -47,8 +47,8 @@ __all__ = ["exact_set_kernel", "exact_set_kernel_ard", "exact_set_kernel_diag", 
 
 def _check_pair(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor) -> None:
     """Two feature sets with their masks, floating point of one dtype and device and one d."""
-    _check_sets(ya, va, "ya")
-    _check_sets(yb, vb, "yb")
+    check_sets(ya, va, "ya")
+    check_sets(yb, vb, "yb")
     if not ya.dtype.is_floating_point or yb.dtype != ya.dtype or yb.device != ya.device:
         raise ValueError(f"expected ya and yb floating point of one dtype and device, got {ya.dtype} on {ya.device} "
                          f"and {yb.dtype} on {yb.device}")
@@ -62,7 +62,7 @@ class _ExactSetKernel(torch.autograd.Function):
     @staticmethod
     def forward(ctx, ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma: Tensor, chunk_size: int) -> Tensor:
         want_s = ctx.needs_input_grad[4]
-        K, S = _pair_sums(ya, va, yb, vb, (1.0 / (2.0 * sigma * sigma)).reshape(1), chunk_size, want_s)
+        K, S = pair_sums(ya, va, yb, vb, (1.0 / (2.0 * sigma * sigma)).reshape(1), chunk_size, want_s)
         ctx.chunk_size = chunk_size
         ctx.save_for_backward(ya, va, yb, vb, sigma, S[0] if want_s else None)
         return K[0]
@@ -80,11 +80,11 @@ class _ExactSetKernel(torch.autograd.Function):
             a, k = ya.shape[:2]
             b, k2 = yb.shape[:2]
             gamma = 1.0 / (2.0 * sigma * sigma)
-            ya_, ybf = _masked(ya, va), _masked(yb, vb).reshape(b * k2, -1)
+            ya_, ybf = zero_invalid(ya, va), zero_invalid(yb, vb).reshape(b * k2, -1)
             yb_sq = ybf.square().sum(-1)
             wb = vb.to(ya.dtype)
             # g_ab / (n_a n_b) (-2 gamma): the pair weights' factor per image pair, 0 for empty images.
-            coef = grad * _inverse_counts(va, vb, ya.dtype) * (-2.0 * gamma)
+            coef = grad * inverse_counts(va, vb, ya.dtype) * (-2.0 * gamma)
             grad_ya = torch.zeros_like(ya) if need_ya else None
             grad_ybf = torch.zeros_like(ybf) if need_yb else None
             for s in range(0, a, ctx.chunk_size):
@@ -92,7 +92,7 @@ class _ExactSetKernel(torch.autograd.Function):
                 c = yc.shape[0]
                 ycf = yc.reshape(c * k, -1)
                 wa = va[s : s + c].to(ya.dtype)
-                w = _pair_sq_dist(ycf, ybf, yb_sq).reshape(c, k, b, k2)
+                w = pair_sq_dist(ycf, ybf, yb_sq).reshape(c, k, b, k2)
                 w.mul_(-gamma).exp_()  # the pair terms, in place: one block per chunk
                 w.mul_((coef[s : s + c, None, :] * wa[:, :, None])[..., None]).mul_(wb)
                 w = w.reshape(c * k, b * k2)
@@ -139,7 +139,7 @@ def exact_set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chun
     _check_pair(ya, va, yb, vb)
     if va.device != ya.device or vb.device != ya.device:
         raise ValueError(f"expected the masks on {ya.device}, got {va.device} and {vb.device}")
-    _check_sigma(sigma)
+    check_sigma(sigma)
     if chunk_size is None:
         chunk_size = default_chunk_size(ya.shape[1], yb.shape[0], yb.shape[1])
     if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
@@ -186,12 +186,12 @@ def set_kernel_with_slope(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma:
         ``(K, S)``, both ``(A, B)`` in ``ya``'s dtype; ``K`` equals :func:`exact_set_kernel`'s.
     """
     _check_pair(ya, va, yb, vb)
-    _check_sigma(sigma)
+    check_sigma(sigma)
     if chunk_size is None:
         chunk_size = default_chunk_size(ya.shape[1], yb.shape[0], yb.shape[1])
     s = sigma.detach() if isinstance(sigma, Tensor) else torch.tensor(float(sigma), dtype=ya.dtype)
     s = s.to(dtype=ya.dtype, device=ya.device).reshape(())
-    K, S = _pair_sums(ya, va, yb, vb, (1.0 / (2.0 * s * s)).reshape(1), chunk_size, True)
+    K, S = pair_sums(ya, va, yb, vb, (1.0 / (2.0 * s * s)).reshape(1), chunk_size, True)
     return K[0], S[0]
 
 
@@ -205,11 +205,11 @@ def set_kernels_with_slopes(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigm
     if not isinstance(sigmas, Tensor) or sigmas.dim() != 1 or sigmas.numel() == 0:
         raise ValueError(f"expected sigmas as a non-empty 1-D tensor, got {sigmas!r}")
     for x in sigmas.tolist():
-        _check_sigma(x)
+        check_sigma(x)
     if chunk_size is None:
         chunk_size = default_chunk_size(ya.shape[1], yb.shape[0], yb.shape[1])
     s = sigmas.detach().to(dtype=ya.dtype, device=ya.device)
-    return _pair_sums(ya, va, yb, vb, 1.0 / (2.0 * s * s), chunk_size, True)
+    return pair_sums(ya, va, yb, vb, 1.0 / (2.0 * s * s), chunk_size, True)
 
 
 def kernel_at_bandwidth(K: Tensor, S: Tensor, sigma: Tensor) -> Tensor:
@@ -224,7 +224,7 @@ def kernel_at_bandwidth(K: Tensor, S: Tensor, sigma: Tensor) -> Tensor:
     if K.shape != S.shape or K.dtype != S.dtype:
         raise ValueError(f"expected K and S of one shape and dtype, got {tuple(K.shape)} {K.dtype} and "
                          f"{tuple(S.shape)} {S.dtype}")
-    _check_sigma(sigma)
+    check_sigma(sigma)
     s = sigma.to(dtype=K.dtype, device=K.device).reshape(())
     return _SlopedKernel.apply(K, S, s)
 
@@ -277,8 +277,8 @@ def exact_set_kernel_ard(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigmas,
     _check_pair(ya, va, yb, vb)
     s = _check_ard_sigmas(sigmas, ya.shape[-1], ya)
     # Mask before dividing: NaN padding times a zero gradient would still be NaN in dL/dsigma.
-    za = _masked(ya, va) / s
-    zb = za if (yb is ya and vb is va) else _masked(yb, vb) / s
+    za = zero_invalid(ya, va) / s
+    zb = za if (yb is ya and vb is va) else zero_invalid(yb, vb) / s
     return exact_set_kernel(za, va, zb, vb, 1.0, chunk_size=chunk_size)
 
 
@@ -297,5 +297,5 @@ def exact_set_kernel_diag(y: Tensor, v: Tensor, sigma) -> Tensor:
     Returns:
         ``(A,)``; 0 for an image without valid features.
     """
-    _check_sigma(sigma)
+    check_sigma(sigma)
     return set_kernel_diag(y, v, sigma.reshape(()) if isinstance(sigma, Tensor) else sigma)

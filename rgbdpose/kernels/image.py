@@ -46,7 +46,7 @@ def default_chunk_size(k: int, b: int, k2: int) -> int:
     return max(1, CHUNK_ELEMENTS // max(1, k * b * k2))
 
 
-def _check_sigma(sigma) -> None:
+def check_sigma(sigma) -> None:
     if isinstance(sigma, Tensor):
         if sigma.numel() != 1:
             raise ValueError(f"expected sigma as a scalar, got a tensor of shape {tuple(sigma.shape)}")
@@ -91,11 +91,11 @@ def rbf_kernel(za: Tensor, zb: Tensor, sigma) -> Tensor:
             raise ValueError(f"expected {name} of shape (N, d), got {got}")
     if za.shape[1] != zb.shape[1]:
         raise ValueError(f"expected za and zb with the same d, got {za.shape[1]} and {zb.shape[1]}")
-    _check_sigma(sigma)
+    check_sigma(sigma)
     return torch.exp(-_sq_dist(za, zb) * _gamma(sigma, za))
 
 
-def _check_sets(y: Tensor, v: Tensor, name: str) -> None:
+def check_sets(y: Tensor, v: Tensor, name: str) -> None:
     if not isinstance(y, Tensor) or y.dim() != 3:
         got = tuple(y.shape) if isinstance(y, Tensor) else type(y).__name__
         raise ValueError(f"expected {name} of shape (A, K, d), got {got}")
@@ -104,7 +104,7 @@ def _check_sets(y: Tensor, v: Tensor, name: str) -> None:
         raise ValueError(f"expected the validity mask of {name} as bool of shape {tuple(y.shape[:2])}, got {got}")
 
 
-def _masked(y: Tensor, v: Tensor) -> Tensor:
+def zero_invalid(y: Tensor, v: Tensor) -> Tensor:
     # torch.where (not multiplication) so that NaN/Inf padding never leaks into the result.
     return torch.where(v[..., None], y, torch.zeros((), dtype=y.dtype, device=y.device))
 
@@ -115,7 +115,7 @@ def _check_sigmas(sigma) -> Tensor | float:
         if sigma.numel() == 0 or not bool((sigma > 0).all()) or not bool(torch.isfinite(sigma).all()):
             raise ValueError(f"expected a non-empty grid of positive finite bandwidths, got {sigma.tolist()}")
         return sigma
-    _check_sigma(sigma)
+    check_sigma(sigma)
     return sigma
 
 
@@ -138,20 +138,20 @@ def mirror_upper(k: Tensor) -> Tensor:
     return torch.triu(k) + torch.triu(k, 1).transpose(-1, -2)
 
 
-def _pair_sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
+def pair_sq_dist(a: Tensor, b: Tensor, b_sq: Tensor) -> Tensor:
     """``(M, N)`` squared distances of rows ``a`` ``(M, d)`` and ``b`` ``(N, d)`` (``b_sq`` their
     squared norms), clamped at 0: ``_sq_dist``'s expansion, built in place in one block."""
     d2 = torch.addmm(b_sq[None, :], a, b.T, beta=1.0, alpha=-2.0)
     return d2.add_(a.square().sum(-1)[:, None]).clamp_(min=0.0)
 
 
-def _inverse_counts(va: Tensor, vb: Tensor, dtype: torch.dtype) -> Tensor:
+def inverse_counts(va: Tensor, vb: Tensor, dtype: torch.dtype) -> Tensor:
     """``(A, B)`` values ``1 / (n_a n_b)``, 0 where an image has no valid feature."""
     denom = va.sum(-1).to(dtype)[:, None] * vb.sum(-1).to(dtype)[None, :]
     return torch.where(denom > 0, 1.0 / denom.clamp(min=1.0), torch.zeros((), dtype=dtype, device=denom.device))
 
 
-def _pair_sums(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, gammas: Tensor, chunk_size: int,
+def pair_sums(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, gammas: Tensor, chunk_size: int,
                want_s: bool) -> tuple[Tensor, Tensor | None]:
     """The set kernel at every ``gamma = 1 / 2 sigma^2`` of ``gammas`` ``(S,)`` in one pass over the
     pairs, ``(S, A, B)``, and with ``want_s`` its ``S_ab = 1/(n_a n_b) sum_ij d_ij^2 exp(-gamma d_ij^2)``
@@ -160,7 +160,7 @@ def _pair_sums(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, gammas: Tensor, c
     to the bit."""
     a, k = ya.shape[:2]
     b, k2 = yb.shape[:2]
-    ya_, ybf = _masked(ya, va), _masked(yb, vb).reshape(b * k2, -1)
+    ya_, ybf = zero_invalid(ya, va), zero_invalid(yb, vb).reshape(b * k2, -1)
     yb_sq = ybf.square().sum(-1)
     wb = vb.to(ya.dtype)
     ksum = ya.new_zeros(len(gammas), a, b)
@@ -173,7 +173,7 @@ def _pair_sums(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, gammas: Tensor, c
             j = s if sym else 0  # a training kernel: the columns from the chunk's diagonal on
             wa = va[s : s + chunk_size].to(ya.dtype)
             # |a|^2 + |b|^2 - 2 a.b in place: one (c K, B K2) block per chunk
-            d2 = _pair_sq_dist(yc.reshape(c * k, -1), ybf[j * k2 :], yb_sq[j * k2 :]).reshape(c, k, b - j, k2)
+            d2 = pair_sq_dist(yc.reshape(c * k, -1), ybf[j * k2 :], yb_sq[j * k2 :]).reshape(c, k, b - j, k2)
             for gi in range(len(gammas)):
                 # masked sums: invalid features of either side weigh 0 (their values are zeros, not NaN)
                 e = torch.mul(d2, -gammas[gi]).exp_().mul_(wb[j:])
@@ -185,7 +185,7 @@ def _pair_sums(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, gammas: Tensor, c
         if sym:
             ksum = mirror_upper(ksum)
             ssum = mirror_upper(ssum) if want_s else None
-        inv = _inverse_counts(va, vb, ya.dtype)
+        inv = inverse_counts(va, vb, ya.dtype)
         return ksum * inv, (ssum * inv if want_s else None)
 
 
@@ -219,8 +219,8 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
         >>> set_kernel(y, v, y, v, torch.tensor([1.0, 2.0])).shape
         torch.Size([2, 2, 2])
     """
-    _check_sets(ya, va, "ya")
-    _check_sets(yb, vb, "yb")
+    check_sets(ya, va, "ya")
+    check_sets(yb, vb, "yb")
     if ya.shape[-1] != yb.shape[-1]:
         raise ValueError(f"expected ya and yb with the same d, got {ya.shape[-1]} and {yb.shape[-1]}")
     grid = isinstance(_check_sigmas(sigma), Tensor) and sigma.dim() == 1
@@ -232,11 +232,11 @@ def set_kernel(ya: Tensor, va: Tensor, yb: Tensor, vb: Tensor, sigma, chunk_size
         raise ValueError(f"expected chunk_size >= 1, got {chunk_size}")
     gammas = _gammas(sigma, ya)
     if not (torch.is_grad_enabled() and any(isinstance(t, Tensor) and t.requires_grad for t in (ya, yb, sigma))):
-        K, _ = _pair_sums(ya, va, yb, vb, gammas, chunk_size, False)
+        K, _ = pair_sums(ya, va, yb, vb, gammas, chunk_size, False)
         return K if grid else K[0]
     # a graph is wanted (plain autograd, the reference of rgbdpose.kernels.exact's gradient): the
     # same sums with out-of-place exponentials, whose blocks autograd keeps until backward
-    ya_, yb_ = _masked(ya, va), _masked(yb, vb)
+    ya_, yb_ = zero_invalid(ya, va), zero_invalid(yb, vb)
     ybf = yb_.reshape(b * k2, -1)
     nb2 = ybf.square().sum(-1)
     wa = va.to(ya.dtype)
@@ -276,9 +276,9 @@ def set_kernel_diag(y: Tensor, v: Tensor, sigma) -> Tensor:
     Returns:
         ``(A,)`` (or ``(S, A)``); 0 for an image without valid features.
     """
-    _check_sets(y, v, "y")
+    check_sets(y, v, "y")
     grid = isinstance(_check_sigmas(sigma), Tensor) and sigma.dim() == 1
-    y_ = _masked(y, v)
+    y_ = zero_invalid(y, v)
     w = v.to(y.dtype)
     d2 = _sq_dist(y_, y_)  # (A, K, K)
     ssum = torch.stack([torch.einsum("aij,ai,aj->a", torch.exp(-d2 * g), w, w) for g in _gammas(sigma, y)])
@@ -324,10 +324,10 @@ def median_heuristic(z: Tensor, valid: Tensor | None = None, max_samples: int = 
         n = max_samples
     d = _sq_dist(z, z)
     iu = torch.triu_indices(n, n, offset=1, device=z.device)
-    return _median(d[iu[0], iu[1]].sqrt())
+    return even_median(d[iu[0], iu[1]].sqrt())
 
 
-def _median(x: Tensor) -> Tensor:
+def even_median(x: Tensor) -> Tensor:
     """The usual median (numpy.median's convention: the mean of the two middle values of an even
     count), not torch.median's lower middle value. ``torch.quantile(x, 0.5)``'s value, to the bit
     (its linear interpolation is ``lerp(lower, upper, 0.5)``), by two selections instead of a sort:

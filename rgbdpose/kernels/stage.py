@@ -105,7 +105,22 @@ class ImageKernels:
             Z = train.dhog
         return Y, Z
 
-    def _test_coordinates(self, features) -> tuple[Tensor, Tensor]:
+    @property
+    def visual_coordinates(self) -> Tensor:
+        """The training images' embedded local features ``(n, K, d)`` (the rows of K)."""
+        return self._Y
+
+    @property
+    def depth_coordinates(self) -> Tensor:
+        """The training images' embedded dHOG ``(n, d)`` (or the raw dHOG: the rows of G)."""
+        return self._Z
+
+    def rgb_scales(self, computed: bool = False) -> list[float]:
+        """The visual scales this stage holds (``computed``: only those whose training kernel is made)."""
+        return sorted(k for k, (K, _) in self._rgb.items() if K is not None or not computed)
+
+    def test_coordinates(self, features) -> tuple[Tensor, Tensor]:
+        """``features`` embedded out of sample: local coordinates ``(m, K, d)`` and depth ``(m, d)``."""
         return self._test_local(features), self._test_depth(features)
 
     def _test_local(self, features) -> Tensor:

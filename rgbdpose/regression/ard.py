@@ -169,7 +169,7 @@ class ARDResult:
         return torch.exp(-2.0 * self.depth_log_scales)
 
 
-def _masked(y: Tensor, v: Tensor) -> Tensor:
+def zero_invalid(y: Tensor, v: Tensor) -> Tensor:
     return torch.where(v[..., None], y, torch.zeros((), dtype=y.dtype, device=y.device))
 
 
@@ -213,8 +213,8 @@ def ard_kernels(train: Coordinates, rgb_log_scales: Tensor, depth_log_scales: Te
     if normalize == "cosine":
         # K(X, X) of the scaled features at bandwidth 1 is the ARD self-similarity
         s_ = s.to(yb.dtype)
-        d_cols = exact_set_kernel_diag(_masked(yb, vb) / s_, vb, 1.0).double()
-        d_rows = d_cols if same else exact_set_kernel_diag(_masked(ya, va) / s_, va, 1.0).double()
+        d_cols = exact_set_kernel_diag(zero_invalid(yb, vb) / s_, vb, 1.0).double()
+        d_rows = d_cols if same else exact_set_kernel_diag(zero_invalid(ya, va) / s_, va, 1.0).double()
         K = normalize_kernel(K, d_rows, d_cols)
     return K, G
 
@@ -367,12 +367,12 @@ class ARDPoseRegressor:
 
 def coordinates_of(kernels) -> Coordinates:
     """The training :class:`Coordinates` of a kernel stage (:class:`rgbdpose.kernels.stage.ImageKernels`)."""
-    return Coordinates(kernels._Y, kernels.train_valid, kernels._Z, float(kernels.sigma_rgb), float(kernels.sigma_depth))
+    return Coordinates(kernels.visual_coordinates, kernels.train_valid, kernels.depth_coordinates, float(kernels.sigma_rgb), float(kernels.sigma_depth))
 
 
 def query_coordinates_of(kernels, features) -> Coordinates:
     """The :class:`Coordinates` of new (held-out or test) images, embedded like the stage's test rows."""
-    y, z = kernels._test_coordinates(features)
+    y, z = kernels.test_coordinates(features)
     return Coordinates(y, features.valid, z)
 
 

@@ -28,7 +28,7 @@ from typing import Callable
 import torch
 from torch import Tensor
 
-from .learned import _descend, heldout_loss
+from .learned import adam_descent, heldout_loss
 from .settings import GuardSettings
 
 __all__ = ["GuardSettings", "sector_monitor_mask", "monitor_mask", "check_monitor", "split_loss", "guarded_descent", "GuardedResult"]
@@ -143,7 +143,7 @@ def guarded_descent(
             raise _Stop
 
     try:
-        _descend(params, loss_fn, record, settings.steps, float(settings.lr), settings.max_lr_drops)
+        adam_descent(params, loss_fn, record, settings.steps, float(settings.lr), settings.max_lr_drops)
     except _Stop:
         pass
     if state["best"] is not None:

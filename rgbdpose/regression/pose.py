@@ -32,7 +32,8 @@ import torch
 from rgbdpose.errors import NotFittedError
 from rgbdpose.regression import angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import heldout_groups
-from rgbdpose.regression.learned import LEARNED_RANGES, learn_hyperparameters
+from rgbdpose.regression.learned import learn_hyperparameters
+from rgbdpose.regression.objectives import LEARNED_RANGES
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.settings import drop_retired, from_config
 
@@ -90,9 +91,10 @@ class PoseRegressor:
         return self.spec.weights.candidate_errors(K, G, V, pairs, rel, self.settings.alpha, self.train_videos_,
                                                   memo=(r, d, memo))
 
-    def _grid_search(self, kernels, V, folds) -> dict:
-        """Every (scales, λ) candidate's held-out error and the best one; an axis whose best value
-        is on its edge is widened (``SEARCH_LIMITS``) until the best is interior or the limit holds."""
+    def grid_search(self, kernels, V, folds) -> dict:
+        """Every (scales, λ) candidate's held-out error and the best one (the ``grid`` search); an axis
+        whose best value is on its edge is widened (``SEARCH_LIMITS``) until the best is interior or
+        the limit holds. Returns the result; the search decides what the regressor keeps."""
         s, uses = kernels.settings, self.spec.kernels
         rel = list(self.settings.alpha_grid)
         # the configured grid, not every scale the kernel stage holds: another method's search
@@ -138,9 +140,11 @@ class PoseRegressor:
         return {"best": out, "table": rows, "edges": edges,
                 "grid": {"alpha_rel": rel, "rgb_scale": r_axis, "depth_scale": d_axis}}
 
-    def _learn(self, kernels, V, folds, init_scales) -> None:
-        """Learned MKL: η, λ and the depth scale by Adam on the held-out loss; the visual scale by a
-        bracketing secant search on the exact derivative of that loss (see :func:`rgbdpose.regression.search.learn_rgb_scale`)."""
+    def learn(self, kernels, V, folds, init_scales) -> None:
+        """Learned MKL (the ``learned`` search): η, and with ``learn_alpha`` λ and the depth scale, by
+        L-BFGS on ``regression.learned.objective``; with ``learn_bandwidths`` the visual scale by a
+        bracketing secant search on the exact derivative of that objective (see
+        :func:`rgbdpose.regression.search.learn_rgb_scale`). Sets the fitted values on ``self``."""
         s, learned = kernels.settings, self.settings.learned
 
         def kernels_at(r, d):

@@ -14,7 +14,7 @@ import math
 import torch
 
 from .heldout import fold_residuals, heldout_residuals
-from .learned import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
+from .objectives import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
 
 __all__ = ["SEARCH_LIMITS", "STATIONARY_RTOL", "widen_axis", "on_edge", "fused_heldout_loss", "learn_rgb_scale"]
 

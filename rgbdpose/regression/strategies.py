@@ -113,7 +113,7 @@ class GridSearch(Search):
     def run(self, reg, kernels, V, folds):
         if reg.settings.tuning != "grid":
             return _configured(reg, kernels, V, folds)
-        search = reg._grid_search(kernels, V, folds)
+        search = reg.grid_search(kernels, V, folds)
         best = search["best"]
         reg.selection_, reg.edges_, reg.search_grid_ = search["table"], search["edges"], search["grid"]
         reg.rgb_scale_, reg.depth_scale_ = best["rgb_scale"], best["depth_scale"]
@@ -136,7 +136,7 @@ class LearnedSearch(Search):
         learned, s = reg.settings.learned, kernels.settings
         # the scales start at the fixed ones; the rff visual kernel has one bandwidth only
         init = [reg.rgb_scale_, reg.depth_scale_] if (learned.learn_bandwidths and s.set_kernel != "rff") else []
-        reg._learn(kernels, V, folds, init)
+        reg.learn(kernels, V, folds, init)
         reg.alpha_, reg.alpha_rel_ = float(reg.alpha_), None
 
 
@@ -187,7 +187,7 @@ class ARDSearch(LearnedSearch):
         # the dimensions no fold has keep the start's scale (the per-dimension scales carry over
         # by eigenvector index, docs/learning.md).
         full = coordinates_of(kernels)
-        rgb_u, depth_u = (_pad_log_scales(u, d, math.log(x)) for u, d, x in (
+        rgb_u, depth_u = (pad_log_scales(u, d, math.log(x)) for u, d, x in (
             (res.rgb_log_scales, full.y.shape[-1], start.rgb_scale), (res.depth_log_scales, full.z.shape[-1], start.depth_scale)))
         res = replace(res, rgb_log_scales=rgb_u, depth_log_scales=depth_u)
         # the scalar scales reported: geometric means of the per-dimension ones
@@ -220,7 +220,7 @@ class ARDSearch(LearnedSearch):
         return out
 
 
-def _pad_log_scales(u: torch.Tensor, dims: int, start: float) -> torch.Tensor:
+def pad_log_scales(u: torch.Tensor, dims: int, start: float) -> torch.Tensor:
     """``u`` learned on the folds' ``len(u)`` dimensions, for an embedding of ``dims``: the first
     ``min`` as learned, any further ones at the start's log-scale."""
     if len(u) >= dims:
@@ -228,7 +228,7 @@ def _pad_log_scales(u: torch.Tensor, dims: int, start: float) -> torch.Tensor:
     return torch.cat([u, torch.full((dims - len(u),), start, dtype=u.dtype, device=u.device)])
 
 
-def _branch_settings(reg, kernels) -> DepthBranchSettings:
+def branch_settings(reg, kernels) -> DepthBranchSettings:
     """The depth branch mirroring the category's dHOG embedding (dimension, pose prior,
     out-of-sample neighbours), with ``regression.depth_e2e``'s optimiser."""
     e = kernels.embedding
@@ -252,7 +252,7 @@ class DepthBranchSearch(Search):
 
     def run(self, reg, kernels, V, folds):
         _need_folds("depth-branch", folds)
-        settings = _branch_settings(reg, kernels)
+        settings = branch_settings(reg, kernels)
         x = reg.train_dhog_.double()
         poses = reg.train_poses_.double()
         pairs = folds.pairs(reg.rgb_scale_, None)

@@ -67,7 +67,7 @@ def mkr_mean_diag(K, G) -> float:
     return float((K.square().sum(1) + G.square().sum(1)).mean().clamp_min(1e-12))
 
 
-def _combined_mean_diag(K, G, w) -> float:
+def combined_mean_diag(K, G, w) -> float:
     """``mean_diag(weighted_sum([K, G], w))`` from the two diagonals alone (the same values: the sum
     is elementwise)."""
     return float(weighted_sum([torch.diagonal(K), torch.diagonal(G)], w.to(K.dtype)).mean().clamp_min(1e-12))
@@ -100,7 +100,7 @@ def _combined_errors(K, G, pairs, V, rel, w) -> tuple[list, list]:
         Kc = weighted_sum([K, G], w.to(K.dtype))
         err = path_angular_error(heldout_path(Kc, None, V, rel * mean_diag(Kc)), V)
     else:  # the folds' kernels, λ relative to the whole kernel's mean diagonal
-        err = path_angular_error(heldout_path(None, fold_combine(pairs, w), V, rel * _combined_mean_diag(K, G, w)), V)
+        err = path_angular_error(heldout_path(None, fold_combine(pairs, w), V, rel * combined_mean_diag(K, G, w)), V)
     return err.tolist(), [w] * len(rel)
 
 
@@ -181,7 +181,7 @@ class MMeasureWeighting(Weighting):
                 Kc = weighted_sum([K, G], w_all[j].to(K.dtype))
                 path = heldout_path(Kc, None, V, [a * mean_diag(Kc)])
             else:
-                path = heldout_path(None, fold_combine(pairs, w_all[j]), V, [a * _combined_mean_diag(K, G, w_all[j])])
+                path = heldout_path(None, fold_combine(pairs, w_all[j]), V, [a * combined_mean_diag(K, G, w_all[j])])
             err.append(float(path_angular_error(path, V)[0]))
         return err, list(w_all)
 
