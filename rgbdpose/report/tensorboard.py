@@ -34,27 +34,13 @@ from matplotlib.figure import Figure
 from PIL import Image
 from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
-from torch.utils.tensorboard.summary import hparams as _hparams_summary
 
 from .charts import history_arrays, weight_names
+from .hparams import flatten_metrics, hparams_summaries
 from .run_tables import choices_table, per_category_table
 from .table import format_collapse, format_markdown_table, load_metrics
 
 __all__ = ["TensorBoardLogger", "flatten_metrics"]
-
-
-def flatten_metrics(metrics: Mapping[str, Any], prefix: str = "metrics") -> dict[str, float]:
-    """``metrics.json`` dict -> flat ``{"<prefix>/<method>/<stat>": value}`` of finite floats."""
-    metrics = load_metrics(metrics)
-    flat: dict[str, float] = {}
-    for m, s in metrics["methods"].items():
-        pairs = [("median", s["median"]), ("mean", s["mean"]), ("std", s["std_over_categories"])]
-        sym = s.get("symmetry_aware") or {}
-        pairs += [(f"symmetry_aware_{k}", sym[k]) for k in ("median", "mean") if k in sym]
-        for stat, v in pairs:
-            if v is not None and math.isfinite(float(v)):
-                flat[f"{prefix}/{m}/{stat}"] = float(v)
-    return flat
 
 
 def _log10(v) -> float:
@@ -63,27 +49,6 @@ def _log10(v) -> float:
     if v > 0:
         return math.log10(v)
     return -math.inf if v == 0 else math.nan
-
-
-def _hparam_value(v: Any) -> int | float | str | bool:
-    # The hparams plugin takes only bool, number and string values.
-    if isinstance(v, (bool, int, float, str)):
-        return v
-    if isinstance(v, torch.Tensor) and v.numel() == 1:
-        return v.item()
-    return str(v)
-
-
-def _mark_differs(exp, names: set[str]) -> None:
-    """Set ``differs`` on those hparams of an experiment summary (in place)."""
-    from tensorboard.plugins.hparams import plugin_data_pb2
-
-    value = exp.value[0]
-    data = plugin_data_pb2.HParamsPluginData.FromString(value.metadata.plugin_data.content)
-    for info in data.experiment.hparam_infos:
-        if info.name in names:
-            info.differs = True
-    value.metadata.plugin_data.content = data.SerializeToString()
 
 
 class TensorBoardLogger:
@@ -313,30 +278,9 @@ class TensorBoardLogger:
         Returns:
             The flat metric dict written.
         """
-        if not isinstance(hparams, Mapping) or not hparams:
-            raise TypeError(f"expected hparams as a non-empty dict, got {hparams!r}")
-        if not isinstance(metrics, Mapping):
-            raise TypeError(f"expected metrics as a dict, got {type(metrics).__name__}")
-        if "methods" in metrics:
-            flat = flatten_metrics(metrics, prefix="hparam")
-        else:
-            flat = {}
-            for k, v in metrics.items():
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise TypeError(f"expected metric {k!r} as a number, got {type(v).__name__}")
-                flat[str(k)] = float(v)
-        if not flat:
-            raise ValueError("expected at least one finite metric for the hparams table, got none")
-        hp = {str(k): _hparam_value(v) for k, v in hparams.items()}
-        # the experiment summary lists the columns; the values are the scalars written below
-        exp, ssi, sei = _hparams_summary(hp, {**dict.fromkeys(columns, 0.0), **flat})
-        unknown = set(differs) - set(hp)
-        if unknown:
-            raise ValueError(f"expected differs among the hparams, got {sorted(unknown)}")
-        if differs:
-            _mark_differs(exp, set(differs))
-        fw = self.writer._get_file_writer()
-        for summ in (exp, ssi, sei):
+        flat, summaries = hparams_summaries(hparams, metrics, columns, differs)
+        fw = self.writer._get_file_writer()  # torch's writer has no public way to add a summary
+        for summ in summaries:
             fw.add_summary(summ, step)
         for k, v in flat.items():
             self.writer.add_scalar(k, v, step)
