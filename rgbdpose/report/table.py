@@ -354,7 +354,7 @@ def format_selection(metrics: Mapping[str, Any] | str | os.PathLike, digits: int
         >>> m = {"methods": {"MKR": {"median": 85.0, "mean": 74.5, "std_over_categories": 13.0}}, "hyperparameters": {"MKR": {"a": {"alpha": 0.1, "rgb_scale": 1.0,
         ...      "depth_scale": 2.0, "weights": None}}}, "significance": {"MKR": {"diff": -1.0, "low": -2.0, "high": -0.5}}}
         >>> print(format_selection(m).splitlines()[-1])
-        MKR (RGB+D)     0.1          1            2        –        –  -1.00 [-2.00, -0.50] *
+        MKR (RGB+D)    0.1          1            2        –        –  -1.00 [-2.00, -0.50] *
     """
     metrics = load_metrics(metrics)
     hyper = metrics.get("hyperparameters") or {}
