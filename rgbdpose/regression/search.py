@@ -152,5 +152,5 @@ def learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learned
     history["rgb_search"] = [dict({k: (e[k] if math.isfinite(e[k]) else None) for k in ("rgb_scale", "loss", "grad_u")},
                                   start=st) for e, st in zip(evals, starts)]
     history["optimizer"] = "lbfgs"  # what one entry of the curves is (a step, or an evaluation)
-    history["criterion"] = learned.objective if hasattr(learned, "objective") else "heldout"
+    history["criterion"] = learned.objective
     return best, history
