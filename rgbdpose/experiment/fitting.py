@@ -286,8 +286,9 @@ def fit_kernel_methods(fit: GroupFit, train: FeatureSet, test: FeatureSet, cfg: 
     if n_sweep and n_sweep > 1:
         with timer("predict"):
             grid = np.linspace(0.0, 1.0, n_sweep)
-            pred, alphas = eta_sweep(kernels, train, test, grid, cfg.regression, seed=cfg.seed, folds=folds)
-            res.sweep = Sweep(eta=grid, pred=pred, alpha=alphas)
+            pred, alphas, held = eta_sweep(kernels, train, test, grid, cfg.regression, seed=cfg.seed, folds=folds,
+                                           heldout=True)
+            res.sweep = Sweep(eta=grid, pred=pred, alpha=alphas, heldout=held)
     fit.kernels = kernels.to_state()  # after the fits: every scale a search or a learned value added
     kernels_reused = stores.save() and kernel_cache is not None
     # Image-level coordinates for the projector: the mean of each image's embedded features.

@@ -53,22 +53,26 @@ class Sweep:
         eta: (P,) the grid.
         pred: (P, m) predicted yaw in degrees, one row per grid point.
         alpha: (P,) the ridge λ of each grid point (chosen on the training videos), or None.
+        heldout: (P,) the held-out training error (degrees) of each grid point, or None.
     """
 
     eta: np.ndarray
     pred: np.ndarray
     alpha: np.ndarray | None = None
+    heldout: np.ndarray | None = None
 
     def to_state(self) -> dict:
         out = {"eta": torch.as_tensor(self.eta), "pred": torch.as_tensor(self.pred)}
-        if self.alpha is not None:
-            out["alpha"] = torch.as_tensor(self.alpha)
+        for k in ("alpha", "heldout"):
+            if getattr(self, k) is not None:
+                out[k] = torch.as_tensor(getattr(self, k))
         return out
 
     @classmethod
     def from_state(cls, state: dict) -> "Sweep":
-        alpha = state.get("alpha")
-        return cls(eta=state["eta"].numpy(), pred=state["pred"].numpy(), alpha=None if alpha is None else alpha.numpy())
+        alpha, held = state.get("alpha"), state.get("heldout")
+        return cls(eta=state["eta"].numpy(), pred=state["pred"].numpy(), alpha=None if alpha is None else alpha.numpy(),
+                   heldout=None if held is None else held.numpy())
 
 
 @dataclass

@@ -99,6 +99,12 @@ def weight_sweep(results: list[GroupResult]) -> tuple[dict, dict] | None:
              "median_accuracy": np.median(pooled, 1).tolist()}
     oracle = {"median": float(np.median(oracle_acc)), "mean": float(np.mean(oracle_acc)),
               "eta_rgb": {r.group: float(eta[j]) for r, j in zip(sweeps, best)}}
+    if all(r.sweep.heldout is not None for r in sweeps):
+        # what the training videos say at each η (the mean over groups of each group's held-out
+        # error), and the η each group's held-out error picks: where it sits against the oracle's
+        held = np.stack([np.asarray(r.sweep.heldout) for r in sweeps])  # (groups, len(eta))
+        sweep["heldout_error_deg"] = held.mean(0).tolist()
+        oracle["heldout_eta_rgb"] = {r.group: float(eta[int(np.argmin(h))]) for r, h in zip(sweeps, held)}
     return sweep, oracle
 
 

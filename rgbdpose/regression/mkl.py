@@ -9,6 +9,9 @@ references in docs/method.md §4; the choices in docs/regression.md "Kernel weig
 * ``centered-alignment`` (Cortes, Mohri & Rostamizadeh, JMLR 2012, "align" method): η_m ∝
   A(K_mᶜ, (VVᵀ)ᶜ) with Kᶜ = HKH, H = I − 11ᵀ/n. A centred alignment can be negative; a kernel
   anti-aligned with the targets gets weight 0.
+* ``alignf`` (Cortes, Mohri & Rostamizadeh, JMLR 2012, "alignf" method): the non-negative
+  weights maximising the centred alignment of the *combined* kernel with the targets, a small
+  QP (:mod:`rgbdpose.regression.alignment`).
 * ``m-measure`` (Qiu & Lane 2009): η_m = (Σ_h M_h − M_m) / ((P − 1) Σ_h M_h), with M_m the
   *held-out* MSE of the single-kernel ridge. The training MSE of a ridge fit is ≈ 0 and so
   tells the kernels apart by nothing (docs/method.md §6).
@@ -29,6 +32,7 @@ from torch import Tensor, nn
 
 from rgbdpose.profiling import stage
 
+from .alignment import alignf_weights, center_kernel
 from .heldout import heldout_residuals, kfold_groups
 from .settings import RegressionSettings
 from .validation import check_kernels, check_kernels_and_targets, working_dtype
@@ -74,16 +78,11 @@ def kernel_alignment(K1: Tensor, K2: Tensor, centered: bool = False) -> Tensor:
         0-d tensor; 0 when either matrix has zero norm.
     """
     if centered:
-        K1 = _center(K1)
-        K2 = _center(K2)
+        K1 = center_kernel(K1)
+        K2 = center_kernel(K2)
     denom = torch.linalg.matrix_norm(K1) * torch.linalg.matrix_norm(K2)
     num = (K1 * K2).sum()
     return torch.where(denom > 0, num / torch.where(denom > 0, denom, torch.ones_like(denom)), torch.zeros_like(num))
-
-
-def _center(K: Tensor) -> Tensor:
-    # HKH without forming H: subtract row and column means, add back the grand mean.
-    return K - K.mean(0, keepdim=True) - K.mean(1, keepdim=True) + K.mean()
 
 
 @stage("kernel_weights")
@@ -314,5 +313,6 @@ CLOSED_FORM_WEIGHTS: dict[str, Callable[..., Tensor]] = {
     "average": lambda ks, V, alpha, groups, seed: average_weights(ks, V),
     "f-measure": lambda ks, V, alpha, groups, seed: f_measure_weights(ks, V),
     "centered-alignment": lambda ks, V, alpha, groups, seed: centered_alignment_weights(ks, V),
+    "alignf": lambda ks, V, alpha, groups, seed: alignf_weights(ks, V),
     "m-measure": _m_measure,
 }

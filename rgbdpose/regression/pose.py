@@ -89,7 +89,7 @@ class PoseRegressor:
         K, G = kernels.train(r, d)
         pairs = None if folds is None else folds.pairs(r, d)
         return self.spec.weights.candidate_errors(K, G, V, pairs, rel, self.settings.alpha, self.train_videos_,
-                                                  memo=(r, d, memo))
+                                                  memo=(r, d, memo), settings=self.settings)
 
     def grid_search(self, kernels, V, folds) -> dict:
         """Every (scales, λ) candidate's held-out error and the best one (the ``grid`` search); an axis
@@ -191,7 +191,7 @@ class PoseRegressor:
     def needs_folds(self) -> bool:
         """Whether the fit reads held-out errors (a grid search, the M-measure or learned weights)."""
         sp = self.spec
-        return sp.weights.heldout or sp.search.reads_heldout(self.settings)
+        return sp.weights.reads_heldout(self.settings) or sp.search.reads_heldout(self.settings)
 
     def fit(self, train, kernels, folds: FoldKernels | None = None) -> "PoseRegressor":
         """Choose the hyperparameters on held-out training data, then fit on all training images.

@@ -35,7 +35,7 @@ from typing import Optional
 from .strategies import (ARDSearch, CNNFit, ConfiguredSearch, DepthBranchSearch, GridSearch, KernelRidgeFit,
                          LearnedSearch, MultiKernelRidgeFit, NearestPoseFit, RegressorFit, Search)
 from .weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, LearnedWeighting, MMeasureWeighting,
-                         NoWeighting, Weighting)
+                         NoWeighting, PerformanceWeighting, SelectWeighting, Weighting)
 
 __all__ = [
     "MethodSpec",
@@ -123,6 +123,11 @@ REGISTRY: tuple[MethodSpec, ...] = (
                _RIDGE),
     MethodSpec("mkl-ca", "MKL-CA", "MKL-CA (RGB+D)", "tab:cyan", _BOTH, ClosedFormWeighting("centered-alignment"),
                _GRID, _RIDGE),
+    # the MKL literature's weightings beside the paper's (docs/regression.md "Kernel weights")
+    MethodSpec("mkl-alignf", "MKL-alignf", "MKL-alignf (RGB+D)", "darkgoldenrod", _BOTH, ClosedFormWeighting("alignf"),
+               _GRID, _RIDGE),
+    MethodSpec("mkl-pwmk", "MKL-PWMK", "MKL-PWMK (RGB+D)", "slategray", _BOTH, PerformanceWeighting(), _GRID, _RIDGE),
+    MethodSpec("mkl-select", "MKL-select", "MKL-select (RGB+D)", "crimson", _BOTH, SelectWeighting(), _GRID, _RIDGE),
     # learned end to end (#23, docs/learning.md): one bandwidth per embedding dimension from
     # mkl-learned's solution; the depth branch from the dHOG descriptor on, fused with the fixed K
     MethodSpec("mkl-ard", "MKL-ARD", "MKL-ARD (RGB+D)", "indigo", _BOTH, LearnedWeighting(), ARDSearch(), _RIDGE),

@@ -25,6 +25,10 @@ def _patience(v) -> str | None:
         "must be None or a positive integer"
 
 
+def _unit_closed(v) -> str | None:
+    return None if isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1 else "must be in [0, 1]"
+
+
 def _non_negative(v) -> str | None:
     return None if isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 else "must be >= 0"
 
@@ -111,6 +115,16 @@ class RegressionSettings:
     heldout: Literal["cross-elevation", "loo", "kfold"] = "cross-elevation"
     #: Folds of heldout=kfold.
     cv: int = setting(5, check=positive_int)
+    #: Where the alignment weightings (mkl-f, mkl-ca, mkl-alignf) read their scores: training (the
+    #: in-sample training kernels, as the paper) | heldout (the held-out folds' rows against their
+    #: training columns, embedded like a test image; needs heldout cross-elevation or kfold).
+    weight_rows: Literal["training", "heldout"] = "training"
+    #: PWMK's δ (mkl-pwmk, Tanabe et al. 2008): η_m ∝ acc_m − δ·min_h acc_h, in [0, 1]; 0 is MKLpy's
+    #: default (weights proportional to held-out accuracy), 1 gives the worse kernel weight 0.
+    pwmk_delta: float = setting(0.0, check=_unit_closed)
+    #: mkl-select's rule: the fused kernel replaces the better single kernel only when its held-out
+    #: error is lower by more than this many standard errors of the paired per-image difference.
+    select_margin: float = setting(1.0, check=_non_negative)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.search.SEARCH_LIMITS).
     widen_at_edges: bool = True

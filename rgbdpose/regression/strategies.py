@@ -85,7 +85,7 @@ def _configured(reg, kernels, V, folds) -> None:
     """The configured λ and scales; the weighting's weights at that λ."""
     K, G = kernels.train()
     pairs = None if folds is None else folds.pairs(None, None)
-    w = reg.spec.weights.weights(K, G, V, reg.settings.alpha, pairs, reg.train_videos_)
+    w = reg.spec.weights.weights(K, G, V, reg.settings.alpha, pairs, reg.train_videos_, reg.settings)
     reg.weights_ = None if w is None else w.double().cpu()
     reg.alpha_, reg.alpha_rel_ = reg.settings.alpha, None
 

@@ -19,7 +19,7 @@ __all__ = ["eta_sweep"]
 
 
 def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: RegressionSettings = RegressionSettings(),
-              *, seed: int = 0, folds: FoldKernels | None = None) -> tuple[np.ndarray, np.ndarray]:
+              *, seed: int = 0, folds: FoldKernels | None = None, heldout: bool = False):
     """Test predictions for fixed weights η = (η_rgb, 1 − η_rgb) over a grid, at the fixed scales.
 
     For each η, λ is chosen on held-out training data (``settings.tuning="grid"``) or fixed;
@@ -27,19 +27,26 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
     figure). The held-out errors come from ``folds`` (as in :meth:`PoseRegressor.fit`; None:
     shared folds of ``settings.heldout``) on the relative λ grid as given.
 
+    With ``heldout``, also the held-out training error at each η (the mean angular error, degrees,
+    of the held-out folds' predictions at the λ used; ``folds`` where given, else the shared
+    folds of ``settings.heldout``, or exact leave-one-out under ``heldout="loo"``): what a choice
+    of η on the training videos would read, beside what the test video gives.
+
     Returns:
-        ``(len(eta_grid), m)`` predicted degrees, and the ``(len(eta_grid),)`` λ used.
+        ``(len(eta_grid), m)`` predicted degrees, the ``(len(eta_grid),)`` λ used, and with
+        ``heldout`` the ``(len(eta_grid),)`` held-out errors.
     """
     select = settings.tuning
     V = angles_to_targets(train.poses.double()).to(kernels.device)
     K, G = kernels.train()
     Kt, Gt = kernels.test(test)
-    if select == "grid" and settings.heldout != "loo" and folds is None:
+    reads_folds = (select == "grid" or heldout) and settings.heldout != "loo"
+    if reads_folds and folds is None:
         groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed)
         folds = FoldKernels.shared(kernels, groups.to(V.device))
-    pairs = folds.pairs(None, None) if (select == "grid" and settings.heldout != "loo") else None
+    pairs = folds.pairs(None, None) if reads_folds else None
     rel = torch.tensor(settings.alpha_grid, dtype=torch.float64)
-    preds, alphas = [], []
+    preds, alphas, errors = [], [], []
     for e in eta_grid:
         w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
         Kc = combine_kernels([K, G], w)
@@ -49,7 +56,12 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
             a = float(rel[int(torch.argmin(err))]) * mean_diag(Kc)
         else:
             a = settings.alpha
+        if heldout:
+            cf = None if pairs is None else fold_combine(pairs, w)
+            errors.append(float(path_angular_error(heldout_path(Kc, cf, V, [a]), V)[0]))
         reg = KernelRidge(alpha=a).fit(Kc, V)
         preds.append(targets_to_angles(reg.predict(combine_kernels([Kt, Gt], w))).cpu().numpy())
         alphas.append(a)
+    if heldout:
+        return np.stack(preds), np.asarray(alphas), np.asarray(errors)
     return np.stack(preds), np.asarray(alphas)

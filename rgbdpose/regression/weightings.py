@@ -15,12 +15,16 @@ from typing import ClassVar
 
 import torch
 
+from rgbdpose.angles import circular_distance
+
+from .alignment import HELDOUT_SCORED, heldout_alignment_weights, one_se_choice, performance_weights
+from .circular import targets_to_angles
 from .heldout import fold_path_predictions, path_angular_error, ridge_path_predictions
 from .mkl import CLOSED_FORM_WEIGHTS, m_measure_from_mse, weighted_sum
 
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
-    "LearnedWeighting", "NoWeighting", "heldout_path", "fold_combine", "mean_diag", "mkr_effective", "mkr_mean_diag",
+    "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "heldout_path", "image_errors", "fold_combine", "mean_diag", "mkr_effective", "mkr_mean_diag",
 ]
 
 
@@ -118,21 +122,26 @@ class Weighting:
     heldout: ClassVar[bool] = False
     combines: ClassVar[bool] = True
 
-    def weights(self, K, G, V, alpha: float, pairs, videos=None) -> torch.Tensor | None:
+    def weights(self, K, G, V, alpha: float, pairs, videos=None, settings=None) -> torch.Tensor | None:
         """The ``(2,)`` weights at the configured λ (``pairs``: the folds' kernels, None for
         leave-one-out; ``videos``: the training images' video ids, for a weighting that holds out
-        whole videos), or None when the method combines no kernels."""
+        whole videos; ``settings``: the regression settings, for a weighting with options of its
+        own), or None when the method combines no kernels."""
         raise NotImplementedError(f"the {self.name!r} weighting has no weights at a fixed λ")
 
+    def reads_heldout(self, settings) -> bool:
+        """Whether, under these regression settings, the weights read held-out predictions."""
+        return self.heldout
+
     def candidate_errors(self, K, G, V, pairs, rel: torch.Tensor, alpha: float, videos=None,
-                         memo=None) -> tuple[list, list]:
+                         memo=None, settings=None) -> tuple[list, list]:
         """Held-out errors (degrees) and weights at every relative λ of ``rel`` for one scale pair.
 
         The default: the weights at the configured ``alpha``, then the combined kernel's path.
         ``memo``: ``(visual scale, depth scale, dict)`` of a grid search, where a weighting may keep
         what one kernel alone determines across the candidates (the same dict for the whole search).
         """
-        return _combined_errors(K, G, pairs, V, rel, self.weights(K, G, V, alpha, pairs, videos))
+        return _combined_errors(K, G, pairs, V, rel, self.weights(K, G, V, alpha, pairs, videos, settings))
 
 
 @dataclass(frozen=True)
@@ -143,19 +152,35 @@ class FixedWeighting(Weighting):
     name: ClassVar[str] = "fixed"
     combines: ClassVar[bool] = False
 
-    def weights(self, K, G, V, alpha, pairs, videos=None):
+    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
         return torch.tensor(self.values, dtype=torch.float64)
 
 
 @dataclass(frozen=True)
 class ClosedFormWeighting(Weighting):
     """Weights from the kernels and targets alone, by name in
-    :data:`rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS` (F-measure, average, centred alignment)."""
+    :data:`rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS` (F-measure, average, centred alignment,
+    alignf). Under ``regression.weight_rows=heldout`` the alignment weightings are scored on the
+    folds' held-out rows, embedded like a test image (:func:`heldout_alignment_weights`)."""
 
     name: str
 
-    def weights(self, K, G, V, alpha, pairs, videos=None):
+    def reads_heldout(self, settings) -> bool:
+        return _heldout_scored(self.name, settings)
+
+    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
+        if _heldout_scored(self.name, settings):
+            if pairs is None:
+                raise ValueError(f"regression.weight_rows=heldout scores the {self.name!r} weights on held-out "
+                                 "folds: regression.heldout must be cross-elevation or kfold, not loo")
+            V64 = V.to(torch.float64)
+            blocks = [((kho[0], kho[1]), V64[ho] @ V64[tr].T) for tr, ho, _, kho in pairs]
+            return heldout_alignment_weights(self.name, blocks)
         return CLOSED_FORM_WEIGHTS[self.name]([K, G], V, alpha, None, 0)
+
+
+def _heldout_scored(name: str, settings) -> bool:
+    return settings is not None and settings.weight_rows == "heldout" and name in HELDOUT_SCORED
 
 
 @dataclass(frozen=True)
@@ -166,10 +191,10 @@ class MMeasureWeighting(Weighting):
     name: ClassVar[str] = "m-measure"
     heldout: ClassVar[bool] = True
 
-    def weights(self, K, G, V, alpha, pairs, videos=None):
+    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
         return _m_measure(K, G, pairs, V, lambda k: [alpha])[0][0]
 
-    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None):
+    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None, settings=None):
         # the weights at every λ from the two single-kernel paths (each kept for the other
         # candidates at its scale), then the combined kernel's held-out error at that λ
         lam = tuple(rel.tolist())
@@ -193,16 +218,68 @@ class JointWeighting(Weighting):
     name: ClassVar[str] = "joint"
     combines: ClassVar[bool] = False
 
-    def weights(self, K, G, V, alpha, pairs, videos=None):
+    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
         return None
 
-    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None):
+    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None, settings=None):
         if pairs is None:
             eff = mkr_effective(K, G)
             err = path_angular_error(heldout_path(eff, None, V, rel * mkr_mean_diag(K, G)), V)
         else:
             err = path_angular_error(heldout_path(None, _fold_mkr(pairs), V, rel * mkr_mean_diag(K, G)), V)
         return err.tolist(), [None] * len(rel)
+
+
+def image_errors(K, G, pairs, V, alpha: float, w) -> torch.Tensor:
+    """Held-out angular error (degrees) of each training image, ``(n,)``, for the ridge at λ on the
+    ``w``-weighted kernels (a single kernel where ``w`` is a corner: its kernel alone is solved)."""
+    w = torch.as_tensor(w, dtype=torch.float64)
+    single = [m for m in range(2) if float(w[m]) == 1.0 and float(w[1 - m]) == 0.0]
+    if pairs is None:
+        Kc = (K, G)[single[0]] if single else weighted_sum([K, G], w.to(K.dtype))
+        pred = heldout_path(Kc, None, V, [alpha])
+    else:
+        pred = heldout_path(None, _fold_single(pairs, single[0]) if single else fold_combine(pairs, w), V, [alpha])
+    return circular_distance(targets_to_angles(pred[0]) - targets_to_angles(V))
+
+
+@dataclass(frozen=True)
+class PerformanceWeighting(Weighting):
+    """PWMK (Tanabe et al. 2008; MKLpy's ``PWMK``): each kernel weighted by its own held-out pose
+    accuracy 1 − Δθ/180 at λ, ``η_m ∝ acc_m − δ min_h acc_h`` (δ: ``regression.pwmk_delta``)."""
+
+    name: ClassVar[str] = "performance"
+    heldout: ClassVar[bool] = True
+
+    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
+        delta = 0.0 if settings is None else settings.pwmk_delta
+        acc = torch.stack([1.0 - image_errors(K, G, pairs, V, alpha, w).mean() / 180.0
+                           for w in ((1.0, 0.0), (0.0, 1.0))])
+        return performance_weights(acc, delta)
+
+
+@dataclass(frozen=True)
+class SelectWeighting(Weighting):
+    """The one-standard-error rule over weightings: the better single kernel on the held-out
+    training images, unless the ``fused`` closed-form weighting beats it there by more than
+    ``regression.select_margin`` standard errors of the paired per-image difference; so a kernel
+    that adds nothing on held-out data gets weight exactly 0."""
+
+    fused: str = "f-measure"
+    name: ClassVar[str] = "select"
+    heldout: ClassVar[bool] = True
+
+    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
+        return self.choose(K, G, V, alpha, pairs, videos, settings)[0]
+
+    def choose(self, K, G, V, alpha, pairs, videos=None, settings=None) -> tuple[torch.Tensor, dict]:
+        """The weights and the rule's numbers (the fused weights, both errors, the gain and its SE)."""
+        margin = 1.0 if settings is None else settings.select_margin
+        fused = ClosedFormWeighting(self.fused).weights(K, G, V, alpha, pairs, videos, settings).to(torch.float64)
+        cands = [torch.tensor([1.0, 0.0], dtype=torch.float64), torch.tensor([0.0, 1.0], dtype=torch.float64), fused]
+        errors = torch.stack([image_errors(K, G, pairs, V, alpha, w) for w in cands])
+        chosen, info = one_se_choice(errors, fused=2, singles=[0, 1], margin=margin)
+        return cands[chosen], dict(info, fused_weights=fused.tolist(), mean_errors=errors.mean(1).tolist())
 
 
 @dataclass(frozen=True)
