@@ -165,3 +165,39 @@ def test_every_objective_recovers_pose_with_values_in_range(synthetic_split, ker
 def test_objective_setting_is_checked():
     with pytest.raises(ValueError, match="objective"):
         LearnedSettings(objective="evidence")
+
+
+def test_prior_on_eta_pulls_the_learned_weights_to_its_centre():
+    from rgbdpose.regression import angles_to_targets
+
+    """A prior τ‖η − η₀‖²: τ = 0 is the plain objective to the bit; a large τ holds η at η₀; between,
+    η lies between the free optimum and η₀. The penalised objective's gradient in the logits is
+    checked against finite differences."""
+    g = torch.Generator().manual_seed(2)
+    n = 40
+    V = angles_to_targets(torch.rand(n, generator=g, dtype=torch.float64) * 360)
+    K = _rbf(torch.cat([V, 0.3 * torch.randn(n, 2, generator=g, dtype=torch.float64)], 1), 1.0)
+    G = _rbf(torch.randn(n, 3, generator=g, dtype=torch.float64), 1.0)  # no pose in it
+    groups = torch.tensor([0, 1] * (n // 2))
+    eta0 = torch.tensor([0.4, 0.6], dtype=torch.float64)
+    kw = dict(n_kernels=2, alpha=0.01, learn_alpha=False, learn_scales=False, steps=50, optimizer="lbfgs",
+              loss="cosine")
+    free = learn_hyperparameters(lambda s: [K, G], V, groups, **kw)
+    same = learn_hyperparameters(lambda s: [K, G], V, groups, prior=(eta0, 0.0), **kw)
+    assert same.weights.tolist() == free.weights.tolist() and same.history["loss"] == free.history["loss"]
+    held = learn_hyperparameters(lambda s: [K, G], V, groups, prior=(eta0, 1e6), init_weights=eta0, **kw)
+    assert torch.allclose(held.weights, eta0, atol=1e-4)
+    mid = learn_hyperparameters(lambda s: [K, G], V, groups, prior=(eta0, 0.3), init_weights=eta0, **kw)
+    assert float(free.weights[1]) < float(mid.weights[1]) < float(eta0[1])
+
+    def penalised(logits):
+        from rgbdpose.regression.heldout import heldout_residuals
+        from rgbdpose.regression.objectives import heldout_loss
+
+        w = torch.softmax(logits, 0)
+        fit = heldout_loss(heldout_residuals(w[0] * K + w[1] * G, V, 0.01, groups), V, "cosine")
+        return fit + 0.3 * (w - eta0).square().sum()
+
+    assert torch.autograd.gradcheck(penalised, (torch.tensor([0.1, -0.2], dtype=torch.float64, requires_grad=True),))
+    # what the learner minimised is that function: its last recorded objective, at the returned η
+    assert mid.history["loss"][-1] == pytest.approx(float(penalised(mid.weights.log())), rel=1e-9)

@@ -169,6 +169,7 @@ def learn_hyperparameters(
     optimizer: str = "adam",
     objective: str = "heldout",
     bounds: dict | None = None,
+    prior: tuple[Tensor, float] | None = None,
 ) -> LearnedHyperparameters:
     """Adam (or L-BFGS) on the held-out loss (or the marginal likelihood) over (η, λ, scales).
 
@@ -200,6 +201,8 @@ def learn_hyperparameters(
             hi), "scale": (lo, hi)}`` (e.g. :data:`LEARNED_RANGES`): each value a
             :class:`BoundedLog`; λ's range is relative to the mean diagonal of the fused
             training kernel at the start (fixed for the run, so λ's gradient is λ's own).
+        prior: ``(η₀, τ)``: the objective gains ``τ ‖η − η₀‖²`` (a Gaussian prior on η centred
+            on η₀, e.g. the F-measure weights; MAP instead of maximum held-out fit).
 
     Returns:
         :class:`LearnedHyperparameters`; with ``bounds``, ``history["on_edge"]`` says which
@@ -253,14 +256,20 @@ def learn_hyperparameters(
             return [torch.tensor(float(x), dtype=torch.float64, device=dev) for x in scales]
         return [scale_map.value(x) if bounds is not None else x.exp() for x in free_scales]
 
+    def penalty() -> Tensor | float:
+        if prior is None or float(prior[1]) == 0.0:
+            return 0.0
+        eta0 = torch.as_tensor(prior[0], dtype=torch.float64, device=dev)
+        return float(prior[1]) * (torch.softmax(logits, 0) - eta0).square().sum()
+
     def loss_fn() -> Tensor:
         built = build(current_scales())
         if folds:
             pairs = [(tr, ho, combine(ktr), combine(kho)) for tr, ho, ktr, kho in built]
-            return heldout_loss(fold_residuals(pairs, V, current_alpha()), V, loss)
+            return heldout_loss(fold_residuals(pairs, V, current_alpha()), V, loss) + penalty()
         if objective == "marginal-likelihood":
-            return marginal_likelihood_loss(combine(built), V, current_alpha())
-        return heldout_loss(heldout_residuals(combine(built), V, current_alpha(), groups), V, loss)
+            return marginal_likelihood_loss(combine(built), V, current_alpha()) + penalty()
+        return heldout_loss(heldout_residuals(combine(built), V, current_alpha(), groups), V, loss) + penalty()
 
     history: dict[str, list] = {"loss": [], "weights": [], "alpha": [], "scales": [], "lr": []}
 

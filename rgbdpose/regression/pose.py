@@ -33,6 +33,7 @@ from rgbdpose.errors import NotFittedError
 from rgbdpose.regression import angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout import heldout_groups
 from rgbdpose.regression.learned import learn_hyperparameters
+from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS
 from rgbdpose.regression.objectives import LEARNED_RANGES
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.settings import drop_retired, from_config
@@ -150,6 +151,10 @@ class PoseRegressor:
         def kernels_at(r, d):
             return kernels.train(r, d) if folds is None else folds.pairs(r, d)
 
+        prior, start = None, None
+        if learned.prior_strength > 0:  # η₀ of the training kernels at the configured scales and λ
+            eta0 = CLOSED_FORM_WEIGHTS[learned.prior](list(kernels.train()), V, self.settings.alpha, None, 0)
+            prior, start = (eta0.to(torch.float64), learned.prior_strength), eta0.to(torch.float64)
         if learned.objective != "heldout":
             folds = None  # leave-one-out and the marginal likelihood read every training image
         bounds = LEARNED_RANGES if learned.bounded else None
@@ -160,12 +165,12 @@ class PoseRegressor:
                 lambda sc: at(sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
                 scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
                 steps=steps, folds=folds is not None, init_weights=weights0, loss=learned.loss,
-                optimizer="lbfgs", bounds=bounds,
+                optimizer="lbfgs", bounds=bounds, prior=prior,
                 objective="marginal-likelihood" if learned.objective == "marginal-likelihood" else "heldout",
             )  # fmt: skip
 
         if not init_scales:
-            res = inner(None, s.depth_bandwidth_scale, self.settings.alpha, None, learned.steps)
+            res = inner(None, s.depth_bandwidth_scale, self.settings.alpha, start, learned.steps)
             self.weights_, self.alpha_, self.history_ = res.weights.cpu(), res.alpha, res.history
             self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
             ends = res.history.get("on_edge") or {"alpha": False}

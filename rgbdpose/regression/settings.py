@@ -84,6 +84,12 @@ class LearnedSettings:
     #: The held-out objective: mse (of the unit-circle targets) or cosine (1 - cos of the
     #: angle between prediction and target: blind to shrinkage, like the pose error).
     loss: Literal["mse", "cosine"] = "cosine"
+    #: Strength τ of a prior centred on a closed-form weighting: the objective gains
+    #: τ·‖η − η₀‖² with η₀ the `prior` weights of the training kernels, and η starts at η₀
+    #: (0: no prior, η starts uniform). Lowers the variance of η across renders (docs/learning.md).
+    prior_strength: float = setting(0.0, check=_non_negative)
+    #: The closed-form weighting η₀ of the prior (rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS).
+    prior: Literal["f-measure", "average", "centered-alignment", "alignf"] = "f-measure"
     #: What the values are learned on: heldout (the held-out loss under regression.heldout,
     #: cross-elevation folds by default) | loo (the closed-form leave-one-out loss of all
     #: training images) | marginal-likelihood (the Gaussian-process evidence of all training
