@@ -4,7 +4,7 @@
 # Every value here is the code's default (the stages' settings dataclasses; a test checks that
 # they agree): this file lists what a user usually edits. Every other key, its default and its
 # allowed values: `python train.py --cfg job`, or the dataclasses (docs/usage.md).
-methods: [dhog, gsgb, mkr, mkl-f, mkl-m, mkl-learned]
+methods: [dhog, gsgb, mkr, mkl-f, mkl-m, mkl-learned, mkl-select]
 seed: 0
 data:
   root: null             # the RGB-D Object dataset's rgbd-dataset/ folder; null: the embedded set

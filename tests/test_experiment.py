@@ -26,6 +26,8 @@ SMALL = [
     "embedding.dhog_dim=4",
     "embedding.n_neighbors=5",
     "regression.learned.steps=20",
+    # every weighting on the image kernels, the MKL literature's too (torchrun against one process)
+    "methods=[dhog,gsgb,mkr,mkl-f,mkl-m,mkl-learned,mkl-avg,mkl-ca,mkl-alignf,mkl-pwmk,mkl-select]",
     # every value learned MKL can learn (λ and both bandwidths besides η; the default learns η only)
     "regression.learned.learn_alpha=true",
     "regression.learned.learn_bandwidths=true",

@@ -140,8 +140,15 @@ def test_one_se_choice_known_answers():
     d = noisy[0] - noisy[2]  # mean 0.25, se = std / 2
     assert one_se_choice(noisy, 2, [0, 1], 0.0)[0] == 2
     assert one_se_choice(noisy, 2, [0, 1], float(d.mean() / (d.std() / 2)) + 1e-9)[0] == 0
+    # a negative margin keeps the fused kernel unless the single one is clearly better
+    worse = torch.tensor([[10.0, 12.0, 11.0, 13.0], [40.0, 50.0, 45.0, 48.0], [10.5, 11.0, 12.5, 13.5]])
+    d = worse[0] - worse[2]  # mean −0.375
+    se = float(d.std() / 2)
+    assert one_se_choice(worse, 2, [0, 1], 0.0)[0] == 0
+    assert one_se_choice(worse, 2, [0, 1], -0.375 / se - 1e-9)[0] == 2
+    assert one_se_choice(worse, 2, [0, 1], -0.375 / se + 1e-9)[0] == 0
     with pytest.raises(ValueError, match="margin"):
-        one_se_choice(e, 2, [0, 1], -1.0)
+        one_se_choice(e, 2, [0, 1], float("nan"))
 
 
 def _grouped_pairs(K, G, videos):
@@ -207,6 +214,7 @@ def test_settings_check_the_new_keys():
     with pytest.raises(ValueError, match="pwmk_delta"):
         RegressionSettings(pwmk_delta=2.0)
     with pytest.raises(ValueError, match="select_margin"):
-        RegressionSettings(select_margin=-0.5)
+        RegressionSettings(select_margin=float("inf"))
+    assert RegressionSettings(select_margin=-1.0).select_margin == -1.0
     with pytest.raises(ValueError, match="weight_rows"):
         RegressionSettings(weight_rows="test")

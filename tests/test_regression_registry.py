@@ -25,7 +25,7 @@ def test_table_labels_match_the_papers_table_1():
     from rgbdpose.report.table import PAPER_TABLE1
 
     paper = [row[0] for row in PAPER_TABLE1[:5]]  # the paper's five methods, in its order
-    ours = [methods.LABELS[k] for k in methods.TABLE_ORDER if k != "MKL-learned"]
+    ours = [methods.LABELS[k] for k in methods.TABLE_ORDER if k not in ("MKL-learned", "MKL-select")]
     assert ours == paper
 
 

@@ -435,7 +435,7 @@ def test_tensorboard_hparams_of_two_differing_runs_have_the_same_columns(tmp_pat
     assert experiments["a"] == experiments["b"]
     assert (a["gb_dim"].string_value, b["gb_dim"].string_value) == ("100", "auto")
     assert (a["dhog_pose_prior"].string_value, b["dhog_pose_prior"].string_value) == ("False", "None")
-    assert (a["methods"].string_value, b["methods"].string_value) == ("dhog,gsgb,mkr,mkl-f,mkl-m,mkl-learned", "mkr")
+    assert (a["methods"].string_value, b["methods"].string_value) == ("dhog,gsgb,mkr,mkl-f,mkl-m,mkl-learned,mkl-select", "mkr")
     assert (a["seed"].number_value, b["seed"].number_value) == (0, 3)
 
 

@@ -181,7 +181,9 @@ def one_se_choice(errors: Tensor, fused: int, singles: Sequence[int], margin: fl
         singles: the rows of the single-kernel candidates; the one of least mean error is the
             reference.
         margin: the fused candidate is chosen only when its mean error is lower than the
-            reference's by more than ``margin`` standard errors of the paired per-image difference.
+            reference's by more than ``margin`` standard errors of the paired per-image difference
+            (1: the one-standard-error rule, the single kernel unless fusion clearly wins; 0: the
+            lower mean error; −1: the fused kernel unless the single one clearly wins).
 
     Returns:
         The chosen row, and ``{"gain": mean difference, "se": its standard error, "single": row}``.
@@ -193,8 +195,8 @@ def one_se_choice(errors: Tensor, fused: int, singles: Sequence[int], margin: fl
         >>> one_se_choice(e, fused=2, singles=[0, 1], margin=10.0)[0]
         0
     """
-    if not margin >= 0:
-        raise ValueError(f"expected margin as a number >= 0, got {margin!r}")
+    if not math.isfinite(margin):
+        raise ValueError(f"expected margin as a finite number, got {margin!r}")
     means = errors.mean(1)
     single = min(singles, key=lambda c: (float(means[c]), c))
     d = errors[single] - errors[fused]  # > 0 where the fused kernel is better

@@ -20,7 +20,7 @@ Example:
     >>> spec("dhog").fixed_weights
     (0.0, 1.0)
     >>> [m.key for m in REGISTRY if m.default]
-    ['dHOG', 'gsGB', 'MKR', 'MKL-F', 'MKL-M', 'MKL-learned']
+    ['dHOG', 'gsGB', 'MKR', 'MKL-F', 'MKL-M', 'MKL-learned', 'MKL-select']
     >>> spec("mkl-m").weighting, spec("mkl-m").search.name, spec("mkl-m").regressor.name
     ('m-measure', 'grid', 'kernel-ridge')
     >>> BASELINE
@@ -69,7 +69,8 @@ class MethodSpec:
         search: how its hyperparameters are chosen (a ``Search``; None for the CNN).
         regressor: the model fitted on the (combined) kernels (a ``RegressorFit``).
         default: fitted by the default run, and shown first in the table in registry order
-            (the paper's Table 1 rows plus MKL-learned).
+            (the paper's Table 1 rows plus MKL-learned and MKL-select, the weighting the README
+            recommends).
         baseline: the method every comparison is against (paired differences in ``metrics.json``
             and in ``rgbdpose.report.compare``); exactly one row has it.
     """
@@ -127,7 +128,8 @@ REGISTRY: tuple[MethodSpec, ...] = (
     MethodSpec("mkl-alignf", "MKL-alignf", "MKL-alignf (RGB+D)", "darkgoldenrod", _BOTH, ClosedFormWeighting("alignf"),
                _GRID, _RIDGE),
     MethodSpec("mkl-pwmk", "MKL-PWMK", "MKL-PWMK (RGB+D)", "slategray", _BOTH, PerformanceWeighting(), _GRID, _RIDGE),
-    MethodSpec("mkl-select", "MKL-select", "MKL-select (RGB+D)", "crimson", _BOTH, SelectWeighting(), _GRID, _RIDGE),
+    MethodSpec("mkl-select", "MKL-select", "MKL-select (RGB+D)", "crimson", _BOTH, SelectWeighting(), _GRID, _RIDGE,
+               default=True),
     # learned end to end (#23, docs/learning.md): one bandwidth per embedding dimension from
     # mkl-learned's solution; the depth branch from the dHOG descriptor on, fused with the fixed K
     MethodSpec("mkl-ard", "MKL-ARD", "MKL-ARD (RGB+D)", "indigo", _BOTH, LearnedWeighting(), ARDSearch(), _RIDGE),

@@ -25,6 +25,10 @@ def _patience(v) -> str | None:
         "must be None or a positive integer"
 
 
+def _finite(v) -> str | None:
+    return None if isinstance(v, (int, float)) and not isinstance(v, bool) and np.isfinite(v) else "must be a finite number"
+
+
 def _unit_closed(v) -> str | None:
     return None if isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1 else "must be in [0, 1]"
 
@@ -86,8 +90,9 @@ class LearnedSettings:
     loss: Literal["mse", "cosine"] = "cosine"
     #: Strength τ of a prior centred on a closed-form weighting: the objective gains
     #: τ·‖η − η₀‖² with η₀ the `prior` weights of the training kernels, and η starts at η₀
-    #: (0: no prior, η starts uniform). Lowers the variance of η across renders (docs/learning.md).
-    prior_strength: float = setting(0.0, check=_non_negative)
+    #: (0: no prior, η starts uniform). 1 was chosen on the weighting development panel
+    #: (configs/protocol/weighting-dev.yaml, of 0, 1, 3, 10; docs/learning.md).
+    prior_strength: float = setting(1.0, check=_non_negative)
     #: The closed-form weighting η₀ of the prior (rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS).
     prior: Literal["f-measure", "average", "centered-alignment", "alignf"] = "f-measure"
     #: What the values are learned on: heldout (the held-out loss under regression.heldout,
@@ -129,8 +134,9 @@ class RegressionSettings:
     #: default (weights proportional to held-out accuracy), 1 gives the worse kernel weight 0.
     pwmk_delta: float = setting(0.0, check=_unit_closed)
     #: mkl-select's rule: the fused kernel replaces the better single kernel only when its held-out
-    #: error is lower by more than this many standard errors of the paired per-image difference.
-    select_margin: float = setting(1.0, check=_non_negative)
+    #: error is lower by more than this many standard errors of the paired per-image difference
+    #: (1: the one-standard-error rule; 0: the lower error; negative: fused unless the single wins).
+    select_margin: float = setting(1.0, check=_finite)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.search.SEARCH_LIMITS).
     widen_at_edges: bool = True
