@@ -20,6 +20,7 @@ The command line is ``python predict.py`` / ``rgbdpose-predict`` (:mod:`rgbdpose
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -74,7 +75,8 @@ def read_crop(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, np.ndarr
 
 def _sample(rgb, depth, mask) -> dict:
     """A dataset-style sample from arrays: rgb (H, W, 3) uint8 or (3, H, W) float in [0, 1], depth
-    (H, W) uint16 mm or float metres, mask (H, W) bool or None (= depth > 0)."""
+    (H, W) uint16 mm or float metres, mask (H, W) bool, or ``"depth"`` for depth > 0 (None: the
+    same, with a warning: the mask changes the answer, so leaving it out should be a choice)."""
     rgb_t = torch.as_tensor(np.array(rgb))  # a copy: the caller's array stays untouched
     if rgb_t.dim() == 3 and rgb_t.shape[-1] == 3 and rgb_t.shape[0] != 3:
         rgb_t = rgb_t.permute(2, 0, 1)
@@ -87,7 +89,17 @@ def _sample(rgb, depth, mask) -> dict:
     # integer depth is millimetres (the dataset's PNGs); float depth is metres
     depth_t = torch.from_numpy(d.astype(np.float32) / 1000.0 if not np.issubdtype(d.dtype, np.floating)
                                else d.astype(np.float32))[None]
-    m = (d > 0) if mask is None else np.asarray(mask).astype(bool)
+    if mask is None:  # the answer depends on the mask (a frame's yaw moved by 15° without one): say so
+        warnings.warn("no object mask given: using depth > 0 as the mask, which can change the prediction; pass "
+                      "the frame's mask, or mask='depth' to choose depth > 0 without this warning",
+                      UserWarning, stacklevel=4)
+        mask = "depth"
+    if isinstance(mask, str):
+        if mask != "depth":
+            raise ValueError(f"expected mask as an (H, W) array or 'depth' (depth > 0), got {mask!r}")
+        m = d > 0
+    else:
+        m = np.asarray(mask).astype(bool)
     if m.shape != d.shape:
         raise ValueError(f"expected mask of shape {d.shape} (H, W), got {m.shape}")
     return {"rgb": rgb_t, "depth": depth_t, "mask": torch.from_numpy(m)[None], "pose": float("nan"), "category": "",
@@ -122,6 +134,8 @@ class PoseModel:
         """The model of ``category`` (a group name: a category, or an instance for per-instance runs) in ``run``."""
         run = Path(run)
         cfg_path, model_dir = run / "config.yaml", run / "models"
+        if not run.exists():
+            raise ExperimentError(f"run folder {run} does not exist")
         if not cfg_path.is_file() or not model_dir.is_dir():
             raise ExperimentError(f"{run} is not a finished train.py run (it needs config.yaml and models/)")
         path = model_dir / f"{category}.pt"
@@ -155,6 +169,25 @@ class PoseModel:
                 out[key] = np.asarray(predict_cnn(from_state(state), planes, device=str(self.device))) % 360.0
         return out
 
+    def resolve_methods(self, names: Sequence[str]) -> list[str]:
+        """Result keys of ``names`` given as keys (``MKL-F``), in any case (``mkl-f``), or as the
+        config spells them (``mkl-f``, ``gsgb``); an unknown name raises naming what the run has."""
+        by_lower = {k.lower(): k for k in self.methods}
+        out, unknown = [], []
+        for name in names:
+            key = name if name in self.methods else by_lower.get(name.strip().lower())
+            if key is None:
+                try:
+                    key = spec(name.strip().lower()).key
+                except KeyError:
+                    key = None
+                key = key if key in self.methods else None
+            (out if key else unknown).append(key or name)
+        if unknown:
+            raise ExperimentError(f"--methods: {', '.join(unknown)} not in the run (it has {', '.join(self.methods)})")
+        return out
+
     def predict(self, rgb, depth, mask=None) -> dict[str, float]:
-        """Yaw in degrees of one frame, per method: ``{key: float}``."""
+        """Yaw in degrees of one frame, per method: ``{key: float}``. ``mask``: the frame's (H, W)
+        object mask, or ``"depth"`` for depth > 0 (None does the same with a warning)."""
         return {k: float(v[0]) for k, v in self.predict_batch([(rgb, depth, mask)]).items()}

@@ -99,3 +99,42 @@ def test_bad_inputs_get_one_line_naming_them(run, tmp_path, capsys):
         PoseModel.load(run, "duck")
     with pytest.raises(ValueError, match="expected depth of shape"):
         PoseModel.load(run, "coffee_mug").predict(np.zeros((10, 10, 3), np.uint8), np.zeros((5, 5), np.uint16))
+
+
+def test_a_missing_mask_is_a_choice_with_a_warning(run):
+    model = PoseModel.load(run, "coffee_mug")
+    stem = next(iter(_predictions(run)))
+    rgb, depth, _ = read_crop(stem)
+    with pytest.warns(UserWarning, match="no object mask given.*mask='depth'"):
+        implicit = model.predict(rgb, depth)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # the explicit choice says nothing
+        explicit = model.predict(rgb, depth, "depth")
+        by_hand = model.predict(rgb, depth, depth > 0)
+    assert implicit == explicit == by_hand
+    with pytest.raises(ValueError, match="mask as an \\(H, W\\) array or 'depth'"):
+        model.predict(rgb, depth, "silhouette")
+
+
+def test_methods_as_the_config_spells_them(run, tmp_path):
+    frames = [s for s in _predictions(run) if "coffee_mug" in s][:2]
+    out_a, out_b = tmp_path / "a.csv", tmp_path / "b.csv"
+    assert predict_main(["--run", str(run), *frames, "--methods", "mkl-f,gsgb", "--out", str(out_a)]) == 0
+    assert predict_main(["--run", str(run), *frames, "--methods", "MKL-F,gsGB", "--out", str(out_b)]) == 0
+    rows = list(csv.DictReader(open(out_a)))
+    assert list(rows[0]) == ["frame", "category", "MKL-F", "gsGB"]
+    assert out_a.read_text() == out_b.read_text()
+    with pytest.raises(ExperimentError, match="--methods: mkl-x not in the run"):
+        PoseModel.load(run, "coffee_mug").resolve_methods(["mkl-x"])
+    with pytest.raises(ExperimentError, match="--methods: mkl-m not in the run"):  # a method it did not train
+        PoseModel.load(run, "coffee_mug").resolve_methods(["mkl-m"])
+
+
+def test_a_missing_run_folder_is_named_as_missing(tmp_path):
+    with pytest.raises(ExperimentError, match="run folder .*nowhere does not exist"):
+        PoseModel.load(tmp_path / "nowhere", "coffee_mug")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ExperimentError, match="is not a finished train.py run"):
+        PoseModel.load(tmp_path / "empty", "coffee_mug")

@@ -61,7 +61,9 @@ def predict_main(argv: list[str] | None = None) -> int:
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--run", required=True, help="a finished train.py run folder (config.yaml and models/)")
     ap.add_argument("--category", default=None, help="the model to use (default: each frame's category from its name)")
-    ap.add_argument("--methods", default=None, help="comma-separated result keys (default: every method of the run)")
+    ap.add_argument("--methods", default=None,
+                    help="comma-separated methods, as result keys (MKL-F) or as the config spells them (mkl-f); "
+                         "default: every method of the run")
     ap.add_argument("--out", default=None, help="FILE.csv or FILE.json (default: CSV on standard output)")
     ap.add_argument("--debug", action="store_true", help="show Python tracebacks on errors")
     ap.add_argument("inputs", nargs="+", help="frames (stems or crop files) or folders of them")
@@ -81,10 +83,7 @@ def predict_main(argv: list[str] | None = None) -> int:
         rows = []
         for group, members in by_group.items():
             model = PoseModel.load(a.run, group)
-            methods = model.methods if not a.methods else a.methods.split(",")
-            unknown = [m for m in methods if m not in model.methods]
-            if unknown:
-                raise ExperimentError(f"--methods: {', '.join(unknown)} not in the run (it has {', '.join(model.methods)})")
+            methods = model.methods if not a.methods else model.resolve_methods(a.methods.split(","))
             pred = model.predict_batch([read_crop(s) for s in members])
             for i, s in enumerate(members):
                 rows.append({"frame": s, "category": group, **{m: round(float(pred[m][i]), 3) for m in methods}})
