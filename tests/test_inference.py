@@ -138,3 +138,11 @@ def test_a_missing_run_folder_is_named_as_missing(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ExperimentError, match="is not a finished train.py run"):
         PoseModel.load(tmp_path / "empty", "coffee_mug")
+
+
+def test_prediction_paths_resolve_from_any_folder(run, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # not where the run was made
+    rows = list(csv.DictReader(open(run / "predictions.csv")))
+    assert rows and all(Path(r["path"]).is_absolute() for r in rows)
+    for r in rows[:: max(1, len(rows) // 5)]:
+        assert Path(r["path"] + "_crop.png").is_file(), r["path"]

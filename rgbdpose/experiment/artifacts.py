@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import io
 import logging
+import os
 from pathlib import Path
 
 import torch
@@ -97,6 +98,8 @@ def load_checkpoint(path: Path) -> dict:
 
 
 def _predictions_csv(results: list[GroupResult]) -> str:
+    """The ``predictions.csv`` text; each image's ``path`` absolute (its frame stem), so that it resolves
+    from any working folder, not only from where the run was started."""
     buf = io.StringIO()
     w = csv.writer(buf)
     w.writerow(["path", "category", "instance", "video", "true_deg", "method", "pred_deg"])
@@ -104,7 +107,7 @@ def _predictions_csv(results: list[GroupResult]) -> str:
         t = r.test
         for key, pred in r.predictions.items():
             for i in range(len(t)):
-                w.writerow([t.paths[i], t.categories[i], t.instances[i], int(t.videos[i]), f"{float(t.poses[i]):.3f}",
+                w.writerow([os.path.abspath(t.paths[i]), t.categories[i], t.instances[i], int(t.videos[i]), f"{float(t.poses[i]):.3f}",
                             key, f"{pred[i]:.3f}"])
     return buf.getvalue()
 
