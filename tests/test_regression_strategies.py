@@ -8,6 +8,7 @@ from rgbdpose.regression.registry import REGISTRY, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets
 from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_weights
 from rgbdpose.regression.strategies import KernelRidgeFit, MultiKernelRidgeFit, NearestPoseFit
+from rgbdpose.regression.heldout import path_angular_error
 from rgbdpose.regression.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, MMeasureWeighting,
                                             Weighting, heldout_path)
 
@@ -53,7 +54,9 @@ def test_candidate_errors_of_fixed_weights_are_the_combined_path():
     Kc = combine_kernels([K, G], torch.tensor([0.5, 0.5], dtype=torch.float64))
     pred = heldout_path(Kc, None, V, rel * float(torch.diagonal(Kc).mean()))
     assert len(err) == len(ws) == 2 and err[0] != err[1]
-    assert pred.shape == (2, *V.shape)
+    # the errors are the mean angular errors of that path's leave-one-out predictions, at the weights
+    torch.testing.assert_close(torch.tensor(err, dtype=torch.float64), path_angular_error(pred, V))
+    assert all(w.tolist() == [0.5, 0.5] for w in ws)
 
 
 def test_regressor_fits_are_their_estimators():
