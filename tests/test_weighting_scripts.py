@@ -1,0 +1,50 @@
+"""scripts/weighting_diagnostics.py and scripts/weight_spread.py on hand-made runs with known answers."""
+
+import importlib.util
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(name, REPO / "scripts" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_diagnostics_summary_known_answer():
+    diag = _load("weighting_diagnostics")
+    eta = np.linspace(0, 1, 5)
+    # category a: held-out error least at η 0.75, test accuracy best at η 0.5; b: both at η 1
+    a = {"group": "a", "eta": eta, "acc": np.array([50.0, 70, 80, 79, 75]), "held": np.array([90.0, 60, 55, 50, 52]),
+         "select": "fused"}
+    b = {"group": "b", "eta": eta, "acc": np.array([50.0, 60, 70, 80, 90]), "held": np.array([90.0, 70, 60, 50, 40]),
+         "select": "rgb"}
+    s = diag.summarise([a, b])
+    assert s["eta_heldout"] == pytest.approx((0.75 + 1.0) / 2) and s["eta_test"] == pytest.approx((0.5 + 1.0) / 2)
+    assert s["eta_gap"] == pytest.approx(0.125)
+    assert s["acc_at_heldout_eta"] == pytest.approx((79 + 90) / 2) and s["acc_at_test_eta"] == pytest.approx((80 + 90) / 2)
+    assert s["acc_rgb"] == pytest.approx((75 + 90) / 2)
+    assert s["heldout_rgb_deg"] == pytest.approx(46.0) and s["heldout_depth_deg"] == pytest.approx(90.0)
+    assert s["test_depth_deg"] == pytest.approx(90.0)
+    assert s["select"] == {"rgb": 1, "depth": 0, "fused": 1}
+    assert -1 <= s["corr"] <= 1
+
+
+def test_weight_spread_known_answer(tmp_path):
+    spread = _load("weight_spread")
+    for seed, (d_f, d_l) in enumerate([(0.2, 0.0), (0.3, 0.5), (0.25, 1.0)]):
+        run = tmp_path / f"seed-{seed}"
+        run.mkdir()
+        w = {"MKL-F": {"cup": {"rgb": 1 - d_f, "depth": d_f}}, "MKL-learned": {"cup": {"rgb": 1 - d_l, "depth": d_l}}}
+        (run / "metrics.json").write_text(json.dumps({"weights": w}))
+    s = spread.spreads([tmp_path])
+    assert s["MKL-F"]["median_sd"] == pytest.approx(0.05) and s["MKL-F"]["corner_share"] == 0.0
+    assert s["MKL-learned"]["median_sd"] == pytest.approx(0.5) and s["MKL-learned"]["corner_share"] == pytest.approx(2 / 3)
+    assert s["MKL-F"]["renders"] == 3 and s["MKL-F"]["categories"] == 1
+    assert spread.main([str(tmp_path / "missing")]) == 2
