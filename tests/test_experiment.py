@@ -18,6 +18,9 @@ from rgbdpose.config import load_config
 from rgbdpose.experiment import run_evaluation, run_training
 
 REPO = Path(__file__).resolve().parents[1]
+#: The methods the small runs fit: every weighting on the image kernels.
+WEIGHTINGS = ["dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned", "mkl-avg", "mkl-ca", "mkl-alignf", "mkl-pwmk",
+              "mkl-select"]
 SMALL = [
     "data.turntable.categories=[coffee_mug,food_box]",
     "data.turntable.instances_per_category=1",
@@ -27,7 +30,7 @@ SMALL = [
     "embedding.n_neighbors=5",
     "regression.learned.steps=20",
     # every weighting on the image kernels, the MKL literature's too (torchrun against one process)
-    "methods=[dhog,gsgb,mkr,mkl-f,mkl-m,mkl-learned,mkl-avg,mkl-ca,mkl-alignf,mkl-pwmk,mkl-select]",
+    "methods=[" + ",".join(WEIGHTINGS) + "]",
     # every value learned MKL can learn (λ and both bandwidths besides η; the default learns η only)
     "regression.learned.learn_alpha=true",
     "regression.learned.learn_bandwidths=true",
@@ -89,9 +92,9 @@ def test_run_writes_every_artifact(first_run):
     assert (first_run / "config.yaml").is_file()
     for g in ("coffee_mug", "food_box"):
         ckpt = torch.load(first_run / "models" / f"{g}.pt", weights_only=True)
-        assert set(ckpt["methods"]) == {"dhog", "gsgb", "mkr", "mkl-f", "mkl-m", "mkl-learned"}
+        assert set(ckpt["methods"]) == set(WEIGHTINGS)
     rows = (first_run / "predictions.csv").read_text().strip().splitlines()
-    assert len(rows) == 1 + 16 * 6
+    assert len(rows) == 1 + 16 * len(WEIGHTINGS)
     for name in ("per_category", "polar_predictions", "pose_arrows", "weight_sweep"):
         assert (first_run / "figures" / f"{name}.png").stat().st_size > 5000
     # the pooled kernel-weight sweep is in the metrics; the test-video oracle picks η per group, so
@@ -215,7 +218,7 @@ def test_eval_writes_its_own_folder_and_leaves_training_files_alone(first_run, c
     assert on_disk["methods"] == m4["methods"]
     assert on_disk["protocol"]["test_videos"] == [4] and on_disk["protocol"]["n_test"] == 16
     rows = (first_run / "eval" / "videos-4" / "predictions.csv").read_text().strip().splitlines()[1:]
-    assert len(rows) == 16 * 6 and {r.split(",")[3] for r in rows} == {"4"}
+    assert len(rows) == 16 * len(WEIGHTINGS) and {r.split(",")[3] for r in rows} == {"4"}
     # video 4 is a training video: the fits have seen these images, so they score higher
     assert m4["methods"]["gsGB"]["mean"] > trained["gsGB"]["mean"]
 

@@ -124,7 +124,8 @@ def test_learned_visual_scale_finds_an_optimum_between_grid_nodes(train, emb_kwa
     over a dense reference grid of scales, between the grid's nodes, and not on a bound."""
     emb = CategoryEmbedding(EmbeddingSettings(**emb_kwargs)).fit(train)
     kern = ImageKernels(emb, train, cosine)
-    learned = LearnedSettings(steps=1, learn_alpha=False, learn_bandwidths=True, scale_evaluations=12)  # one inner iteration, λ fixed
+    # one inner iteration, λ fixed, no prior on η (the reference holds η at the uniform start)
+    learned = LearnedSettings(steps=1, learn_alpha=False, learn_bandwidths=True, scale_evaluations=12, prior_strength=0.0)
     reg = PoseRegressor("mkl-learned", RegressionSettings(alpha=0.05, learned=learned))
     reg.fit(train, kern)
     V = angles_to_targets(train.poses.double())
