@@ -69,8 +69,8 @@ class MethodSpec:
         search: how its hyperparameters are chosen (a ``Search``; None for the CNN).
         regressor: the model fitted on the (combined) kernels (a ``RegressorFit``).
         default: fitted by the default run, and shown first in the table in registry order
-            (the paper's Table 1 rows plus MKL-learned and MKL-select, the weighting the README
-            recommends).
+            (the paper's Table 1 rows plus MKL-learned and MKL-select, the one-standard-error
+            selection protocol v3 tested).
         baseline: the method every comparison is against (paired differences in ``metrics.json``
             and in ``rgbdpose.report.compare``); exactly one row has it.
     """
