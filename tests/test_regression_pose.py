@@ -270,3 +270,41 @@ def test_cosine_loss_has_a_finite_gradient_at_a_zero_prediction():
     pred = V - res.detach()
     cos = (pred[1:] * V[1:]).sum(-1) / pred[1:].norm(dim=-1)
     assert float(loss.detach()) == pytest.approx(float((1.0 + (1.0 - cos).sum()) / 3), rel=1e-15)
+
+
+def test_eta_sweep_heldout_errors_are_the_folds_error_at_each_eta(data, kernels):
+    """With ``heldout=True`` the sweep also gives, at each η, the held-out error of the ridge on the
+    η-weighted fold kernels at the λ used: the same number computed here from the shared folds."""
+    from rgbdpose.regression import angles_to_targets
+    from rgbdpose.regression.fold_kernels import FoldKernels
+    from rgbdpose.regression.heldout import fold_path_predictions, path_angular_error
+    from rgbdpose.regression.sweep import eta_sweep
+
+    train, test, _ = data
+    pred, alphas, held = eta_sweep(kernels, train, test, [0.0, 0.5, 1.0], RegressionSettings(), heldout=True)
+    pred2, alphas2 = eta_sweep(kernels, train, test, [0.0, 0.5, 1.0], RegressionSettings())
+    assert (pred == pred2).all() and (alphas == alphas2).all()  # the extra output changes nothing else
+    V = angles_to_targets(train.poses.double())
+    pairs = FoldKernels.shared(kernels, train.videos).pairs(None, None)
+    for e, a, h in zip([0.0, 0.5, 1.0], alphas, held):
+        folds = [(tr, ho, e * kt[0] + (1 - e) * kt[1], e * kh[0] + (1 - e) * kh[1]) for tr, ho, kt, kh in pairs]
+        assert h == pytest.approx(float(path_angular_error(fold_path_predictions(folds, V, [a]), V)[0]), rel=1e-9)
+    assert len(set(held.tolist())) == 3  # each η gives its own error
+
+
+def test_learned_prior_holds_eta_at_its_closed_form_centre(data, kernels):
+    """regression.learned.prior_strength: a very strong prior returns its centre's weights (the
+    F-measure's, or uniform for prior=average); none lets η move away from it."""
+    from rgbdpose.regression import angles_to_targets
+    from rgbdpose.regression.mkl import f_measure_weights
+
+    train, _, _ = data
+    V = angles_to_targets(train.poses.double())
+    f = f_measure_weights(list(kernels.train()), V)
+    strong = PoseRegressor("mkl-learned", RegressionSettings(learned=LearnedSettings(steps=30, prior_strength=1e6)))
+    torch.testing.assert_close(strong.fit(train, kernels).weights_, f.double().cpu(), atol=1e-4, rtol=0)
+    avg = PoseRegressor("mkl-learned", RegressionSettings(
+        learned=LearnedSettings(steps=30, prior_strength=1e6, prior="average"))).fit(train, kernels)
+    torch.testing.assert_close(avg.weights_, torch.tensor([0.5, 0.5], dtype=torch.float64), atol=1e-4, rtol=0)
+    free = PoseRegressor("mkl-learned", RegressionSettings(learned=LearnedSettings(steps=30, prior_strength=0.0)))
+    assert float((free.fit(train, kernels).weights_ - f.double()).abs().max()) > 1e-3

@@ -7,6 +7,7 @@ Modules, each importing only those above it in this list (the algebra never :mod
 * ``ridge``: the kernel ridge solve and held-out residuals, as functions.
 * ``estimators``: ``KernelRidge`` (paper eq. 1) and ``MultiKernelRidge`` (MKR, eq. 2-3).
 * ``heldout``: the held-out schemes and the λ path from one eigendecomposition.
+* ``alignment``: the MKL literature's weights (alignf, held-out-row alignment, PWMK, the one-SE rule).
 * ``mkl``: closed-form kernel weights η and the weighted kernel sum (eq. 4).
 * ``learned``: η (with λ and bandwidths) learned through the ridge solve.
 * ``nearest``: the nearest-neighbour pose baseline.

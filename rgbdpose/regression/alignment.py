@@ -201,7 +201,7 @@ def one_se_choice(errors: Tensor, fused: int, singles: Sequence[int], margin: fl
     single = min(singles, key=lambda c: (float(means[c]), c))
     d = errors[single] - errors[fused]  # > 0 where the fused kernel is better
     n = d.numel()
-    se = float(d.std(unbiased=True) / math.sqrt(n)) if n > 1 else float("inf")
+    se = float(d.std(correction=1) / math.sqrt(n)) if n > 1 else float("inf")
     gain = float(d.mean())
     chosen = fused if gain > margin * se else single
     return chosen, {"gain": gain, "se": se, "single": single}

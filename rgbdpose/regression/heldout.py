@@ -40,6 +40,7 @@ __all__ = [
     "fold_path_predictions",
     "fold_residuals",
     "path_angular_error",
+    "path_image_errors",
 ]
 
 def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> Tensor | None:
@@ -204,8 +205,13 @@ def fold_residuals(folds, V: Tensor, alpha: Tensor | float) -> Tensor:
     return res[torch.argsort(torch.cat(order))]
 
 
-def path_angular_error(pred: Tensor, V: Tensor) -> Tensor:
-    """Mean angular error in degrees, ``(L,)``, of ``(L, n, 2)`` predictions against targets ``V``."""
+def path_image_errors(pred: Tensor, V: Tensor) -> Tensor:
+    """Angular error in degrees of each sample, ``(L, n)``, of ``(L, n, 2)`` predictions against targets ``V``."""
     true = targets_to_angles(V)
     est = targets_to_angles(pred.reshape(-1, 2)).reshape(pred.shape[:-1])
-    return circular_distance(est - true[None]).mean(-1)
+    return circular_distance(est - true[None])
+
+
+def path_angular_error(pred: Tensor, V: Tensor) -> Tensor:
+    """Mean angular error in degrees, ``(L,)``, of ``(L, n, 2)`` predictions against targets ``V``."""
+    return path_image_errors(pred, V).mean(-1)

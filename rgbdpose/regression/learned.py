@@ -256,11 +256,11 @@ def learn_hyperparameters(
             return [torch.tensor(float(x), dtype=torch.float64, device=dev) for x in scales]
         return [scale_map.value(x) if bounds is not None else x.exp() for x in free_scales]
 
+    tau = 0.0 if prior is None else float(prior[1])
+    eta0 = None if tau == 0.0 else torch.as_tensor(prior[0], dtype=torch.float64, device=dev)
+
     def penalty() -> Tensor | float:
-        if prior is None or float(prior[1]) == 0.0:
-            return 0.0
-        eta0 = torch.as_tensor(prior[0], dtype=torch.float64, device=dev)
-        return float(prior[1]) * (torch.softmax(logits, 0) - eta0).square().sum()
+        return 0.0 if eta0 is None else tau * (torch.softmax(logits, 0) - eta0).square().sum()
 
     def loss_fn() -> Tensor:
         built = build(current_scales())

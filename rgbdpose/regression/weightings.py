@@ -15,16 +15,15 @@ from typing import ClassVar
 
 import torch
 
-from rgbdpose.angles import circular_distance
-
 from .alignment import HELDOUT_SCORED, heldout_alignment_weights, one_se_choice, performance_weights
-from .circular import targets_to_angles
-from .heldout import fold_path_predictions, path_angular_error, ridge_path_predictions
+from .heldout import fold_path_predictions, path_angular_error, path_image_errors, ridge_path_predictions
 from .mkl import CLOSED_FORM_WEIGHTS, m_measure_from_mse, weighted_sum
+from .settings import RegressionSettings
 
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
-    "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "heldout_path", "image_errors", "fold_combine", "mean_diag", "mkr_effective", "mkr_mean_diag",
+    "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "heldout_path", "image_errors",
+    "fold_combine", "mean_diag", "mkr_effective", "mkr_mean_diag",
 ]
 
 
@@ -240,7 +239,7 @@ def image_errors(K, G, pairs, V, alpha: float, w) -> torch.Tensor:
         pred = heldout_path(Kc, None, V, [alpha])
     else:
         pred = heldout_path(None, _fold_single(pairs, single[0]) if single else fold_combine(pairs, w), V, [alpha])
-    return circular_distance(targets_to_angles(pred[0]) - targets_to_angles(V))
+    return path_image_errors(pred, V)[0]
 
 
 @dataclass(frozen=True)
@@ -252,7 +251,7 @@ class PerformanceWeighting(Weighting):
     heldout: ClassVar[bool] = True
 
     def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
-        delta = 0.0 if settings is None else settings.pwmk_delta
+        delta = (settings or RegressionSettings()).pwmk_delta
         acc = torch.stack([1.0 - image_errors(K, G, pairs, V, alpha, w).mean() / 180.0
                            for w in ((1.0, 0.0), (0.0, 1.0))])
         return performance_weights(acc, delta)
@@ -274,7 +273,7 @@ class SelectWeighting(Weighting):
 
     def choose(self, K, G, V, alpha, pairs, videos=None, settings=None) -> tuple[torch.Tensor, dict]:
         """The weights and the rule's numbers (the fused weights, both errors, the gain and its SE)."""
-        margin = 1.0 if settings is None else settings.select_margin
+        margin = (settings or RegressionSettings()).select_margin
         fused = ClosedFormWeighting(self.fused).weights(K, G, V, alpha, pairs, videos, settings).to(torch.float64)
         cands = [torch.tensor([1.0, 0.0], dtype=torch.float64), torch.tensor([0.0, 1.0], dtype=torch.float64), fused]
         errors = torch.stack([image_errors(K, G, pairs, V, alpha, w) for w in cands])
