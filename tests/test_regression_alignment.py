@@ -149,6 +149,23 @@ def test_one_se_choice_known_answers():
     assert one_se_choice(worse, 2, [0, 1], -0.375 / se + 1e-9)[0] == 0
     with pytest.raises(ValueError, match="margin"):
         one_se_choice(e, 2, [0, 1], float("nan"))
+    with pytest.raises(ValueError, match="single_margin"):
+        one_se_choice(e, 2, [0, 1], 0.0, single_margin=float("inf"))
+
+
+def test_one_se_choice_single_kernel_step_has_its_own_margin():
+    # depth (row 1) a little better than the visual kernel (row 0); the fusion (row 2) far worse
+    e = torch.tensor([[10.0, 12.0, 11.0, 13.0], [9.5, 12.5, 10.0, 12.5], [30.0, 30.0, 30.0, 30.0]], dtype=torch.float64)
+    d = e[0] - e[1]  # mean 0.375
+    t = float(d.mean() / (d.std() / 2))  # the gain in standard errors
+    assert one_se_choice(e, 2, [0, 1], 1.0, single_margin=0.0) == (1, pytest.approx(one_se_choice(e, 2, [0, 1], 1.0)[1]))
+    assert one_se_choice(e, 2, [0, 1], 1.0, single_margin=t - 1e-9)[0] == 1
+    assert one_se_choice(e, 2, [0, 1], 1.0, single_margin=t + 1e-9)[0] == 0
+    # step 2 compares the fusion with the reference the first step kept, not with the best single
+    f = torch.tensor([[10.0, 12.0, 11.0, 13.0], [9.5, 12.5, 10.0, 12.5], [9.9, 11.9, 10.9, 12.9]], dtype=torch.float64)
+    chosen, info = one_se_choice(f, 2, [0, 1], 0.0, single_margin=10.0)
+    assert chosen == 2 and info["single"] == 0 and info["gain"] == pytest.approx(0.1)
+    assert one_se_choice(f, 2, [0, 1], 0.0, single_margin=0.0)[0] == 1  # depth's 11.125 beats 11.4
 
 
 def _grouped_pairs(K, G, videos):

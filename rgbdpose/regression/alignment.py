@@ -172,21 +172,37 @@ def performance_weights(accuracy: Tensor, delta: float = 0.0) -> Tensor:
     return w / total
 
 
-def one_se_choice(errors: Tensor, fused: int, singles: Sequence[int], margin: float) -> tuple[int, dict]:
-    """The one-standard-error rule between the better single kernel and a fused one.
+def _paired(errors: Tensor, a: int, b: int) -> tuple[float, float]:
+    """Mean and standard error of ``errors[b] − errors[a]`` (> 0 where ``a`` is better)."""
+    d = errors[b] - errors[a]
+    n = d.numel()
+    return float(d.mean()), (float(d.std(correction=1) / math.sqrt(n)) if n > 1 else float("inf"))
+
+
+def one_se_choice(errors: Tensor, fused: int, singles: Sequence[int], margin: float,
+                  single_margin: float = 0.0) -> tuple[int, dict]:
+    """The one-standard-error rule between a reference single kernel and a fused one.
+
+    Two steps, each a paired comparison on the same held-out images (the one-standard-error rule of
+    Hastie, Tibshirani & Friedman, *Elements of Statistical Learning* §7.10, applied to weightings):
+
+    1. The reference single kernel is ``singles[0]``, unless another single kernel's mean error is
+       lower by more than ``single_margin`` standard errors of the paired difference (then the
+       lowest of those). ``single_margin = 0`` takes the single kernel of least mean error.
+    2. The fused candidate replaces the reference only when its mean error is lower by more than
+       ``margin`` standard errors (1: the single kernel unless fusion clearly wins; 0: the lower
+       mean error; −1: the fused kernel unless the single one clearly wins).
 
     Args:
         errors: ``(C, n)`` held-out error of each candidate on each held-out image.
         fused: the row of the fused candidate.
-        singles: the rows of the single-kernel candidates; the one of least mean error is the
-            reference.
-        margin: the fused candidate is chosen only when its mean error is lower than the
-            reference's by more than ``margin`` standard errors of the paired per-image difference
-            (1: the one-standard-error rule, the single kernel unless fusion clearly wins; 0: the
-            lower mean error; −1: the fused kernel unless the single one clearly wins).
+        singles: the rows of the single-kernel candidates, the reference first.
+        margin: step 2's margin, in standard errors.
+        single_margin: step 1's margin, in standard errors.
 
     Returns:
-        The chosen row, and ``{"gain": mean difference, "se": its standard error, "single": row}``.
+        The chosen row, and ``{"gain": mean difference reference − fused, "se": its standard
+        error, "single": the reference's row}``.
 
     Example:
         >>> e = torch.tensor([[10.0, 12.0, 11.0], [50.0, 60.0, 55.0], [9.0, 11.5, 10.0]])
@@ -194,14 +210,24 @@ def one_se_choice(errors: Tensor, fused: int, singles: Sequence[int], margin: fl
         2
         >>> one_se_choice(e, fused=2, singles=[0, 1], margin=10.0)[0]
         0
+        >>> one_se_choice(e, fused=2, singles=[1, 0], margin=10.0, single_margin=1.0)[0]  # 0 beats 1 clearly
+        0
     """
-    if not math.isfinite(margin):
-        raise ValueError(f"expected margin as a finite number, got {margin!r}")
-    means = errors.mean(1)
-    single = min(singles, key=lambda c: (float(means[c]), c))
-    d = errors[single] - errors[fused]  # > 0 where the fused kernel is better
-    n = d.numel()
-    se = float(d.std(correction=1) / math.sqrt(n)) if n > 1 else float("inf")
-    gain = float(d.mean())
+    for name, m in (("margin", margin), ("single_margin", single_margin)):
+        if not math.isfinite(m):
+            raise ValueError(f"expected {name} as a finite number, got {m!r}")
+    single = singles[0]
+    if single_margin == 0.0:  # the least mean error (ties: the earlier row)
+        means = errors.mean(1)
+        single = min(singles, key=lambda c: (float(means[c]), list(singles).index(c)))
+    else:
+        better = []
+        for c in singles[1:]:
+            gain, se = _paired(errors, c, singles[0])
+            if gain > single_margin * se:
+                better.append(c)
+        if better:
+            single = min(better, key=lambda c: float(errors[c].mean()))
+    gain, se = _paired(errors, fused, single)
     chosen = fused if gain > margin * se else single
     return chosen, {"gain": gain, "se": se, "single": single}

@@ -133,10 +133,15 @@ class RegressionSettings:
     #: PWMK's δ (mkl-pwmk, Tanabe et al. 2008): η_m ∝ acc_m − δ·min_h acc_h, in [0, 1]; 0 is MKLpy's
     #: default (weights proportional to held-out accuracy), 1 gives the worse kernel weight 0.
     pwmk_delta: float = setting(0.0, check=_unit_closed)
-    #: mkl-select's rule: the fused kernel replaces the better single kernel only when its held-out
-    #: error is lower by more than this many standard errors of the paired per-image difference
-    #: (1: the one-standard-error rule; 0: the lower error; negative: fused unless the single wins).
-    select_margin: float = setting(1.0, check=_finite)
+    #: mkl-select's fusion step: the fused kernel replaces the reference single kernel only when its
+    #: held-out error is lower by more than this many standard errors of the paired per-image
+    #: difference (1: the one-standard-error rule; 0: the lower error; negative: fused unless the
+    #: single kernel wins by that much). -0.5 chosen on configs/protocol/v4-dev.yaml.
+    select_margin: float = setting(-0.5, check=_finite)
+    #: mkl-select's single-kernel step: the visual kernel K is the reference unless the depth kernel's
+    #: held-out error is lower by more than this many standard errors (0: the lower error, protocol
+    #: v3's rule). 2 chosen on configs/protocol/v4-dev.yaml.
+    select_single_margin: float = setting(2.0, check=_finite)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.search.SEARCH_LIMITS).
     widen_at_edges: bool = True

@@ -259,10 +259,12 @@ class PerformanceWeighting(Weighting):
 
 @dataclass(frozen=True)
 class SelectWeighting(Weighting):
-    """The one-standard-error rule over weightings: the better single kernel on the held-out
-    training images, unless the ``fused`` closed-form weighting beats it there by more than
-    ``regression.select_margin`` standard errors of the paired per-image difference; so a kernel
-    that adds nothing on held-out data gets weight exactly 0."""
+    """The one-standard-error rule over weightings, on the held-out training images: the visual
+    kernel alone unless the depth kernel beats it there by more than
+    ``regression.select_single_margin`` standard errors of the paired per-image difference (then
+    the depth kernel), and that single kernel unless the ``fused`` closed-form weighting beats it
+    by more than ``regression.select_margin`` standard errors; so a kernel that adds nothing on
+    held-out data can get weight exactly 0."""
 
     fused: str = "f-measure"
     name: ClassVar[str] = "select"
@@ -273,11 +275,12 @@ class SelectWeighting(Weighting):
 
     def choose(self, K, G, V, alpha, pairs, videos=None, settings=None) -> tuple[torch.Tensor, dict]:
         """The weights and the rule's numbers (the fused weights, both errors, the gain and its SE)."""
-        margin = (settings or RegressionSettings()).select_margin
+        settings = settings or RegressionSettings()
         fused = ClosedFormWeighting(self.fused).weights(K, G, V, alpha, pairs, videos, settings).to(torch.float64)
         cands = [torch.tensor([1.0, 0.0], dtype=torch.float64), torch.tensor([0.0, 1.0], dtype=torch.float64), fused]
         errors = torch.stack([image_errors(K, G, pairs, V, alpha, w) for w in cands])
-        chosen, info = one_se_choice(errors, fused=2, singles=[0, 1], margin=margin)
+        chosen, info = one_se_choice(errors, fused=2, singles=[0, 1], margin=settings.select_margin,
+                                     single_margin=settings.select_single_margin)
         return cands[chosen], dict(info, fused_weights=fused.tolist(), mean_errors=errors.mean(1).tolist())
 
 
