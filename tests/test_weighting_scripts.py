@@ -48,3 +48,39 @@ def test_weight_spread_known_answer(tmp_path):
     assert s["MKL-learned"]["median_sd"] == pytest.approx(0.5) and s["MKL-learned"]["corner_share"] == pytest.approx(2 / 3)
     assert s["MKL-F"]["renders"] == 3 and s["MKL-F"]["categories"] == 1
     assert spread.main([str(tmp_path / "missing")]) == 2
+
+
+def _rule_groups():
+    import torch
+
+    t = lambda rows: torch.tensor(rows, dtype=torch.float64)  # noqa: E731
+    # a: depth a little better than RGB (1.19 SE), the fusion far worse; b: RGB clearly best, the
+    # fusion worse than RGB by 0.1° (2.45 SE)
+    a = t([[10.0, 12.0, 11.0, 13.0], [9.5, 12.5, 10.0, 12.5], [30.0, 30.0, 30.0, 30.0]])
+    b = t([[20.0, 22.0, 21.0, 23.0], [80.0, 85.0, 82.0, 90.0], [20.2, 22.0, 21.1, 23.1]])
+    acc = {"a": {"gsGB": np.array([80.0, 70.0]), "dHOG": np.array([90.0, 90.0]), "MKL-F": np.array([60.0, 60.0])},
+           "b": {"gsGB": np.array([50.0, 50.0]), "dHOG": np.array([10.0, 10.0]), "MKL-F": np.array([56.0, 56.0])}}
+    return {"a": (a, acc["a"]), "b": (b, acc["b"])}
+
+
+def test_select_rules_known_choices():
+    rules = _load("select_rules")
+    g = _rule_groups()
+    assert rules.choose("margin:1", g) == {"a": 1, "b": 0}  # panel-v3's rule: the lower single error
+    assert rules.choose("ref:2:-0.5", g) == {"a": 0, "b": 0}  # depth's 1.19 SE is not 2
+    assert rules.choose("ref:1:-0.5", g) == {"a": 1, "b": 0}
+    assert rules.choose("ref:inf:-3", g) == {"a": 0, "b": 2}  # fusion unless RGB wins by 3 SE
+    assert rules.choose("chance:2:-inf", g) == {"a": 2, "b": 2}  # both kernels below 90° by > 2 SE
+    pooled = rules.choose("pooled:1", g)
+    assert len(set(pooled.values())) == 1
+    with pytest.raises(ValueError, match="unknown rule"):
+        rules.choose("best:1", g)
+
+
+def test_select_rules_score_is_the_chosen_methods_accuracy():
+    rules = _load("select_rules")
+    runs = [(1, _rule_groups()), (2, _rule_groups())]
+    row = rules.score("ref:1:-0.5", runs, n_boot=50)  # a: dHOG (+15 on its 2 images), b: gsGB (0)
+    assert row["picks"] == [2, 2, 0]
+    assert row["vs_gsgb"][0] == pytest.approx(15.0 / 2)
+    assert row["vs_mklf"][0] == pytest.approx(((90 - 60) * 2 + (50 - 56) * 2) / 4)
