@@ -3,10 +3,10 @@
 One step is the forward and backward pass of the held-out objective over the cross-elevation
 folds (two folds, each training on one half of the images and scoring the other half):
 
-* ``ard``: :func:`rgbdpose.regression.ard.ard_objective`, gradients in η, log λ and one
+* ``ard``: :func:`rgbdpose.regression.weighting.ard.ard_objective`, gradients in η, log λ and one
   log-bandwidth per visual (``--rgb-dim``) and depth (``--depth-dim``) embedding dimension;
   the visual kernels are exact ARD set kernels on ``--features`` features per image;
-* ``depth-e2e``: :func:`rgbdpose.regression.depth_branch.depth_branch_objective`, gradients in
+* ``depth-e2e``: :func:`rgbdpose.regression.weighting.depth_branch.depth_branch_objective`, gradients in
   the graph and kernel log-scales and log λ, from ``--dhog-dim`` descriptors (float64) through
   the dense affinity, the eigenmap (``subspace_eigh``), the out-of-sample map, G and the solve.
 
@@ -41,9 +41,9 @@ sys.path.insert(0, str(ROOT))
 
 from rgbdpose.atomic import write_json  # noqa: E402
 from rgbdpose.kernels import median_heuristic  # noqa: E402
-from rgbdpose.regression.ard import Coordinates, FoldCoordinates, ard_objective  # noqa: E402
+from rgbdpose.regression.weighting.ard import Coordinates, FoldCoordinates, ard_objective  # noqa: E402
 from rgbdpose.regression.circular import angles_to_targets  # noqa: E402
-from rgbdpose.regression.depth_branch import DepthBranchSettings, DepthFold, depth_branch_objective  # noqa: E402
+from rgbdpose.regression.weighting.depth_branch import DepthBranchSettings, DepthFold, depth_branch_objective  # noqa: E402
 
 BRANCHES = ("ard", "depth-e2e")
 DTYPES = {"float32": torch.float32, "float64": torch.float64}

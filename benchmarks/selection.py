@@ -48,7 +48,7 @@ from rgbdpose.experiment.inputs import feature_description, load_features, open_
 from rgbdpose.kernels.stage import ImageKernels  # noqa: E402
 from rgbdpose.regression.registry import names  # noqa: E402
 from rgbdpose.regression import angles_to_targets, grouped_heldout_residuals  # noqa: E402
-from rgbdpose.regression.heldout import ridge_path_predictions  # noqa: E402
+from rgbdpose.regression.heldout.paths import ridge_path_predictions  # noqa: E402
 from rgbdpose.regression.pose import PoseRegressor  # noqa: E402
 from rgbdpose.regression.settings import DEFAULT_ALPHA_GRID, LearnedSettings, RegressionSettings  # noqa: E402
 

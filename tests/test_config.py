@@ -181,7 +181,7 @@ def test_renamed_keys_load_from_files_and_saved_states_and_are_named_on_the_comm
     # a saved model's settings from before the renames
     import torch
 
-    from rgbdpose.regression.estimators import KernelRidge
+    from rgbdpose.regression.ridge.estimators import KernelRidge
 
     ridge = KernelRidge(alpha=0.1).fit(torch.eye(3, dtype=torch.float64), torch.ones(3, 2, dtype=torch.float64))
     state = {"params": {"method": "gsgb", "seed": 0, "settings": {"select": "grid", "bracket": False, "alpha": 0.1}},

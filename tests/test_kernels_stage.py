@@ -230,8 +230,8 @@ def test_a_stored_stage_without_row_normalisation_never_embeds_the_test_features
 
 def _refit_folds(train, emb_kwargs, cosine):
     """Cross-elevation folds with their own embeddings and kernel stages (what a run uses for its held-out folds)."""
-    from rgbdpose.regression.fold_kernels import FoldKernels
-    from rgbdpose.regression.heldout import heldout_folds
+    from rgbdpose.regression.heldout.fold_kernels import FoldKernels
+    from rgbdpose.regression.heldout.paths import heldout_folds
 
     folds = []
     for tr, ho in heldout_folds(train.videos):

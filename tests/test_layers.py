@@ -21,14 +21,20 @@ def _lint(root: Path) -> subprocess.CompletedProcess:
 def test_the_package_keeps_its_layers():
     p = _lint(REPO)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-2000:]
-    assert "1 kept, 0 broken" in p.stdout
+    assert "2 kept, 0 broken" in p.stdout
 
 
-def test_an_upward_import_breaks_the_contract(tmp_path):
+@pytest.mark.parametrize("module, target, arrow", [
+    ("features/hog.py", "rgbdpose.regression import registry", "rgbdpose.features.hog -> rgbdpose.regression.registry"),
+    # inside the regression stage: the ridge algebra must not reach up to the searches
+    ("regression/ridge/solve.py", "rgbdpose.regression.search import grid",
+     "rgbdpose.regression.ridge.solve -> rgbdpose.regression.search.grid"),
+])
+def test_an_upward_import_breaks_the_contract(tmp_path, module, target, arrow):
     shutil.copytree(REPO / "rgbdpose", tmp_path / "rgbdpose", ignore=shutil.ignore_patterns("__pycache__"))
     shutil.copy(REPO / ".importlinter", tmp_path / ".importlinter")
-    hog = tmp_path / "rgbdpose" / "features" / "hog.py"
-    hog.write_text(hog.read_text() + "\nfrom rgbdpose.regression import registry  # noqa: E402,F401 (upward on purpose)\n")
+    path = tmp_path / "rgbdpose" / module
+    path.write_text(path.read_text() + f"\nfrom {target}  # noqa: E402,F401 (upward on purpose)\n")
     p = _lint(tmp_path)
     assert p.returncode != 0
-    assert "BROKEN" in p.stdout and "rgbdpose.features.hog -> rgbdpose.regression.registry" in p.stdout
+    assert "BROKEN" in p.stdout and arrow in p.stdout

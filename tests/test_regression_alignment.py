@@ -1,4 +1,4 @@
-"""The MKL literature's weightings (rgbdpose.regression.alignment and their registry rows) against
+"""The MKL literature's weightings (rgbdpose.regression.weighting.alignment and their registry rows) against
 independent references: MKLpy (centred alignment, CKA's alignf solution, PWMK's transform) and
 scipy's non-negative least squares for the constrained alignf QP."""
 
@@ -8,12 +8,12 @@ import scipy.optimize
 import torch
 
 from rgbdpose.regression import angles_to_targets
-from rgbdpose.regression.alignment import (HELDOUT_SCORED, alignf_weights, center_kernel, heldout_alignment_weights,
+from rgbdpose.regression.weighting.alignment import (HELDOUT_SCORED, alignf_weights, center_kernel, heldout_alignment_weights,
                                            nonneg_quadratic_min, one_se_choice, performance_weights)
-from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, centered_alignment_weights
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, centered_alignment_weights
 from rgbdpose.regression.registry import spec
 from rgbdpose.regression.settings import RegressionSettings
-from rgbdpose.regression.weightings import (ClosedFormWeighting, PerformanceWeighting, SelectWeighting, heldout_path,
+from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, PerformanceWeighting, SelectWeighting, heldout_path,
                                             image_errors)
 
 mklpy = pytest.importorskip("MKLpy")

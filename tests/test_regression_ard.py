@@ -7,11 +7,11 @@ import pytest
 import torch
 
 from rgbdpose.kernels import median_heuristic, rbf_kernel, set_kernel
-from rgbdpose.regression.ard import (ARDPoseRegressor, ARDSettings, ARDStart, Coordinates, FoldCoordinates,
+from rgbdpose.regression.weighting.ard import (ARDPoseRegressor, ARDSettings, ARDStart, Coordinates, FoldCoordinates,
                                      ard_fold_pairs, ard_kernels, ard_objective, learn_ard)
 from rgbdpose.regression.circular import angles_to_targets
-from rgbdpose.regression.early_stopping import GuardSettings, sector_monitor_mask
-from rgbdpose.regression.learned import heldout_loss
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, sector_monitor_mask
+from rgbdpose.regression.weighting.learned import heldout_loss
 from rgbdpose.errors import NotFittedError
 
 
@@ -197,9 +197,9 @@ def test_coordinates_of_the_kernel_stage_give_its_kernels_at_the_start(synthetic
     from rgbdpose.embedding.settings import EmbeddingSettings
     from rgbdpose.features.descriptors import FeatureSet
     from rgbdpose.kernels.stage import ImageKernels
-    from rgbdpose.regression.fold_kernels import FoldKernels
-    from rgbdpose.regression.ard import coordinates_of, fold_coordinates_of, query_coordinates_of
-    from rgbdpose.regression.heldout import heldout_folds
+    from rgbdpose.regression.heldout.fold_kernels import FoldKernels
+    from rgbdpose.regression.weighting.ard import coordinates_of, fold_coordinates_of, query_coordinates_of
+    from rgbdpose.regression.heldout.paths import heldout_folds
 
     p = np.arange(0, 360, 30.0)
     train = FeatureSet.cat([synthetic(p, [1] * len(p), 0), synthetic(p + 3, [4] * len(p), 1)])

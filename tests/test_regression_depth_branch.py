@@ -12,9 +12,9 @@ from rgbdpose.embedding import GlobalEmbedding
 from rgbdpose.features.hog import dhog
 from rgbdpose.kernels import median_heuristic, rbf_kernel
 from rgbdpose.regression.circular import angles_to_targets
-from rgbdpose.regression.depth_branch import (DepthBranchRegressor, DepthBranchSettings, DepthBranchStart, DepthFold,
+from rgbdpose.regression.weighting.depth_branch import (DepthBranchRegressor, DepthBranchSettings, DepthBranchStart, DepthFold,
                                               depth_branch_kernels, depth_branch_objective, learn_depth_branch)
-from rgbdpose.regression.early_stopping import GuardSettings
+from rgbdpose.regression.weighting.early_stopping import GuardSettings
 
 
 def descriptors(n=24, D=6, seed=0, noise=0.3):
@@ -168,8 +168,8 @@ def test_a_dimension_above_a_small_training_part_is_capped_and_a_bad_start_says_
     """A held-out fold of a small instance (50 images) under the category's 75-d dHOG embedding:
     the eigenmap keeps p - 1 dimensions, as embedding.dhog_dim=auto does for the fold embeddings
     (before, dense_eigenmap's ValueError surfaced as "the initial held-out loss is not finite")."""
-    from rgbdpose.regression.depth_branch import depth_branch_kernels
-    from rgbdpose.regression.learned import learn_hyperparameters
+    from rgbdpose.regression.weighting.depth_branch import depth_branch_kernels
+    from rgbdpose.regression.weighting.learned import learn_hyperparameters
 
     _, x = descriptors(n=12)
     capped = depth_branch_kernels(x, x[:3], 1.0, 1.0, 75)

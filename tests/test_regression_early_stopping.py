@@ -3,7 +3,7 @@
 import pytest
 import torch
 
-from rgbdpose.regression.early_stopping import GuardSettings, guarded_descent, sector_monitor_mask
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, guarded_descent, sector_monitor_mask
 from rgbdpose.settings import SettingsError
 
 

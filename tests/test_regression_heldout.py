@@ -4,13 +4,13 @@ import pytest
 import torch
 
 from rgbdpose.regression import grouped_heldout_residuals, loo_residuals
-from rgbdpose.regression.heldout import (
+from rgbdpose.regression.heldout.paths import (
     heldout_groups,
     heldout_residuals,
     path_angular_error,
     ridge_path_predictions,
 )
-from rgbdpose.regression.learned import learn_hyperparameters
+from rgbdpose.regression.weighting.learned import learn_hyperparameters
 
 
 def _kernel(n=24, seed=0):
@@ -92,7 +92,7 @@ def test_one_alpha_on_a_kernel_that_is_not_positive_definite_takes_the_eigen_pat
     """A bracketing search may try a λ below a near-singular kernel's rounding (K + λI not
     positive definite): the one-λ branch then gives the eigendecomposition's predictions, as the
     grid branch does, instead of raising (a 600-image grid run stopped there)."""
-    from rgbdpose.regression.heldout import fold_path_predictions
+    from rgbdpose.regression.heldout.paths import fold_path_predictions
 
     g = torch.Generator().manual_seed(3)
     U, _ = torch.linalg.qr(torch.randn(12, 12, generator=g, dtype=torch.float64))

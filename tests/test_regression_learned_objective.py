@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from rgbdpose.regression.heldout import heldout_residuals
-from rgbdpose.regression.learned import (LEARNED_RANGES, BoundedLog, heldout_loss, learn_hyperparameters,
+from rgbdpose.regression.heldout.paths import heldout_residuals
+from rgbdpose.regression.weighting.learned import (LEARNED_RANGES, BoundedLog, heldout_loss, learn_hyperparameters,
                                          marginal_likelihood_loss)
 from rgbdpose.regression.pose import PoseRegressor
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
@@ -191,8 +191,8 @@ def test_prior_on_eta_pulls_the_learned_weights_to_its_centre():
     assert float(free.weights[1]) < float(mid.weights[1]) < float(eta0[1])
 
     def penalised(logits):
-        from rgbdpose.regression.heldout import heldout_residuals
-        from rgbdpose.regression.objectives import heldout_loss
+        from rgbdpose.regression.heldout.paths import heldout_residuals
+        from rgbdpose.regression.weighting.objectives import heldout_loss
 
         w = torch.softmax(logits, 0)
         fit = heldout_loss(heldout_residuals(w[0] * K + w[1] * G, V, 0.01, groups), V, "cosine")

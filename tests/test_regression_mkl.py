@@ -1,4 +1,4 @@
-"""Tests for rgbdpose.regression.mkl and learned_weights: F / M measures, centred alignment, learned weights."""
+"""Tests for rgbdpose.regression.weighting.closed_form and learned_weights: F / M measures, centred alignment, learned weights."""
 
 import math
 
@@ -7,14 +7,13 @@ import pytest
 import torch
 
 from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
-from rgbdpose.regression.heldout import kfold_groups
-from rgbdpose.regression.learned import LearnedWeights, learned_weights
-from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS
-from rgbdpose.regression.mkl import (
-    WeightedKernelSum,
+from rgbdpose.regression.heldout.paths import kfold_groups
+from rgbdpose.regression.weighting.learned import LearnedWeights, learned_weights
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
+from rgbdpose.regression.kernel_sum import WeightedKernelSum, combine_kernels
+from rgbdpose.regression.weighting.closed_form import (
     average_weights,
     centered_alignment_weights,
-    combine_kernels,
     f_measure_weights,
     m_measure_weights,
 )
@@ -225,7 +224,7 @@ def test_learned_init_from_closed_form():
 
 
 def test_divergence_lowers_lr_then_raises(monkeypatch):
-    import rgbdpose.regression.heldout as hmod  # the one place every held-out residual comes from
+    import rgbdpose.regression.heldout.paths as hmod  # the one place every held-out residual comes from
 
     train, _, V, _, _ = _noise_problem()
     real = hmod.loo_residuals
@@ -282,8 +281,8 @@ def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
     returned parameters."""
     import math
 
-    from rgbdpose.regression.heldout import heldout_residuals
-    from rgbdpose.regression.learned import heldout_loss, learn_hyperparameters
+    from rgbdpose.regression.heldout.paths import heldout_residuals
+    from rgbdpose.regression.weighting.learned import heldout_loss, learn_hyperparameters
 
     train, _, V, _, groups = _noise_problem()
 

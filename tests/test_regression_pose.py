@@ -65,8 +65,8 @@ def test_heldout_schemes_go_through_the_regressor(data, kernels):
     folds the weights equal m_measure_weights on the full kernels with that scheme's groups
     (loo: exact leave-one-out, not 5-fold)."""
     from rgbdpose.regression import angles_to_targets, loo_residuals
-    from rgbdpose.regression.heldout import kfold_groups
-    from rgbdpose.regression.mkl import m_measure_from_mse, m_measure_weights
+    from rgbdpose.regression.heldout.paths import kfold_groups
+    from rgbdpose.regression.weighting.closed_form import m_measure_from_mse, m_measure_weights
 
     train, _, _ = data
     K, G = kernels.train()
@@ -206,7 +206,7 @@ def test_sift_local_descriptor_through_the_same_stages(cosine):
 def test_eta_sweep_under_every_heldout_scheme(data, kernels, heldout):
     """The weight sweep chooses λ per η with the run's held-out scheme (loo has no groups); its
     η = 1 end is a ridge on K alone at the λ that scheme picks."""
-    from rgbdpose.regression.sweep import eta_sweep
+    from rgbdpose.regression.search.sweep import eta_sweep
 
     train, test, _ = data
     pred, alphas = eta_sweep(kernels, train, test, [0.0, 0.5, 1.0], RegressionSettings(heldout=heldout, cv=3))
@@ -235,7 +235,7 @@ def test_visual_scale_search_stops_at_a_derivative_that_is_not_finite(monkeypatc
     (not a choice) and records the derivative as None, instead of stepping to a NaN scale."""
     import types
 
-    import rgbdpose.regression.search as search_mod
+    import rgbdpose.regression.search.grid as search_mod
 
     monkeypatch.setattr(search_mod, "fused_heldout_loss", lambda built_rgb, *a: built_rgb)
 
@@ -259,7 +259,7 @@ def test_visual_scale_search_stops_at_a_derivative_that_is_not_finite(monkeypatc
 
 
 def test_cosine_loss_has_a_finite_gradient_at_a_zero_prediction():
-    from rgbdpose.regression.learned import heldout_loss
+    from rgbdpose.regression.weighting.learned import heldout_loss
 
     V = torch.tensor([[1.0, 0.0], [0.0, 1.0], [0.6, 0.8]], dtype=torch.float64)
     res = (V - torch.tensor([[0.0, 0.0], [0.1, 0.9], [0.5, 0.5]], dtype=torch.float64)).requires_grad_(True)
@@ -276,9 +276,9 @@ def test_eta_sweep_heldout_errors_are_the_folds_error_at_each_eta(data, kernels)
     """With ``heldout=True`` the sweep also gives, at each η, the held-out error of the ridge on the
     η-weighted fold kernels at the λ used: the same number computed here from the shared folds."""
     from rgbdpose.regression import angles_to_targets
-    from rgbdpose.regression.fold_kernels import FoldKernels
-    from rgbdpose.regression.heldout import fold_path_predictions, path_angular_error
-    from rgbdpose.regression.sweep import eta_sweep
+    from rgbdpose.regression.heldout.fold_kernels import FoldKernels
+    from rgbdpose.regression.heldout.paths import fold_path_predictions, path_angular_error
+    from rgbdpose.regression.search.sweep import eta_sweep
 
     train, test, _ = data
     pred, alphas, held = eta_sweep(kernels, train, test, [0.0, 0.5, 1.0], RegressionSettings(), heldout=True)
@@ -296,7 +296,7 @@ def test_learned_prior_holds_eta_at_its_closed_form_centre(data, kernels):
     """regression.learned.prior_strength: a very strong prior returns its centre's weights (the
     F-measure's, or uniform for prior=average); none lets η move away from it."""
     from rgbdpose.regression import angles_to_targets
-    from rgbdpose.regression.mkl import f_measure_weights
+    from rgbdpose.regression.weighting.closed_form import f_measure_weights
 
     train, _, _ = data
     V = angles_to_targets(train.poses.double())

@@ -6,10 +6,11 @@ import torch
 
 from rgbdpose.regression.registry import REGISTRY, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets
-from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS, combine_kernels, m_measure_weights
-from rgbdpose.regression.strategies import KernelRidgeFit, MultiKernelRidgeFit, NearestPoseFit
-from rgbdpose.regression.heldout import path_angular_error
-from rgbdpose.regression.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, MMeasureWeighting,
+from rgbdpose.regression.kernel_sum import combine_kernels
+from rgbdpose.regression.ridge.fits import KernelRidgeFit, MultiKernelRidgeFit, NearestPoseFit
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_weights
+from rgbdpose.regression.heldout.paths import path_angular_error
+from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, MMeasureWeighting,
                                             Weighting, heldout_path)
 
 
@@ -110,7 +111,7 @@ def test_ard_at_zero_steps_is_mkl_learned(synthetic_split, cosine):
 def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
     import numpy as np
 
-    from rgbdpose.regression.ard import (ARDPoseRegressor, ARDSettings, ARDStart, coordinates_of,
+    from rgbdpose.regression.weighting.ard import (ARDPoseRegressor, ARDSettings, ARDStart, coordinates_of,
                                          fold_coordinates_of, query_coordinates_of)
     from rgbdpose.regression.pose import PoseRegressor
 
@@ -133,16 +134,16 @@ def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, 
 def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
     import numpy as np
 
-    from rgbdpose.regression.depth_branch import DepthBranchRegressor, DepthBranchStart, DepthFold
+    from rgbdpose.regression.weighting.depth_branch import DepthBranchRegressor, DepthBranchStart, DepthFold
     from rgbdpose.regression.pose import PoseRegressor
-    from rgbdpose.regression.strategies import branch_settings
+    from rgbdpose.regression.search.searches import branch_settings
 
     regs, kernels, train, test = _fit_pair(synthetic_split, cosine, method="mkl-depth-e2e", steps=4)
     reg = regs["mkl-depth-e2e"]
     h = reg.hyperparameters()
     assert h["learned"]["steps_taken"] == 4 and h["rgb_scale"] == 1.0 and h["depth_scale"] == h["learned"]["kernel_scale"]
     assert reg.history_["objective"][-1] < reg.history_["objective"][0]
-    # the same fit by the estimator of rgbdpose.regression.depth_branch
+    # the same fit by the estimator of rgbdpose.regression.weighting.depth_branch
     x, folds = train.dhog.double(), reg.folds_for(train, kernels)
     pairs = folds.pairs(1.0, None)
     est = DepthBranchRegressor(branch_settings(reg, kernels)).fit(
@@ -172,7 +173,7 @@ def test_end_to_end_searches_refuse_what_they_cannot_learn_on(synthetic_split):
 def test_m_measure_candidates_keep_each_kernels_path_across_a_grid(monkeypatch):
     """A grid search's memo makes one single-kernel path per (kernel, scale, λ grid), and the errors
     and weights are those computed without it."""
-    import rgbdpose.regression.weightings as st
+    import rgbdpose.regression.weighting.weightings as st
 
     K1, G1, V = _kernels(seed=1)
     K2, G2, _ = _kernels(seed=2)
@@ -206,7 +207,7 @@ def test_ard_on_folds_with_fewer_embedding_dimensions_than_the_whole_set(synthet
     from rgbdpose.kernels.stage import ImageKernels
     from rgbdpose.regression.pose import PoseRegressor
     from rgbdpose.regression.settings import GuardSettings, LearnedSettings, RegressionSettings
-    from rgbdpose.regression.strategies import pad_log_scales
+    from rgbdpose.regression.search.searches import pad_log_scales
 
     train, test, _ = synthetic_split
     cfg = replace(Config(), embedding=EmbeddingSettings(**{**emb_kwargs, "dhog_dim": "auto"}))
@@ -230,8 +231,8 @@ def test_ard_on_folds_with_fewer_embedding_dimensions_than_the_whole_set(synthet
 def test_mean_diagonals_without_the_full_kernels():
     """The λ scales of the grid's candidates, from diagonals and row norms: MKR's equals the mean
     diagonal of M Mᵀ to rounding, a weighted sum's equals it exactly."""
-    from rgbdpose.regression.mkl import weighted_sum
-    from rgbdpose.regression.weightings import combined_mean_diag, mean_diag, mkr_effective, mkr_mean_diag
+    from rgbdpose.regression.kernel_sum import combined_mean_diag, weighted_sum
+    from rgbdpose.regression.ridge.estimators import mean_diag, mkr_effective, mkr_mean_diag
 
     g = torch.Generator().manual_seed(3)
     X, Z = torch.randn(40, 6, generator=g, dtype=torch.float64), torch.randn(40, 3, generator=g, dtype=torch.float64)

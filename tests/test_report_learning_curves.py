@@ -4,9 +4,9 @@ import pytest
 import torch
 from torch.utils.tensorboard import SummaryWriter
 
-from rgbdpose.regression.ard import ARDSettings, learn_ard
+from rgbdpose.regression.weighting.ard import ARDSettings, learn_ard
 from rgbdpose.regression.circular import angles_to_targets
-from rgbdpose.regression.early_stopping import GuardSettings, sector_monitor_mask
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, sector_monitor_mask
 from rgbdpose.report.learning_curves import log_guarded_history
 from tests.test_regression_ard import problem, two_folds
 

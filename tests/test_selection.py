@@ -12,12 +12,12 @@ from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.features.descriptors import FeatureSet
 from rgbdpose.kernels.stage import ImageKernels
-from rgbdpose.regression.fold_kernels import FoldKernels
+from rgbdpose.regression.heldout.fold_kernels import FoldKernels
 from rgbdpose.regression import angles_to_targets
-from rgbdpose.regression.heldout import fold_residuals, heldout_folds
-from rgbdpose.regression.learned import heldout_loss
+from rgbdpose.regression.heldout.paths import fold_residuals, heldout_folds
+from rgbdpose.regression.weighting.learned import heldout_loss
 from rgbdpose.regression.pose import PoseRegressor
-from rgbdpose.regression.search import SEARCH_LIMITS, widen_axis
+from rgbdpose.regression.search.grid import SEARCH_LIMITS, widen_axis
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
 
 PRIOR = dict(pose_prior=True, sigma_theta=30.0)  # added to the synthetic data's embedding settings
@@ -161,7 +161,7 @@ def test_selection_edges_counts_each_axis_of_each_group():
 
 
 def test_cosine_loss_is_blind_to_shrinkage_and_sees_the_angle():
-    from rgbdpose.regression.learned import heldout_loss
+    from rgbdpose.regression.weighting.learned import heldout_loss
 
     th = torch.tensor([0.0, 1.0, 2.5], dtype=torch.float64)
     V = torch.stack([torch.cos(th), torch.sin(th)], 1)
@@ -206,8 +206,8 @@ def test_learned_visual_scale_stops_where_the_loss_is_flat(train, emb_kwargs, co
     kern = ImageKernels(emb, train, cosine)
     folds = FoldKernels.shared(kern, train.videos)
     V = angles_to_targets(train.poses.double())
-    from rgbdpose.regression.learned import LearnedHyperparameters
-    from rgbdpose.regression.search import learn_rgb_scale
+    from rgbdpose.regression.weighting.learned import LearnedHyperparameters
+    from rgbdpose.regression.search.grid import learn_rgb_scale
 
     def inner(r, d0, alpha0, weights0, steps):  # the inner run ends with all weight on depth
         return LearnedHyperparameters(weights=torch.tensor([1e-9, 1.0 - 1e-9], dtype=torch.float64), alpha=0.05,

@@ -17,12 +17,12 @@ from rgbdpose.errors import ExperimentError
 from rgbdpose.features.descriptors import FeatureSet
 from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.kernels.stage import ImageKernels
-from rgbdpose.regression.fold_kernels import FoldKernels
+from rgbdpose.regression.heldout.fold_kernels import FoldKernels
 from rgbdpose.regression.registry import spec
-from rgbdpose.regression.heldout import heldout_folds, heldout_groups
+from rgbdpose.regression.heldout.paths import heldout_folds, heldout_groups
 from rgbdpose.regression.pose import PoseRegressor
-from rgbdpose.regression.sweep import eta_sweep
-from rgbdpose.regression.strategies import LearnedSearch
+from rgbdpose.regression.search.sweep import eta_sweep
+from rgbdpose.regression.search.searches import LearnedSearch
 
 from .environment import Timer, group_seed
 from .inputs import check_finite, cnn_inputs, feature_description, load_features

@@ -33,7 +33,7 @@ NOTES = {
     "oracle": "best fixed eta_rgb per group chosen on the TEST video: an upper bound, not a method",
     "kernel_stats": "off-diagonal mean/std/min/max of the training kernels K, G and of the test rows",
     "selection_edges": "chosen values (alpha, scales) on an edge of their final search axis, per method; an "
-    "edge is widened until the optimum is interior or a hard limit (rgbdpose.regression.search.SEARCH_LIMITS) holds",
+    "edge is widened until the optimum is interior or a hard limit (rgbdpose.regression.search.grid.SEARCH_LIMITS) holds",
     "significance": "per fused method: mean accuracy difference from gsGB with a paired two-level bootstrap "
     "95% interval (categories, then test images within categories)",
     "collapse": "guard against collapsed fusion: per category, each fused method whose mean accuracy is more "

@@ -3,7 +3,7 @@
 ``image`` holds the exact kernels, the cosine normalisation and the median-heuristic bandwidth;
 ``exact`` the set kernel as an autograd function with an exact, memory-light gradient (for
 learning the bandwidth); ``random_features`` the random-Fourier approximation of the set kernel.
-How the kernels are weighted and combined for regression is in :mod:`rgbdpose.regression.mkl`;
+How the kernels are weighted and combined for regression is in :mod:`rgbdpose.regression.weighting.closed_form`;
 this package imports nothing from :mod:`rgbdpose.regression`.
 """
 

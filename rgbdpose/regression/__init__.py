@@ -18,21 +18,20 @@ Modules, each importing only those above it in this list (the algebra never :mod
   ``strategies``, and ``pose`` the registry); import them by their full path.
 """
 
-from .circular import angles_to_targets, targets_to_angles
-from .estimators import KernelRidge, MultiKernelRidge
-from .learned import LearnedWeights, learned_weights
-from .mkl import (
-    WeightedKernelSum,
+from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
+from rgbdpose.regression.ridge.estimators import KernelRidge, MultiKernelRidge
+from rgbdpose.regression.weighting.learned import LearnedWeights, learned_weights
+from rgbdpose.regression.kernel_sum import WeightedKernelSum, combine_kernels, weighted_sum
+from rgbdpose.regression.weighting.closed_form import (
     average_weights,
     centered_alignment_weights,
-    combine_kernels,
     f_measure_weights,
     kernel_alignment,
     m_measure_from_mse,
     m_measure_weights,
 )
-from .nearest import NearestPose
-from .ridge import RidgeSolveWarning, grouped_heldout_residuals, loo_residuals, ridge_solve
+from rgbdpose.regression.ridge.nearest import NearestPose
+from rgbdpose.regression.ridge.solve import RidgeSolveWarning, grouped_heldout_residuals, loo_residuals, ridge_solve
 
 __all__ = [
     "angles_to_targets",
@@ -52,6 +51,7 @@ __all__ = [
     "learned_weights",
     "LearnedWeights",
     "combine_kernels",
+    "weighted_sum",
     "kernel_alignment",
     "WeightedKernelSum",
 ]

@@ -12,7 +12,7 @@ error of the held-out predictions. λ is searched relative to the mean diagonal 
 being regularised, because MKR's effective kernel K Kᵀ + G Gᵀ is on another scale than a
 normalised kernel (for cosine-normalised kernels the two coincide). Each (scales) candidate
 costs one eigendecomposition per held-out fit; every λ then follows from it
-(:func:`rgbdpose.regression.heldout.ridge_path_predictions`). ``tuning="fixed"`` keeps the
+(:func:`rgbdpose.regression.heldout.paths.ridge_path_predictions`). ``tuning="fixed"`` keeps the
 configured λ and scales (the ablation row of the fixed-λ protocol).
 
 ``"mkl-learned"`` learns η (on the simplex) and, with ``learn_alpha`` / ``learn_bandwidths``,
@@ -31,16 +31,16 @@ import torch
 
 from rgbdpose.errors import NotFittedError
 from rgbdpose.regression import angles_to_targets, targets_to_angles
-from rgbdpose.regression.heldout import heldout_groups
-from rgbdpose.regression.learned import learn_hyperparameters
-from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS
-from rgbdpose.regression.objectives import LEARNED_RANGES
+from rgbdpose.regression.heldout.paths import heldout_groups
+from rgbdpose.regression.weighting.learned import learn_hyperparameters
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
+from rgbdpose.regression.weighting.objectives import LEARNED_RANGES
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.settings import drop_retired, from_config
 
-from .fold_kernels import FoldKernels
-from .registry import KERNEL_METHODS, MethodSpec, spec
-from .search import SEARCH_LIMITS, learn_rgb_scale, on_edge, widen_axis
+from rgbdpose.regression.heldout.fold_kernels import FoldKernels
+from rgbdpose.regression.registry import KERNEL_METHODS, MethodSpec, spec
+from rgbdpose.regression.search.grid import SEARCH_LIMITS, learn_rgb_scale, on_edge, widen_axis
 
 __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "SEARCH_LIMITS"]
 
@@ -145,7 +145,7 @@ class PoseRegressor:
         """Learned MKL (the ``learned`` search): η, and with ``learn_alpha`` λ and the depth scale, by
         L-BFGS on ``regression.learned.objective``; with ``learn_bandwidths`` the visual scale by a
         bracketing secant search on the exact derivative of that objective (see
-        :func:`rgbdpose.regression.search.learn_rgb_scale`). Sets the fitted values on ``self``."""
+        :func:`rgbdpose.regression.search.grid.learn_rgb_scale`). Sets the fitted values on ``self``."""
         s, learned = kernels.settings, self.settings.learned
 
         def kernels_at(r, d):
@@ -202,12 +202,12 @@ class PoseRegressor:
         """Choose the hyperparameters on held-out training data, then fit on all training images.
 
         The method's registry row says how: its search chooses λ, the scales and the weights (with
-        its weighting), its regressor fits the model (:mod:`rgbdpose.regression.strategies`).
+        its weighting), its regressor fits the model (:mod:`rgbdpose.regression.search.searches`).
 
         Args:
             train: the category's training :class:`rgbdpose.features.descriptors.FeatureSet` (poses, videos).
             kernels: its :class:`rgbdpose.kernels.stage.ImageKernels`.
-            folds: the held-out folds' kernels (:class:`rgbdpose.regression.fold_kernels.FoldKernels`,
+            folds: the held-out folds' kernels (:class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels`,
                 each fold embedded on its own training part); None slices ``kernels`` instead
                 (``shared`` folds). Unused under ``heldout="loo"`` (exact leave-one-out).
         """

@@ -4,14 +4,14 @@ Each :class:`MethodSpec` says what the config calls the method (``methods=[mkl-f
 in ``metrics.json`` and ``predictions.csv`` (``MKL-F``), its row label in the results table,
 its colour in the figures, which kernels it uses, and its behaviour: how its kernel weights are
 obtained, how its hyperparameters are searched and which regressor fits it, as the strategy
-objects of :mod:`rgbdpose.regression.strategies`, which
+objects of :mod:`rgbdpose.regression.search.searches`, which
 :class:`rgbdpose.regression.pose.PoseRegressor` calls. Config validation, the pose regressor, the
 experiment, the table, the figures, TensorBoard, the benchmarks and the scripts read this table
 instead of keeping their own lists, so adding a weighting scheme is one entry here and one
-weighting (a :class:`~rgbdpose.regression.strategies.Weighting` subclass or a closed-form weight
+weighting (a :class:`~rgbdpose.regression.search.searches.Weighting` subclass or a closed-form weight
 function).
 
-It imports only :mod:`rgbdpose.regression.strategies`, which imports nothing above the
+It imports only :mod:`rgbdpose.regression.search.searches`, which imports nothing above the
 regression algebra, so every layer from the regressor up may read it.
 
 Example:
@@ -32,10 +32,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Optional
 
-from .strategies import (ARDSearch, CNNFit, ConfiguredSearch, DepthBranchSearch, GridSearch, KernelRidgeFit,
-                         LearnedSearch, MultiKernelRidgeFit, NearestPoseFit, RegressorFit, Search)
-from .weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, LearnedWeighting, MMeasureWeighting,
-                         NoWeighting, PerformanceWeighting, SelectWeighting, Weighting)
+from rgbdpose.regression.ridge.fits import CNNFit, KernelRidgeFit, MultiKernelRidgeFit, NearestPoseFit, RegressorFit
+from rgbdpose.regression.search.searches import (ARDSearch, ConfiguredSearch, DepthBranchSearch, GridSearch, LearnedSearch,
+                                                 Search)
+from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, LearnedWeighting,
+                                                      MMeasureWeighting, NoWeighting, PerformanceWeighting, SelectWeighting,
+                                                      Weighting)
 
 __all__ = [
     "MethodSpec",

@@ -64,7 +64,7 @@ class GuardSettings:
     patience: Optional[int] = setting(30, check=_patience)
     #: Weight of the mean squared distance of the log-bandwidths to their start.
     weight_decay: float = setting(0.0, check=_non_negative)
-    #: Learning-rate drops allowed on a non-finite loss (see rgbdpose.regression.learned).
+    #: Learning-rate drops allowed on a non-finite loss (see rgbdpose.regression.weighting.learned).
     max_lr_drops: int = setting(3, check=positive_int)
 
     def __post_init__(self) -> None:
@@ -93,14 +93,14 @@ class LearnedSettings:
     #: (0: no prior, η starts uniform). 1 was chosen on the weighting development panel
     #: (configs/protocol/weighting-dev.yaml, of 0, 1, 3, 10; docs/learning.md).
     prior_strength: float = setting(1.0, check=_non_negative)
-    #: The closed-form weighting η₀ of the prior (rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS).
+    #: The closed-form weighting η₀ of the prior (rgbdpose.regression.weighting.closed_form.CLOSED_FORM_WEIGHTS).
     prior: Literal["f-measure", "average", "centered-alignment", "alignf"] = "f-measure"
     #: What the values are learned on: heldout (the held-out loss under regression.heldout,
     #: cross-elevation folds by default) | loo (the closed-form leave-one-out loss of all
     #: training images) | marginal-likelihood (the Gaussian-process evidence of all training
     #: images, Rasmussen & Williams 2006 ch. 5; `loss` unused). docs/learning.md.
     objective: Literal["heldout", "loo", "marginal-likelihood"] = "heldout"
-    #: Keep λ and the bandwidth scales inside rgbdpose.regression.learned.LEARNED_RANGES (a
+    #: Keep λ and the bandwidth scales inside rgbdpose.regression.weighting.learned.LEARNED_RANGES (a
     #: smooth reparametrisation; false: unbounded log-parameters, the earlier behaviour).
     bounded: bool = True
 
@@ -138,7 +138,7 @@ class RegressionSettings:
     #: (1: the one-standard-error rule; 0: the lower error; negative: fused unless the single wins).
     select_margin: float = setting(1.0, check=_finite)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
-    #: edge, up to documented hard limits (rgbdpose.regression.search.SEARCH_LIMITS).
+    #: edge, up to documented hard limits (rgbdpose.regression.search.grid.SEARCH_LIMITS).
     widen_at_edges: bool = True
     learned: LearnedSettings = field(default_factory=LearnedSettings)
     #: mkl-ard's optimiser and guard (docs/learning.md): Adam steps from mkl-learned's solution,

@@ -1,6 +1,6 @@
 """TensorBoard curves of a guarded descent: the objective and the unseen split, step by step.
 
-A history of :func:`rgbdpose.regression.early_stopping.guarded_descent` (``learn_ard``,
+A history of :func:`rgbdpose.regression.weighting.early_stopping.guarded_descent` (``learn_ard``,
 ``learn_depth_branch``) becomes, under ``<tag>`` (e.g. ``"mkl_ard/mug"``, one per category):
 
 * ``<tag>/objective``, ``<tag>/monitor``, ``<tag>/penalty``, ``<tag>/lr``: scalars per evaluation

@@ -7,13 +7,14 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from .circular import angles_to_targets, targets_to_angles
-from .estimators import KernelRidge
-from .fold_kernels import FoldKernels
-from .heldout import heldout_groups, path_angular_error
-from .mkl import combine_kernels
-from .settings import RegressionSettings
-from .weightings import fold_combine, heldout_path, mean_diag
+from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
+from rgbdpose.regression.ridge.estimators import KernelRidge
+from rgbdpose.regression.heldout.fold_kernels import FoldKernels
+from rgbdpose.regression.heldout.paths import heldout_groups, path_angular_error
+from rgbdpose.regression.kernel_sum import combine_kernels, fold_sums
+from rgbdpose.regression.settings import RegressionSettings
+from rgbdpose.regression.ridge.estimators import mean_diag
+from rgbdpose.regression.weighting.weightings import heldout_path
 
 __all__ = ["eta_sweep"]
 
@@ -51,13 +52,13 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
         w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
         Kc = combine_kernels([K, G], w)
         if select == "grid":
-            cf = None if pairs is None else fold_combine(pairs, w)
+            cf = None if pairs is None else fold_sums(pairs, w)
             err = path_angular_error(heldout_path(Kc, cf, V, rel * mean_diag(Kc)), V)
             a = float(rel[int(torch.argmin(err))]) * mean_diag(Kc)
         else:
             a = settings.alpha
         if heldout:
-            cf = None if pairs is None else fold_combine(pairs, w)
+            cf = None if pairs is None else fold_sums(pairs, w)
             errors.append(float(path_angular_error(heldout_path(Kc, cf, V, [a]), V)[0]))
         reg = KernelRidge(alpha=a).fit(Kc, V)
         preds.append(targets_to_angles(reg.predict(combine_kernels([Kt, Gt], w))).cpu().numpy())

@@ -14,7 +14,7 @@ ridge solution is ``U diag(1 / (s + λ)) Uᵀ V``, so every λ of the grid costs
 product, not a solve (the classic regularisation-path identity, e.g. Hastie, Tibshirani &
 Friedman, *Elements of Statistical Learning*, §3.4.1). For leave-one-out,
 ``diag((K + λI)⁻¹) = Σ_j U_ij² / (s_j + λ)`` gives the residuals ``B_i / [(K + λI)⁻¹]_ii`` for
-every λ the same way (see :func:`rgbdpose.regression.ridge.loo_residuals`).
+every λ the same way (see :func:`rgbdpose.regression.ridge.solve.loo_residuals`).
 """
 
 from __future__ import annotations
@@ -26,9 +26,9 @@ from torch import Tensor
 
 from rgbdpose.angles import circular_distance
 
-from .circular import targets_to_angles
-from .ridge import grouped_heldout_residuals, heldout_folds, loo_residuals
-from .settings import HELDOUT_SCHEMES
+from rgbdpose.regression.circular import targets_to_angles
+from rgbdpose.regression.ridge.solve import grouped_heldout_residuals, heldout_folds, loo_residuals
+from rgbdpose.regression.settings import HELDOUT_SCHEMES
 
 __all__ = [
     "HELDOUT_SCHEMES",
@@ -161,7 +161,7 @@ def fold_path_predictions(folds, V: Tensor, alphas: Sequence[float] | Tensor) ->
     Args:
         folds: per fold ``(train index (p,), held-out index (q,), K_tr (p, p), K_ho (q, p))``;
             the held-out indices cover the samples once. The fold's kernels may come from
-            the fold's own embedding (:class:`rgbdpose.regression.fold_kernels.FoldKernels`).
+            the fold's own embedding (:class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels`).
         V: ``(n, t)`` targets.
         alphas: ``(L,)`` ridge penalties > 0.
 

@@ -28,8 +28,8 @@ from typing import Callable
 import torch
 from torch import Tensor
 
-from .learned import adam_descent, heldout_loss
-from .settings import GuardSettings
+from rgbdpose.regression.weighting.learned import adam_descent, heldout_loss
+from rgbdpose.regression.settings import GuardSettings
 
 __all__ = ["GuardSettings", "sector_monitor_mask", "monitor_mask", "check_monitor", "split_loss", "guarded_descent", "GuardedResult"]
 

@@ -11,8 +11,8 @@ docs/regression.md ("Kernel ridge", "Held-out residuals"):
 * Grouped held-out residuals: refit without each group and predict it.
 
 Every function is differentiable in ``K``, ``V`` and a tensor ``alpha``: the learned kernel
-weights (:mod:`rgbdpose.regression.learned`) backpropagate through them. The estimators built on
-them are in :mod:`rgbdpose.regression.estimators`.
+weights (:mod:`rgbdpose.regression.weighting.learned`) backpropagate through them. The estimators built on
+them are in :mod:`rgbdpose.regression.ridge.estimators`.
 """
 
 from __future__ import annotations
@@ -25,7 +25,7 @@ from torch import Tensor
 
 from rgbdpose.profiling import stage
 
-from .validation import check_alpha, check_groups, check_matrix, check_targets
+from rgbdpose.regression.validation import check_alpha, check_groups, check_matrix, check_targets
 
 __all__ = [
     "RidgeSolveWarning",

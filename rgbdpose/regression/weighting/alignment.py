@@ -17,7 +17,7 @@
   (:func:`one_se_choice`).
 
 The centred alignment itself and the simplex-clipped ``align`` weights are in
-:mod:`rgbdpose.regression.mkl`.
+:mod:`rgbdpose.regression.weighting.closed_form`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ from typing import Sequence
 import torch
 from torch import Tensor
 
-from .validation import check_kernels_and_targets, working_dtype
+from rgbdpose.regression.validation import check_kernels_and_targets, working_dtype
 
 __all__ = ["center_kernel", "nonneg_quadratic_min", "alignf_weights", "heldout_alignment_weights",
            "performance_weights", "one_se_choice", "HELDOUT_SCORED"]

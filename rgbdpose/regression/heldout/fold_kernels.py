@@ -15,7 +15,7 @@ from torch import Tensor
 
 from rgbdpose.kernels.stage import ImageKernels
 
-from .heldout import heldout_folds
+from rgbdpose.regression.heldout.paths import heldout_folds
 
 __all__ = ["FoldKernels"]
 

@@ -49,11 +49,11 @@ from rgbdpose.errors import NotFittedError
 from rgbdpose.distances import scaled_sq_dist
 from rgbdpose.settings import positive, positive_int, setting, validate
 
-from .circular import angles_to_targets, targets_to_angles
-from .early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
-from .estimators import KernelRidge
-from .heldout import fold_residuals
-from .mkl import simplex_logits
+from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
+from rgbdpose.regression.ridge.estimators import KernelRidge
+from rgbdpose.regression.heldout.paths import fold_residuals
+from rgbdpose.regression.kernel_sum import simplex_logits, weighted_sum
 
 __all__ = [
     "DepthFold",
@@ -177,7 +177,7 @@ def depth_branch_objective(folds: Sequence[DepthFold], targets: Tensor, graph_sc
         monitor: ``(n,)`` bool unseen split, or None.
 
     Returns:
-        ``(objective, monitor loss or None)`` as :func:`rgbdpose.regression.ard.ard_objective`.
+        ``(objective, monitor loss or None)`` as :func:`rgbdpose.regression.weighting.ard.ard_objective`.
     """
     if (visual is None) != (weights is None):
         raise ValueError("expected visual kernels and weights together, or neither")
@@ -192,8 +192,8 @@ def depth_branch_objective(folds: Sequence[DepthFold], targets: Tensor, graph_sc
         G_tr, G_ho = G_tr.double(), G_ho.double()
         if visual is not None:
             K_tr, K_ho = visual[j]
-            G_tr = weights[0] * K_tr.double() + weights[1] * G_tr
-            G_ho = weights[0] * K_ho.double() + weights[1] * G_ho
+            G_tr = weighted_sum([K_tr.double(), G_tr], weights)
+            G_ho = weighted_sum([K_ho.double(), G_ho], weights)
         pairs.append((f.train_index, f.heldout_index, G_tr, G_ho))
     return split_loss(fold_residuals(pairs, V, alpha), V, monitor, settings.guard.loss)
 
@@ -292,8 +292,7 @@ class DepthBranchRegressor:
         K = self.visual_train_ if x_rows is None else visual_rows
         if K is None:
             raise ValueError("this regressor fuses a visual kernel: give the test images' visual kernel")
-        w = r.weights.to(G)
-        return w[0] * K.double() + w[1] * G
+        return weighted_sum([K.double(), G], r.weights)
 
     def predict(self, x_test: Tensor, visual_test: Tensor | None = None) -> Tensor:
         """Poses in degrees ``(m,)``; ``visual_test`` ``(m, n)`` when fitted with a visual kernel."""

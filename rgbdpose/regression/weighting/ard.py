@@ -10,17 +10,17 @@ the visual embedding (d = 100) and of the dHOG embedding (d = 75) gets its own b
 with ``s_c = sigma_rgb exp(u_c)`` and ``t_c = sigma_depth exp(w_c)``: ``sigma_rgb`` and
 ``sigma_depth`` are the median-heuristic bandwidths of the image set at hand (each held-out fold
 has its own, like the kernel stage), and the log-scales ``u``, ``w`` are what is learned, with
-η = softmax(logits) and λ = exp(log λ) (the parametrisation of :mod:`rgbdpose.regression.learned`).
+η = softmax(logits) and λ = exp(log λ) (the parametrisation of :mod:`rgbdpose.regression.weighting.learned`).
 The objective is the held-out loss (cosine by default) of kernel ridge on ``η_1 K + η_2 G``
 over the folds, differentiated through the exact kernels
 (:func:`rgbdpose.kernels.exact_set_kernel_ard`, :func:`rgbdpose.kernels.ard.ard_rbf_kernel`)
-and the ridge solve (:func:`rgbdpose.regression.heldout.fold_residuals`); the idea of learning a
+and the ridge solve (:func:`rgbdpose.regression.heldout.paths.fold_residuals`); the idea of learning a
 kernel through a closed-form ridge head is that of Bertinetto et al., "Meta-learning with
 differentiable closed-form solvers", ICLR 2019. It starts where ``mkl-learned`` ended (every
 ``u_c`` = log of its visual scale, every ``w_c`` = log of its depth scale, its η and λ), so
 step 0 evaluates exactly ``mkl-learned``'s kernels.
 
-The guard (:mod:`rgbdpose.regression.early_stopping`): a pose-sector monitor split of the
+The guard (:mod:`rgbdpose.regression.weighting.early_stopping`): a pose-sector monitor split of the
 held-out images and early stopping on it, and optionally weight decay of ``u``, ``w`` toward
 their start.
 
@@ -47,11 +47,11 @@ from rgbdpose.kernels import exact_set_kernel_ard, exact_set_kernel_diag, normal
 from rgbdpose.kernels.ard import ard_rbf_kernel
 from rgbdpose.settings import validate
 
-from .circular import angles_to_targets, targets_to_angles
-from .early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
-from .estimators import KernelRidge
-from .heldout import fold_residuals
-from .mkl import simplex_logits
+from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
+from rgbdpose.regression.ridge.estimators import KernelRidge
+from rgbdpose.regression.heldout.paths import fold_residuals
+from rgbdpose.regression.kernel_sum import simplex_logits, weighted_sum
 
 __all__ = [
     "Coordinates",
@@ -150,7 +150,7 @@ class ARDResult:
         alpha: λ.
         rgb_log_scales: ``(dv,)`` ``u``: visual bandwidths are ``sigma_rgb * exp(u)``.
         depth_log_scales: ``(dz,)`` ``w``.
-        history: per evaluation, see :func:`rgbdpose.regression.early_stopping.guarded_descent`.
+        history: per evaluation, see :func:`rgbdpose.regression.weighting.early_stopping.guarded_descent`.
     """
 
     weights: Tensor
@@ -222,7 +222,7 @@ def ard_kernels(train: Coordinates, rgb_log_scales: Tensor, depth_log_scales: Te
 def ard_fold_pairs(folds: Sequence[FoldCoordinates], rgb_log_scales: Tensor, depth_log_scales: Tensor,
                    normalize: str = "none") -> list:
     """Per fold ``(train index, held-out index, [K_tr, G_tr], [K_ho, G_ho])``, as
-    :meth:`rgbdpose.regression.fold_kernels.FoldKernels.pairs` gives them, at the ARD bandwidths."""
+    :meth:`rgbdpose.regression.heldout.fold_kernels.FoldKernels.pairs` gives them, at the ARD bandwidths."""
     out = []
     for f in folds:
         tr = list(ard_kernels(f.train, rgb_log_scales, depth_log_scales, None, normalize))
@@ -245,7 +245,7 @@ def ard_objective(folds: Sequence[FoldCoordinates], targets: Tensor, weights: Te
         alpha: ridge λ.
         rgb_log_scales, depth_log_scales: ``(dv,)`` and ``(dz,)`` (see :func:`ard_kernels`).
         normalize: ``"none"`` or ``"cosine"`` (the visual kernel).
-        loss: ``"cosine"`` or ``"mse"`` (:func:`rgbdpose.regression.learned.heldout_loss`).
+        loss: ``"cosine"`` or ``"mse"`` (:func:`rgbdpose.regression.weighting.learned.heldout_loss`).
         monitor: ``(n,)`` bool, images scored apart (the unseen split), or None.
 
     Returns:
@@ -255,8 +255,8 @@ def ard_objective(folds: Sequence[FoldCoordinates], targets: Tensor, weights: Te
     V = targets.to(torch.float64)
     dev = V.device
     check_monitor(monitor, V.shape[0])
-    pairs = [(tr.to(dev), ho.to(dev), weights[0] * ktr[0].to(dev) + weights[1] * ktr[1].to(dev),
-              weights[0] * kho[0].to(dev) + weights[1] * kho[1].to(dev))
+    pairs = [(tr.to(dev), ho.to(dev), weighted_sum([k.to(dev) for k in ktr], weights),
+              weighted_sum([k.to(dev) for k in kho], weights))
              for tr, ho, ktr, kho in ard_fold_pairs(folds, rgb_log_scales, depth_log_scales, normalize)]
     return split_loss(fold_residuals(pairs, V, alpha), V, monitor, loss)
 
@@ -355,8 +355,7 @@ class ARDPoseRegressor:
         with torch.no_grad():
             K, G = ard_kernels(self.train_, r.rgb_log_scales.to(self.train_.y.device),
                                r.depth_log_scales.to(self.train_.y.device), rows, self.settings.normalize)
-        w = self.weights_.to(K)
-        return w[0] * K + w[1] * G
+        return weighted_sum([K, G], self.weights_)
 
     def predict(self, test: Coordinates) -> Tensor:
         """Poses in degrees ``(m,)`` of the test images."""
@@ -377,7 +376,7 @@ def query_coordinates_of(kernels, features) -> Coordinates:
 
 
 def fold_coordinates_of(fold_kernels) -> list[FoldCoordinates]:
-    """The :class:`FoldCoordinates` of a :class:`rgbdpose.regression.fold_kernels.FoldKernels` (refit or shared)."""
+    """The :class:`FoldCoordinates` of a :class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels` (refit or shared)."""
     out = []
     full = coordinates_of(fold_kernels.full)
     for tr, ho, kern, feats in fold_kernels.folds:

@@ -17,11 +17,11 @@ from typing import Any, Sequence
 import torch
 from torch import Tensor
 
-from .ridge import solve_regularised
-from .settings import RegressionSettings
-from .validation import as_columns, check_alpha, check_kernels, check_matrix, check_targets, working_dtype
+from rgbdpose.regression.ridge.solve import solve_regularised
+from rgbdpose.regression.settings import RegressionSettings
+from rgbdpose.regression.validation import as_columns, check_alpha, check_kernels, check_matrix, check_targets, working_dtype
 
-__all__ = ["KernelRidge", "MultiKernelRidge"]
+__all__ = ["KernelRidge", "MultiKernelRidge", "mean_diag", "mkr_effective", "mkr_mean_diag"]
 
 _STATE_KEYS = {"alpha", "dtype", "dual_coef_", "squeeze"}
 
@@ -221,3 +221,20 @@ class MultiKernelRidge(_DualRidge):
         self.dual_coef_ = coefs
         self.n_train_ = coefs[0].shape[0]
         self.n_kernels_ = len(coefs)
+
+
+def mkr_effective(K, G) -> torch.Tensor:
+    """MKR's effective kernel M Mᵀ with M = [K | G] (paper eq. 3 in its dual form)."""
+    M = torch.cat([K, G], 1)
+    return M @ M.T
+
+
+def mean_diag(K) -> float:
+    """The mean diagonal of a kernel, floored at 1e-12: the scale a relative λ multiplies."""
+    return float(torch.diagonal(K).mean().clamp_min(1e-12))
+
+
+def mkr_mean_diag(K, G) -> float:
+    """The mean diagonal of MKR's effective kernel, ``mean_i ‖[K | G]_i‖²``, without forming it (the
+    λ scale of MKR's search and of its refit: an (n, 2n) x (2n, n) product saved per candidate)."""
+    return float((K.square().sum(1) + G.square().sum(1)).mean().clamp_min(1e-12))

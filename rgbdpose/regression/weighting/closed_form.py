@@ -1,4 +1,6 @@
-"""Kernel weights η for multi-kernel learning, ``K = Σ_m η_m K_m`` (paper eq. 4), and the sum itself.
+"""Closed-form kernel weights η for multi-kernel learning, ``K = Σ_m η_m K_m`` (paper eq. 4).
+
+The sum itself is :mod:`rgbdpose.regression.kernel_sum`.
 
 The closed-form weightings, each returning a `(P,)` tensor on the simplex (formulas and
 references in docs/method.md §4; the choices in docs/regression.md "Kernel weights"):
@@ -11,12 +13,12 @@ references in docs/method.md §4; the choices in docs/regression.md "Kernel weig
   anti-aligned with the targets gets weight 0.
 * ``alignf`` (Cortes, Mohri & Rostamizadeh, JMLR 2012, "alignf" method): the non-negative
   weights maximising the centred alignment of the *combined* kernel with the targets, a small
-  QP (:mod:`rgbdpose.regression.alignment`).
+  QP (:mod:`rgbdpose.regression.weighting.alignment`).
 * ``m-measure`` (Qiu & Lane 2009): η_m = (Σ_h M_h − M_m) / ((P − 1) Σ_h M_h), with M_m the
   *held-out* MSE of the single-kernel ridge. The training MSE of a ridge fit is ≈ 0 and so
   tells the kernels apart by nothing (docs/method.md §6).
 
-The weights learned by gradient descent are in :mod:`rgbdpose.regression.learned`.
+The weights learned by gradient descent are in :mod:`rgbdpose.regression.weighting.learned`.
 
 Kernels are used as given: normalise them first (``normalize_kernel`` in
 :mod:`rgbdpose.kernels.image`), since the ridge-based weights depend on each kernel's scale.
@@ -28,14 +30,14 @@ import warnings
 from typing import Callable, Sequence
 
 import torch
-from torch import Tensor, nn
+from torch import Tensor
 
 from rgbdpose.profiling import stage
 
-from .alignment import alignf_weights, center_kernel
-from .heldout import heldout_residuals, kfold_groups
-from .settings import RegressionSettings
-from .validation import check_kernels, check_kernels_and_targets, working_dtype
+from rgbdpose.regression.weighting.alignment import alignf_weights, center_kernel
+from rgbdpose.regression.heldout.paths import heldout_residuals, kfold_groups
+from rgbdpose.regression.settings import RegressionSettings
+from rgbdpose.regression.validation import check_kernels, check_kernels_and_targets, working_dtype
 
 __all__ = [
     "CLOSED_FORM_WEIGHTS",
@@ -44,11 +46,7 @@ __all__ = [
     "centered_alignment_weights",
     "m_measure_weights",
     "m_measure_from_mse",
-    "combine_kernels",
-    "weighted_sum",
     "kernel_alignment",
-    "WeightedKernelSum",
-    "simplex_logits",
 ]
 
 
@@ -212,92 +210,6 @@ def m_measure_from_mse(mse: Tensor) -> Tensor:
         return torch.ones_like(mse)
     w = (total - mse) / ((P - 1) * total.clamp_min(torch.finfo(mse.dtype).tiny))
     return torch.where(total > 0, w, torch.full_like(mse, 1.0 / P))
-
-
-def combine_kernels(kernels: Sequence[Tensor] | Tensor, weights: Tensor) -> Tensor:
-    """Weighted kernel sum ``K = Σ_m η_m K_m`` (paper eq. 4). Differentiable in both.
-
-    Works for training `(n, n)` and test-train `(m, n)` kernels alike.
-
-    Args:
-        kernels: P kernels of one shape `(m, n)`, or a `(P, m, n)` tensor.
-        weights: `(P,)` weights.
-
-    Returns:
-        `(m, n)` combined kernel, in the kernels' dtype and device.
-    """
-    ks = check_kernels(kernels, square=False)
-    if not isinstance(weights, Tensor):
-        raise TypeError(f"expected weights to be a torch.Tensor, got {type(weights).__name__}")
-    if weights.ndim != 1 or weights.shape[0] != len(ks):
-        raise ValueError(f"expected weights of shape ({len(ks)},), got {tuple(weights.shape)}")
-    if not torch.isfinite(weights).all():
-        raise ValueError("expected finite weights, got NaN or inf")
-    return weighted_sum(ks, weights)
-
-
-def weighted_sum(kernels: Sequence[Tensor], weights: Tensor) -> Tensor:
-    """``Σ_m η_m K_m`` without :func:`combine_kernels`' argument checks, for the inner loops of a
-    search (thousands of candidates on kernels the stage has checked once; the finiteness
-    checks alone were a fifth of MKL-M's grid search at 600 images). Differentiable in both."""
-    w = weights.to(dtype=kernels[0].dtype, device=kernels[0].device)
-    out = w[0] * kernels[0]
-    for m in range(1, len(kernels)):
-        out = out + w[m] * kernels[m]
-    return out
-
-
-def simplex_logits(weights: Tensor, n_kernels: int) -> Tensor:
-    """Logits whose softmax is ``weights / Σ weights``, for ``n_kernels`` non-negative weights.
-
-    softmax(log w) = w / Σw; the floor of 1e-6 keeps a zero weight finite, and so trainable.
-
-    Example:
-        >>> torch.softmax(simplex_logits(torch.tensor([1.0, 3.0]), 2), 0)
-        tensor([0.2500, 0.7500])
-    """
-    if weights.shape != (n_kernels,) or not bool(torch.isfinite(weights).all()) or bool((weights < 0).any()):
-        raise ValueError(f"expected init_weights as {n_kernels} finite non-negative values, got {weights.tolist()}")
-    return torch.log(weights.clamp_min(1e-6))
-
-
-class WeightedKernelSum(nn.Module):
-    """``K = Σ_m η_m K_m`` with η = softmax(``raw_weights``) on the simplex.
-
-    The raw parameter is unconstrained (gpytorch style). η is kept on the simplex because a
-    common scale of η would trade against the ridge λ (docs/regression.md "Learned weights").
-
-    Args:
-        n_kernels: P.
-        init_weights: optional `(P,)` positive initial weights (uniform when ``None``).
-
-    Example:
-        >>> m = WeightedKernelSum(2)
-        >>> m.weights
-        tensor([0.5000, 0.5000], grad_fn=<SoftmaxBackward0>)
-        >>> m([torch.eye(2), torch.ones(2, 2)]).detach()
-        tensor([[1.0000, 0.5000],
-                [0.5000, 1.0000]])
-    """
-
-    def __init__(self, n_kernels: int, init_weights: Tensor | None = None) -> None:
-        super().__init__()
-        if not isinstance(n_kernels, int) or isinstance(n_kernels, bool) or n_kernels < 1:
-            raise ValueError(f"expected n_kernels as a positive int, got {n_kernels!r}")
-        if init_weights is None:
-            raw = torch.zeros(n_kernels)
-        else:
-            raw = simplex_logits(torch.as_tensor(init_weights, dtype=torch.get_default_dtype()), n_kernels)
-        self.raw_weights = nn.Parameter(raw)
-
-    @property
-    def weights(self) -> Tensor:
-        """η on the simplex, shape `(P,)`."""
-        return torch.softmax(self.raw_weights, dim=0)
-
-    def forward(self, kernels: Sequence[Tensor] | Tensor) -> Tensor:
-        """Combines P kernels of one shape `(m, n)` into one `(m, n)` kernel."""
-        return combine_kernels(kernels, self.weights)
 
 
 def _m_measure(kernels, targets, alpha, groups, seed):

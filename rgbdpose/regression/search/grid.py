@@ -13,8 +13,9 @@ import math
 
 import torch
 
-from .heldout import fold_residuals, heldout_residuals
-from .objectives import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
+from rgbdpose.regression.kernel_sum import weighted_sum
+from rgbdpose.regression.heldout.paths import fold_residuals, heldout_residuals
+from rgbdpose.regression.weighting.objectives import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
 
 __all__ = ["SEARCH_LIMITS", "STATIONARY_RTOL", "widen_axis", "on_edge", "fused_heldout_loss", "learn_rgb_scale"]
 
@@ -52,11 +53,11 @@ def fused_heldout_loss(built_rgb, built_depth, weights, alpha, V, on_folds: bool
     of the full training kernel."""
     w = weights.to(torch.float64)
     if not on_folds:
-        K = w[0] * built_rgb[0] + w[1] * built_depth[1]
+        K = weighted_sum([built_rgb[0], built_depth[1]], w)
         if objective == "marginal-likelihood":
             return marginal_likelihood_loss(K, V, alpha)
         return heldout_loss(heldout_residuals(K, V, alpha, None), V, loss)
-    pairs = [(tr, ho, w[0] * kr[0] + w[1] * kd[1], w[0] * hr[0] + w[1] * hd[1])
+    pairs = [(tr, ho, weighted_sum([kr[0], kd[1]], w), weighted_sum([hr[0], hd[1]], w))
              for (tr, ho, kr, hr), (_, _, kd, hd) in zip(built_rgb, built_depth)]
     return heldout_loss(fold_residuals(pairs, V, alpha), V, loss)
 

@@ -4,8 +4,8 @@ A :class:`Weighting` gives its weights at the configured λ (:meth:`Weighting.we
 grid search, the held-out error of every relative λ at one pair of bandwidth scales
 (:meth:`Weighting.candidate_errors`). The held-out predictions behind them come from
 :func:`heldout_path`: exact leave-one-out on the full kernel, or the folds of a grouped scheme
-(:mod:`rgbdpose.regression.heldout`). The searches and regressors that use these objects are
-:mod:`rgbdpose.regression.strategies`.
+(:mod:`rgbdpose.regression.heldout.paths`). The searches and regressors that use these objects are
+:mod:`rgbdpose.regression.search.searches`.
 """
 
 from __future__ import annotations
@@ -15,25 +15,20 @@ from typing import ClassVar
 
 import torch
 
-from .alignment import HELDOUT_SCORED, heldout_alignment_weights, one_se_choice, performance_weights
-from .heldout import fold_path_predictions, path_angular_error, path_image_errors, ridge_path_predictions
-from .mkl import CLOSED_FORM_WEIGHTS, m_measure_from_mse, weighted_sum
-from .settings import RegressionSettings
+from rgbdpose.regression.weighting.alignment import HELDOUT_SCORED, heldout_alignment_weights, one_se_choice, performance_weights
+from rgbdpose.regression.heldout.paths import fold_path_predictions, path_angular_error, path_image_errors, ridge_path_predictions
+from rgbdpose.regression.kernel_sum import combined_mean_diag, fold_sums, weighted_sum
+from rgbdpose.regression.ridge.estimators import mean_diag, mkr_effective, mkr_mean_diag
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_from_mse
+from rgbdpose.regression.settings import RegressionSettings
 
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
     "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "heldout_path", "image_errors",
-    "fold_combine", "mean_diag", "mkr_effective", "mkr_mean_diag",
 ]
 
 
 # ------------------------------------------------------------------ held-out helpers
-def fold_combine(pairs, weights) -> list:
-    """Per-fold ``(tr, ho, K_tr, K_ho)`` of the weighted kernel sum."""
-    w = weights.to(torch.float64)
-    return [(tr, ho, weighted_sum(ktr, w.to(ktr[0])), weighted_sum(kho, w.to(kho[0]))) for tr, ho, ktr, kho in pairs]
-
-
 def _fold_single(pairs, m: int) -> list:
     return [(tr, ho, ktr[m], kho[m]) for tr, ho, ktr, kho in pairs]
 
@@ -52,28 +47,6 @@ def heldout_path(full, folds, V, alphas) -> torch.Tensor:
     if folds is None:
         return ridge_path_predictions(full, V, alphas, None)
     return fold_path_predictions(folds, V, alphas)
-
-
-def mkr_effective(K, G) -> torch.Tensor:
-    """MKR's effective kernel M Mᵀ with M = [K | G] (paper eq. 3 in its dual form)."""
-    M = torch.cat([K, G], 1)
-    return M @ M.T
-
-
-def mean_diag(K) -> float:
-    return float(torch.diagonal(K).mean().clamp_min(1e-12))
-
-
-def mkr_mean_diag(K, G) -> float:
-    """The mean diagonal of MKR's effective kernel, ``mean_i ‖[K | G]_i‖²``, without forming it (the
-    λ scale of MKR's search and of its refit: an (n, 2n) x (2n, n) product saved per candidate)."""
-    return float((K.square().sum(1) + G.square().sum(1)).mean().clamp_min(1e-12))
-
-
-def combined_mean_diag(K, G, w) -> float:
-    """``mean_diag(weighted_sum([K, G], w))`` from the two diagonals alone (the same values: the sum
-    is elementwise)."""
-    return float(weighted_sum([torch.diagonal(K), torch.diagonal(G)], w.to(K.dtype)).mean().clamp_min(1e-12))
 
 
 def _m_measure(K, G, pairs, V, alphas_of, memo=None) -> tuple[torch.Tensor, torch.Tensor]:
@@ -103,7 +76,7 @@ def _combined_errors(K, G, pairs, V, rel, w) -> tuple[list, list]:
         Kc = weighted_sum([K, G], w.to(K.dtype))
         err = path_angular_error(heldout_path(Kc, None, V, rel * mean_diag(Kc)), V)
     else:  # the folds' kernels, λ relative to the whole kernel's mean diagonal
-        err = path_angular_error(heldout_path(None, fold_combine(pairs, w), V, rel * combined_mean_diag(K, G, w)), V)
+        err = path_angular_error(heldout_path(None, fold_sums(pairs, w), V, rel * combined_mean_diag(K, G, w)), V)
     return err.tolist(), [w] * len(rel)
 
 
@@ -158,7 +131,7 @@ class FixedWeighting(Weighting):
 @dataclass(frozen=True)
 class ClosedFormWeighting(Weighting):
     """Weights from the kernels and targets alone, by name in
-    :data:`rgbdpose.regression.mkl.CLOSED_FORM_WEIGHTS` (F-measure, average, centred alignment,
+    :data:`rgbdpose.regression.weighting.closed_form.CLOSED_FORM_WEIGHTS` (F-measure, average, centred alignment,
     alignf). Under ``regression.weight_rows=heldout`` the alignment weightings are scored on the
     folds' held-out rows, embedded like a test image (:func:`heldout_alignment_weights`)."""
 
@@ -205,7 +178,7 @@ class MMeasureWeighting(Weighting):
                 Kc = weighted_sum([K, G], w_all[j].to(K.dtype))
                 path = heldout_path(Kc, None, V, [a * mean_diag(Kc)])
             else:
-                path = heldout_path(None, fold_combine(pairs, w_all[j]), V, [a * combined_mean_diag(K, G, w_all[j])])
+                path = heldout_path(None, fold_sums(pairs, w_all[j]), V, [a * combined_mean_diag(K, G, w_all[j])])
             err.append(float(path_angular_error(path, V)[0]))
         return err, list(w_all)
 
@@ -238,7 +211,7 @@ def image_errors(K, G, pairs, V, alpha: float, w) -> torch.Tensor:
         Kc = (K, G)[single[0]] if single else weighted_sum([K, G], w.to(K.dtype))
         pred = heldout_path(Kc, None, V, [alpha])
     else:
-        pred = heldout_path(None, _fold_single(pairs, single[0]) if single else fold_combine(pairs, w), V, [alpha])
+        pred = heldout_path(None, _fold_single(pairs, single[0]) if single else fold_sums(pairs, w), V, [alpha])
     return path_image_errors(pred, V)[0]
 
 

@@ -1,7 +1,7 @@
 """Kernel weights learned by gradient through the ridge solve, optionally with λ and the bandwidths.
 
 The objective is the held-out MSE, mean_i ‖v_i − v̂_i‖², of kernel ridge on Σ_m η_m K_m(σ_m)
-(the cross-elevation scheme by default, see :mod:`rgbdpose.regression.heldout`; why, in
+(the cross-elevation scheme by default, see :mod:`rgbdpose.regression.heldout.paths`; why, in
 docs/method.md §6). The parameters are unconstrained (gpytorch style): η = softmax(logits) on
 the simplex, λ = exp(log λ) and each bandwidth scale = exp(log scale), with no bound: the
 kernel stage builds exact kernels at any scale (:func:`rgbdpose.kernels.exact_set_kernel`).
@@ -9,7 +9,7 @@ kernel stage builds exact kernels at any scale (:func:`rgbdpose.kernels.exact_se
 * :func:`learn_hyperparameters` takes the kernels from a builder ``build(scales) -> [K_1, ...,
   K_P]`` that is differentiable in the scales, so it needs nothing of how the kernels are made.
 * :func:`learned_weights` is the case of fixed kernels: η (and optionally λ) only, with the
-  closed-form weightings of :mod:`rgbdpose.regression.mkl` as possible starting points.
+  closed-form weightings of :mod:`rgbdpose.regression.weighting.closed_form` as possible starting points.
 """
 
 from __future__ import annotations
@@ -23,11 +23,12 @@ from torch import Tensor
 
 from rgbdpose.profiling import stage
 
-from .heldout import fold_residuals, heldout_residuals
-from .mkl import CLOSED_FORM_WEIGHTS, simplex_logits, weighted_sum
-from .objectives import LEARNED_RANGES, BoundedLog, heldout_loss, marginal_likelihood_loss
-from .settings import LearnedSettings, RegressionSettings
-from .validation import check_kernels_and_targets, working_dtype
+from rgbdpose.regression.heldout.paths import fold_residuals, heldout_residuals
+from rgbdpose.regression.kernel_sum import simplex_logits, weighted_sum
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
+from rgbdpose.regression.weighting.objectives import LEARNED_RANGES, BoundedLog, heldout_loss, marginal_likelihood_loss
+from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
+from rgbdpose.regression.validation import check_kernels_and_targets, working_dtype
 
 __all__ = [
     "LEARNED_RANGES",
@@ -176,7 +177,7 @@ def learn_hyperparameters(
     Args:
         build: maps a list of scalar scale tensors to P training kernels ``(n, n)``, or with
             ``folds`` to per-fold ``(train index, held-out index, [P K_tr], [P K_ho])`` (the
-            kernels of :class:`rgbdpose.regression.fold_kernels.FoldKernels`).
+            kernels of :class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels`).
         targets: ``(n, 2)`` unit-circle targets.
         groups: held-out groups of the full kernels (None = closed-form leave-one-out); unused
             with ``folds``.

@@ -3,7 +3,7 @@
 A row of :data:`rgbdpose.regression.registry.REGISTRY` names its method and holds
 
 * a **weighting** (how the (rgb, depth) kernel weights η are obtained;
-  :mod:`rgbdpose.regression.weightings`);
+  :mod:`rgbdpose.regression.weighting.weightings`);
 * a **search** (how the hyperparameters are chosen): :class:`GridSearch` (λ and the scales on
   held-out training data under ``regression.tuning=grid``, else the configured values),
   :class:`LearnedSearch` (η, λ and the scales by gradient descent), :class:`ARDSearch` (after
@@ -20,11 +20,11 @@ A row of :data:`rgbdpose.regression.registry.REGISTRY` names its method and hold
 :class:`rgbdpose.regression.pose.PoseRegressor` calls these objects and never tests a method's
 name, so a new weighting is one row and one function (a subclass here). The held-out
 predictions behind every search come from :func:`heldout_path`: exact leave-one-out on the full
-kernel, or the folds of a grouped scheme (:mod:`rgbdpose.regression.heldout`).
+kernel, or the folds of a grouped scheme (:mod:`rgbdpose.regression.heldout.paths`).
 
 This module imports nothing from the kernel stage (:mod:`rgbdpose.kernels.stage`, which it is
 handed) or :mod:`rgbdpose.regression.registry`; the two end-to-end searches reach the kernel functions
-through :mod:`.ard` and :mod:`.depth_branch`.
+through :mod:`rgbdpose.regression.weighting.ard` and :mod:`rgbdpose.regression.weighting.depth_branch`.
 """
 
 from __future__ import annotations
@@ -35,17 +35,12 @@ from typing import ClassVar
 
 import torch
 
-from .ard import ARDSettings, ARDStart, ard_kernels, coordinates_of, fold_coordinates_of, learn_ard, query_coordinates_of
-from .depth_branch import DepthBranchSettings, DepthBranchStart, DepthFold, depth_branch_kernels, learn_depth_branch
-from .early_stopping import monitor_mask
-from .estimators import KernelRidge, MultiKernelRidge
-from .mkl import combine_kernels
-from .nearest import NearestPose
-from .weightings import mean_diag, mkr_mean_diag
+from rgbdpose.regression.weighting.ard import ARDSettings, ARDStart, ard_kernels, coordinates_of, fold_coordinates_of, learn_ard, query_coordinates_of
+from rgbdpose.regression.weighting.depth_branch import DepthBranchSettings, DepthBranchStart, DepthFold, depth_branch_kernels, learn_depth_branch
+from rgbdpose.regression.weighting.early_stopping import monitor_mask
 
 __all__ = [
     "Search", "GridSearch", "LearnedSearch", "ConfiguredSearch", "ARDSearch", "DepthBranchSearch",
-    "RegressorFit", "KernelRidgeFit", "MultiKernelRidgeFit", "NearestPoseFit", "CNNFit",
 ]
 
 
@@ -157,7 +152,7 @@ def _stop_summary(history: dict) -> dict:
 @dataclass(frozen=True)
 class ARDSearch(LearnedSearch):
     """``mkl-ard``: learned MKL's search first, then η, λ and one bandwidth per embedding dimension of
-    K and G (:func:`rgbdpose.regression.ard.learn_ard`) from its solution, on the same held-out folds
+    K and G (:func:`rgbdpose.regression.weighting.ard.learn_ard`) from its solution, on the same held-out folds
     (embedded like the test in a run), guarded by the monitor split
     (``regression.ard``). Step 0 evaluates learned MKL's kernels, so zero steps reproduce it."""
 
@@ -241,7 +236,7 @@ def branch_settings(reg, kernels) -> DepthBranchSettings:
 @dataclass(frozen=True)
 class DepthBranchSearch(Search):
     """``mkl-depth-e2e``: the depth branch learned end to end from the dHOG descriptors (graph
-    bandwidth, G's bandwidth, λ and η; :func:`rgbdpose.regression.depth_branch.learn_depth_branch`),
+    bandwidth, G's bandwidth, λ and η; :func:`rgbdpose.regression.weighting.depth_branch.learn_depth_branch`),
     fused with the kernel stage's visual K at its configured scale, which stays fixed. It starts at
     the median heuristics (the configured depth scale), the configured λ and η = (½, ½)."""
 
@@ -286,72 +281,3 @@ class DepthBranchSearch(Search):
 
     def summary(self, reg):
         return {k: v for k, v in reg.learned_.items() if not isinstance(v, torch.Tensor)}
-
-
-# ------------------------------------------------------------------ regressors
-class RegressorFit:
-    """Which model is fitted on the chosen kernels, and how it predicts.
-
-    Attributes:
-        name: the regressor's name in the registry (``"kernel-ridge"``, ...).
-        model: the estimator class (its ``from_state`` loads a checkpoint).
-    """
-
-    name: ClassVar[str] = ""
-    model: ClassVar[type | None] = None
-
-    def fit(self, K, G, V, weights, alpha: float, alpha_rel: float | None):
-        """The fitted model and the absolute λ it used (``alpha_rel`` times the mean diagonal of the
-        kernel it regularises, when given)."""
-        raise NotImplementedError
-
-    def predict(self, model, Kt, Gt, weights) -> torch.Tensor:
-        return model.predict(combine_kernels([Kt, Gt], weights.to(Kt)))
-
-
-@dataclass(frozen=True)
-class KernelRidgeFit(RegressorFit):
-    """Kernel ridge on the weighted kernel sum (paper eq. 1 and 4)."""
-
-    name: ClassVar[str] = "kernel-ridge"
-    model: ClassVar[type] = KernelRidge
-
-    def fit(self, K, G, V, weights, alpha, alpha_rel):
-        Kc = combine_kernels([K, G], weights.to(K))
-        if alpha_rel is not None:
-            alpha = alpha_rel * mean_diag(Kc)
-        return KernelRidge(alpha=alpha).fit(Kc, V), alpha
-
-
-@dataclass(frozen=True)
-class MultiKernelRidgeFit(RegressorFit):
-    """MKR: one ridge on the concatenated kernels [K | G] (paper eq. 3)."""
-
-    name: ClassVar[str] = "multi-kernel-ridge"
-    model: ClassVar[type] = MultiKernelRidge
-
-    def fit(self, K, G, V, weights, alpha, alpha_rel):
-        if alpha_rel is not None:
-            alpha = alpha_rel * mkr_mean_diag(K, G)
-        return MultiKernelRidge(alpha=alpha).fit([K, G], V), alpha
-
-    def predict(self, model, Kt, Gt, weights):
-        return model.predict([Kt, Gt])
-
-
-@dataclass(frozen=True)
-class NearestPoseFit(RegressorFit):
-    """The pose of the most similar training image under the weighted kernel (a baseline; no λ)."""
-
-    name: ClassVar[str] = "nearest-pose"
-    model: ClassVar[type] = NearestPose
-
-    def fit(self, K, G, V, weights, alpha, alpha_rel):
-        return NearestPose().fit(combine_kernels([K, G], weights.to(K.device)), V), alpha
-
-
-@dataclass(frozen=True)
-class CNNFit(RegressorFit):
-    """The CNN-RGBD baseline: trained on the crops by :mod:`rgbdpose.baselines`, not on kernels."""
-
-    name: ClassVar[str] = "cnn"
