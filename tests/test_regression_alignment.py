@@ -13,7 +13,9 @@ from rgbdpose.regression.weighting.alignment import (HELDOUT_SCORED, alignf_weig
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, centered_alignment_weights
 from rgbdpose.regression.registry import spec
 from rgbdpose.regression.settings import RegressionSettings
-from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, PerformanceWeighting, SelectWeighting, heldout_path,
+from rgbdpose.regression.heldout.schemes import FoldPairs, LeaveGroupsOut, LeaveOneOut, LeaveOneOutKernels
+from rgbdpose.regression.heldout.paths import fold_path_predictions
+from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, PerformanceWeighting, SelectWeighting,
                                             image_errors)
 
 mklpy = pytest.importorskip("MKLpy")
@@ -124,12 +126,12 @@ def test_heldout_rows_weighting_reads_the_fold_blocks():
         tr, ho = torch.nonzero(videos != v).squeeze(1), torch.nonzero(videos == v).squeeze(1)
         pairs.append((tr, ho, (K[tr][:, tr], G[tr][:, tr]), (K[ho][:, tr], G[ho][:, tr])))
     held = RegressionSettings(weight_rows="heldout")
-    w_in = ClosedFormWeighting("centered-alignment").weights(K, G, V, 0.01, pairs, settings=RegressionSettings())
-    w_ho = ClosedFormWeighting("centered-alignment").weights(K, G, V, 0.01, pairs, settings=held)
+    w_in = ClosedFormWeighting("centered-alignment").weights(FoldPairs(pairs, K, G), V, 0.01, settings=RegressionSettings())
+    w_ho = ClosedFormWeighting("centered-alignment").weights(FoldPairs(pairs, K, G), V, 0.01, settings=held)
     assert float(w_in[1]) > 0.3 and float(w_ho[1]) < float(w_in[1]) - 0.2
     assert ClosedFormWeighting("alignf").reads_heldout(held) and not ClosedFormWeighting("average").reads_heldout(held)
     with pytest.raises(ValueError, match="weight_rows=heldout.*not loo"):
-        ClosedFormWeighting("f-measure").weights(K, G, V, 0.01, None, settings=held)
+        ClosedFormWeighting("f-measure").weights(LeaveOneOutKernels(K, G), V, 0.01, settings=held)
 
 
 def test_one_se_choice_known_answers():
@@ -163,10 +165,10 @@ def test_image_errors_are_the_heldout_path_per_image():
     (K, G), V = _pose_kernels()
     videos = torch.tensor([1, 4] * 20)
     pairs = _grouped_pairs(K, G, videos)
-    pred = heldout_path(None, [(tr, ho, kt[0], kh[0]) for tr, ho, kt, kh in pairs], V, [0.01])[0]
+    pred = fold_path_predictions([(tr, ho, kt[0], kh[0]) for tr, ho, kt, kh in pairs], V, [0.01])[0]
     want = torch.rad2deg(torch.atan2(pred[:, 1], pred[:, 0]) - torch.atan2(V[:, 1], V[:, 0])).remainder(360)
     want = torch.minimum(want, 360 - want)
-    torch.testing.assert_close(image_errors(K, G, pairs, V, 0.01, (1.0, 0.0)), want)
+    torch.testing.assert_close(image_errors(FoldPairs(pairs, K, G), V, 0.01, (1.0, 0.0)), want)
 
 
 def test_select_gives_an_uninformative_kernel_weight_zero():
@@ -176,11 +178,11 @@ def test_select_gives_an_uninformative_kernel_weight_zero():
     K = _rbf(torch.cat([V, 0.3 * torch.randn(n, 2, generator=g, dtype=torch.float64)], 1))
     G = _rbf(torch.randn(n, 4, generator=g, dtype=torch.float64))  # carries no pose
     pairs = _grouped_pairs(K, G, torch.tensor([1, 4] * 30))
-    w, info = SelectWeighting().choose(K, G, V, 0.01, pairs, settings=RegressionSettings())
+    w, info = SelectWeighting().choose(FoldPairs(pairs, K, G), V, 0.01, settings=RegressionSettings())
     assert w.tolist() == [1.0, 0.0] and info["single"] == 0
     assert info["mean_errors"][1] > 60 and info["fused_weights"][1] > 0.1  # F-measure gives G weight
     # the same rule picks the depth kernel when only it carries the pose
-    w, _ = SelectWeighting().choose(G, K, V, 0.01, _grouped_pairs(G, K, torch.tensor([1, 4] * 30)),
+    w, _ = SelectWeighting().choose(FoldPairs(_grouped_pairs(G, K, torch.tensor([1, 4] * 30)), G, K), V, 0.01,
                                     settings=RegressionSettings())
     assert w.tolist() == [0.0, 1.0]
     # and the fused kernel where each kernel sees half of the pose (cos θ, sin θ): each alone
@@ -188,16 +190,16 @@ def test_select_gives_an_uninformative_kernel_weight_zero():
     K2 = _rbf(V[:, :1] + 0.05 * torch.randn(n, 1, generator=g, dtype=torch.float64), 0.3)
     G2 = _rbf(V[:, 1:] + 0.05 * torch.randn(n, 1, generator=g, dtype=torch.float64), 0.3)
     pairs2 = _grouped_pairs(K2, G2, torch.tensor([1, 4] * 30))
-    w, info = SelectWeighting().choose(K2, G2, V, 0.01, pairs2, settings=RegressionSettings(select_margin=0.0))
+    w, info = SelectWeighting().choose(FoldPairs(pairs2, K2, G2), V, 0.01, settings=RegressionSettings(select_margin=0.0))
     assert info["gain"] > 0 and w.tolist() == info["fused_weights"]
 
 
 def test_pwmk_weighting_reads_each_kernels_heldout_accuracy():
     (K, G), V = _pose_kernels(noise=(0.2, 1.5))
     pairs = _grouped_pairs(K, G, torch.tensor([1, 4] * 20))
-    acc = torch.stack([1 - image_errors(K, G, pairs, V, 0.01, w).mean() / 180 for w in ((1.0, 0.0), (0.0, 1.0))])
+    acc = torch.stack([1 - image_errors(FoldPairs(pairs, K, G), V, 0.01, w).mean() / 180 for w in ((1.0, 0.0), (0.0, 1.0))])
     for delta in (0.0, 1.0):
-        got = PerformanceWeighting().weights(K, G, V, 0.01, pairs, settings=RegressionSettings(pwmk_delta=delta))
+        got = PerformanceWeighting().weights(FoldPairs(pairs, K, G), V, 0.01, settings=RegressionSettings(pwmk_delta=delta))
         torch.testing.assert_close(got, performance_weights(acc, delta))
     assert float(acc[0]) > float(acc[1])
 

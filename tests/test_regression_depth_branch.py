@@ -6,6 +6,8 @@ import math
 import numpy as np
 import pytest
 import torch
+
+from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from sklearn.kernel_ridge import KernelRidge as SkKernelRidge
 
 from rgbdpose.embedding import GlobalEmbedding
@@ -181,5 +183,5 @@ def test_a_dimension_above_a_small_training_part_is_capped_and_a_bad_start_says_
         raise ValueError("expected 1 <= n_components < n = 12, got 75")
 
     with pytest.raises(FloatingPointError, match="not finite: ValueError: expected 1 <= n_components"):
-        learn_hyperparameters(bad_kernels, angles_to_targets(torch.zeros(12, dtype=torch.float64)), None,
+        learn_hyperparameters(bad_kernels, angles_to_targets(torch.zeros(12, dtype=torch.float64)), LeaveOneOut(),
                               n_kernels=1, steps=1)

@@ -3,6 +3,8 @@
 import pytest
 import torch
 
+from rgbdpose.regression.heldout.schemes import LeaveGroupsOut
+
 from rgbdpose.regression import grouped_heldout_residuals, loo_residuals
 from rgbdpose.regression.heldout.paths import (
     heldout_groups,
@@ -81,7 +83,7 @@ def test_learned_bandwidth_moves_towards_the_heldout_optimum():
     grid = torch.logspace(-1.5, 1.5, 61, dtype=torch.float64)
     err = [grouped_heldout_residuals(build([s])[0], V, 1e-2, groups).pow(2).sum(-1).mean() for s in grid]
     best = float(grid[int(torch.argmin(torch.stack(err)))])
-    res = learn_hyperparameters(build, V, groups, n_kernels=1, alpha=1e-2, scales=[0.2],
+    res = learn_hyperparameters(build, V, LeaveGroupsOut(groups), n_kernels=1, alpha=1e-2, scales=[0.2],
                                 learn_alpha=False, steps=150, lr=0.05)
     assert res.history["loss"][-1] < res.history["loss"][0]
     assert abs(torch.log(torch.tensor(res.scales[0] / best))) < abs(torch.log(torch.tensor(0.2 / best)))

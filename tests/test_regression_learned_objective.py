@@ -8,6 +8,9 @@ import numpy as np
 import pytest
 import torch
 
+from rgbdpose.regression.heldout.fold_kernels import FoldKernels
+from rgbdpose.regression.heldout.schemes import FoldPairs, LeaveGroupsOut, LeaveOneOut, LeaveOneOutKernels
+
 from rgbdpose.regression.heldout.paths import heldout_residuals
 from rgbdpose.regression.weighting.learned import (LEARNED_RANGES, BoundedLog, heldout_loss, learn_hyperparameters,
                                          marginal_likelihood_loss)
@@ -99,7 +102,7 @@ def test_evidence_recovers_the_generating_bandwidth_and_noise():
     def build(scales):
         return [_rbf(X, scales[0])]
 
-    res = learn_hyperparameters(build, Y, None, n_kernels=1, alpha=0.5, scales=[1.5], steps=100,
+    res = learn_hyperparameters(build, Y, LeaveOneOut(), n_kernels=1, alpha=0.5, scales=[1.5], steps=100,
                                 optimizer="lbfgs", objective="marginal-likelihood",
                                 bounds={"alpha_rel": (1e-4, 10.0), "scale": (0.1, 10.0)})
     assert res.scales[0] == pytest.approx(s_true, rel=0.15)
@@ -109,7 +112,7 @@ def test_evidence_recovers_the_generating_bandwidth_and_noise():
     # holding it is drawn as one (rgbdpose.report.learning_curves)
     assert res.history["criterion"] == "marginal-likelihood" and "objective" not in res.history
     with pytest.raises(ValueError, match="folds"):
-        learn_hyperparameters(build, Y, None, n_kernels=1, scales=[1.0], folds=True, objective="marginal-likelihood")
+        learn_hyperparameters(build, Y, FoldKernels([], None, "shared"), n_kernels=1, scales=[1.0], objective="marginal-likelihood")
 
 
 def test_bounds_hold_where_the_unbounded_lambda_runs_away():
@@ -124,8 +127,8 @@ def test_bounds_hold_where_the_unbounded_lambda_runs_away():
         return [K]
 
     kw = dict(n_kernels=1, alpha=0.01, learn_scales=False, steps=60, optimizer="lbfgs", loss="mse")
-    free = learn_hyperparameters(build, V, None, **kw)
-    bounded = learn_hyperparameters(build, V, None, bounds=LEARNED_RANGES, **kw)
+    free = learn_hyperparameters(build, V, LeaveOneOut(), **kw)
+    bounded = learn_hyperparameters(build, V, LeaveOneOut(), bounds=LEARNED_RANGES, **kw)
     diag = float(K.diagonal().mean())
     assert free.alpha < 1e-4 * diag  # below the range: interpolation
     lo, hi = (x * diag for x in LEARNED_RANGES["alpha_rel"])
@@ -182,12 +185,12 @@ def test_prior_on_eta_pulls_the_learned_weights_to_its_centre():
     eta0 = torch.tensor([0.4, 0.6], dtype=torch.float64)
     kw = dict(n_kernels=2, alpha=0.01, learn_alpha=False, learn_scales=False, steps=50, optimizer="lbfgs",
               loss="cosine")
-    free = learn_hyperparameters(lambda s: [K, G], V, groups, **kw)
-    same = learn_hyperparameters(lambda s: [K, G], V, groups, prior=(eta0, 0.0), **kw)
+    free = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), **kw)
+    same = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), prior=(eta0, 0.0), **kw)
     assert same.weights.tolist() == free.weights.tolist() and same.history["loss"] == free.history["loss"]
-    held = learn_hyperparameters(lambda s: [K, G], V, groups, prior=(eta0, 1e6), init_weights=eta0, **kw)
+    held = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), prior=(eta0, 1e6), init_weights=eta0, **kw)
     assert torch.allclose(held.weights, eta0, atol=1e-4)
-    mid = learn_hyperparameters(lambda s: [K, G], V, groups, prior=(eta0, 0.3), init_weights=eta0, **kw)
+    mid = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), prior=(eta0, 0.3), init_weights=eta0, **kw)
     assert float(free.weights[1]) < float(mid.weights[1]) < float(eta0[1])
 
     def penalised(logits):

@@ -8,6 +8,7 @@ import torch
 
 from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout.paths import kfold_groups
+from rgbdpose.regression.heldout.schemes import LeaveGroupsOut
 from rgbdpose.regression.weighting.learned import LearnedWeights, learned_weights
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
 from rgbdpose.regression.kernel_sum import WeightedKernelSum, combine_kernels
@@ -290,8 +291,8 @@ def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
         return train
 
     kw = dict(n_kernels=2, alpha=0.1, learn_alpha=True, learn_scales=False, steps=200, lr=0.05, loss="cosine")
-    adam = learn_hyperparameters(build, V, groups, **kw)
-    lb = learn_hyperparameters(build, V, groups, optimizer="lbfgs", **kw)
+    adam = learn_hyperparameters(build, V, LeaveGroupsOut(groups), **kw)
+    lb = learn_hyperparameters(build, V, LeaveGroupsOut(groups), optimizer="lbfgs", **kw)
     assert lb.history["loss"][-1] <= adam.history["loss"][-1] + 1e-9
     assert len(lb.history["loss"]) < len(adam.history["loss"])
     # stationary: the gradient in (logits, log λ) at the returned values is ~0
@@ -303,4 +304,4 @@ def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
     assert max(float(x.abs().max()) for x in g) < 1e-5
     assert float(loss.detach()) == pytest.approx(lb.history["loss"][-1], rel=1e-9)
     with pytest.raises(ValueError, match="optimizer"):
-        learn_hyperparameters(build, V, groups, optimizer="sgd", **kw)
+        learn_hyperparameters(build, V, LeaveGroupsOut(groups), optimizer="sgd", **kw)

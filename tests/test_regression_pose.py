@@ -46,8 +46,8 @@ def test_grid_selection_is_the_heldout_argmin(data, kernels):
     gsGB by hand at those values gives the same predictions."""
     train, test, _ = data
     reg = PoseRegressor("gsgb", RegressionSettings(tuning="grid")).fit(train, kernels)
-    table = reg.selection_
-    grid = reg.search_grid_  # the final axes, after any widening of an edge
+    table = reg.search_.table
+    grid = reg.search_.grid  # the final axes, after any widening of an edge
     assert len(table) == len(grid["rgb_scale"]) * len(grid["alpha_rel"])
     assert set(reg.settings.alpha_grid) <= set(grid["alpha_rel"])
     best = min(table, key=lambda r: r["heldout_error_deg"])
@@ -235,9 +235,9 @@ def test_visual_scale_search_stops_at_a_derivative_that_is_not_finite(monkeypatc
     (not a choice) and records the derivative as None, instead of stepping to a NaN scale."""
     import types
 
-    import rgbdpose.regression.search.grid as search_mod
+    import rgbdpose.regression.search.learned_search as search_mod
 
-    monkeypatch.setattr(search_mod, "fused_heldout_loss", lambda built_rgb, *a: built_rgb)
+    monkeypatch.setattr(search_mod, "fused_heldout_loss", lambda heldout, built_rgb, *a: built_rgb)
 
     def kernels_at(r, d):
         if isinstance(r, torch.Tensor) and r.requires_grad:
@@ -250,7 +250,7 @@ def test_visual_scale_search_stops_at_a_derivative_that_is_not_finite(monkeypatc
 
     learned = types.SimpleNamespace(steps=10, scale_evaluations=5, loss="mse", optimizer="lbfgs", bounded=False,
                                     objective="heldout")  # the unbounded range reaches 0.125
-    best, history = search_mod.learn_rgb_scale(kernels_at, inner, None, True, [1.0, 1.0], 0.01, learned)
+    best, history = search_mod.learn_rgb_scale(types.SimpleNamespace(built=kernels_at), inner, None, [1.0, 1.0], 0.01, learned)
     scales = [e["rgb_scale"] for e in history["rgb_search"]]
     assert scales == pytest.approx([1.0, 0.5, 0.125])
     assert history["rgb_search"][-1]["grad_u"] is None

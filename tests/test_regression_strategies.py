@@ -6,12 +6,14 @@ import torch
 
 from rgbdpose.regression.registry import REGISTRY, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets
+from rgbdpose.regression.heldout.schemes import FoldPairs, LeaveGroupsOut, LeaveOneOut, LeaveOneOutKernels
+from rgbdpose.regression.heldout.paths import ridge_path_predictions
 from rgbdpose.regression.kernel_sum import combine_kernels
 from rgbdpose.regression.ridge.fits import KernelRidgeFit, MultiKernelRidgeFit, NearestPoseFit
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_weights
 from rgbdpose.regression.heldout.paths import path_angular_error
 from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, MMeasureWeighting,
-                                            Weighting, heldout_path)
+                                            Weighting)
 
 
 def _kernels(n=24, seed=0):
@@ -36,24 +38,24 @@ def test_registry_rows_hold_strategy_objects():
 def test_closed_form_weighting_is_its_function(name):
     K, G, V = _kernels()
     want = CLOSED_FORM_WEIGHTS[name]([K, G], V, 0.01, None, 0)
-    torch.testing.assert_close(ClosedFormWeighting(name).weights(K, G, V, 0.01, None), want)
+    torch.testing.assert_close(ClosedFormWeighting(name).weights(LeaveOneOutKernels(K, G), V, 0.01), want)
 
 
 def test_fixed_joint_and_m_measure_weights():
     K, G, V = _kernels()
-    assert FixedWeighting((1.0, 0.0)).weights(K, G, V, 0.01, None).tolist() == [1.0, 0.0]
-    assert JointWeighting().weights(K, G, V, 0.01, None) is None
+    assert FixedWeighting((1.0, 0.0)).weights(LeaveOneOutKernels(K, G), V, 0.01).tolist() == [1.0, 0.0]
+    assert JointWeighting().weights(LeaveOneOutKernels(K, G), V, 0.01) is None
     # leave-one-out M-measure at the configured λ, as the weight function computes it
-    torch.testing.assert_close(MMeasureWeighting().weights(K, G, V, 0.01, None),
+    torch.testing.assert_close(MMeasureWeighting().weights(LeaveOneOutKernels(K, G), V, 0.01),
                                m_measure_weights([K, G], V, alpha=0.01, cv="loo"), rtol=1e-6, atol=1e-8)
 
 
 def test_candidate_errors_of_fixed_weights_are_the_combined_path():
     K, G, V = _kernels()
     rel = torch.tensor([1e-3, 1e-1])
-    err, ws = FixedWeighting((0.5, 0.5)).candidate_errors(K, G, V, None, rel, 0.01)
+    err, ws = FixedWeighting((0.5, 0.5)).candidate_errors(LeaveOneOutKernels(K, G), V, rel, 0.01)
     Kc = combine_kernels([K, G], torch.tensor([0.5, 0.5], dtype=torch.float64))
-    pred = heldout_path(Kc, None, V, rel * float(torch.diagonal(Kc).mean()))
+    pred = ridge_path_predictions(Kc, V, rel * float(torch.diagonal(Kc).mean()), None)
     assert len(err) == len(ws) == 2 and err[0] != err[1]
     # the errors are the mean angular errors of that path's leave-one-out predictions, at the weights
     torch.testing.assert_close(torch.tensor(err, dtype=torch.float64), path_angular_error(pred, V))
@@ -121,8 +123,8 @@ def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, 
     assert h["steps_taken"] == 3 and len(ard.history_["objective"]) == 4
     assert len(ard.learned_["rgb_log_scales"]) == kernels.visual_coordinates.shape[-1]
     est = ARDPoseRegressor(ARDSettings(guard=ard.settings.ard, normalize="cosine")).fit(
-        fold_coordinates_of(ard.folds_for(train, kernels)), coordinates_of(kernels), train.poses,
-        ARDStart.from_regressor(regs["mkl-learned"]))
+        fold_coordinates_of(ard.heldout_for(train, kernels)), coordinates_of(kernels), train.poses,
+        ARDStart.from_result(regs["mkl-learned"].search_))
     np.testing.assert_allclose(ard.predict(test, kernels), est.predict(query_coordinates_of(kernels, test)).numpy(),
                                atol=1e-6)
     torch.save(ard.to_state(), tmp_path / "m.pt")
@@ -144,9 +146,9 @@ def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(syntheti
     assert h["learned"]["steps_taken"] == 4 and h["rgb_scale"] == 1.0 and h["depth_scale"] == h["learned"]["kernel_scale"]
     assert reg.history_["objective"][-1] < reg.history_["objective"][0]
     # the same fit by the estimator of rgbdpose.regression.weighting.depth_branch
-    x, folds = train.dhog.double(), reg.folds_for(train, kernels)
+    x, folds = train.dhog.double(), reg.heldout_for(train, kernels)
     pairs = folds.pairs(1.0, None)
-    est = DepthBranchRegressor(branch_settings(reg, kernels)).fit(
+    est = DepthBranchRegressor(branch_settings(reg.settings, kernels)).fit(
         [DepthFold(tr, ho, x[tr], x[ho], train.poses[tr]) for tr, ho, _, _ in pairs], x, train.poses,
         DepthBranchStart(alpha=reg.settings.alpha), visual=[(ktr[0], kho[0]) for _, _, ktr, kho in pairs],
         visual_train=kernels.train(1.0, None)[0])
@@ -173,19 +175,19 @@ def test_end_to_end_searches_refuse_what_they_cannot_learn_on(synthetic_split):
 def test_m_measure_candidates_keep_each_kernels_path_across_a_grid(monkeypatch):
     """A grid search's memo makes one single-kernel path per (kernel, scale, λ grid), and the errors
     and weights are those computed without it."""
-    import rgbdpose.regression.weighting.weightings as st
+    import rgbdpose.regression.heldout.schemes as st
 
     K1, G1, V = _kernels(seed=1)
     K2, G2, _ = _kernels(seed=2)
     Ks, Gs = {0.5: K1, 2.0: K2}, {0.5: G1, 2.0: G2}
     rel = torch.tensor([1e-3, 1e-2, 1e-1], dtype=torch.float64)
-    plain = {(r, d): MMeasureWeighting().candidate_errors(Ks[r], Gs[d], V, None, rel, 0.01) for r in Ks for d in Gs}
+    plain = {(r, d): MMeasureWeighting().candidate_errors(LeaveOneOutKernels(Ks[r], Gs[d]), V, rel, 0.01) for r in Ks for d in Gs}
     calls = []
-    real = st.heldout_path
-    monkeypatch.setattr(st, "heldout_path", lambda k, *a: calls.append(k) or real(k, *a))
+    real = st.ridge_path_predictions
+    monkeypatch.setattr(st, "ridge_path_predictions", lambda k, *a: calls.append(k) or real(k, *a))
     memo = {}
     for (r, d), (err, ws) in plain.items():
-        err2, ws2 = MMeasureWeighting().candidate_errors(Ks[r], Gs[d], V, None, rel, 0.01, memo=(r, d, memo))
+        err2, ws2 = MMeasureWeighting().candidate_errors(LeaveOneOutKernels(Ks[r], Gs[d]), V, rel, 0.01, memo=(r, d, memo))
         assert err2 == err
         for a, b in zip(ws2, ws):
             torch.testing.assert_close(a, b, rtol=0, atol=0)

@@ -108,12 +108,12 @@ def test_grid_search_brackets_an_optimum_outside_the_first_grid(train, emb_kwarg
     high = tuple(float(x) for x in np.logspace(0, 1, 4))  # 1 ... 10: far too much ridge here
     reg = PoseRegressor("gsgb", RegressionSettings(tuning="grid", alpha_grid=high)).fit(train, kern)
     assert reg.alpha_rel_ < 1.0 and not reg.edges_["alpha"]
-    grid = reg.search_grid_["alpha_rel"]
+    grid = reg.search_.grid["alpha_rel"]
     assert min(grid) < reg.alpha_rel_ < max(grid)
     fixed = PoseRegressor("gsgb", RegressionSettings(tuning="grid", alpha_grid=high, widen_at_edges=False))
     fixed.fit(train, kern)
     assert fixed.edges_["alpha"] and fixed.alpha_rel_ == 1.0  # the unwidened search ends on its edge
-    best = min((r for r in reg.selection_ if r["rgb_scale"] == reg.rgb_scale_), key=lambda r: r["heldout_error_deg"])
+    best = min((r for r in reg.search_.table if r["rgb_scale"] == reg.rgb_scale_), key=lambda r: r["heldout_error_deg"])
     assert best["alpha_rel"] == reg.alpha_rel_
 
 
@@ -207,14 +207,14 @@ def test_learned_visual_scale_stops_where_the_loss_is_flat(train, emb_kwargs, co
     folds = FoldKernels.shared(kern, train.videos)
     V = angles_to_targets(train.poses.double())
     from rgbdpose.regression.weighting.learned import LearnedHyperparameters
-    from rgbdpose.regression.search.grid import learn_rgb_scale
+    from rgbdpose.regression.search.learned_search import learn_rgb_scale
 
     def inner(r, d0, alpha0, weights0, steps):  # the inner run ends with all weight on depth
         return LearnedHyperparameters(weights=torch.tensor([1e-9, 1.0 - 1e-9], dtype=torch.float64), alpha=0.05,
                                       scales=[1.0], history={"loss": [0.0], "weights": [[0.0, 1.0]], "alpha": [0.05],
                                                                        "scales": [[1.0]], "lr": [0.05]})
 
-    best, history = learn_rgb_scale(folds.pairs, inner, V, True, [1.0, 1.0], 0.05, LearnedSettings(scale_evaluations=5))
+    best, history = learn_rgb_scale(folds, inner, V, [1.0, 1.0], 0.05, LearnedSettings(scale_evaluations=5))
     assert [e["rgb_scale"] for e in history["rgb_search"]] == [1.0]
     assert history["rgb_search"][0]["grad_u"] != 0.0
     assert not best["unbracketed"] and not best["on_limit"]
@@ -230,7 +230,7 @@ def test_a_grid_search_does_not_depend_on_the_methods_before_it(train, emb_kwarg
     used = ImageKernels(emb, train, cosine)
     used.add_rgb_scales([2.0**-5, 0.37, 23.0])  # as an earlier search or learned scale leaves it
     after = PoseRegressor("mkr", settings).fit(train, used)
-    assert after.search_grid_ == fresh.search_grid_
+    assert after.search_.grid == fresh.search_.grid
     assert (after.rgb_scale_, after.depth_scale_, after.alpha_rel_) == (fresh.rgb_scale_, fresh.depth_scale_, fresh.alpha_rel_)
 
 

@@ -24,23 +24,20 @@ descriptors on (docs/learning.md); their searches build the kernels they fit and
 
 from __future__ import annotations
 
-import itertools
-
 import numpy as np
 import torch
 
 from rgbdpose.errors import NotFittedError
 from rgbdpose.regression import angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout.paths import heldout_groups
-from rgbdpose.regression.weighting.learned import learn_hyperparameters
-from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
-from rgbdpose.regression.weighting.objectives import LEARNED_RANGES
+from rgbdpose.regression.heldout.schemes import LeaveOneOut
+from rgbdpose.regression.search.result import SearchTask
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.settings import drop_retired, from_config
 
 from rgbdpose.regression.heldout.fold_kernels import FoldKernels
 from rgbdpose.regression.registry import KERNEL_METHODS, MethodSpec, spec
-from rgbdpose.regression.search.grid import SEARCH_LIMITS, learn_rgb_scale, on_edge, widen_axis
+from rgbdpose.regression.search.grid import SEARCH_LIMITS
 
 __all__ = ["PoseRegressor", "KERNEL_METHODS", "NotFittedError", "RegressionSettings", "SEARCH_LIMITS"]
 
@@ -83,115 +80,16 @@ class PoseRegressor:
         if self.method not in KERNEL_METHODS:  # the registry's methods on image kernels
             raise ValueError(f"unknown method {self.method!r}; choose from {', '.join(KERNEL_METHODS)}")
 
-    # ------------------------------------------------------------------ hyperparameters
-    def _candidate_errors(self, kernels, folds, V, r, d, rel, memo: dict) -> tuple[list, list]:
-        """Held-out errors (degrees) and weights of one scale pair at every relative λ of ``rel``."""
-        rel = torch.tensor(rel, dtype=torch.float64)
-        K, G = kernels.train(r, d)
-        pairs = None if folds is None else folds.pairs(r, d)
-        return self.spec.weights.candidate_errors(K, G, V, pairs, rel, self.settings.alpha, self.train_videos_,
-                                                  memo=(r, d, memo), settings=self.settings)
-
-    def grid_search(self, kernels, V, folds) -> dict:
-        """Every (scales, λ) candidate's held-out error and the best one (the ``grid`` search); an axis
-        whose best value is on its edge is widened (``SEARCH_LIMITS``) until the best is interior or
-        the limit holds. Returns the result; the search decides what the regressor keeps."""
-        s, uses = kernels.settings, self.spec.kernels
-        rel = list(self.settings.alpha_grid)
-        # the configured grid, not every scale the kernel stage holds: another method's search
-        # (or a learned scale) may have added some, and one method's choice must not depend on
-        # which methods ran before it
-        r_axis = [float(x) for x in s.nodes("rgb")] if "rgb" in uses else [float(s.rgb_bandwidth_scale)]
-        d_axis = [float(x) for x in s.nodes("depth")] if "depth" in uses else [float(s.depth_bandwidth_scale)]
-        (a_lo, a_hi), (s_lo, s_hi) = SEARCH_LIMITS["alpha_rel"], SEARCH_LIMITS["scale"]
-        step = (rel[-1] / rel[0]) ** (1.0 / (len(rel) - 1)) if len(rel) > 1 else 10.0
-        seen: dict = {}  # (r, d, alpha_rel) -> (error, weights)
-        memo: dict = {}  # what a weighting keeps across the candidates (MKL-M: single-kernel paths)
-        for _ in range(64):
-            for r, d in itertools.product(r_axis, d_axis):
-                todo = [a for a in rel if (r, d, a) not in seen]
-                if todo:
-                    err, ws = self._candidate_errors(kernels, folds, V, r, d, todo, memo)
-                    seen.update({(r, d, a): (e, w) for a, e, w in zip(todo, err, ws)})
-            cands = [(r, d, a) for r, d in itertools.product(r_axis, d_axis) for a in rel]
-            best = min(cands, key=lambda c: seen[c][0])  # the first of equals, in grid order
-            if not self.settings.widen_at_edges:
-                break
-            grown = False
-            wider = widen_axis(rel, best[2], a_lo, a_hi, step, 3)
-            if wider is not None:
-                rel, grown = wider, True
-            if "rgb" in uses and s.set_kernel != "rff":
-                wider = widen_axis(r_axis, best[0], s_lo, s_hi, 2.0, 1)
-                if wider is not None:
-                    (folds or kernels).add_rgb_scales(wider)
-                    r_axis, grown = wider, True
-            if "depth" in uses:
-                wider = widen_axis(d_axis, best[1], s_lo, s_hi, 2.0, 1)
-                if wider is not None:  # G is a closed form at any scale: nothing to precompute
-                    d_axis, grown = wider, True
-            if not grown:
-                break
-        rows = [{"rgb_scale": r, "depth_scale": d, "alpha_rel": a, "heldout_error_deg": seen[(r, d, a)][0]}
-                for r, d in itertools.product(r_axis, d_axis) for a in rel]
-        edges = {"alpha": on_edge(rel, best[2]), "rgb_scale": "rgb" in uses and on_edge(r_axis, best[0]),
-                 "depth_scale": "depth" in uses and on_edge(d_axis, best[1])}
-        out = {"rgb_scale": best[0], "depth_scale": best[1], "alpha_rel": best[2],
-               "heldout_error_deg": seen[best][0], "weights": seen[best][1]}
-        return {"best": out, "table": rows, "edges": edges,
-                "grid": {"alpha_rel": rel, "rgb_scale": r_axis, "depth_scale": d_axis}}
-
-    def learn(self, kernels, V, folds, init_scales) -> None:
-        """Learned MKL (the ``learned`` search): η, and with ``learn_alpha`` λ and the depth scale, by
-        L-BFGS on ``regression.learned.objective``; with ``learn_bandwidths`` the visual scale by a
-        bracketing secant search on the exact derivative of that objective (see
-        :func:`rgbdpose.regression.search.grid.learn_rgb_scale`). Sets the fitted values on ``self``."""
-        s, learned = kernels.settings, self.settings.learned
-
-        def kernels_at(r, d):
-            return kernels.train(r, d) if folds is None else folds.pairs(r, d)
-
-        prior, start = None, None
-        if learned.prior_strength > 0:  # η₀ of the training kernels at the configured scales and λ
-            eta0 = CLOSED_FORM_WEIGHTS[learned.prior](list(kernels.train()), V, self.settings.alpha, None, 0)
-            prior, start = (eta0.to(torch.float64), learned.prior_strength), eta0.to(torch.float64)
-        if learned.objective != "heldout":
-            folds = None  # leave-one-out and the marginal likelihood read every training image
-        bounds = LEARNED_RANGES if learned.bounded else None
-
-        def inner(r, d0, alpha0, weights0, steps):
-            at = (lambda d: kernels.train(r, d)) if folds is None else folds.pairs_at(r)
-            return learn_hyperparameters(
-                lambda sc: at(sc[0] if sc else d0), V, None, n_kernels=2, alpha=alpha0,
-                scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
-                steps=steps, folds=folds is not None, init_weights=weights0, loss=learned.loss,
-                optimizer="lbfgs", bounds=bounds, prior=prior,
-                objective="marginal-likelihood" if learned.objective == "marginal-likelihood" else "heldout",
-            )  # fmt: skip
-
-        if not init_scales:
-            res = inner(None, s.depth_bandwidth_scale, self.settings.alpha, start, learned.steps)
-            self.weights_, self.alpha_, self.history_ = res.weights.cpu(), res.alpha, res.history
-            self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
-            ends = res.history.get("on_edge") or {"alpha": False}
-            self.edges_ = {"alpha": bool(ends["alpha"]), "rgb_scale": False, "depth_scale": False}
-            return
-        best, history = learn_rgb_scale(kernels_at, inner, V, folds is not None, init_scales, self.settings.alpha,
-                                         learned)
-        self.weights_ = best["result"].weights.cpu()
-        self.alpha_ = best["result"].alpha
-        self.rgb_scale_, self.depth_scale_ = best["rgb_scale"], best["result"].scales[0]
-        self.history_ = history
-        ends = best["result"].history.get("on_edge") or {"alpha": False, "scales": [False]}
-        self.edges_ = {"alpha": bool(ends["alpha"]), "rgb_scale": best["on_limit"] or best["unbracketed"],
-                       "depth_scale": bool(ends["scales"][0])}
-
     # ------------------------------------------------------------------ fit / predict
-    def folds_for(self, train, kernels) -> FoldKernels | None:
-        """The shared (in-sample) folds of this method's held-out scheme, or None for leave-one-out."""
+    def heldout_for(self, train, kernels, folds: FoldKernels | None = None):
+        """This method's held-out data: exact leave-one-out on ``kernels`` under ``heldout="loo"`` (or
+        for a method that reads none), else ``folds``, or the shared (in-sample) folds of its scheme."""
         r = self.settings
-        groups = heldout_groups(r.heldout, train.videos, r.cv, self.seed)
-        return None if groups is None else FoldKernels.shared(kernels, groups.to(kernels.device))
+        if not self.needs_folds() or r.heldout == "loo":
+            return LeaveOneOut(kernels)
+        if folds is not None:
+            return folds
+        return FoldKernels.shared(kernels, heldout_groups(r.heldout, train.videos, r.cv, self.seed).to(kernels.device))
 
     def needs_folds(self) -> bool:
         """Whether the fit reads held-out errors (a grid search, the M-measure or learned weights)."""
@@ -212,25 +110,18 @@ class PoseRegressor:
                 (``shared`` folds). Unused under ``heldout="loo"`` (exact leave-one-out).
         """
         self._validate()
-        s, r, sp = kernels.settings, self.settings, self.spec
+        sp = self.spec
         V = angles_to_targets(train.poses.double()).to(kernels.device)
-        if not self.needs_folds() or r.heldout == "loo":
-            folds = None
-        elif folds is None:
-            folds = self.folds_for(train, kernels)
-        self.history_ = None
-        self.selection_ = None
-        self.edges_ = None
-        self.train_videos_ = train.videos.to(kernels.device)  # for weightings that hold out whole videos
-        self.train_poses_ = train.poses.double().to(kernels.device)  # for the searches' monitor split
-        self.train_dhog_ = train.dhog  # for a search that learns from the descriptors; not kept
-        self.learned_ = None
-        self.rgb_scale_, self.depth_scale_ = float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)
-        sp.search.run(self, kernels, V, folds)
-        del self.train_dhog_
+        task = SearchTask(weighting=sp.weights, uses=sp.kernels, settings=self.settings, V=V,
+                          poses=train.poses.double().to(kernels.device), dhog=train.dhog)
+        res = sp.search.run(task, kernels, self.heldout_for(train, kernels, folds))
+        self.search_ = res
+        self.weights_, self.alpha_rel_ = res.weights, res.alpha_rel
+        self.rgb_scale_, self.depth_scale_ = res.rgb_scale, res.depth_scale
+        self.edges_, self.history_, self.learned_ = res.edges, res.history, res.learned
         K, G = sp.search.train_kernels(self, kernels)
-        self.regressor_, self.alpha_ = sp.regressor.fit(K.detach(), G.detach(), V, self.weights_, self.alpha_,
-                                                        self.alpha_rel_)
+        self.regressor_, self.alpha_ = sp.regressor.fit(K.detach(), G.detach(), V, self.weights_, res.alpha,
+                                                        res.alpha_rel)
         return self
 
     def _check(self) -> None:
@@ -293,7 +184,7 @@ class PoseRegressor:
         obj.alpha_rel_ = state.get("alpha_rel")
         obj.history_ = state.get("history")
         obj.learned_ = state.get("learned")
-        obj.selection_ = None
+        obj.search_ = None  # the search's table and curves are not saved with the model
         obj.regressor_ = obj.spec.regressor.model.from_state(state["regressor"])
         return obj
 

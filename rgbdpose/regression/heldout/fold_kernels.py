@@ -16,6 +16,7 @@ from torch import Tensor
 from rgbdpose.kernels.stage import ImageKernels
 
 from rgbdpose.regression.heldout.paths import heldout_folds
+from rgbdpose.regression.heldout.schemes import FoldPairs, fold_fused_mean_diag, fold_learning_residuals, fold_mixed_residuals
 
 __all__ = ["FoldKernels"]
 
@@ -40,10 +41,44 @@ class FoldKernels:
             ``refit`` folds use it only to be extended in step).
     """
 
+    whole_kernels = False  # the marginal likelihood is of whole training kernels, not of folds
+
     def __init__(self, folds: list, full: ImageKernels, mode: str):
         self.folds = folds
         self.full = full
         self.mode = mode
+
+    def at(self, rgb_scale, depth_scale) -> FoldPairs:
+        """The folds' kernels at one scale pair, with the whole set's (a relative λ's scale)."""
+        K, G = self.full.train(rgb_scale, depth_scale)
+        return FoldPairs(self.pairs(rgb_scale, depth_scale), K, G)
+
+    def built(self, rgb_scale, depth_scale):
+        """The kernels learned values are scored on: the folds' pairs."""
+        return self.pairs(rgb_scale, depth_scale)
+
+    def mixed_residuals(self, built_rgb, built_depth, w: Tensor, V: Tensor, alpha) -> Tensor:
+        """Held-out residuals of the ridge on each fold's visual kernel of ``built_rgb`` and depth kernel of
+        ``built_depth``, ``w``-weighted (differentiable)."""
+        return fold_mixed_residuals(built_rgb, built_depth, w, V, alpha)
+
+    def mixed_kernel(self, built_rgb, built_depth, w):
+        raise ValueError("the marginal likelihood is of the whole training kernel, not of held-out folds")
+
+    def builder(self, rgb_scale):
+        """``depth_scale -> the folds' pairs`` at ``rgb_scale`` (learned MKL's inner run)."""
+        return self.pairs_at(rgb_scale)
+
+    def require_folds(self, what: str) -> None:
+        """Folds are what a search that learns on them needs."""
+
+    def residuals(self, built: list, w: Tensor, V: Tensor, alpha) -> Tensor:
+        """Held-out residuals of the ridge on each fold's fused kernels ``built`` (differentiable)."""
+        return fold_learning_residuals(built, w, V, alpha)
+
+    def fused_mean_diag(self, built: list, w: Tensor) -> Tensor:
+        """The mean over the folds of their fused training kernels' mean diagonals."""
+        return fold_fused_mean_diag(built, w)
 
     @classmethod
     def shared(cls, kernels: ImageKernels, groups: Tensor) -> "FoldKernels":

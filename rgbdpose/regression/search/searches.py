@@ -37,6 +37,9 @@ import torch
 
 from rgbdpose.regression.weighting.ard import ARDSettings, ARDStart, ard_kernels, coordinates_of, fold_coordinates_of, learn_ard, query_coordinates_of
 from rgbdpose.regression.weighting.depth_branch import DepthBranchSettings, DepthBranchStart, DepthFold, depth_branch_kernels, learn_depth_branch
+from rgbdpose.regression.search.grid import grid_search
+from rgbdpose.regression.search.learned_search import learn
+from rgbdpose.regression.search.result import SearchResult, SearchTask
 from rgbdpose.regression.weighting.early_stopping import monitor_mask
 
 __all__ = [
@@ -48,10 +51,10 @@ __all__ = [
 class Search:
     """How a method's hyperparameters (λ, the two bandwidth scales, η) are chosen.
 
-    ``run(reg, kernels, V, folds)`` sets the fitted regressor's ``alpha_``, ``alpha_rel_`` (λ relative
-    to the final kernel's mean diagonal, or None for an absolute λ), ``weights_``, ``rgb_scale_`` and
-    ``depth_scale_`` (the fixed scales are set before it runs), and may set ``selection_``,
-    ``edges_``, ``search_grid_`` and ``history_``.
+    ``run(task, kernels, heldout)`` returns the frozen :class:`SearchResult` (λ or its relative value,
+    η, the scales, and how they were chosen); it writes nothing on the regressor, which assigns the
+    result once in ``fit``. The training kernels of the fit and the test kernels of a prediction come
+    from :meth:`train_kernels` and :meth:`test_kernels`, which read the fitted regressor.
     """
 
     name: ClassVar[str] = ""
@@ -60,7 +63,7 @@ class Search:
         """Whether, under these regression settings, the search scores held-out predictions."""
         return False
 
-    def run(self, reg, kernels, V, folds) -> None:
+    def run(self, task: SearchTask, kernels, heldout) -> SearchResult:
         raise NotImplementedError
 
     def train_kernels(self, reg, kernels) -> tuple[torch.Tensor, torch.Tensor]:
@@ -76,13 +79,12 @@ class Search:
         return {}
 
 
-def _configured(reg, kernels, V, folds) -> None:
+def _configured(task: SearchTask, kernels, heldout) -> SearchResult:
     """The configured λ and scales; the weighting's weights at that λ."""
-    K, G = kernels.train()
-    pairs = None if folds is None else folds.pairs(None, None)
-    w = reg.spec.weights.weights(K, G, V, reg.settings.alpha, pairs, reg.train_videos_, reg.settings)
-    reg.weights_ = None if w is None else w.double().cpu()
-    reg.alpha_, reg.alpha_rel_ = reg.settings.alpha, None
+    s = kernels.settings
+    w = task.weighting.weights(heldout.at(None, None), task.V, task.settings.alpha, task.settings)
+    return SearchResult(weights=None if w is None else w.double().cpu(), alpha=task.settings.alpha, alpha_rel=None,
+                        rgb_scale=float(s.rgb_bandwidth_scale), depth_scale=float(s.depth_bandwidth_scale))
 
 
 @dataclass(frozen=True)
@@ -91,35 +93,32 @@ class ConfiguredSearch(Search):
 
     name: ClassVar[str] = "configured"
 
-    def run(self, reg, kernels, V, folds):
-        _configured(reg, kernels, V, folds)
+    def run(self, task, kernels, heldout):
+        return _configured(task, kernels, heldout)
 
 
 @dataclass(frozen=True)
 class GridSearch(Search):
     """``regression.tuning=grid``: λ and the scales of the kernels the method reads, on held-out
-    training data over a grid that brackets its optimum; ``tuning=fixed``: the configured values."""
+    training data over a grid that brackets its optimum (:func:`rgbdpose.regression.search.grid.grid_search`);
+    ``tuning=fixed``: the configured values."""
 
     name: ClassVar[str] = "grid"
 
     def reads_heldout(self, settings):
         return settings.tuning == "grid"
 
-    def run(self, reg, kernels, V, folds):
-        if reg.settings.tuning != "grid":
-            return _configured(reg, kernels, V, folds)
-        search = reg.grid_search(kernels, V, folds)
-        best = search["best"]
-        reg.selection_, reg.edges_, reg.search_grid_ = search["table"], search["edges"], search["grid"]
-        reg.rgb_scale_, reg.depth_scale_ = best["rgb_scale"], best["depth_scale"]
-        reg.alpha_rel_, reg.alpha_ = best["alpha_rel"], None  # the regressor makes λ absolute on its kernel
-        reg.weights_ = None if best["weights"] is None else best["weights"].detach().double().cpu()
+    def run(self, task, kernels, heldout):
+        if task.settings.tuning != "grid":
+            return _configured(task, kernels, heldout)
+        return grid_search(task, kernels, heldout)
 
 
 @dataclass(frozen=True)
 class LearnedSearch(Search):
     """η, λ and (with ``regression.learned.learn_bandwidths``) both scales by gradient descent on the
-    held-out loss, under either ``select`` (which governs how the other methods choose)."""
+    held-out loss (:func:`rgbdpose.regression.search.learned_search.learn`), under either
+    ``regression.tuning`` (which governs how the other methods search)."""
 
     name: ClassVar[str] = "learned"
 
@@ -127,18 +126,11 @@ class LearnedSearch(Search):
         # leave-one-out and the marginal likelihood read the full training kernels, not folds
         return settings.learned.objective == "heldout"
 
-    def run(self, reg, kernels, V, folds):
-        learned, s = reg.settings.learned, kernels.settings
+    def run(self, task, kernels, heldout):
+        learned, s = task.settings.learned, kernels.settings
         # the scales start at the fixed ones; the rff visual kernel has one bandwidth only
-        init = [reg.rgb_scale_, reg.depth_scale_] if (learned.learn_bandwidths and s.set_kernel != "rff") else []
-        reg.learn(kernels, V, folds, init)
-        reg.alpha_, reg.alpha_rel_ = float(reg.alpha_), None
-
-
-def _need_folds(name: str, folds) -> None:
-    if folds is None:
-        raise ValueError(f"the {name!r} search learns on held-out folds: regression.heldout must be "
-                         "cross-elevation or kfold, not loo")
+        fixed = [float(s.rgb_bandwidth_scale), float(s.depth_bandwidth_scale)]
+        return learn(task, kernels, heldout, fixed if (learned.learn_bandwidths and s.set_kernel != "rff") else [])
 
 
 def _stop_summary(history: dict) -> dict:
@@ -161,22 +153,20 @@ class ARDSearch(LearnedSearch):
     def reads_heldout(self, settings):
         return True  # its per-dimension bandwidths are learned on the folds' coordinates
 
-    def run(self, reg, kernels, V, folds):
-        _need_folds("ard", folds)
+    def run(self, task, kernels, heldout):
+        heldout.require_folds("ard")
         ks = kernels.settings
         if ks.set_kernel == "rff" or ks.normalize not in ("none", "cosine"):
             # the ARD kernels are exact set kernels, normalised per pair at most: elsewhere step 0
             # would not be mkl-learned's kernels
             raise ValueError(f"the 'ard' search needs kernels.set_kernel exact and kernels.normalize none or cosine, "
                              f"got {ks.set_kernel!r} and {ks.normalize!r}")
-        super().run(reg, kernels, V, folds)  # mkl-learned, internally: the start
-        start = ARDStart.from_regressor(reg)
-        settings = ARDSettings(guard=reg.settings.ard, learn_alpha=reg.settings.learned.learn_alpha,
+        first = super().run(task, kernels, heldout)  # mkl-learned, internally: the start
+        start = ARDStart.from_result(first)
+        settings = ARDSettings(guard=task.settings.ard, learn_alpha=task.settings.learned.learn_alpha,
                                normalize=kernels.settings.normalize)
-        res = learn_ard(fold_coordinates_of(folds), V, start=start, settings=settings,
-                        monitor=monitor_mask(reg.train_poses_, settings.guard))
-        reg.history_ = dict(res.history, start=reg.history_)  # the mkl-learned run under "start"
-        reg.weights_, reg.alpha_ = res.weights.double(), float(res.alpha)
+        res = learn_ard(fold_coordinates_of(heldout), task.V, start=start, settings=settings,
+                        monitor=monitor_mask(task.poses, settings.guard))
         # A fold's embedding may hold fewer dimensions than the whole set's (embedding.*_dim=auto
         # caps a dimension at the graph's images - 1: a 50-image fold of a 100-image instance):
         # the dimensions no fold has keep the start's scale (the per-dimension scales carry over
@@ -186,12 +176,14 @@ class ARDSearch(LearnedSearch):
             (res.rgb_log_scales, full.y.shape[-1], start.rgb_scale), (res.depth_log_scales, full.z.shape[-1], start.depth_scale)))
         res = replace(res, rgb_log_scales=rgb_u, depth_log_scales=depth_u)
         # the scalar scales reported: geometric means of the per-dimension ones
-        reg.rgb_scale_, reg.depth_scale_ = (float(x.mean().exp()) for x in (res.rgb_log_scales, res.depth_log_scales))
-        reg.edges_ = None
-        reg.learned_ = {"rgb_log_scales": res.rgb_log_scales.double(), "depth_log_scales": res.depth_log_scales.double(),
-                        "start": {"weights": list(start.weights), "alpha": start.alpha, "rgb_scale": start.rgb_scale,
-                                  "depth_scale": start.depth_scale},
-                        **_stop_summary(res.history)}
+        rgb_scale, depth_scale = (float(x.mean().exp()) for x in (res.rgb_log_scales, res.depth_log_scales))
+        learned = {"rgb_log_scales": res.rgb_log_scales.double(), "depth_log_scales": res.depth_log_scales.double(),
+                   "start": {"weights": list(start.weights), "alpha": start.alpha, "rgb_scale": start.rgb_scale,
+                             "depth_scale": start.depth_scale},
+                   **_stop_summary(res.history)}
+        return SearchResult(weights=res.weights.double(), alpha=float(res.alpha), alpha_rel=None, rgb_scale=rgb_scale,
+                            depth_scale=depth_scale, history=dict(res.history, start=first.history),  # mkl-learned's
+                            learned=learned)
 
     def _kernels(self, reg, kernels, rows):
         L = reg.learned_
@@ -223,14 +215,14 @@ def pad_log_scales(u: torch.Tensor, dims: int, start: float) -> torch.Tensor:
     return torch.cat([u, torch.full((dims - len(u),), start, dtype=u.dtype, device=u.device)])
 
 
-def branch_settings(reg, kernels) -> DepthBranchSettings:
+def branch_settings(settings, kernels) -> DepthBranchSettings:
     """The depth branch mirroring the category's dHOG embedding (dimension, pose prior,
     out-of-sample neighbours), with ``regression.depth_e2e``'s optimiser."""
     e = kernels.embedding
     s = e.settings
-    return DepthBranchSettings(guard=reg.settings.depth_e2e, n_components=int(e.dhog_dim_),
+    return DepthBranchSettings(guard=settings.depth_e2e, n_components=int(e.dhog_dim_),
                                pose_prior=s.depth_pose_prior, sigma_theta=s.sigma_theta,
-                               oos_neighbors=s.dhog_oos_neighbors, learn_alpha=reg.settings.learned.learn_alpha)
+                               oos_neighbors=s.dhog_oos_neighbors, learn_alpha=settings.learned.learn_alpha)
 
 
 @dataclass(frozen=True)
@@ -245,24 +237,26 @@ class DepthBranchSearch(Search):
     def reads_heldout(self, settings):
         return True
 
-    def run(self, reg, kernels, V, folds):
-        _need_folds("depth-branch", folds)
-        settings = branch_settings(reg, kernels)
-        x = reg.train_dhog_.double()
-        poses = reg.train_poses_.double()
-        pairs = folds.pairs(reg.rgb_scale_, None)
+    def run(self, task, kernels, heldout):
+        heldout.require_folds("depth-branch")
+        settings = branch_settings(task.settings, kernels)
+        ks = kernels.settings
+        rgb_scale, depth_scale = float(ks.rgb_bandwidth_scale), float(ks.depth_bandwidth_scale)
+        x = task.dhog.double()
+        poses = task.poses.double()
+        pairs = heldout.pairs(rgb_scale, None)
         depth_folds = [DepthFold(tr, ho, x[tr], x[ho], poses[tr]) for tr, ho, _, _ in pairs]
         visual = [(ktr[0].detach(), kho[0].detach()) for _, _, ktr, kho in pairs]
-        start = DepthBranchStart(graph_scale=1.0, kernel_scale=reg.depth_scale_, alpha=reg.settings.alpha)
-        res = learn_depth_branch(depth_folds, V, start=start, settings=settings, visual=visual,
+        start = DepthBranchStart(graph_scale=1.0, kernel_scale=depth_scale, alpha=task.settings.alpha)
+        res = learn_depth_branch(depth_folds, task.V, start=start, settings=settings, visual=visual,
                                  monitor=monitor_mask(poses, settings.guard))
-        reg.history_ = res.history
-        reg.weights_, reg.alpha_, reg.alpha_rel_ = res.weights.double(), float(res.alpha), None
-        reg.depth_scale_ = float(res.kernel_scale)  # G's bandwidth relative to its median heuristic
-        reg.learned_ = {"graph_scale": float(res.graph_scale), "kernel_scale": float(res.kernel_scale),
-                        "x_train": x.cpu(), "poses": poses.cpu(), "n_components": settings.n_components,
-                        "pose_prior": settings.pose_prior, "sigma_theta": settings.sigma_theta,
-                        "oos_neighbors": settings.oos_neighbors, **_stop_summary(res.history)}
+        learned = {"graph_scale": float(res.graph_scale), "kernel_scale": float(res.kernel_scale),
+                   "x_train": x.cpu(), "poses": poses.cpu(), "n_components": settings.n_components,
+                   "pose_prior": settings.pose_prior, "sigma_theta": settings.sigma_theta,
+                   "oos_neighbors": settings.oos_neighbors, **_stop_summary(res.history)}
+        # the depth scale: G's bandwidth relative to its median heuristic
+        return SearchResult(weights=res.weights.double(), alpha=float(res.alpha), alpha_rel=None, rgb_scale=rgb_scale,
+                            depth_scale=float(res.kernel_scale), history=res.history, learned=learned)
 
     def _depth(self, reg, x_rows, device):
         L = reg.learned_

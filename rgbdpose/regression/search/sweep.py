@@ -11,10 +11,10 @@ from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
 from rgbdpose.regression.ridge.estimators import KernelRidge
 from rgbdpose.regression.heldout.fold_kernels import FoldKernels
 from rgbdpose.regression.heldout.paths import heldout_groups, path_angular_error
-from rgbdpose.regression.kernel_sum import combine_kernels, fold_sums
+from rgbdpose.regression.heldout.schemes import LeaveOneOutKernels
+from rgbdpose.regression.kernel_sum import combine_kernels
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.regression.ridge.estimators import mean_diag
-from rgbdpose.regression.weighting.weightings import heldout_path
 
 __all__ = ["eta_sweep"]
 
@@ -37,29 +37,27 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
         ``(len(eta_grid), m)`` predicted degrees, the ``(len(eta_grid),)`` λ used, and with
         ``heldout`` the ``(len(eta_grid),)`` held-out errors.
     """
-    select = settings.tuning
+    tuning = settings.tuning
     V = angles_to_targets(train.poses.double()).to(kernels.device)
     K, G = kernels.train()
     Kt, Gt = kernels.test(test)
-    reads_folds = (select == "grid" or heldout) and settings.heldout != "loo"
+    reads_folds = (tuning == "grid" or heldout) and settings.heldout != "loo"
     if reads_folds and folds is None:
         groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed)
         folds = FoldKernels.shared(kernels, groups.to(V.device))
-    pairs = folds.pairs(None, None) if reads_folds else None
+    held = folds.at(None, None) if reads_folds else LeaveOneOutKernels(K, G)
     rel = torch.tensor(settings.alpha_grid, dtype=torch.float64)
     preds, alphas, errors = [], [], []
     for e in eta_grid:
         w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
         Kc = combine_kernels([K, G], w)
-        if select == "grid":
-            cf = None if pairs is None else fold_sums(pairs, w)
-            err = path_angular_error(heldout_path(Kc, cf, V, rel * mean_diag(Kc)), V)
+        if tuning == "grid":
+            err = path_angular_error(held.path(w, V, rel * mean_diag(Kc)), V)
             a = float(rel[int(torch.argmin(err))]) * mean_diag(Kc)
         else:
             a = settings.alpha
         if heldout:
-            cf = None if pairs is None else fold_sums(pairs, w)
-            errors.append(float(path_angular_error(heldout_path(Kc, cf, V, [a]), V)[0]))
+            errors.append(float(path_angular_error(held.path(w, V, [a]), V)[0]))
         reg = KernelRidge(alpha=a).fit(Kc, V)
         preds.append(targets_to_angles(reg.predict(combine_kernels([Kt, Gt], w))).cpu().numpy())
         alphas.append(a)

@@ -120,11 +120,10 @@ class ARDStart:
     depth_scale: float = 1.0
 
     @classmethod
-    def from_regressor(cls, reg) -> "ARDStart":
-        """The start from a fitted ``mkl-learned`` :class:`rgbdpose.regression.pose.PoseRegressor`."""
-        w = reg.weights_
-        return cls(weights=tuple(float(x) for x in w), alpha=float(reg.alpha_), rgb_scale=float(reg.rgb_scale_),
-                   depth_scale=float(reg.depth_scale_))
+    def from_result(cls, res) -> "ARDStart":
+        """The start from ``mkl-learned``'s :class:`rgbdpose.regression.search.result.SearchResult`."""
+        return cls(weights=tuple(float(x) for x in res.weights), alpha=float(res.alpha), rgb_scale=float(res.rgb_scale),
+                   depth_scale=float(res.depth_scale))
 
 
 @dataclass(frozen=True)
@@ -141,7 +140,7 @@ class ARDSettings:
         validate(self, "regression.ard")
 
 
-@dataclass
+@dataclass(frozen=True)
 class ARDResult:
     """What :func:`learn_ard` returns (detached, on the CPU).
 

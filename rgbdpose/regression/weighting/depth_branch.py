@@ -115,7 +115,7 @@ class DepthBranchStart:
     weights: tuple = (0.5, 0.5)
 
 
-@dataclass
+@dataclass(frozen=True)
 class DepthBranchResult:
     """What :func:`learn_depth_branch` returns: the learned scales, λ, η (None without K), the history."""
 

@@ -23,7 +23,7 @@ from torch import Tensor
 
 from rgbdpose.profiling import stage
 
-from rgbdpose.regression.heldout.paths import fold_residuals, heldout_residuals
+from rgbdpose.regression.heldout.schemes import LeaveGroupsOut, LeaveOneOut
 from rgbdpose.regression.kernel_sum import simplex_logits, weighted_sum
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
 from rgbdpose.regression.weighting.objectives import LEARNED_RANGES, BoundedLog, heldout_loss, marginal_likelihood_loss
@@ -45,7 +45,7 @@ __all__ = [
 ADAM_LR = 0.05
 
 
-@dataclass
+@dataclass(frozen=True)
 class LearnedHyperparameters:
     """Result of :func:`learn_hyperparameters`: final η, λ, scales and the per-step history."""
 
@@ -154,7 +154,7 @@ def lbfgs_descent(params: list[Tensor], loss_fn: Callable[[], Tensor], record: C
 def learn_hyperparameters(
     build: Callable[[list[Tensor]], Sequence[Tensor]],
     targets: Tensor,
-    groups: Tensor | None,
+    heldout,
     *,
     n_kernels: int,
     alpha: float = RegressionSettings.alpha,
@@ -165,7 +165,6 @@ def learn_hyperparameters(
     lr: float = ADAM_LR,
     max_lr_drops: int = 3,
     init_weights: Tensor | None = None,
-    folds: bool = False,
     loss: str = "mse",
     optimizer: str = "adam",
     objective: str = "heldout",
@@ -175,12 +174,12 @@ def learn_hyperparameters(
     """Adam (or L-BFGS) on the held-out loss (or the marginal likelihood) over (η, λ, scales).
 
     Args:
-        build: maps a list of scalar scale tensors to P training kernels ``(n, n)``, or with
-            ``folds`` to per-fold ``(train index, held-out index, [P K_tr], [P K_ho])`` (the
-            kernels of :class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels`).
+        build: maps a list of scalar scale tensors to what ``heldout`` scores: P whole training
+            kernels ``(n, n)`` (:class:`rgbdpose.regression.heldout.schemes.LeaveOneOut`,
+            ``LeaveGroupsOut``), or per-fold ``(train index, held-out index, [P K_tr], [P K_ho])``
+            (:class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels`).
         targets: ``(n, 2)`` unit-circle targets.
-        groups: held-out groups of the full kernels (None = closed-form leave-one-out); unused
-            with ``folds``.
+        heldout: the held-out scheme whose residuals the loss reads.
         n_kernels: P.
         alpha: the initial λ.
         scales: initial bandwidth scales (one per entry ``build`` takes), learned as log-scales
@@ -190,14 +189,13 @@ def learn_hyperparameters(
         steps, lr: Adam steps and learning rate.
         max_lr_drops: on a non-finite loss the step is undone and the lr drops 10×, this often.
         init_weights: ``(P,)`` non-negative starting η (uniform when None).
-        folds: ``build`` returns fold kernels (see ``build``).
         loss: ``"mse"`` or ``"cosine"`` (see :func:`heldout_loss`).
         optimizer: ``"adam"`` (``steps`` steps at ``lr``) or ``"lbfgs"`` (at most ``steps``
             iterations with a strong-Wolfe line search, ending where the gradient or the step
             vanishes; ``lr`` unused; the history has one entry per loss evaluation).
-        objective: ``"heldout"`` (the held-out ``loss`` of the folds, or of leave-one-out when
-            ``groups`` is None) or ``"marginal-likelihood"`` (:func:`marginal_likelihood_loss`
-            of the full training kernel; not with ``folds``).
+        objective: ``"heldout"`` (the held-out ``loss`` of ``heldout``'s residuals) or
+            ``"marginal-likelihood"`` (:func:`marginal_likelihood_loss` of the whole training
+            kernel; not with folds).
         bounds: None (λ and the scales as unbounded log-parameters) or ``{"alpha_rel": (lo,
             hi), "scale": (lo, hi)}`` (e.g. :data:`LEARNED_RANGES`): each value a
             :class:`BoundedLog`; λ's range is relative to the mean diagonal of the fused
@@ -214,7 +212,7 @@ def learn_hyperparameters(
         raise ValueError(f"expected optimizer 'adam' or 'lbfgs', got {optimizer!r}")
     if objective not in ("heldout", "marginal-likelihood"):
         raise ValueError(f"expected objective 'heldout' or 'marginal-likelihood', got {objective!r}")
-    if objective == "marginal-likelihood" and folds:
+    if objective == "marginal-likelihood" and not heldout.whole_kernels:
         raise ValueError("the marginal likelihood is of the full training kernel: build must not return folds")
     V = targets.detach().to(torch.float64)
     dev = V.device
@@ -230,8 +228,7 @@ def learn_hyperparameters(
     if bounds is not None:
         with torch.no_grad():  # λ's range is relative to the fused kernel's mean diagonal at the start
             built0 = build([torch.tensor(float(x), dtype=torch.float64, device=dev) for x in scales])
-            diag0 = (torch.stack([combine(ktr).diagonal().mean() for _, _, ktr, _ in built0]).mean() if folds
-                     else combine(built0).diagonal().mean())
+            diag0 = heldout.fused_mean_diag(built0, torch.softmax(logits, 0))
         diag0 = float(diag0)
         if not (math.isfinite(diag0) and diag0 > 0):
             raise ValueError(f"learn_hyperparameters: the fused kernel's mean diagonal is {diag0!r}, not > 0")
@@ -265,12 +262,9 @@ def learn_hyperparameters(
 
     def loss_fn() -> Tensor:
         built = build(current_scales())
-        if folds:
-            pairs = [(tr, ho, combine(ktr), combine(kho)) for tr, ho, ktr, kho in built]
-            return heldout_loss(fold_residuals(pairs, V, current_alpha()), V, loss) + penalty()
         if objective == "marginal-likelihood":
             return marginal_likelihood_loss(combine(built), V, current_alpha()) + penalty()
-        return heldout_loss(heldout_residuals(combine(built), V, current_alpha(), groups), V, loss) + penalty()
+        return heldout_loss(heldout.residuals(built, torch.softmax(logits, 0), V, current_alpha()), V, loss) + penalty()
 
     history: dict[str, list] = {"loss": [], "weights": [], "alpha": [], "scales": [], "lr": []}
 
@@ -298,7 +292,7 @@ def learn_hyperparameters(
     )
 
 
-@dataclass
+@dataclass(frozen=True)
 class LearnedWeights:
     """Result of :func:`learned_weights`.
 
@@ -392,7 +386,8 @@ def learned_weights(
     V = V.detach().to(dt)
     init_w = _initial_weights(init, ks, V, alpha, groups, seed)
     res = learn_hyperparameters(
-        lambda _scales: list(stack), V, groups if objective == "group" else None, n_kernels=len(ks),
+        lambda _scales: list(stack), V, LeaveGroupsOut(groups) if objective == "group" else LeaveOneOut(),
+        n_kernels=len(ks),
         alpha=float(alpha), learn_alpha=learn_alpha, learn_scales=False, steps=steps, lr=lr,
         max_lr_drops=max_lr_drops, init_weights=None if init_w is None else init_w.detach().to(torch.float64),
     )  # fmt: skip

@@ -2,9 +2,9 @@
 
 A :class:`Weighting` gives its weights at the configured λ (:meth:`Weighting.weights`) and, for a
 grid search, the held-out error of every relative λ at one pair of bandwidth scales
-(:meth:`Weighting.candidate_errors`). The held-out predictions behind them come from
-:func:`heldout_path`: exact leave-one-out on the full kernel, or the folds of a grouped scheme
-(:mod:`rgbdpose.regression.heldout.paths`). The searches and regressors that use these objects are
+(:meth:`Weighting.candidate_errors`). The held-out predictions behind them come from the
+held-out kernels they are handed (:mod:`rgbdpose.regression.heldout.schemes`): exact leave-one-out
+on the whole kernels, or the folds of a grouped scheme, through one interface. The searches and regressors that use these objects are
 :mod:`rgbdpose.regression.search.searches`.
 """
 
@@ -16,40 +16,19 @@ from typing import ClassVar
 import torch
 
 from rgbdpose.regression.weighting.alignment import HELDOUT_SCORED, heldout_alignment_weights, one_se_choice, performance_weights
-from rgbdpose.regression.heldout.paths import fold_path_predictions, path_angular_error, path_image_errors, ridge_path_predictions
-from rgbdpose.regression.kernel_sum import combined_mean_diag, fold_sums, weighted_sum
-from rgbdpose.regression.ridge.estimators import mean_diag, mkr_effective, mkr_mean_diag
+from rgbdpose.regression.heldout.paths import path_angular_error, path_image_errors
+from rgbdpose.regression.ridge.estimators import mean_diag, mkr_mean_diag
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_from_mse
 from rgbdpose.regression.settings import RegressionSettings
 
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
-    "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "heldout_path", "image_errors",
+    "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "image_errors",
 ]
 
 
 # ------------------------------------------------------------------ held-out helpers
-def _fold_single(pairs, m: int) -> list:
-    return [(tr, ho, ktr[m], kho[m]) for tr, ho, ktr, kho in pairs]
-
-
-def _fold_mkr(pairs) -> list:
-    """MKR's effective kernel on each fold: M Mᵀ with M = [K | G] on the fold's training columns."""
-    out = []
-    for tr, ho, ktr, kho in pairs:
-        M_tr, M_ho = torch.cat(ktr, 1), torch.cat(kho, 1)
-        out.append((tr, ho, M_tr @ M_tr.T, M_ho @ M_tr.T))
-    return out
-
-
-def heldout_path(full, folds, V, alphas) -> torch.Tensor:
-    """Held-out predictions ``(L, n, t)``: exact leave-one-out on ``full`` when ``folds`` is None."""
-    if folds is None:
-        return ridge_path_predictions(full, V, alphas, None)
-    return fold_path_predictions(folds, V, alphas)
-
-
-def _m_measure(K, G, pairs, V, alphas_of, memo=None) -> tuple[torch.Tensor, torch.Tensor]:
+def _m_measure(held, V, alphas_of, memo=None) -> tuple[torch.Tensor, torch.Tensor]:
     """M-measure weights ``(L, 2)`` at every λ of the grid (Qiu & Lane 2009: η_m ∝ Σ_h M_h − M_m, with
     M_m the held-out MSE of kernel m alone), and the MSEs.
 
@@ -57,12 +36,12 @@ def _m_measure(K, G, pairs, V, alphas_of, memo=None) -> tuple[torch.Tensor, torc
     key (a grid search keys K by its visual scale and G by its depth scale, so a 5 x 5 grid makes
     10 single-kernel paths, not 50)."""
     mse = []
-    for m, k in enumerate((K, G)):
+    for m, k in enumerate((held.K, held.G)):
         key = None if memo is None else (m, memo[m])
         if key is not None and key in memo[2]:
             mse.append(memo[2][key])
             continue
-        pred = heldout_path(k, None if pairs is None else _fold_single(pairs, m), V, alphas_of(k))
+        pred = held.kernel_path(m, V, alphas_of(k))
         mse.append((pred - V).pow(2).sum(-1).mean(-1))
         if key is not None:
             memo[2][key] = mse[-1]
@@ -70,14 +49,10 @@ def _m_measure(K, G, pairs, V, alphas_of, memo=None) -> tuple[torch.Tensor, torc
     return m_measure_from_mse(mse), mse
 
 
-def _combined_errors(K, G, pairs, V, rel, w) -> tuple[list, list]:
-    """Held-out errors of the kernel ridge on ``w``-weighted kernels at every relative λ of ``rel``."""
-    if pairs is None:  # leave-one-out reads the whole combined kernel
-        Kc = weighted_sum([K, G], w.to(K.dtype))
-        err = path_angular_error(heldout_path(Kc, None, V, rel * mean_diag(Kc)), V)
-    else:  # the folds' kernels, λ relative to the whole kernel's mean diagonal
-        err = path_angular_error(heldout_path(None, fold_sums(pairs, w), V, rel * combined_mean_diag(K, G, w)), V)
-    return err.tolist(), [w] * len(rel)
+def _combined_errors(held, V, rel, w) -> tuple[list, list]:
+    """Held-out errors of the kernel ridge on ``w``-weighted kernels at every relative λ of ``rel``
+    (relative to the whole training kernel's mean diagonal)."""
+    return path_angular_error(held.relative_path(w, V, rel), V).tolist(), [w] * len(rel)
 
 
 # ------------------------------------------------------------------ weightings
@@ -94,26 +69,27 @@ class Weighting:
     heldout: ClassVar[bool] = False
     combines: ClassVar[bool] = True
 
-    def weights(self, K, G, V, alpha: float, pairs, videos=None, settings=None) -> torch.Tensor | None:
-        """The ``(2,)`` weights at the configured λ (``pairs``: the folds' kernels, None for
-        leave-one-out; ``videos``: the training images' video ids, for a weighting that holds out
-        whole videos; ``settings``: the regression settings, for a weighting with options of its
-        own), or None when the method combines no kernels."""
+    def weights(self, held, V, alpha: float, settings=None) -> torch.Tensor | None:
+        """The ``(2,)`` weights at the configured λ, or None when the method combines no kernels.
+
+        ``held``: the training kernels ``(held.K, held.G)`` at one scale pair with their held-out
+        scheme (:class:`rgbdpose.regression.heldout.schemes.LeaveOneOutKernels` or ``FoldPairs``);
+        ``settings``: the regression settings, for a weighting with options of its own."""
         raise NotImplementedError(f"the {self.name!r} weighting has no weights at a fixed λ")
 
     def reads_heldout(self, settings) -> bool:
         """Whether, under these regression settings, the weights read held-out predictions."""
         return self.heldout
 
-    def candidate_errors(self, K, G, V, pairs, rel: torch.Tensor, alpha: float, videos=None,
-                         memo=None, settings=None) -> tuple[list, list]:
+    def candidate_errors(self, held, V, rel: torch.Tensor, alpha: float, memo=None,
+                         settings=None) -> tuple[list, list]:
         """Held-out errors (degrees) and weights at every relative λ of ``rel`` for one scale pair.
 
         The default: the weights at the configured ``alpha``, then the combined kernel's path.
         ``memo``: ``(visual scale, depth scale, dict)`` of a grid search, where a weighting may keep
         what one kernel alone determines across the candidates (the same dict for the whole search).
         """
-        return _combined_errors(K, G, pairs, V, rel, self.weights(K, G, V, alpha, pairs, videos, settings))
+        return _combined_errors(held, V, rel, self.weights(held, V, alpha, settings))
 
 
 @dataclass(frozen=True)
@@ -124,7 +100,7 @@ class FixedWeighting(Weighting):
     name: ClassVar[str] = "fixed"
     combines: ClassVar[bool] = False
 
-    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
+    def weights(self, held, V, alpha, settings=None):
         return torch.tensor(self.values, dtype=torch.float64)
 
 
@@ -140,15 +116,10 @@ class ClosedFormWeighting(Weighting):
     def reads_heldout(self, settings) -> bool:
         return _heldout_scored(self.name, settings)
 
-    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
+    def weights(self, held, V, alpha, settings=None):
         if _heldout_scored(self.name, settings):
-            if pairs is None:
-                raise ValueError(f"regression.weight_rows=heldout scores the {self.name!r} weights on held-out "
-                                 "folds: regression.heldout must be cross-elevation or kfold, not loo")
-            V64 = V.to(torch.float64)
-            blocks = [((kho[0], kho[1]), V64[ho] @ V64[tr].T) for tr, ho, _, kho in pairs]
-            return heldout_alignment_weights(self.name, blocks)
-        return CLOSED_FORM_WEIGHTS[self.name]([K, G], V, alpha, None, 0)
+            return heldout_alignment_weights(self.name, held.alignment_blocks(V, self.name))
+        return CLOSED_FORM_WEIGHTS[self.name]([held.K, held.G], V, alpha, None, 0)
 
 
 def _heldout_scored(name: str, settings) -> bool:
@@ -163,23 +134,16 @@ class MMeasureWeighting(Weighting):
     name: ClassVar[str] = "m-measure"
     heldout: ClassVar[bool] = True
 
-    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
-        return _m_measure(K, G, pairs, V, lambda k: [alpha])[0][0]
+    def weights(self, held, V, alpha, settings=None):
+        return _m_measure(held, V, lambda k: [alpha])[0][0]
 
-    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None, settings=None):
+    def candidate_errors(self, held, V, rel, alpha, memo=None, settings=None):
         # the weights at every λ from the two single-kernel paths (each kept for the other
         # candidates at its scale), then the combined kernel's held-out error at that λ
         lam = tuple(rel.tolist())
         keys = None if memo is None else ((memo[0], lam), (memo[1], lam), memo[2])
-        w_all, _ = _m_measure(K, G, pairs, V, lambda k: rel * mean_diag(k), keys)
-        err = []
-        for j, a in enumerate(rel.tolist()):
-            if pairs is None:
-                Kc = weighted_sum([K, G], w_all[j].to(K.dtype))
-                path = heldout_path(Kc, None, V, [a * mean_diag(Kc)])
-            else:
-                path = heldout_path(None, fold_sums(pairs, w_all[j]), V, [a * combined_mean_diag(K, G, w_all[j])])
-            err.append(float(path_angular_error(path, V)[0]))
+        w_all, _ = _m_measure(held, V, lambda k: rel * mean_diag(k), keys)
+        err = [float(path_angular_error(held.relative_path(w_all[j], V, rel[j:j + 1]), V)[0]) for j in range(len(rel))]
         return err, list(w_all)
 
 
@@ -190,29 +154,18 @@ class JointWeighting(Weighting):
     name: ClassVar[str] = "joint"
     combines: ClassVar[bool] = False
 
-    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
+    def weights(self, held, V, alpha, settings=None):
         return None
 
-    def candidate_errors(self, K, G, V, pairs, rel, alpha, videos=None, memo=None, settings=None):
-        if pairs is None:
-            eff = mkr_effective(K, G)
-            err = path_angular_error(heldout_path(eff, None, V, rel * mkr_mean_diag(K, G)), V)
-        else:
-            err = path_angular_error(heldout_path(None, _fold_mkr(pairs), V, rel * mkr_mean_diag(K, G)), V)
+    def candidate_errors(self, held, V, rel, alpha, memo=None, settings=None):
+        err = path_angular_error(held.mkr_path(V, rel * mkr_mean_diag(held.K, held.G)), V)
         return err.tolist(), [None] * len(rel)
 
 
-def image_errors(K, G, pairs, V, alpha: float, w) -> torch.Tensor:
+def image_errors(held, V, alpha: float, w) -> torch.Tensor:
     """Held-out angular error (degrees) of each training image, ``(n,)``, for the ridge at λ on the
     ``w``-weighted kernels (a single kernel where ``w`` is a corner: its kernel alone is solved)."""
-    w = torch.as_tensor(w, dtype=torch.float64)
-    single = [m for m in range(2) if float(w[m]) == 1.0 and float(w[1 - m]) == 0.0]
-    if pairs is None:
-        Kc = (K, G)[single[0]] if single else weighted_sum([K, G], w.to(K.dtype))
-        pred = heldout_path(Kc, None, V, [alpha])
-    else:
-        pred = heldout_path(None, _fold_single(pairs, single[0]) if single else fold_sums(pairs, w), V, [alpha])
-    return path_image_errors(pred, V)[0]
+    return path_image_errors(held.path(w, V, [alpha]), V)[0]
 
 
 @dataclass(frozen=True)
@@ -223,9 +176,9 @@ class PerformanceWeighting(Weighting):
     name: ClassVar[str] = "performance"
     heldout: ClassVar[bool] = True
 
-    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
+    def weights(self, held, V, alpha, settings=None):
         delta = (settings or RegressionSettings()).pwmk_delta
-        acc = torch.stack([1.0 - image_errors(K, G, pairs, V, alpha, w).mean() / 180.0
+        acc = torch.stack([1.0 - image_errors(held, V, alpha, w).mean() / 180.0
                            for w in ((1.0, 0.0), (0.0, 1.0))])
         return performance_weights(acc, delta)
 
@@ -241,15 +194,15 @@ class SelectWeighting(Weighting):
     name: ClassVar[str] = "select"
     heldout: ClassVar[bool] = True
 
-    def weights(self, K, G, V, alpha, pairs, videos=None, settings=None):
-        return self.choose(K, G, V, alpha, pairs, videos, settings)[0]
+    def weights(self, held, V, alpha, settings=None):
+        return self.choose(held, V, alpha, settings)[0]
 
-    def choose(self, K, G, V, alpha, pairs, videos=None, settings=None) -> tuple[torch.Tensor, dict]:
+    def choose(self, held, V, alpha, settings=None) -> tuple[torch.Tensor, dict]:
         """The weights and the rule's numbers (the fused weights, both errors, the gain and its SE)."""
         margin = (settings or RegressionSettings()).select_margin
-        fused = ClosedFormWeighting(self.fused).weights(K, G, V, alpha, pairs, videos, settings).to(torch.float64)
+        fused = ClosedFormWeighting(self.fused).weights(held, V, alpha, settings).to(torch.float64)
         cands = [torch.tensor([1.0, 0.0], dtype=torch.float64), torch.tensor([0.0, 1.0], dtype=torch.float64), fused]
-        errors = torch.stack([image_errors(K, G, pairs, V, alpha, w) for w in cands])
+        errors = torch.stack([image_errors(held, V, alpha, w) for w in cands])
         chosen, info = one_se_choice(errors, fused=2, singles=[0, 1], margin=margin)
         return cands[chosen], dict(info, fused_weights=fused.tolist(), mean_errors=errors.mean(1).tolist())
 

@@ -1,0 +1,187 @@
+"""The held-out data of a fit as one type: leave-one-out on the whole training kernels, or folds.
+
+A method reads held-out predictions in two ways, and both are methods of one object, so no caller
+asks which scheme it has (as scikit-learn's ``LeaveOneOut`` and ``KFold`` share ``split``):
+
+* the held-out data of a fit (:class:`LeaveOneOut` here, or
+  :class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels`): ``at(rgb_scale, depth_scale)``
+  gives the kernels at one scale pair, ``residuals`` the differentiable held-out residuals of
+  learned values;
+* the kernels at one scale pair (:class:`LeaveOneOutKernels`, :class:`FoldPairs`): the held-out
+  ridge predictions of a whole λ grid on a weighted sum, on one kernel, or on MKR's effective kernel.
+
+:class:`LeaveGroupsOut` is the grouped scheme on whole training kernels (learned weights of fixed
+kernels, :func:`rgbdpose.regression.weighting.learned.learned_weights`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import torch
+from torch import Tensor
+
+from rgbdpose.regression.heldout.paths import fold_path_predictions, fold_residuals, ridge_path_predictions
+from rgbdpose.regression.kernel_sum import combined_mean_diag, fold_sums, weighted_sum
+from rgbdpose.regression.ridge.estimators import mean_diag, mkr_effective
+from rgbdpose.regression.ridge.solve import grouped_heldout_residuals, loo_residuals
+
+__all__ = ["LeaveOneOut", "LeaveGroupsOut", "LeaveOneOutKernels", "FoldPairs", "corner"]
+
+
+def corner(w) -> int | None:
+    """The kernel a weight vector keeps alone ((1, 0): 0, (0, 1): 1), else None."""
+    w = torch.as_tensor(w, dtype=torch.float64)
+    single = [m for m in range(2) if float(w[m]) == 1.0 and float(w[1 - m]) == 0.0]
+    return single[0] if single else None
+
+
+def _fused(kernels: Sequence[Tensor], w: Tensor) -> Tensor:
+    """The weighted sum in float64, as learned values are scored."""
+    return weighted_sum([k.to(torch.float64) for k in kernels], w)
+
+
+@dataclass(frozen=True)
+class LeaveOneOutKernels:
+    """The whole training kernels ``(K, G)`` at one scale pair, held out one image at a time (exact)."""
+
+    K: Tensor
+    G: Tensor
+
+    def path(self, w, V: Tensor, alphas) -> Tensor:
+        """Held-out predictions ``(L, n, t)`` of the ridge on ``w``-weighted kernels at every λ of ``alphas``
+        (a corner of the weights solves its kernel alone)."""
+        m = corner(w)
+        Kc = (self.K, self.G)[m] if m is not None else weighted_sum([self.K, self.G], torch.as_tensor(w, dtype=torch.float64).to(self.K.dtype))
+        return ridge_path_predictions(Kc, V, alphas, None)
+
+    def relative_path(self, w: Tensor, V: Tensor, rel: Tensor) -> Tensor:
+        """:meth:`path` at λ = ``rel`` times the mean diagonal of the whole weighted kernel."""
+        Kc = weighted_sum([self.K, self.G], w.to(self.K.dtype))
+        return ridge_path_predictions(Kc, V, rel * mean_diag(Kc), None)
+
+    def kernel_path(self, m: int, V: Tensor, alphas) -> Tensor:
+        """Held-out predictions of the ridge on kernel ``m`` alone."""
+        return ridge_path_predictions((self.K, self.G)[m], V, alphas, None)
+
+    def mkr_path(self, V: Tensor, alphas) -> Tensor:
+        """Held-out predictions of MKR (its effective kernel [K | G] [K | G]ᵀ)."""
+        return ridge_path_predictions(mkr_effective(self.K, self.G), V, alphas, None)
+
+    def alignment_blocks(self, V: Tensor, name: str) -> list:
+        raise ValueError(f"regression.weight_rows=heldout scores the {name!r} weights on held-out folds: "
+                         "regression.heldout must be cross-elevation or kfold, not loo")
+
+
+@dataclass(frozen=True)
+class FoldPairs:
+    """Per fold ``(train index, held-out index, [K_tr, G_tr], [K_ho, G_ho])`` at one scale pair, and the
+    whole training kernels ``(K, G)`` a relative λ is scaled by."""
+
+    pairs: list
+    K: Tensor
+    G: Tensor
+
+    def path(self, w, V: Tensor, alphas) -> Tensor:
+        m = corner(w)
+        folds = self._single(m) if m is not None else fold_sums(self.pairs, torch.as_tensor(w, dtype=torch.float64))
+        return fold_path_predictions(folds, V, alphas)
+
+    def relative_path(self, w: Tensor, V: Tensor, rel: Tensor) -> Tensor:
+        return fold_path_predictions(fold_sums(self.pairs, w), V, rel * combined_mean_diag(self.K, self.G, w))
+
+    def kernel_path(self, m: int, V: Tensor, alphas) -> Tensor:
+        return fold_path_predictions(self._single(m), V, alphas)
+
+    def mkr_path(self, V: Tensor, alphas) -> Tensor:
+        # MKR's effective kernel on each fold: M Mᵀ with M = [K | G] on the fold's training columns
+        folds = []
+        for tr, ho, ktr, kho in self.pairs:
+            M_tr, M_ho = torch.cat(ktr, 1), torch.cat(kho, 1)
+            folds.append((tr, ho, M_tr @ M_tr.T, M_ho @ M_tr.T))
+        return fold_path_predictions(folds, V, alphas)
+
+    def alignment_blocks(self, V: Tensor, name: str) -> list:
+        """Per fold the held-out-versus-training kernels and the target block ``V_ho V_trᵀ``."""
+        V64 = V.to(torch.float64)
+        return [((kho[0], kho[1]), V64[ho] @ V64[tr].T) for tr, ho, _, kho in self.pairs]
+
+    def _single(self, m: int) -> list:
+        return [(tr, ho, ktr[m], kho[m]) for tr, ho, ktr, kho in self.pairs]
+
+
+class LeaveOneOut:
+    """Exact leave-one-out on the whole training kernels of a kernel stage.
+
+    Args:
+        kernels: the category's :class:`rgbdpose.kernels.stage.ImageKernels` (None where only
+            :meth:`residuals` is used, on kernels a caller builds).
+    """
+
+    whole_kernels = True  # learned values may also be scored by the marginal likelihood
+
+    def __init__(self, kernels: Any = None):
+        self.kernels = kernels
+
+    def at(self, rgb_scale, depth_scale) -> LeaveOneOutKernels:
+        return LeaveOneOutKernels(*self.kernels.train(rgb_scale, depth_scale))
+
+    def built(self, rgb_scale, depth_scale):
+        """The kernels learned values are scored on: the whole training kernels ``[K, G]``."""
+        return self.kernels.train(rgb_scale, depth_scale)
+
+    def builder(self, rgb_scale) -> Callable:
+        """``depth_scale -> self.built(rgb_scale, depth_scale)`` (learned MKL's inner run)."""
+        return lambda depth_scale: self.kernels.train(rgb_scale, depth_scale)
+
+    def mixed_kernel(self, built_rgb, built_depth, w: Tensor) -> Tensor:
+        """``w[0]`` times the visual kernel of ``built_rgb`` plus ``w[1]`` times the depth kernel of ``built_depth``."""
+        return weighted_sum([built_rgb[0], built_depth[1]], w)
+
+    def mixed_residuals(self, built_rgb, built_depth, w: Tensor, V: Tensor, alpha) -> Tensor:
+        """Leave-one-out residuals of the ridge on :meth:`mixed_kernel` (differentiable)."""
+        return loo_residuals(self.mixed_kernel(built_rgb, built_depth, w), V, alpha)
+
+    def add_rgb_scales(self, scales) -> None:
+        self.kernels.add_rgb_scales(scales)
+
+    def require_folds(self, what: str) -> None:
+        raise ValueError(f"the {what!r} search learns on held-out folds: regression.heldout must be "
+                         "cross-elevation or kfold, not loo")
+
+    def residuals(self, built: Sequence[Tensor], w: Tensor, V: Tensor, alpha) -> Tensor:
+        """Leave-one-out residuals of the ridge on the fused kernels ``built`` (differentiable)."""
+        return loo_residuals(_fused(built, w), V, alpha)
+
+    def fused_mean_diag(self, built: Sequence[Tensor], w: Tensor) -> Tensor:
+        """The mean diagonal of the fused training kernel (the scale of a bounded λ)."""
+        return _fused(built, w).diagonal().mean()
+
+
+class LeaveGroupsOut(LeaveOneOut):
+    """Whole groups of images left out of the whole training kernels (``groups``: ``(n,)`` labels)."""
+
+    def __init__(self, groups, kernels: Any = None):
+        super().__init__(kernels)
+        self.groups = groups
+
+    def residuals(self, built, w, V, alpha):
+        return grouped_heldout_residuals(_fused(built, w), V, alpha, self.groups)
+
+
+def fold_mixed_residuals(built_rgb, built_depth, w: Tensor, V: Tensor, alpha) -> Tensor:
+    """Held-out residuals of the ridge on each fold's ``w[0]`` visual kernel of ``built_rgb`` plus ``w[1]``
+    depth kernel of ``built_depth`` (both per-fold pairs)."""
+    pairs = [(tr, ho, weighted_sum([kr[0], kd[1]], w), weighted_sum([hr[0], hd[1]], w))
+             for (tr, ho, kr, hr), (_, _, kd, hd) in zip(built_rgb, built_depth)]
+    return fold_residuals(pairs, V, alpha)
+
+
+def fold_learning_residuals(built: list, w: Tensor, V: Tensor, alpha) -> Tensor:
+    """Held-out residuals of the ridge on each fold's fused kernels (``built``: per-fold pairs)."""
+    return fold_residuals([(tr, ho, _fused(ktr, w), _fused(kho, w)) for tr, ho, ktr, kho in built], V, alpha)
+
+
+def fold_fused_mean_diag(built: list, w: Tensor) -> Tensor:
+    return torch.stack([_fused(ktr, w).diagonal().mean() for _, _, ktr, _ in built]).mean()
