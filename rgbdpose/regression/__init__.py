@@ -1,21 +1,20 @@
 """Pose regression on precomputed kernels: ridge solves, the estimators, and kernel weights for MKL.
 
-Modules, each importing only those above it in this list (the algebra never :mod:`rgbdpose.kernels`):
+One folder a responsibility, each importing only those below it (a contract of ``.importlinter``):
 
-* ``validation``: the argument checks and the working dtype, shared by all of them.
-* ``circular``: angles to unit-circle targets ``V = (cos θ, sin θ)`` and back.
-* ``ridge``: the kernel ridge solve and held-out residuals, as functions.
-* ``estimators``: ``KernelRidge`` (paper eq. 1) and ``MultiKernelRidge`` (MKR, eq. 2-3).
-* ``heldout``: the held-out schemes and the λ path from one eigendecomposition.
-* ``alignment``: the MKL literature's weights (alignf, held-out-row alignment, PWMK, the one-SE rule).
-* ``mkl``: closed-form kernel weights η and the weighted kernel sum (eq. 4).
-* ``learned``: η (with λ and bandwidths) learned through the ridge solve.
-* ``nearest``: the nearest-neighbour pose baseline.
-* ``strategies``: what a method's registry row carries (its weighting, search and regressor).
-* ``pose``: :class:`~rgbdpose.regression.pose.PoseRegressor`, the stage object: the one module here
-  that reads the kernel stage (:mod:`rgbdpose.kernels.stage`) and the method registry. Neither
-  it nor ``strategies`` is imported by this package's ``__init__`` (the registry imports
-  ``strategies``, and ``pose`` the registry); import them by their full path.
+* ``pose``: :class:`~rgbdpose.regression.pose.PoseRegressor`, the stage object, the one module
+  here that reads the method registry; ``registry``: the method table (each row a weighting, a
+  search and a regressor). Neither is imported by this ``__init__``; import them by their full path.
+* ``search/``: the search objects of the rows (configured, grid, learned, ARD, depth branch), the
+  frozen result they return, the grid and learned MKL's scale search, the η sweep.
+* ``weighting/``: the weighting objects, the closed-form and literature weights, learned η (with
+  λ and bandwidths), the objectives, early stopping, ARD and the depth branch.
+* ``heldout/``: the held-out data as one type (leave-one-out, groups, folds), the fold kernels,
+  the λ path from one eigendecomposition.
+* ``ridge/``: the ridge solves, ``KernelRidge`` (paper eq. 1), ``MultiKernelRidge`` (MKR, eq. 2-3),
+  the nearest-pose baseline, and the regressor objects of the rows.
+* ``kernel_sum``, ``settings``, ``validation``, ``circular``: what every folder shares (the weighted
+  kernel sum of eq. 4, the settings, the argument checks, angles to unit-circle targets and back).
 """
 
 from rgbdpose.regression.circular import angles_to_targets, targets_to_angles

@@ -19,8 +19,10 @@ A row of :data:`rgbdpose.regression.registry.REGISTRY` names its method and hold
 
 :class:`rgbdpose.regression.pose.PoseRegressor` calls these objects and never tests a method's
 name, so a new weighting is one row and one function (a subclass here). The held-out
-predictions behind every search come from :func:`heldout_path`: exact leave-one-out on the full
-kernel, or the folds of a grouped scheme (:mod:`rgbdpose.regression.heldout.paths`).
+predictions behind every search come from the held-out data it is handed
+(:mod:`rgbdpose.regression.heldout.schemes`): exact leave-one-out on the whole kernels, or the folds
+of a grouped scheme, through one interface. A search returns a frozen
+:class:`rgbdpose.regression.search.result.SearchResult` and writes nothing on the regressor.
 
 This module imports nothing from the kernel stage (:mod:`rgbdpose.kernels.stage`, which it is
 handed) or :mod:`rgbdpose.regression.registry`; the two end-to-end searches reach the kernel functions
