@@ -72,13 +72,13 @@ class FoldKernels:
     def require_folds(self, what: str) -> None:
         """Folds are what a search that learns on them needs."""
 
-    def residuals(self, built: list, w: Tensor, V: Tensor, alpha) -> Tensor:
-        """Held-out residuals of the ridge on each fold's fused kernels ``built`` (differentiable)."""
-        return fold_learning_residuals(built, w, V, alpha)
+    def residuals(self, built: list, combine, V: Tensor, alpha) -> Tensor:
+        """Held-out residuals of the ridge on each fold's ``combine``-fused kernels (differentiable)."""
+        return fold_learning_residuals(built, combine, V, alpha)
 
-    def fused_mean_diag(self, built: list, w: Tensor) -> Tensor:
+    def fused_mean_diag(self, built: list, combine) -> Tensor:
         """The mean over the folds of their fused training kernels' mean diagonals."""
-        return fold_fused_mean_diag(built, w)
+        return fold_fused_mean_diag(built, combine)
 
     @classmethod
     def shared(cls, kernels: ImageKernels, groups: Tensor) -> "FoldKernels":

@@ -37,11 +37,6 @@ def corner(w) -> int | None:
     return single[0] if single else None
 
 
-def _fused(kernels: Sequence[Tensor], w: Tensor) -> Tensor:
-    """The weighted sum in float64, as learned values are scored."""
-    return weighted_sum([k.to(torch.float64) for k in kernels], w)
-
-
 @dataclass(frozen=True)
 class LeaveOneOutKernels:
     """The whole training kernels ``(K, G)`` at one scale pair, held out one image at a time (exact)."""
@@ -150,13 +145,13 @@ class LeaveOneOut:
         raise ValueError(f"the {what!r} search learns on held-out folds: regression.heldout must be "
                          "cross-elevation or kfold, not loo")
 
-    def residuals(self, built: Sequence[Tensor], w: Tensor, V: Tensor, alpha) -> Tensor:
-        """Leave-one-out residuals of the ridge on the fused kernels ``built`` (differentiable)."""
-        return loo_residuals(_fused(built, w), V, alpha)
+    def residuals(self, built: Sequence[Tensor], combine: Callable, V: Tensor, alpha) -> Tensor:
+        """Leave-one-out residuals of the ridge on ``combine(built)``, the fused kernels (differentiable)."""
+        return loo_residuals(combine(built), V, alpha)
 
-    def fused_mean_diag(self, built: Sequence[Tensor], w: Tensor) -> Tensor:
+    def fused_mean_diag(self, built: Sequence[Tensor], combine: Callable) -> Tensor:
         """The mean diagonal of the fused training kernel (the scale of a bounded λ)."""
-        return _fused(built, w).diagonal().mean()
+        return combine(built).diagonal().mean()
 
 
 class LeaveGroupsOut(LeaveOneOut):
@@ -166,8 +161,8 @@ class LeaveGroupsOut(LeaveOneOut):
         super().__init__(kernels)
         self.groups = groups
 
-    def residuals(self, built, w, V, alpha):
-        return grouped_heldout_residuals(_fused(built, w), V, alpha, self.groups)
+    def residuals(self, built, combine, V, alpha):
+        return grouped_heldout_residuals(combine(built), V, alpha, self.groups)
 
 
 def fold_mixed_residuals(built_rgb, built_depth, w: Tensor, V: Tensor, alpha) -> Tensor:
@@ -178,10 +173,10 @@ def fold_mixed_residuals(built_rgb, built_depth, w: Tensor, V: Tensor, alpha) ->
     return fold_residuals(pairs, V, alpha)
 
 
-def fold_learning_residuals(built: list, w: Tensor, V: Tensor, alpha) -> Tensor:
+def fold_learning_residuals(built: list, combine: Callable, V: Tensor, alpha) -> Tensor:
     """Held-out residuals of the ridge on each fold's fused kernels (``built``: per-fold pairs)."""
-    return fold_residuals([(tr, ho, _fused(ktr, w), _fused(kho, w)) for tr, ho, ktr, kho in built], V, alpha)
+    return fold_residuals([(tr, ho, combine(ktr), combine(kho)) for tr, ho, ktr, kho in built], V, alpha)
 
 
-def fold_fused_mean_diag(built: list, w: Tensor) -> Tensor:
-    return torch.stack([_fused(ktr, w).diagonal().mean() for _, _, ktr, _ in built]).mean()
+def fold_fused_mean_diag(built: list, combine: Callable) -> Tensor:
+    return torch.stack([combine(ktr).diagonal().mean() for _, _, ktr, _ in built]).mean()

@@ -228,7 +228,7 @@ def learn_hyperparameters(
     if bounds is not None:
         with torch.no_grad():  # λ's range is relative to the fused kernel's mean diagonal at the start
             built0 = build([torch.tensor(float(x), dtype=torch.float64, device=dev) for x in scales])
-            diag0 = heldout.fused_mean_diag(built0, torch.softmax(logits, 0))
+            diag0 = heldout.fused_mean_diag(built0, combine)
         diag0 = float(diag0)
         if not (math.isfinite(diag0) and diag0 > 0):
             raise ValueError(f"learn_hyperparameters: the fused kernel's mean diagonal is {diag0!r}, not > 0")
@@ -264,7 +264,7 @@ def learn_hyperparameters(
         built = build(current_scales())
         if objective == "marginal-likelihood":
             return marginal_likelihood_loss(combine(built), V, current_alpha()) + penalty()
-        return heldout_loss(heldout.residuals(built, torch.softmax(logits, 0), V, current_alpha()), V, loss) + penalty()
+        return heldout_loss(heldout.residuals(built, combine, V, current_alpha()), V, loss) + penalty()
 
     history: dict[str, list] = {"loss": [], "weights": [], "alpha": [], "scales": [], "lr": []}
 
