@@ -225,7 +225,7 @@ def test_learned_init_from_closed_form():
 
 
 def test_divergence_lowers_lr_then_raises(monkeypatch):
-    import rgbdpose.regression.heldout.paths as hmod  # the one place every held-out residual comes from
+    import rgbdpose.regression.heldout.schemes as hmod  # where every learned value's held-out residual comes from
 
     train, _, V, _, _ = _noise_problem()
     real = hmod.loo_residuals
