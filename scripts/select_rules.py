@@ -5,7 +5,7 @@ A development tool (issue 35). Every rule chooses, per category of a run, one of
 from the candidates' held-out errors on the training folds; the test accuracy of a choice is that
 method's in the same run (λ fixed, so a candidate's fit is that method's fit). Rules:
 
-* ``margin:m``: ``mkl-select`` as shipped (:func:`rgbdpose.regression.alignment.one_se_choice`):
+* ``margin:m``: ``mkl-select`` as shipped (:func:`rgbdpose.regression.weighting.alignment.one_se_choice`):
   the single kernel of least held-out error, unless the fusion beats it by more than m standard
   errors of the paired per-image difference.
 * ``ref:d:m``: the visual kernel is the reference unless the depth kernel beats it by more than d
@@ -37,7 +37,7 @@ import torch
 
 from rgbdpose.atomic import write_text
 from rgbdpose.evaluation.pooled import panel_bootstrap
-from rgbdpose.regression.alignment import one_se_choice
+from rgbdpose.regression.weighting.alignment import one_se_choice
 from rgbdpose.report.compare import load_run
 
 METHODS = ("gsGB", "dHOG", "MKL-F")

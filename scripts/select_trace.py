@@ -22,8 +22,8 @@ from pathlib import Path
 
 from rgbdpose.atomic import write_text
 from rgbdpose.cli import train_main
-from rgbdpose.regression import weightings
-from rgbdpose.regression.weightings import SelectWeighting, image_errors
+from rgbdpose.regression.weighting import weightings
+from rgbdpose.regression.weighting.weightings import SelectWeighting, image_errors
 
 
 def _category_of(fused: list[float], mklf: dict) -> str:
@@ -44,10 +44,10 @@ def main(argv: list[str] | None = None) -> int:
     records = []
     original = SelectWeighting.choose
 
-    def traced(self, K, G, V, alpha, pairs, videos=None, settings=None):
-        w, info = original(self, K, G, V, alpha, pairs, videos, settings)
+    def traced(self, held, V, alpha, settings=None):
+        w, info = original(self, held, V, alpha, settings)
         cands = [(1.0, 0.0), (0.0, 1.0), info["fused_weights"]]
-        errors = [image_errors(K, G, pairs, V, alpha, c).tolist() for c in cands]
+        errors = [image_errors(held, V, alpha, c).tolist() for c in cands]
         records.append({"fused_weights": info["fused_weights"], "errors": errors})
         return w, info
 

@@ -6,15 +6,17 @@ import math
 import numpy as np
 import pytest
 import torch
+
+from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from sklearn.kernel_ridge import KernelRidge as SkKernelRidge
 
 from rgbdpose.embedding import GlobalEmbedding
 from rgbdpose.features.hog import dhog
 from rgbdpose.kernels import median_heuristic, rbf_kernel
 from rgbdpose.regression.circular import angles_to_targets
-from rgbdpose.regression.depth_branch import (DepthBranchRegressor, DepthBranchSettings, DepthBranchStart, DepthFold,
+from rgbdpose.regression.weighting.depth_branch import (DepthBranchRegressor, DepthBranchSettings, DepthBranchStart, DepthFold,
                                               depth_branch_kernels, depth_branch_objective, learn_depth_branch)
-from rgbdpose.regression.early_stopping import GuardSettings
+from rgbdpose.regression.weighting.early_stopping import GuardSettings
 
 
 def descriptors(n=24, D=6, seed=0, noise=0.3):
@@ -168,8 +170,8 @@ def test_a_dimension_above_a_small_training_part_is_capped_and_a_bad_start_says_
     """A held-out fold of a small instance (50 images) under the category's 75-d dHOG embedding:
     the eigenmap keeps p - 1 dimensions, as embedding.dhog_dim=auto does for the fold embeddings
     (before, dense_eigenmap's ValueError surfaced as "the initial held-out loss is not finite")."""
-    from rgbdpose.regression.depth_branch import depth_branch_kernels
-    from rgbdpose.regression.learned import learn_hyperparameters
+    from rgbdpose.regression.weighting.depth_branch import depth_branch_kernels
+    from rgbdpose.regression.weighting.learned import learn_hyperparameters
 
     _, x = descriptors(n=12)
     capped = depth_branch_kernels(x, x[:3], 1.0, 1.0, 75)
@@ -181,5 +183,5 @@ def test_a_dimension_above_a_small_training_part_is_capped_and_a_bad_start_says_
         raise ValueError("expected 1 <= n_components < n = 12, got 75")
 
     with pytest.raises(FloatingPointError, match="not finite: ValueError: expected 1 <= n_components"):
-        learn_hyperparameters(bad_kernels, angles_to_targets(torch.zeros(12, dtype=torch.float64)), None,
+        learn_hyperparameters(bad_kernels, angles_to_targets(torch.zeros(12, dtype=torch.float64)), LeaveOneOut(),
                               n_kernels=1, steps=1)

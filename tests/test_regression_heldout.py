@@ -3,14 +3,16 @@
 import pytest
 import torch
 
+from rgbdpose.regression.heldout.schemes import LeaveGroupsOut
+
 from rgbdpose.regression import grouped_heldout_residuals, loo_residuals
-from rgbdpose.regression.heldout import (
+from rgbdpose.regression.heldout.paths import (
     heldout_groups,
     heldout_residuals,
     path_angular_error,
     ridge_path_predictions,
 )
-from rgbdpose.regression.learned import learn_hyperparameters
+from rgbdpose.regression.weighting.learned import learn_hyperparameters
 
 
 def _kernel(n=24, seed=0):
@@ -81,7 +83,7 @@ def test_learned_bandwidth_moves_towards_the_heldout_optimum():
     grid = torch.logspace(-1.5, 1.5, 61, dtype=torch.float64)
     err = [grouped_heldout_residuals(build([s])[0], V, 1e-2, groups).pow(2).sum(-1).mean() for s in grid]
     best = float(grid[int(torch.argmin(torch.stack(err)))])
-    res = learn_hyperparameters(build, V, groups, n_kernels=1, alpha=1e-2, scales=[0.2],
+    res = learn_hyperparameters(build, V, LeaveGroupsOut(groups), n_kernels=1, alpha=1e-2, scales=[0.2],
                                 learn_alpha=False, steps=150, lr=0.05)
     assert res.history["loss"][-1] < res.history["loss"][0]
     assert abs(torch.log(torch.tensor(res.scales[0] / best))) < abs(torch.log(torch.tensor(0.2 / best)))
@@ -92,7 +94,7 @@ def test_one_alpha_on_a_kernel_that_is_not_positive_definite_takes_the_eigen_pat
     """A bracketing search may try a λ below a near-singular kernel's rounding (K + λI not
     positive definite): the one-λ branch then gives the eigendecomposition's predictions, as the
     grid branch does, instead of raising (a 600-image grid run stopped there)."""
-    from rgbdpose.regression.heldout import fold_path_predictions
+    from rgbdpose.regression.heldout.paths import fold_path_predictions
 
     g = torch.Generator().manual_seed(3)
     U, _ = torch.linalg.qr(torch.randn(12, 12, generator=g, dtype=torch.float64))

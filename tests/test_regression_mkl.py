@@ -1,4 +1,4 @@
-"""Tests for rgbdpose.regression.mkl and learned_weights: F / M measures, centred alignment, learned weights."""
+"""Tests for rgbdpose.regression.weighting.closed_form and learned_weights: F / M measures, centred alignment, learned weights."""
 
 import math
 
@@ -7,14 +7,14 @@ import pytest
 import torch
 
 from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
-from rgbdpose.regression.heldout import kfold_groups
-from rgbdpose.regression.learned import LearnedWeights, learned_weights
-from rgbdpose.regression.mkl import CLOSED_FORM_WEIGHTS
-from rgbdpose.regression.mkl import (
-    WeightedKernelSum,
+from rgbdpose.regression.heldout.paths import kfold_groups
+from rgbdpose.regression.heldout.schemes import LeaveGroupsOut
+from rgbdpose.regression.weighting.learned import LearnedWeights, learned_weights
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
+from rgbdpose.regression.kernel_sum import WeightedKernelSum, combine_kernels
+from rgbdpose.regression.weighting.closed_form import (
     average_weights,
     centered_alignment_weights,
-    combine_kernels,
     f_measure_weights,
     m_measure_weights,
 )
@@ -225,7 +225,7 @@ def test_learned_init_from_closed_form():
 
 
 def test_divergence_lowers_lr_then_raises(monkeypatch):
-    import rgbdpose.regression.heldout as hmod  # the one place every held-out residual comes from
+    import rgbdpose.regression.heldout.schemes as hmod  # where every learned value's held-out residual comes from
 
     train, _, V, _, _ = _noise_problem()
     real = hmod.loo_residuals
@@ -282,8 +282,8 @@ def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
     returned parameters."""
     import math
 
-    from rgbdpose.regression.heldout import heldout_residuals
-    from rgbdpose.regression.learned import heldout_loss, learn_hyperparameters
+    from rgbdpose.regression.heldout.paths import heldout_residuals
+    from rgbdpose.regression.weighting.learned import heldout_loss, learn_hyperparameters
 
     train, _, V, _, groups = _noise_problem()
 
@@ -291,8 +291,8 @@ def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
         return train
 
     kw = dict(n_kernels=2, alpha=0.1, learn_alpha=True, learn_scales=False, steps=200, lr=0.05, loss="cosine")
-    adam = learn_hyperparameters(build, V, groups, **kw)
-    lb = learn_hyperparameters(build, V, groups, optimizer="lbfgs", **kw)
+    adam = learn_hyperparameters(build, V, LeaveGroupsOut(groups), **kw)
+    lb = learn_hyperparameters(build, V, LeaveGroupsOut(groups), optimizer="lbfgs", **kw)
     assert lb.history["loss"][-1] <= adam.history["loss"][-1] + 1e-9
     assert len(lb.history["loss"]) < len(adam.history["loss"])
     # stationary: the gradient in (logits, log λ) at the returned values is ~0
@@ -304,4 +304,4 @@ def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
     assert max(float(x.abs().max()) for x in g) < 1e-5
     assert float(loss.detach()) == pytest.approx(lb.history["loss"][-1], rel=1e-9)
     with pytest.raises(ValueError, match="optimizer"):
-        learn_hyperparameters(build, V, groups, optimizer="sgd", **kw)
+        learn_hyperparameters(build, V, LeaveGroupsOut(groups), optimizer="sgd", **kw)

@@ -1,10 +1,6 @@
-"""The search helpers of :class:`rgbdpose.regression.pose.PoseRegressor`: bracketing grid axes and
-learned MKL's search of its visual bandwidth.
-
-A grid axis whose best value is on its edge is widened (:func:`widen_axis`) up to documented hard
-limits (:data:`SEARCH_LIMITS`); :func:`on_edge` tells what still ends there. Learned MKL's visual
-log-scale is a secant search on the exact derivative of its held-out loss
-(:func:`learn_rgb_scale`, through :func:`fused_heldout_loss`).
+"""Learned MKL's search: η, and with ``learn_alpha`` λ and the depth scale, by L-BFGS on the held-out
+objective; with ``learn_bandwidths`` the visual scale by a bracketing secant search on the exact
+derivative of that objective (:func:`learn_rgb_scale`, through :func:`fused_heldout_loss`).
 """
 
 from __future__ import annotations
@@ -13,16 +9,60 @@ import math
 
 import torch
 
-from .heldout import fold_residuals, heldout_residuals
-from .objectives import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
+from rgbdpose.regression.heldout.schemes import LeaveOneOut
+from rgbdpose.regression.search.grid import SEARCH_LIMITS
+from rgbdpose.regression.search.result import SearchResult, SearchTask
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
+from rgbdpose.regression.weighting.learned import learn_hyperparameters
+from rgbdpose.regression.weighting.objectives import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
 
-__all__ = ["SEARCH_LIMITS", "STATIONARY_RTOL", "widen_axis", "on_edge", "fused_heldout_loss", "learn_rgb_scale"]
+__all__ = ["STATIONARY_RTOL", "learn", "fused_heldout_loss", "learn_rgb_scale"]
 
 
-#: Documented hard limits of a bracketing search: an axis is widened geometrically (λ by a
-#: decade of its grid's spacing, a scale by a factor 2) while its best value sits on an edge, up
-#: to these bounds. λ is relative to the mean diagonal of the regularised kernel.
-SEARCH_LIMITS = {"alpha_rel": (1e-8, 1e4), "scale": (2.0**-6, 2.0**6)}
+def learn(task: SearchTask, kernels, heldout, init_scales) -> SearchResult:
+    """Learned MKL on the category's kernels: η (and λ, the scales) from the configured start.
+
+    Args:
+        task: the method's :class:`SearchTask`.
+        kernels: the category's :class:`rgbdpose.kernels.stage.ImageKernels`.
+        heldout: the held-out data; the ``loo`` and ``marginal-likelihood`` objectives read the whole
+            training kernels instead.
+        init_scales: ``[rgb, depth]`` starting scales of learned bandwidths, or empty (fixed scales).
+    """
+    s, settings = kernels.settings, task.settings
+    learned, V = settings.learned, task.V
+    prior, start = None, None
+    if learned.prior_strength > 0:  # η₀ of the training kernels at the configured scales and λ
+        eta0 = CLOSED_FORM_WEIGHTS[learned.prior](list(kernels.train()), V, settings.alpha, None, 0)
+        prior, start = (eta0.to(torch.float64), learned.prior_strength), eta0.to(torch.float64)
+    if learned.objective != "heldout":
+        heldout = LeaveOneOut(kernels)  # leave-one-out and the marginal likelihood read every training image
+    bounds = LEARNED_RANGES if learned.bounded else None
+
+    def inner(r, d0, alpha0, weights0, steps):
+        at = heldout.builder(r)
+        return learn_hyperparameters(
+            lambda sc: at(sc[0] if sc else d0), V, heldout, n_kernels=2, alpha=alpha0,
+            scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
+            steps=steps, init_weights=weights0, loss=learned.loss, optimizer="lbfgs", bounds=bounds, prior=prior,
+            objective="marginal-likelihood" if learned.objective == "marginal-likelihood" else "heldout",
+        )  # fmt: skip
+
+    if not init_scales:
+        res = inner(None, s.depth_bandwidth_scale, settings.alpha, start, learned.steps)
+        ends = res.history.get("on_edge") or {"alpha": False}
+        return SearchResult(weights=res.weights.cpu(), alpha=float(res.alpha), alpha_rel=None,
+                            rgb_scale=float(s.rgb_bandwidth_scale), depth_scale=float(s.depth_bandwidth_scale),
+                            edges={"alpha": bool(ends["alpha"]), "rgb_scale": False, "depth_scale": False},
+                            history=res.history)
+    best, history = learn_rgb_scale(heldout, inner, V, init_scales, settings.alpha, learned)
+    res = best["result"]
+    ends = res.history.get("on_edge") or {"alpha": False, "scales": [False]}
+    return SearchResult(weights=res.weights.cpu(), alpha=float(res.alpha), alpha_rel=None,
+                        rgb_scale=best["rgb_scale"], depth_scale=res.scales[0], history=history,
+                        edges={"alpha": bool(ends["alpha"]), "rgb_scale": best["on_limit"] or best["unbracketed"],
+                               "depth_scale": bool(ends["scales"][0])})
+
 
 #: Learned MKL's visual-scale search stops where |dL/du| <= this times the loss: the loss is
 #: stationary in u (a step of log 2 would change it by under about 0.01 %), which is also
@@ -30,38 +70,18 @@ SEARCH_LIMITS = {"alpha_rel": (1e-8, 1e4), "scale": (2.0**-6, 2.0**6)}
 STATIONARY_RTOL = 1e-4
 
 
-def widen_axis(values: list, best, lo: float, hi: float, factor: float, count: int) -> list | None:
-    """``values`` widened beyond ``best`` when it is an edge (``count`` steps of ``factor``), or None."""
-    v = sorted(values)
-    if best == v[0] and v[0] / factor >= lo * (1 - 1e-9):
-        return [v[0] / factor**k for k in range(count, 0, -1) if v[0] / factor**k >= lo * (1 - 1e-9)] + v
-    if best == v[-1] and v[-1] * factor <= hi * (1 + 1e-9):
-        return v + [v[-1] * factor**k for k in range(1, count + 1) if v[-1] * factor**k <= hi * (1 + 1e-9)]
-    return None
-
-
-def on_edge(values, best) -> bool:
-    return len(values) > 1 and (best == min(values) or best == max(values))
-
-
-def fused_heldout_loss(built_rgb, built_depth, weights, alpha, V, on_folds: bool, loss: str,
+def fused_heldout_loss(heldout, built_rgb, built_depth, weights, alpha, V, loss: str,
                        objective: str = "heldout") -> torch.Tensor:
     """Learned MKL's objective from the visual kernels of ``built_rgb`` and the depth kernels of
-    ``built_depth`` (both as :meth:`ImageKernels.train` or :meth:`FoldKernels.pairs` return them):
-    the held-out ``loss``, or with ``objective="marginal-likelihood"`` the negative log evidence
-    of the full training kernel."""
+    ``built_depth`` (both as ``heldout.built`` returns them): the held-out ``loss``, or with
+    ``objective="marginal-likelihood"`` the negative log evidence of the whole training kernel."""
     w = weights.to(torch.float64)
-    if not on_folds:
-        K = w[0] * built_rgb[0] + w[1] * built_depth[1]
-        if objective == "marginal-likelihood":
-            return marginal_likelihood_loss(K, V, alpha)
-        return heldout_loss(heldout_residuals(K, V, alpha, None), V, loss)
-    pairs = [(tr, ho, w[0] * kr[0] + w[1] * kd[1], w[0] * hr[0] + w[1] * hd[1])
-             for (tr, ho, kr, hr), (_, _, kd, hd) in zip(built_rgb, built_depth)]
-    return heldout_loss(fold_residuals(pairs, V, alpha), V, loss)
+    if objective == "marginal-likelihood":
+        return marginal_likelihood_loss(heldout.mixed_kernel(built_rgb, built_depth, w), V, alpha)
+    return heldout_loss(heldout.mixed_residuals(built_rgb, built_depth, w, V, alpha), V, loss)
 
 
-def learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learned):
+def learn_rgb_scale(heldout, inner, V, init_scales, alpha0, learned):
     """The visual log-scale u of learned MKL, by a secant search on the exact dL/du.
 
     L(u) is the held-out loss after the inner Adam run over (η, log λ, log depth scale) at u.
@@ -81,14 +101,14 @@ def learn_rgb_scale(kernels_at, inner, V, on_folds, init_scales, alpha0, learned
 
     def evaluate(u):
         r = torch.tensor(math.exp(u), dtype=torch.float64, requires_grad=True)
-        built_rgb = kernels_at(r, None)  # the exact visual kernels, with their graph to r
+        built_rgb = heldout.built(r, None)  # the exact visual kernels, with their graph to r
         prev = min((e for e in evals if math.isfinite(e["loss"])), key=lambda e: e["loss"]) if evals else None
         res = inner(math.exp(u), prev["result"].scales[0] if prev else init_scales[1],
                     prev["result"].alpha if prev else alpha0, prev["result"].weights if prev else None,
                     learned.steps if prev is None else max(1, learned.steps // 2))
         d = torch.tensor(res.scales[0], dtype=torch.float64)
-        loss = fused_heldout_loss(built_rgb, kernels_at(math.exp(u), d), res.weights, torch.tensor(res.alpha), V, on_folds,
-                                  learned.loss, learned.objective)
+        loss = fused_heldout_loss(heldout, built_rgb, heldout.built(math.exp(u), d), res.weights, torch.tensor(res.alpha),
+                                  V, learned.loss, learned.objective)
         (g,) = torch.autograd.grad(loss, r)
         e = {"u": u, "rgb_scale": math.exp(u), "loss": float(loss.detach()), "grad_u": float(g) * math.exp(u),
              "result": res, "on_limit": u <= lo + 1e-9 or u >= hi - 1e-9}

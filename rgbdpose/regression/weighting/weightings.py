@@ -1,0 +1,226 @@
+"""How a method's (rgb, depth) kernel weights η are obtained: the weighting object of its registry row.
+
+A :class:`Weighting` gives its weights at the configured λ (:meth:`Weighting.weights`) and, for a
+grid search, the held-out error of every relative λ at one pair of bandwidth scales
+(:meth:`Weighting.candidate_errors`). The held-out predictions behind them come from the
+held-out kernels they are handed (:mod:`rgbdpose.regression.heldout.schemes`): exact leave-one-out
+on the whole kernels, or the folds of a grouped scheme, through one interface. The searches and regressors that use these objects are
+:mod:`rgbdpose.regression.search.searches`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import torch
+
+from rgbdpose.regression.weighting.alignment import HELDOUT_SCORED, heldout_alignment_weights, one_se_choice, performance_weights
+from rgbdpose.regression.heldout.paths import path_angular_error, path_image_errors
+from rgbdpose.regression.ridge.estimators import mean_diag, mkr_mean_diag
+from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_from_mse
+from rgbdpose.regression.settings import RegressionSettings
+
+__all__ = [
+    "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
+    "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "image_errors",
+]
+
+
+# ------------------------------------------------------------------ held-out helpers
+def _m_measure(held, V, alphas_of, memo=None) -> tuple[torch.Tensor, torch.Tensor]:
+    """M-measure weights ``(L, 2)`` at every λ of the grid (Qiu & Lane 2009: η_m ∝ Σ_h M_h − M_m, with
+    M_m the held-out MSE of kernel m alone), and the MSEs.
+
+    ``memo``: ``(key of K, key of G, store)``: kernel m's MSE path is kept in ``store`` under its
+    key (a grid search keys K by its visual scale and G by its depth scale, so a 5 x 5 grid makes
+    10 single-kernel paths, not 50)."""
+    mse = []
+    for m, k in enumerate((held.K, held.G)):
+        key = None if memo is None else (m, memo[m])
+        if key is not None and key in memo[2]:
+            mse.append(memo[2][key])
+            continue
+        pred = held.kernel_path(m, V, alphas_of(k))
+        mse.append((pred - V).pow(2).sum(-1).mean(-1))
+        if key is not None:
+            memo[2][key] = mse[-1]
+    mse = torch.stack(mse, 1)
+    return m_measure_from_mse(mse), mse
+
+
+def _combined_errors(held, V, rel, w) -> tuple[list, list]:
+    """Held-out errors of the kernel ridge on ``w``-weighted kernels at every relative λ of ``rel``
+    (relative to the whole training kernel's mean diagonal)."""
+    return path_angular_error(held.relative_path(w, V, rel), V).tolist(), [w] * len(rel)
+
+
+# ------------------------------------------------------------------ weightings
+class Weighting:
+    """How a method's (rgb, depth) kernel weights are obtained.
+
+    Attributes:
+        name: the weighting's name in the registry and the docs (``"f-measure"``, ...).
+        heldout: the weights read held-out errors, so the fit needs the held-out folds.
+        combines: the weights combine the kernels into one (a point η_rgb on the (rgb, depth) line).
+    """
+
+    name: ClassVar[str] = ""
+    heldout: ClassVar[bool] = False
+    combines: ClassVar[bool] = True
+
+    def weights(self, held, V, alpha: float, settings=None) -> torch.Tensor | None:
+        """The ``(2,)`` weights at the configured λ, or None when the method combines no kernels.
+
+        ``held``: the training kernels ``(held.K, held.G)`` at one scale pair with their held-out
+        scheme (:class:`rgbdpose.regression.heldout.schemes.LeaveOneOutKernels` or ``FoldPairs``);
+        ``settings``: the regression settings, for a weighting with options of its own."""
+        raise NotImplementedError(f"the {self.name!r} weighting has no weights at a fixed λ")
+
+    def reads_heldout(self, settings) -> bool:
+        """Whether, under these regression settings, the weights read held-out predictions."""
+        return self.heldout
+
+    def candidate_errors(self, held, V, rel: torch.Tensor, alpha: float, memo=None,
+                         settings=None) -> tuple[list, list]:
+        """Held-out errors (degrees) and weights at every relative λ of ``rel`` for one scale pair.
+
+        The default: the weights at the configured ``alpha``, then the combined kernel's path.
+        ``memo``: ``(visual scale, depth scale, dict)`` of a grid search, where a weighting may keep
+        what one kernel alone determines across the candidates (the same dict for the whole search).
+        """
+        return _combined_errors(held, V, rel, self.weights(held, V, alpha, settings))
+
+
+@dataclass(frozen=True)
+class FixedWeighting(Weighting):
+    """Constant weights (the single-kernel and nearest-pose methods)."""
+
+    values: tuple[float, float]
+    name: ClassVar[str] = "fixed"
+    combines: ClassVar[bool] = False
+
+    def weights(self, held, V, alpha, settings=None):
+        return torch.tensor(self.values, dtype=torch.float64)
+
+
+@dataclass(frozen=True)
+class ClosedFormWeighting(Weighting):
+    """Weights from the kernels and targets alone, by name in
+    :data:`rgbdpose.regression.weighting.closed_form.CLOSED_FORM_WEIGHTS` (F-measure, average, centred alignment,
+    alignf). Under ``regression.weight_rows=heldout`` the alignment weightings are scored on the
+    folds' held-out rows, embedded like a test image (:func:`heldout_alignment_weights`)."""
+
+    name: str
+
+    def reads_heldout(self, settings) -> bool:
+        return _heldout_scored(self.name, settings)
+
+    def weights(self, held, V, alpha, settings=None):
+        if _heldout_scored(self.name, settings):
+            return heldout_alignment_weights(self.name, held.alignment_blocks(V, self.name))
+        return CLOSED_FORM_WEIGHTS[self.name]([held.K, held.G], V, alpha, None, 0)
+
+
+def _heldout_scored(name: str, settings) -> bool:
+    return settings is not None and settings.weight_rows == "heldout" and name in HELDOUT_SCORED
+
+
+@dataclass(frozen=True)
+class MMeasureWeighting(Weighting):
+    """The M-measure (Qiu & Lane 2009): each kernel's held-out ridge MSE; in a grid search the
+    weights are recomputed at every λ from the two single-kernel paths."""
+
+    name: ClassVar[str] = "m-measure"
+    heldout: ClassVar[bool] = True
+
+    def weights(self, held, V, alpha, settings=None):
+        return _m_measure(held, V, lambda k: [alpha])[0][0]
+
+    def candidate_errors(self, held, V, rel, alpha, memo=None, settings=None):
+        # the weights at every λ from the two single-kernel paths (each kept for the other
+        # candidates at its scale), then the combined kernel's held-out error at that λ
+        lam = tuple(rel.tolist())
+        keys = None if memo is None else ((memo[0], lam), (memo[1], lam), memo[2])
+        w_all, _ = _m_measure(held, V, lambda k: rel * mean_diag(k), keys)
+        err = [float(path_angular_error(held.relative_path(w_all[j], V, rel[j:j + 1]), V)[0]) for j in range(len(rel))]
+        return err, list(w_all)
+
+
+@dataclass(frozen=True)
+class JointWeighting(Weighting):
+    """No weights: MKR's joint ridge on [K | G] (paper eq. 3); held out on its effective kernel."""
+
+    name: ClassVar[str] = "joint"
+    combines: ClassVar[bool] = False
+
+    def weights(self, held, V, alpha, settings=None):
+        return None
+
+    def candidate_errors(self, held, V, rel, alpha, memo=None, settings=None):
+        err = path_angular_error(held.mkr_path(V, rel * mkr_mean_diag(held.K, held.G)), V)
+        return err.tolist(), [None] * len(rel)
+
+
+def image_errors(held, V, alpha: float, w) -> torch.Tensor:
+    """Held-out angular error (degrees) of each training image, ``(n,)``, for the ridge at λ on the
+    ``w``-weighted kernels (a single kernel where ``w`` is a corner: its kernel alone is solved)."""
+    return path_image_errors(held.path(w, V, [alpha]), V)[0]
+
+
+@dataclass(frozen=True)
+class PerformanceWeighting(Weighting):
+    """PWMK (Tanabe et al. 2008; MKLpy's ``PWMK``): each kernel weighted by its own held-out pose
+    accuracy 1 − Δθ/180 at λ, ``η_m ∝ acc_m − δ min_h acc_h`` (δ: ``regression.pwmk_delta``)."""
+
+    name: ClassVar[str] = "performance"
+    heldout: ClassVar[bool] = True
+
+    def weights(self, held, V, alpha, settings=None):
+        delta = (settings or RegressionSettings()).pwmk_delta
+        acc = torch.stack([1.0 - image_errors(held, V, alpha, w).mean() / 180.0
+                           for w in ((1.0, 0.0), (0.0, 1.0))])
+        return performance_weights(acc, delta)
+
+
+@dataclass(frozen=True)
+class SelectWeighting(Weighting):
+    """The one-standard-error rule over weightings, on the held-out training images: the visual
+    kernel alone unless the depth kernel beats it there by more than
+    ``regression.select_single_margin`` standard errors of the paired per-image difference (then
+    the depth kernel), and that single kernel unless the ``fused`` closed-form weighting beats it
+    by more than ``regression.select_margin`` standard errors; so a kernel that adds nothing on
+    held-out data can get weight exactly 0."""
+
+    fused: str = "f-measure"
+    name: ClassVar[str] = "select"
+    heldout: ClassVar[bool] = True
+
+    def weights(self, held, V, alpha, settings=None):
+        return self.choose(held, V, alpha, settings)[0]
+
+    def choose(self, held, V, alpha, settings=None) -> tuple[torch.Tensor, dict]:
+        """The weights and the rule's numbers (the fused weights, both errors, the gain and its SE)."""
+        settings = settings or RegressionSettings()
+        fused = ClosedFormWeighting(self.fused).weights(held, V, alpha, settings).to(torch.float64)
+        cands = [torch.tensor([1.0, 0.0], dtype=torch.float64), torch.tensor([0.0, 1.0], dtype=torch.float64), fused]
+        errors = torch.stack([image_errors(held, V, alpha, w) for w in cands])
+        chosen, info = one_se_choice(errors, fused=2, singles=[0, 1], margin=settings.select_margin,
+                                     single_margin=settings.select_single_margin)
+        return cands[chosen], dict(info, fused_weights=fused.tolist(), mean_errors=errors.mean(1).tolist())
+
+
+@dataclass(frozen=True)
+class LearnedWeighting(Weighting):
+    """η on the simplex by gradient descent on a held-out ridge loss (with :class:`LearnedSearch`)."""
+
+    name: ClassVar[str] = "learned"
+    heldout: ClassVar[bool] = True
+
+
+@dataclass(frozen=True)
+class NoWeighting(Weighting):
+    """No kernels at all (the CNN)."""
+
+    name: ClassVar[str] = "none"
+    combines: ClassVar[bool] = False
