@@ -2,6 +2,8 @@
 
 import csv
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,18 +15,42 @@ from rgbdpose.config import load_config
 from rgbdpose.errors import ExperimentError
 from rgbdpose.experiment import run_training
 from rgbdpose.inference import PoseModel, read_crop
+from rgbdpose.regression.registry import METHOD_NAMES, REGISTRY
 from test_experiment import SMALL
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def cache(tmp_path_factory):
+    return tmp_path_factory.mktemp("cache")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory, cache):
     out = tmp_path_factory.mktemp("run") / "r"
     cfg = load_config(REPO / "configs" / "default.yaml",
                       SMALL + ["methods=[dhog,gsgb,mkr,mkl-f,mkl-learned]", "report.figures=false",
-                               "report.tensorboard=false", f"data.cache_dir={tmp_path_factory.mktemp('cache')}",
-                               f"out={out}"])
+                               "report.tensorboard=false", f"data.cache_dir={cache}", f"out={out}"])
+    run_training(cfg, echo=lambda *_: None)
+    return out
+
+
+#: What makes a run of every registry method take seconds: few steps of the guarded descents
+#: (mkl-ard's larger step moves it off mkl-learned's solution, so its own state is what predicts),
+#: a small CNN, and only the fixed λ and bandwidths learned MKL learns by default.
+EVERY_METHOD = ["methods=[" + ",".join(METHOD_NAMES) + "]", "regression.learned.learn_alpha=false",
+                "regression.learned.learn_bandwidths=false", "regression.ard.steps=6", "regression.ard.lr=0.3",
+                "regression.depth_e2e.steps=3", "cnn.steps=10", "cnn.lr_grid=[0.003]", "cnn.input_size=32",
+                "features.n_keypoints=20", "report.weight_sweep_points=0", "report.figures=false",
+                "report.tensorboard=false", "threads=1"]
+
+
+@pytest.fixture(scope="module")
+def every_method_run(tmp_path_factory, cache):
+    """One tiny run with every method of the registry (the CNN, MKL-ARD, the depth branch, the nearest-pose baselines)."""
+    out = tmp_path_factory.mktemp("every") / "r"
+    cfg = load_config(REPO / "configs" / "default.yaml", SMALL + EVERY_METHOD + [f"data.cache_dir={cache}", f"out={out}"])
     run_training(cfg, echo=lambda *_: None)
     return out
 
@@ -146,3 +172,33 @@ def test_prediction_paths_resolve_from_any_folder(run, tmp_path, monkeypatch):
     assert rows and all(Path(r["path"]).is_absolute() for r in rows)
     for r in rows[:: max(1, len(rows) // 5)]:
         assert Path(r["path"] + "_crop.png").is_file(), r["path"]
+
+
+def test_every_registry_method_predicts_as_in_the_run(every_method_run):
+    run, table = every_method_run, _predictions(every_method_run)
+    keys = {m.key for m in REGISTRY}
+    assert {m for row in table.values() for m in row} == keys  # the run trained every method
+    # mkl-ard and the depth branch predict from their own state, not from mkl-learned's start
+    mug = [s for s in table if "/coffee_mug/" in s]
+    for key in ("MKL-ARD", "MKL-depth-e2e"):
+        assert _gap([table[s][key] for s in mug], [table[s]["MKL-learned"] for s in mug]) > 1.0, key
+    for category in ("coffee_mug", "food_box"):
+        model = PoseModel.load(run, category)
+        assert set(model.methods) == keys
+        stems = sorted(s for s in table if f"/{category}/" in s)
+        pred = model.predict_batch([read_crop(s) for s in stems])
+        for m in model.methods:
+            assert _gap(pred[m], [table[s][m] for s in stems]) < 1.5e-3, (category, m)
+
+
+def test_predict_py_reproduces_every_method(every_method_run, tmp_path):
+    run, table = every_method_run, _predictions(every_method_run)
+    out = tmp_path / "every.csv"
+    done = subprocess.run([sys.executable, str(REPO / "predict.py"), "--run", str(run), "--out", str(out), *sorted(table)],
+                          cwd=tmp_path, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-2000:]
+    rows = list(csv.DictReader(open(out)))
+    assert sorted(r["frame"] for r in rows) == sorted(table)
+    assert set(rows[0]) == {"frame", "category"} | {m.key for m in REGISTRY}
+    for key in (m.key for m in REGISTRY):
+        assert _gap([float(r[key]) for r in rows], [table[r["frame"]][key] for r in rows]) < 2e-3, key
