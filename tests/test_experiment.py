@@ -134,13 +134,21 @@ def test_metrics_are_written_once_and_do_not_depend_on_the_figures(cache_dir, tm
 def test_tensorboard_holds_metrics_learning_and_figures(first_run):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
-    ea = EventAccumulator(str(first_run / "tb"), size_guidance={"images": 0, "scalars": 0})
+    from rgbdpose.experiment.reporting import FIGURES_GROUP, tensorboard_run
+
+    # the run's events in a folder named for the run: tensorboard --logdir RUN/tb lists it by name
+    assert [p.name for p in (first_run / "tb").iterdir()] == [first_run.name]
+    ea = EventAccumulator(str(tensorboard_run(first_run)), size_guidance={"images": 0, "scalars": 0})
     ea.Reload()
     tags = ea.Tags()
     m = json.loads((first_run / "metrics.json").read_text())
     mean = ea.Scalars("hparam/MKL-F/mean")[0].value  # an HParams metric; the table is text
     assert mean == pytest.approx(m["methods"]["MKL-F"]["mean"], rel=1e-5)
     assert not [t for t in tags["scalars"] if t.startswith(("metrics/", "kernels/"))]  # no one-point cards
+    # every scalar is a curve, but for the HParams metrics (which the HParams tab reads from scalars)
+    for t in tags["scalars"]:
+        values = [e.value for e in ea.Scalars(t)]
+        assert t.startswith("hparam/") or (len(values) > 1 and len(set(values)) > 1), t
     assert {"headline/1_results/text_summary", "headline/2_accuracy_per_category/text_summary",
             "headline/3_weights_alpha_scales/text_summary", "kernels/stats/text_summary"} <= set(tags["tensors"])
     # the headline table sorts first among the text cards
@@ -153,16 +161,38 @@ def test_tensorboard_holds_metrics_learning_and_figures(first_run):
     prefix = learn[0][: -len("loss")]
     for name in ("eta_rgb", "log10_alpha", "log10_rgb_scale", "log10_depth_scale"):
         assert len(ea.Scalars(prefix + name)) == n, name
+    assert prefix + "eta_depth" not in tags["scalars"]  # 1 - eta_rgb: its mirror image is no second curve
     assert prefix + "lr" not in tags["scalars"]  # L-BFGS's constant step size is no curve
     # no chosen value that means nothing: dHOG has no visual scale, gsGB no depth scale
     assert not {"hparam/dHOG/rgb_scale", "hparam/gsGB/depth_scale"} & set(tags["scalars"])
     assert {"hparam/dHOG/depth_scale", "hparam/gsGB/rgb_scale"} <= set(tags["scalars"])
-    assert len(ea.Scalars(prefix + "rgb_search/rgb_scale")) >= 1
-    assert {"figures/per_category", "figures/pose_arrows"} <= set(tags["images"])
+    assert len(ea.Scalars(prefix + "rgb_search/rgb_scale")) >= 2
+    # the figures' group sorts first in the Time Series tab (a digit before the methods' capitals)
+    assert {f"{FIGURES_GROUP}/per_category", f"{FIGURES_GROUP}/pose_arrows"} <= set(tags["images"])
+    assert sorted([*tags["images"], *tags["scalars"]])[0].startswith(FIGURES_GROUP + "/")
+
+
+def test_constant_curves_are_left_out_when_only_eta_is_learned(cache_dir, tmp_path):
+    """The default learns η alone: λ and the scales are flat lines, so they are no cards (the chosen values are text)."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    from rgbdpose.experiment.reporting import tensorboard_run
+
+    out = tmp_path / "eta-only"
+    run_training(_cfg(cache_dir, out, ["methods=[gsgb,mkl-learned]", "regression.learned.learn_alpha=false",
+                                       "regression.learned.learn_bandwidths=false", "report.figures=false",
+                                       "report.projector=false", "report.weight_sweep_points=0"]), echo=lambda *_: None)
+    ea = EventAccumulator(str(tensorboard_run(out)), size_guidance={"scalars": 0})
+    ea.Reload()
+    curves = {t.split("/", 2)[2] for t in ea.Tags()["scalars"] if t.startswith("MKL-learned/")}
+    assert {"loss", "eta_rgb"} <= curves
+    assert not curves & {"eta_depth", "log10_alpha", "log10_rgb_scale", "log10_depth_scale", "lr"}
+    assert "headline/3_weights_alpha_scales/text_summary" in ea.Tags()["tensors"]  # the chosen λ and scales
 
 
 def test_guarded_histories_reach_tensorboard_beside_their_start(tmp_path):
-    """mkl-ard / mkl-depth-e2e histories: objective and monitor side by side, the mkl-learned start apart."""
+    """mkl-ard / mkl-depth-e2e histories: objective and monitor side by side, the mkl-learned start apart;
+    no mirror-image or flat curve, and the best and stopped steps as text."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from rgbdpose.experiment.reporting import log_history
@@ -173,11 +203,17 @@ def test_guarded_histories_reach_tensorboard_beside_their_start(tmp_path):
             "best_step": 1, "stopped_step": 2, "start": {"loss": [1.0, 0.9], "weights": [[0.5, 0.5], [0.4, 0.6]]}}
     with TensorBoardLogger(tmp_path / "tb") as tb:
         log_history(tb, hist, "MKL-ARD/duck", ("rgb", "depth"))
-    ea = EventAccumulator(str(tmp_path / "tb"), size_guidance={"scalars": 0})
+    ea = EventAccumulator(str(tmp_path / "tb"), size_guidance={"scalars": 0, "tensors": 0})
     ea.Reload()
+    tags = ea.Tags()
     assert [e.value for e in ea.Scalars("MKL-ARD/duck/monitor")] == pytest.approx(hist["monitor"])
-    assert len(ea.Scalars("MKL-ARD/duck/objective")) == 3 and ea.Scalars("MKL-ARD/duck/best_step")[0].value == 1
-    assert len(ea.Scalars("MKL-ARD/duck/start/loss")) == 2 and "MKL-ARD/duck/rgb_log_scales" in ea.Tags()["histograms"]
+    assert len(ea.Scalars("MKL-ARD/duck/objective")) == 3
+    assert [e.value for e in ea.Scalars("MKL-ARD/duck/eta_K")] == pytest.approx([0.5, 0.6, 0.7])
+    assert len(ea.Scalars("MKL-ARD/duck/start/loss")) == 2 and "MKL-ARD/duck/rgb_log_scales" in tags["histograms"]
+    assert not {"MKL-ARD/duck/eta_G", "MKL-ARD/duck/penalty", "MKL-ARD/duck/lr", "MKL-ARD/duck/best_step",
+                "MKL-ARD/duck/start/eta_depth"} & set(tags["scalars"])
+    (txt,) = ea.Tensors("MKL-ARD/duck/stopping/text_summary")
+    assert txt.tensor_proto.string_val[0].decode() == "best step 1, stopped at step 2, of 3 evaluations"
 
 
 def _hashes(run_dir: Path) -> dict:

@@ -357,7 +357,8 @@ def test_tensorboard_scalars_images_hparams(tmp_path):
     loss = ea.Scalars("mkl_learned/apple/loss")
     assert [e.step for e in loss] == [0, 1, 2]
     assert [e.value for e in loss] == pytest.approx([1.0, 0.5, 0.25])
-    assert [e.value for e in ea.Scalars("mkl_learned/apple/eta_depth")] == pytest.approx([0.5, 0.4, 0.3])
+    assert [e.value for e in ea.Scalars("mkl_learned/apple/eta_rgb")] == pytest.approx([0.5, 0.6, 0.7])
+    assert "mkl_learned/apple/eta_depth" not in tags["scalars"]  # 1 - eta_rgb, a mirror image
 
     assert "figures/sweep" in tags["images"] and "figures/inline" in tags["images"]
     (im,) = ea.Images("figures/sweep")
@@ -433,8 +434,11 @@ def test_tensorboard_hparams_of_two_differing_runs_have_the_same_columns(tmp_pat
     assert set(a) == set(b) and {"methods", "normalize", "gb_dim", "set_kernel", "seed"} <= set(a)
     assert {k: a[k].WhichOneof("kind") for k in a} == {k: b[k].WhichOneof("kind") for k in b}
     assert experiments["a"] == experiments["b"]
-    assert (a["gb_dim"].string_value, b["gb_dim"].string_value) == ("100", "auto")
-    assert (a["dhog_pose_prior"].string_value, b["dhog_pose_prior"].string_value) == ("False", "None")
+    # numbers where the setting is one (auto is 0), a bool where it is one (null follows pose_prior)
+    assert (a["gb_dim"].number_value, b["gb_dim"].number_value, a["dhog_dim"].number_value) == (100, 0, 75)
+    assert (a["dhog_pose_prior"].bool_value, b["dhog_pose_prior"].bool_value) == (False, True)
+    assert {h: t for h, t in experiments["a"] if h in ("gb_dim", "dhog_dim", "alpha", "seed", "dhog_pose_prior")} == {
+        "gb_dim": 3, "dhog_dim": 3, "alpha": 3, "seed": 3, "dhog_pose_prior": 2}  # DATA_TYPE_FLOAT64, DATA_TYPE_BOOL
     assert (a["methods"].string_value, b["methods"].string_value) == ("dhog,gsgb,mkr,mkl-f,mkl-m,mkl-learned,mkl-select", "mkr")
     assert (a["seed"].number_value, b["seed"].number_value) == (0, 3)
 

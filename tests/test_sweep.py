@@ -18,6 +18,7 @@ import yaml
 
 import rgbdpose.experiment
 from rgbdpose import cli
+from rgbdpose.experiment.reporting import tensorboard_run
 from tests.cli_helpers import SMALL, assert_user_error
 
 REPO = Path(__file__).resolve().parent.parent
@@ -83,19 +84,21 @@ def test_two_run_sweep_makes_two_run_folders_that_differ_in_the_swept_setting(sw
         assert cfg["kernels"]["normalize"] == value
         assert Path(cfg["out"]) == Path("sweep") / f"kernels.normalize={value}"  # out is the run's own folder
         assert f"kernels.normalize={value}" in yaml.safe_load((run / ".hydra" / "overrides.yaml").read_text())
-        assert hparams(run / "tb")["normalize"] == value  # one TensorBoard root: sweep/
+        # one TensorBoard root: sweep/; the run's events in a folder named for it
+        assert [d.name for d in (run / "tb").iterdir()] == [run.name]
+        assert hparams(tensorboard_run(run))["normalize"] == value
     cos, none = root / "kernels.normalize=cosine", root / "kernels.normalize=none"
     # every run logs the same hparam columns (TensorBoard takes them from the first run it reads),
     # the swept one first and marked as differing (the dashboard shows it); metric columns only
     # of the sweep's methods
     for run in (cos, none):
-        exp = experiment(run / "tb")
+        exp = experiment(tensorboard_run(run))
         assert exp.hparam_infos[0].name == "normalize" and exp.hparam_infos[0].differs
         assert [h.name for h in exp.hparam_infos if h.differs] == ["normalize"]
         assert {m.name.tag.split("/")[1] for m in exp.metric_infos} == {"dHOG", "gsGB", "MKR"}
         assert [m.name.tag for m in exp.metric_infos][:3] == ["hparam/dHOG/mean", "hparam/gsGB/mean", "hparam/MKR/mean"]
-    assert experiment(cos / "tb") == experiment(none / "tb")
-    assert list(hparams(cos / "tb")) == list(hparams(none / "tb"))
+    assert experiment(tensorboard_run(cos)) == experiment(tensorboard_run(none))
+    assert list(hparams(tensorboard_run(cos))) == list(hparams(tensorboard_run(none)))
     a, b = means(cos), means(none)
     assert a["dHOG"] == b["dHOG"]  # the depth kernel alone is the same kernel under both settings
     assert a["MKR"] != b["MKR"]  # the combination is not

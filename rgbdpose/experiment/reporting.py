@@ -15,7 +15,19 @@ from rgbdpose.regression.registry import ARROW_RGB, ARROW_RGBD, REGISTRY, by_key
 
 from .results import GroupResult
 
-__all__ = ["write_reports", "hparams", "hparam_names", "selected_hparams", "metric_columns"]
+__all__ = ["write_reports", "tensorboard_run", "FIGURES_GROUP", "hparams", "hparam_names", "selected_hparams", "metric_columns"]
+
+
+#: The figures' tag prefix: Time Series sorts its groups by tag, a digit before any letter, so the
+#: results' figures come first in the view TensorBoard opens on (before the learning curves).
+FIGURES_GROUP = "0_figures"
+
+
+def tensorboard_run(run_dir: Path) -> Path:
+    """The folder of a run's TensorBoard events, ``RUN/tb/<RUN's name>``: ``tensorboard --logdir RUN/tb``
+    lists the run under its own name (events directly in the root would be the run ``.``)."""
+    run_dir = Path(run_dir).resolve()
+    return run_dir / "tb" / run_dir.name
 
 
 def write_reports(run_dir: Path, results: list[GroupResult], metrics: dict, cfg: Config,
@@ -35,31 +47,41 @@ def write_reports(run_dir: Path, results: list[GroupResult], metrics: dict, cfg:
         return
     figs = _make_figures(run_dir / "figures", results, metrics, cfg, test_ds) if cfg.report.figures else {}
     if cfg.report.tensorboard:
-        _log_tensorboard(run_dir / "tb", results, metrics, cfg, train_ds, figs, sweep)
-    echo(f"results in {run_dir}: metrics.json, predictions.csv, models/, figures/, tb/")
+        _log_tensorboard(tensorboard_run(run_dir), results, metrics, cfg, train_ds, figs, sweep)
+    echo(f"results in {run_dir}: metrics.json, predictions.csv, models/, figures/, tb/"
+         + (f" (tensorboard --logdir {run_dir / 'tb'})" if cfg.report.tensorboard else ""))
 
 
-#: The hparams every run logs: name -> (config path, how the value is logged).
+def _dim(v) -> int:
+    """An embedding dimension as a number: ``auto`` is 0 (no embedding has 0 dimensions)."""
+    return 0 if v == "auto" else int(v)
+
+
+#: The hparams every run logs: name -> (config path, how the value is logged), each of one type, a
+#: number where the setting is one (the HParams tab filters a number by a range, a string by its values).
 _HPARAMS: dict[str, tuple[str, Callable]] = {
     "methods": ("methods", lambda v: ",".join(v)),
     "normalize": ("kernels.normalize", str),
     "heldout": ("regression.heldout", str),
     "alpha": ("regression.alpha", float),
     "pose_prior": ("embedding.pose_prior", bool),
-    "gb_dim": ("embedding.gb_dim", str),
-    "dhog_dim": ("embedding.dhog_dim", str),
+    "gb_dim": ("embedding.gb_dim", _dim),
+    "dhog_dim": ("embedding.dhog_dim", _dim),
     "knn": ("embedding.knn", str),
     "set_kernel": ("kernels.set_kernel", str),
     "rff_frequencies": ("kernels.rff_frequencies", int),
     "tuning": ("regression.tuning", str),
     "train_rows": ("kernels.train_rows", str),
     "depth_features": ("kernels.depth_features", str),
-    "dhog_pose_prior": ("embedding.dhog_pose_prior", str),
+    "dhog_pose_prior": ("embedding.dhog_pose_prior", bool),  # null follows pose_prior: resolved in hparams()
     "model_level": ("data.model_level", str),
     "rgb_degradation": ("data.turntable.rgb_degradation", str),
     "turntable_variant": ("data.turntable.variant", str),
     "seed": ("seed", int),
 }
+#: What a single run ticks in the HParams tab, which shows the first five (marked as differing, they
+#: come first): the settings that change a result most.
+_HEADLINE_HPARAMS = ("methods", "normalize", "heldout", "gb_dim", "dhog_dim")
 
 
 def _select(tree: dict, path: str, default=None):
@@ -76,14 +98,16 @@ def hparams(cfg: Config, swept: Sequence[str] = ()) -> dict:
 
     TensorBoard's HParams dashboard takes its columns, with their types, from the first run it
     reads, so every run logs this one fixed list, whatever it sweeps, with a value for each key.
-    A setting that may be a number or a word (``gb_dim``: 100 or ``"auto"``; ``dhog_pose_prior``:
-    a bool or None) is always logged as a string, so that its column has one type.
+    Each column has one type: ``gb_dim`` and ``dhog_dim`` are numbers (``auto`` is 0),
+    ``dhog_pose_prior`` a bool (null, which follows ``pose_prior``, is logged as ``pose_prior``).
 
     ``swept``: the config paths a sweep varies (``kernels.normalize``), which come first, in
     that order (the dashboard shows the first columns); a swept path outside the fixed list is
     added under its dotted path, as a string (``embedding.n_neighbors``).
     """
     values = to_container(cfg)
+    if _select(values, "embedding.dhog_pose_prior") is None:
+        values["embedding"]["dhog_pose_prior"] = _select(values, "embedding.pose_prior")
     by_path = {path: name for name, (path, _) in _HPARAMS.items()}
     out = {}
     for path in swept:
@@ -173,11 +197,11 @@ def _log_tensorboard(tb_dir: Path, results, metrics, cfg, train_ds, figs: dict, 
             for key, hist in r.histories.items():
                 log_history(tb, hist, f"{key}/{r.group}", _kernel_names(key))
         for tag, path in figs.items():
-            tb.log_figure(f"figures/{tag}", path)
+            tb.log_figure(f"{FIGURES_GROUP}/{tag}", path)
         hm = {f"hparam/{k}/{stat}": v[stat] for k, v in metrics["methods"].items() for stat in ("mean", "median")}
-        # the keys that vary are ticked: a sweep's swept keys; a single run's methods (nothing varies)
+        # the dashboard ticks five keys, the differing first: a sweep's swept keys; a single run's headline settings
         tb.log_hparams(hparams(cfg, swept), {**hm, **selected_hparams(metrics)},
-                       columns=metric_columns(methods), differs=hparam_names(swept) if swept else ["methods"])
+                       columns=metric_columns(methods), differs=hparam_names(swept) if swept else list(_HEADLINE_HPARAMS))
         stats = metrics.get("kernel_stats") or {}
         if stats:  # train/test scale or mismatch shows as a gap between the pairs
             rows = [f"| {group} | {kernel} | {st['mean']:.4g} | {st['std']:.4g} |"

@@ -36,15 +36,22 @@ def _hparam_value(v: Any) -> int | float | str | bool:
     return str(v)
 
 
-def _mark_differs(exp, names: set[str]) -> None:
-    """Set ``differs`` on those hparams of an experiment summary (in place)."""
-    from tensorboard.plugins.hparams import plugin_data_pb2
+def _retype(exp, ssi, differs: set[str], bools: set[str]) -> None:
+    """Set ``differs`` on those hparams of an experiment summary, and make the ``bools`` booleans
+    (torch's summary writes a bool as the number 0 or 1), in place."""
+    from tensorboard.plugins.hparams import api_pb2, plugin_data_pb2
 
     value = exp.value[0]
     data = plugin_data_pb2.HParamsPluginData.FromString(value.metadata.plugin_data.content)
     for info in data.experiment.hparam_infos:
-        if info.name in names:
-            info.differs = True
+        info.differs = info.differs or info.name in differs
+        if info.name in bools:
+            info.type = api_pb2.DATA_TYPE_BOOL
+    value.metadata.plugin_data.content = data.SerializeToString()
+    value = ssi.value[0]
+    data = plugin_data_pb2.HParamsPluginData.FromString(value.metadata.plugin_data.content)
+    for name in bools:
+        data.session_start_info.hparams[name].bool_value = bool(data.session_start_info.hparams[name].number_value)
     value.metadata.plugin_data.content = data.SerializeToString()
 
 
@@ -72,6 +79,5 @@ def hparams_summaries(hparams: Mapping[str, Any], metrics: Mapping[str, Any], co
     unknown = set(differs) - set(hp)
     if unknown:
         raise ValueError(f"expected differs among the hparams, got {sorted(unknown)}")
-    if differs:
-        _mark_differs(exp, set(differs))
+    _retype(exp, ssi, set(differs), {k for k, v in hp.items() if isinstance(v, bool)})
     return flat, (exp, ssi, sei)

@@ -11,9 +11,10 @@ Tags written (``<m>`` is a method key such as ``MKL-F``):
   ``per_category=True`` also ``per_category/<m>/<cat>`` (the per-category mean).
 - ``metrics/collapse`` (text), when the metrics have a ``collapse`` section: the number of
   collapsed fused methods (``n_flagged``) and the collapse-guard line of the printed table.
-- ``<tag>/loss``, ``<tag>/eta_<kernel>``, ``<tag>/log10_alpha``, ``<tag>/log10_<kernel>_scale``
-  and ``<tag>/lr`` (only where it changes) per step, and ``<tag>/rgb_search/{rgb_scale,loss,grad_u}`` per evaluation of the
-  visual-scale search, from a learned-MKL history.
+- ``<tag>/loss``, ``<tag>/eta_<kernel>`` (``eta_rgb`` alone of two weights on the simplex),
+  ``<tag>/log10_alpha``, ``<tag>/log10_<kernel>_scale`` and ``<tag>/lr`` per step, and
+  ``<tag>/rgb_search/{rgb_scale,loss,grad_u}`` per evaluation of the visual-scale search, from a
+  learned-MKL history: each only where it changes (a constant is no curve).
 - any image tag given to :meth:`TensorBoardLogger.log_figure`.
 - the hparams plugin session (hyperparameters and ``hparam/...`` metrics), in this same run.
 - the embedding projector: ``projector_config.pbtxt`` and, per embedding,
@@ -36,6 +37,7 @@ from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
 
 from .charts import history_arrays, weight_names
+from .learning_curves import is_curve
 from .hparams import flatten_metrics, hparams_summaries
 from .run_tables import choices_table, per_category_table
 from .table import format_collapse, format_markdown_table, load_metrics
@@ -153,10 +155,12 @@ class TensorBoardLogger:
     ) -> None:
         """Log a learned-MKL history: every learned quantity as a curve over the steps.
 
-        Tags: ``<tag>/loss``, ``<tag>/eta_<kernel>`` (the weights), ``<tag>/log10_alpha`` (the
-        ridge λ, ``alpha``), ``<tag>/log10_<kernel>_scale`` (the bandwidths, ``scales``; both span
-        decades, so log10), ``<tag>/lr`` where it changes, each at steps 0..S−1; and, per evaluation of the visual-scale search (``rgb_search``),
-        ``<tag>/rgb_search/rgb_scale``, ``.../loss`` and ``.../grad_u`` at steps 0..E−1.
+        Tags: ``<tag>/loss``, ``<tag>/eta_<kernel>`` (the weights; of two on the simplex only the
+        first, the second being its mirror image), ``<tag>/log10_alpha`` (the ridge λ, ``alpha``),
+        ``<tag>/log10_<kernel>_scale`` (the bandwidths, ``scales``; both span decades, so log10),
+        ``<tag>/lr``, each at steps 0..S−1; and, per evaluation of the visual-scale search
+        (``rgb_search``), ``<tag>/rgb_search/rgb_scale``, ``.../loss`` and ``.../grad_u`` at steps
+        0..E−1. A value that never changes (λ when it is not learned) is left out: no flat cards.
 
         Args:
             history: ``{"loss": [L], "weights": [[K], ...], "alpha": [λ], "scales": [[K], ...],
@@ -176,37 +180,30 @@ class TensorBoardLogger:
         loss, weights = history_arrays(history)
         n = max((len(history.get(k) or ()) for k in ("loss", "weights", "alpha", "lr", "scales")), default=0)
         stride = 1 if max_points is None or n <= max_points else -(-n // (max_points - 1))
-
-        steps: dict[int, list] = {}  # step -> its values, written as one event a step (below)
-
-        def add(name, value, step):
-            if step % stride == 0 or step == n - 1:
-                steps.setdefault(step, []).append(Summary.Value(tag=name, simple_value=value))
-
+        series: dict[str, dict[int, float]] = {}  # tag -> {step: value}
         if loss is not None:
-            for s, v in enumerate(loss):
-                add(f"{tag}/loss", float(v), s)
+            series[f"{tag}/loss"] = dict(enumerate(map(float, loss)))
         if weights is not None:
             names = weight_names(weights.shape[1], kernel_names)
-            for s, row in enumerate(weights):
-                for nm, v in zip(names, row):
-                    add(f"{tag}/eta_{nm}", float(v), s)
-        for s, v in enumerate(history.get("alpha") or ()):
-            if v is not None:
-                add(f"{tag}/log10_alpha", _log10(v), s)
-        lrs = [v for v in (history.get("lr") or ()) if v is not None]
-        if len(set(lrs)) > 1:  # a constant learning rate (L-BFGS's 1.0) is no curve
-            for s, v in enumerate(history.get("lr") or ()):
-                if v is not None:
-                    add(f"{tag}/lr", float(v), s)
+            # two weights on the simplex mirror each other (η_depth = 1 − η_rgb): the first is the curve
+            keep = 1 if weights.shape[1] == 2 and np.allclose(weights.sum(axis=1), 1.0, atol=1e-6) else len(names)
+            for j, nm in enumerate(names[:keep]):
+                series[f"{tag}/eta_{nm}"] = dict(enumerate(map(float, weights[:, j])))
+        series[f"{tag}/log10_alpha"] = {s: _log10(v) for s, v in enumerate(history.get("alpha") or ()) if v is not None}
+        series[f"{tag}/lr"] = {s: float(v) for s, v in enumerate(history.get("lr") or ()) if v is not None}
         scales = history.get("scales")
         if scales:
             rows = np.asarray(scales, dtype=np.float64)
             rows = rows[:, None] if rows.ndim == 1 else rows
-            names = weight_names(rows.shape[1], kernel_names)
-            for s, row in enumerate(rows):
-                for nm, v in zip(names, row):
-                    add(f"{tag}/log10_{nm}_scale", _log10(v), s)
+            for j, nm in enumerate(weight_names(rows.shape[1], kernel_names)):
+                series[f"{tag}/log10_{nm}_scale"] = {s: _log10(v) for s, v in enumerate(rows[:, j])}
+        steps: dict[int, list] = {}  # step -> its values, written as one event a step (below)
+        for name, curve in series.items():
+            if not is_curve(curve.values()):
+                continue  # a value that never changes (λ when it is not learned, L-BFGS's lr) is no curve
+            for step, value in curve.items():
+                if step % stride == 0 or step == n - 1:
+                    steps.setdefault(step, []).append(Summary.Value(tag=name, simple_value=value))
         # One event per step holding every curve's value at it (the Summary proto holds several
         # tagged values; TensorBoard reads each tag as its own scalar curve, as from add_scalar):
         # a seventh of add_scalar's events and of its per-call work, which was most of the
@@ -214,10 +211,12 @@ class TensorBoardLogger:
         writer = self.writer._get_file_writer()
         for step in sorted(steps):
             writer.add_summary(Summary(value=steps[step]), step)
-        for s, e in enumerate(history.get("rgb_search") or ()):
-            for k in ("rgb_scale", "loss", "grad_u"):
-                if e.get(k) is not None:
-                    self.writer.add_scalar(f"{tag}/rgb_search/{k}", float(e[k]), s)  # a few points: all
+        search = history.get("rgb_search") or ()
+        for k in ("rgb_scale", "loss", "grad_u"):
+            curve = [float(e[k]) for e in search if e.get(k) is not None]
+            if is_curve(curve):  # a few points: all
+                for s, v in enumerate(curve):
+                    self.writer.add_scalar(f"{tag}/rgb_search/{k}", v, s)
 
     # -- images --------------------------------------------------------------------------------
     def log_figure(
