@@ -26,6 +26,7 @@ from .camera import Camera, camera_for
 from .objects import CATEGORY_SYMMETRY, DEFAULT_CATEGORIES, ObjectSpec, Part, make_instance
 from .occluders import Occluders, occluder_candidates
 from .sensor import SensorNoise, apply_sensor_model, linearize_depth_buffer
+from .window import crop_box, crop_fits, full_window, silhouette_points, window_for
 
 # The scene description (objects, camera, occluders) is re-exported with the renderer.
 __all__ = [
@@ -90,6 +91,7 @@ class SceneRenderer:
         _plain_texture(self._white)
         self.object_ids: list[int] = []
         self.spec: ObjectSpec | None = None
+        self._silhouette = np.zeros((0, 3))  # the loaded object's silhouette bound (window.silhouette_points)
 
     def close(self) -> None:
         try:
@@ -155,6 +157,7 @@ class SceneRenderer:
         self.load_table()
         self.object_ids = [self._body(part) for part in spec.parts]
         self.spec = spec
+        self._silhouette = np.concatenate([silhouette_points(part) for part in spec.parts])
 
     def add_part(self, part: Part) -> int:
         """Add a world-frame part (an occluder) to the scene; returns its body id."""
@@ -228,7 +231,8 @@ class SceneRenderer:
                     noise: SensorNoise, margin_frac: float = 0.08, margin_px: int = 4,
                     rgb_noise: float = 2.0, light_jitter: bool = True, flat: bool = False, occluders: Sequence[Part] = (),
                     coverage: tuple[float, float] = (0.0, 1.0),
-                    rgb_model: Callable[[np.ndarray, tuple[int, int]], np.ndarray] | None = None) -> dict:
+                    rgb_model: Callable[[np.ndarray, tuple[int, int]], np.ndarray] | None = None,
+                    window: str = "box") -> dict:
         """Render the loaded object at a world yaw and crop around its mask.
 
         The crop is always taken around the unoccluded object, so an occluder changes the
@@ -245,6 +249,9 @@ class SceneRenderer:
             coverage: (lo, hi) accepted hidden fraction.
             rgb_model: ``f(rgb float (H, W, 3) in [0, 1], loc) -> uint8 (H, W, 3)``, the
                 colour camera; None = add ``rgb_noise`` and round (the clean set).
+            window: the window rasterised, one of :data:`rgbdpose.data.window.RENDER_WINDOWS`
+                (box: the projected bounding box, padded; crop: the crop's own window; full:
+                the whole frame).
 
         Returns:
             dict with ``rgb`` uint8 (H, W, 3), ``depth`` uint16 (H, W) mm,
@@ -255,48 +262,23 @@ class SceneRenderer:
         if self.spec is None:
             raise RuntimeError("load_object() first")
         self.set_yaw(yaw_world_deg)
-        c = math.cos(math.radians(yaw_world_deg))
-        s = math.sin(math.radians(yaw_world_deg))
-        rz = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-        uv = cam.project(self.spec.corners @ rz.T)
-        pad = 6
-        x0 = max(1, int(math.floor(uv[:, 0].min())) - pad)
-        y0 = max(1, int(math.floor(uv[:, 1].min())) - pad)
-        x1 = min(cam.width, int(math.ceil(uv[:, 0].max())) + pad)
-        y1 = min(cam.height, int(math.ceil(uv[:, 1].max())) + pad)
-        # Per-frame light: direction from the camera's side, jittered; intensity jittered.
-        if flat:
-            light = dict(lightDirection=[0.0, 0.0, 1.0], lightColor=[1, 1, 1], lightDistance=2.0,
-                         lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0)
-        elif light_jitter:
-            az = math.radians(rng.uniform(-70, 70))
-            el = math.radians(rng.uniform(30, 75))
-            gain = rng.uniform(0.8, 1.1)
-            light = dict(
-                lightDirection=[math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)],
-                lightColor=[gain, gain, gain * rng.uniform(0.9, 1.0)],
-                lightDistance=2.0,
-                lightAmbientCoeff=float(rng.uniform(0.35, 0.55)),
-                lightDiffuseCoeff=float(rng.uniform(0.45, 0.65)),
-                lightSpecularCoeff=float(rng.uniform(0.02, 0.12)),
-            )
-        else:
-            light = dict(lightDirection=[0.6, 0.3, 0.75], lightColor=[1, 1, 1], lightDistance=2.0,
-                         lightAmbientCoeff=0.45, lightDiffuseCoeff=0.55, lightSpecularCoeff=0.05)
-        window = (cam, x0, y0, x1 - x0 + 1, y1 - y0 + 1, light)
-        rgb, z, mask = self.render_window(*window)
-        rows, cols = np.nonzero(mask)
-        if rows.size == 0:
+        light = _frame_light(rng, flat, light_jitter)
+        win = window_for(window, cam, self.spec.corners, self._silhouette, yaw_world_deg, margin_frac, margin_px)
+        rgb, z, mask = self.render_window(cam, *win, light)
+        if not mask.any():
             raise RuntimeError(f"object {self.spec.category}_{self.spec.instance} is not visible")
-        bh, bw = rows.max() - rows.min() + 1, cols.max() - cols.min() + 1
-        m = max(margin_px, int(round(margin_frac * max(bh, bw))))
-        r0, r1 = max(0, rows.min() - m), min(mask.shape[0], rows.max() + m + 1)
-        c0, c1 = max(0, cols.min() - m), min(mask.shape[1], cols.max() + m + 1)
+        box = crop_box(mask, margin_frac, margin_px)
+        if window == "crop" and not crop_fits(box, win, cam):  # the bound missed: the full frame is exact
+            win = full_window(cam)
+            rgb, z, mask = self.render_window(cam, *win, light)
+            box = crop_box(mask, margin_frac, margin_px)
+        r0, r1, c0, c1 = max(0, box[0]), min(mask.shape[0], box[1]), max(0, box[2]), min(mask.shape[1], box[3])
+        x0, y0 = win[0], win[1]
         hidden = 0.0
         for part in occluders:
             bid = self.add_part(part)
             try:
-                rgb_o, z_o, mask_o = self.render_window(*window)
+                rgb_o, z_o, mask_o = self.render_window(cam, *win, light)
             finally:
                 self.remove_body(bid)
             frac = 1.0 - mask_o[r0:r1, c0:c1].sum() / mask[r0:r1, c0:c1].sum()
@@ -313,6 +295,28 @@ class SceneRenderer:
             rgb8 = rgb_model(rgb, loc)
         return dict(rgb=rgb8, depth=depth, mask=(mask * 255).astype(np.uint8), loc=loc, depth_clean=z,
                     coverage=hidden)
+
+
+def _frame_light(rng: np.random.Generator, flat: bool, jitter: bool) -> dict:
+    """A frame's light: ambient alone (``flat``), or from the camera's side with direction and
+    intensity drawn from ``rng`` (``jitter``), or fixed."""
+    if flat:
+        return dict(lightDirection=[0.0, 0.0, 1.0], lightColor=[1, 1, 1], lightDistance=2.0,
+                    lightAmbientCoeff=1.0, lightDiffuseCoeff=0.0, lightSpecularCoeff=0.0)
+    if jitter:
+        az = math.radians(rng.uniform(-70, 70))
+        el = math.radians(rng.uniform(30, 75))
+        gain = rng.uniform(0.8, 1.1)
+        return dict(
+            lightDirection=[math.cos(el) * math.cos(az), math.cos(el) * math.sin(az), math.sin(el)],
+            lightColor=[gain, gain, gain * rng.uniform(0.9, 1.0)],
+            lightDistance=2.0,
+            lightAmbientCoeff=float(rng.uniform(0.35, 0.55)),
+            lightDiffuseCoeff=float(rng.uniform(0.45, 0.65)),
+            lightSpecularCoeff=float(rng.uniform(0.02, 0.12)),
+        )
+    return dict(lightDirection=[0.6, 0.3, 0.75], lightColor=[1, 1, 1], lightDistance=2.0,
+                lightAmbientCoeff=0.45, lightDiffuseCoeff=0.55, lightSpecularCoeff=0.05)
 
 
 def render_plane_depth(distance_m: float, size: tuple[int, int] = (64, 64), noise: SensorNoise = SensorNoise(),

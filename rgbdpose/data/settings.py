@@ -11,7 +11,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Literal, Optional, Tuple
 
-from rgbdpose.data.turntable_settings import RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings, variant_settings
+from rgbdpose.data.turntable_settings import (RENDER_WINDOWS, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
+                                              variant_settings)
 from rgbdpose.settings import positive_int, setting, validate
 
 _RENDER = TurntableSettings()
@@ -46,13 +47,20 @@ class EmbeddedSetSettings:
     #: shapes, one colour each), by painted stripes only (solids of revolution), or by both.
     #: Each is rendered and cached as a separate set.
     variant: Literal[TURNTABLE_VARIANTS] = "default"
+    #: The pixel window the renderer rasterises a frame (docs/data.md). box: the projected
+    #: bounding box of the turned object, padded by 6 px, the crop cut inside it (every set so
+    #: far); crop: the crop's own window, bounded from the parts' geometry, so the crop is the one
+    #: the full frame gives, with fewer pixels drawn than box; full: the whole 640×480 frame, the
+    #: slow reference. crop and full are rendered and cached as separate sets.
+    render_window: Literal[RENDER_WINDOWS] = _RENDER.render_window
 
     def __post_init__(self) -> None:
         validate(self, "data.turntable")
 
     def render_settings(self) -> TurntableSettings:
         """The renderer's settings of this choice (everything else at the renderer's defaults)."""
-        kw = {k: getattr(self, k) for k in ("instances_per_category", "views_per_video", "seed", "rgb_degradation")}
+        kw = {k: getattr(self, k) for k in ("instances_per_category", "views_per_video", "seed", "rgb_degradation",
+                                            "render_window")}
         cats = None if self.categories is None else tuple(self.categories)
         return variant_settings(TurntableSettings(**kw), self.variant, cats)
 

@@ -48,6 +48,7 @@ import shutil
 import sys
 import time
 import zlib
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -62,7 +63,7 @@ from .turntable_settings import (HARD_OVERRIDES, RENDERER_VERSION, RGB_DEGRADATI
 
 # The settings and the contact sheets are re-exported, so this module is the set's one entry point.
 __all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "TURNTABLE_VARIANTS", "hard_variant",
-           "ensure_turntable", "render_turntable", "write_contact_sheet", "write_comparison_sheet", "dataset_dir"]
+           "ensure_turntable", "render_turntable", "render_frames", "write_contact_sheet", "write_comparison_sheet", "dataset_dir"]
 
 
 def dataset_dir(cache_dir: str | os.PathLike, settings: TurntableSettings) -> Path:
@@ -85,21 +86,31 @@ def _save_png(arr: np.ndarray, path: Path) -> None:
     Image.fromarray(arr).save(path, format="PNG", compress_level=1)
 
 
-def _render_task(args) -> tuple[int, dict[str, float]]:
-    """Render every view of one (category, instance, video) into ``root``."""
-    settings_dict, category, instance, video, root = args
-    st = TurntableSettings.from_dict(settings_dict)
-    r = _RENDERER
-    if r is None:  # in-process use
-        _worker_init(st.supersample, st.shadows)
+def render_frames(settings: TurntableSettings, category: str, instance: int, video: int,
+                  frames: Sequence[int] | None = None, renderer: SceneRenderer | None = None
+                  ) -> Iterator[tuple[int, float, dict]]:
+    """Render the views of one (category, instance, video), as the set holds them.
+
+    Args:
+        settings: what to render.
+        category, instance, video: which recording.
+        frames: the frame numbers to render (default every annotated one); each frame's
+            randomness is its own, so a subset renders the same bytes as the whole video.
+        renderer: a renderer to reuse (default the worker's own).
+
+    Yields:
+        ``(frame, pose, res)``: ``res`` is :meth:`SceneRenderer.render_crop`'s dict.
+    """
+    st = settings
+    r = renderer
+    if r is None:
+        if _RENDERER is None:  # in-process use
+            _worker_init(st.supersample, st.shadows)
         r = _RENDERER
     spec = make_instance(category, instance, st.seed, textureless=st.textureless)
     r.load_object(spec)
     cam = st.camera(category, instance, video)
     noise = st.sensor()
-    name = f"{category}_{instance}"
-    out = Path(root) / category / name
-    out.mkdir(parents=True, exist_ok=True)
     cat_key = zlib.crc32(category.encode())
     kinect = st.rgb_degradation == "kinect"
     if kinect:
@@ -109,8 +120,9 @@ def _render_task(args) -> tuple[int, dict[str, float]]:
             g = st.recording_noise_gain(category, instance, video)
             colour_camera = dataclasses.replace(colour_camera, shot_noise=colour_camera.shot_noise * g,
                                                 read_noise=colour_camera.read_noise * g)
-    hidden = {}
     for frame, pose in st.poses(category, instance, video):
+        if frames is not None and frame not in frames:
+            continue
         rng = np.random.default_rng([st.seed, cat_key, instance, video, frame])
         extra = {}
         if kinect:
@@ -127,7 +139,20 @@ def _render_task(args) -> tuple[int, dict[str, float]]:
             extra = dict(rgb_model=camera_model, occluders=occluder_candidates(spec, cam, st.occluders, occ_rng),
                          coverage=(st.occluders.coverage_min, st.occluders.coverage_max))
         res = r.render_crop(cam, spec.ref_yaw_deg + pose, rng, noise=noise, margin_frac=st.crop_margin_frac,
-                            margin_px=st.crop_margin_px, rgb_noise=st.rgb_noise, flat=st.flat_shading, **extra)
+                            margin_px=st.crop_margin_px, rgb_noise=st.rgb_noise, flat=st.flat_shading,
+                            window=st.render_window, **extra)
+        yield frame, pose, res
+
+
+def _render_task(args) -> tuple[int, dict[str, float]]:
+    """Render every view of one (category, instance, video) into ``root``."""
+    settings_dict, category, instance, video, root = args
+    st = TurntableSettings.from_dict(settings_dict)
+    name = f"{category}_{instance}"
+    out = Path(root) / category / name
+    out.mkdir(parents=True, exist_ok=True)
+    hidden = {}
+    for frame, pose, res in render_frames(st, category, instance, video):
         stem = out / f"{name}_{video}_{frame}"
         if res["coverage"] > 0:
             hidden[stem.name] = round(res["coverage"], 4)

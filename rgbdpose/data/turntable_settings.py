@@ -21,8 +21,9 @@ from .colour_camera import KinectRGB, recording_gains
 from .objects import CATEGORY_SYMMETRY, DEFAULT_CATEGORIES, STRIPED_CATEGORIES
 from .occluders import Occluders
 from .sensor import SensorNoise
+from .window import RENDER_WINDOWS
 
-__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "TURNTABLE_VARIANTS", "HARD_KINECT_RGB",
+__all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "RENDER_WINDOWS", "TURNTABLE_VARIANTS", "HARD_KINECT_RGB",
            "HARD_OVERRIDES", "hard_variant", "CONTROLLED_VARIANTS", "ASYMMETRIC_CATEGORIES", "variant_settings"]
 
 #: Bump when the renderer's output changes for the same settings (it is part of the cache key).
@@ -37,6 +38,9 @@ _DEGRADATION_FIELDS = ("rgb_degradation", "kinect_rgb", "occluders")
 #: Settings that only the "hard" variant moves, with their defaults: left out of ``to_dict`` (the
 #: cache key, settings.json) while at the default, so the clean and kinect sets keep their keys.
 _VARIANT_FIELDS = {"textureless": False, "video_noise_ev": 0.0, "flat_shading": False}
+#: Settings of how the renderer works, left out of ``to_dict`` while at the default, so the sets
+#: rendered before them keep their keys.
+_RENDER_FIELDS = {"render_window": "box"}
 _SENSOR = SensorNoise()
 
 
@@ -72,6 +76,9 @@ class TurntableSettings:
         video_noise_ev: (kinect only) half-range, in EV, of a per-video gain 2**U(±ev) of the
             colour camera's noise: shot-noise variance and read-noise std × gain, as an analog
             gain does; 0 = the same noise in every video.
+        render_window: the pixel window rasterised a frame (:mod:`rgbdpose.data.window`): box
+            (the projected bounding box, padded), crop (the crop's own window), full (the
+            whole frame, the reference).
     """
 
     categories: tuple[str, ...] = DEFAULT_CATEGORIES
@@ -112,6 +119,7 @@ class TurntableSettings:
     textureless: bool = False
     video_noise_ev: float = 0.0
     flat_shading: bool = False
+    render_window: str = "box"
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.categories if c not in CATEGORY_SYMMETRY]
@@ -127,6 +135,8 @@ class TurntableSettings:
             raise ValueError(f"rgb_degradation must be one of {', '.join(RGB_DEGRADATIONS)}, got {self.rgb_degradation!r}")
         if not isinstance(self.kinect_rgb, KinectRGB) or not isinstance(self.occluders, Occluders):
             raise TypeError("kinect_rgb must be a KinectRGB and occluders an Occluders")
+        if self.render_window not in RENDER_WINDOWS:
+            raise ValueError(f"render_window must be one of {', '.join(RENDER_WINDOWS)}, got {self.render_window!r}")
         if not (np.isfinite(self.video_noise_ev) and self.video_noise_ev >= 0):
             raise ValueError(f"video_noise_ev must be a finite number >= 0, got {self.video_noise_ev!r}")
 
@@ -139,7 +149,7 @@ class TurntableSettings:
         if self.rgb_degradation == "none":
             for k in _DEGRADATION_FIELDS:
                 del d[k]
-        for k, default in _VARIANT_FIELDS.items():
+        for k, default in {**_VARIANT_FIELDS, **_RENDER_FIELDS}.items():
             if d[k] == default:
                 del d[k]
 
