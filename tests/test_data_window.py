@@ -18,8 +18,13 @@ from rgbdpose.data.turntable_settings import TurntableSettings, hard_variant
 from rgbdpose.data.window import (RENDER_WINDOWS, crop_box, crop_differences, crop_fits, crop_window, silhouette_points,
                                   window_for)
 
-#: Largest differences a ``crop`` crop may show against the full frame's (see docs/data.md).
-TOL = dict(rgb_max=0, depth_max_mm=0, mask_px=0, clean_max_mm=0.0)
+#: Largest differences a ``crop`` crop may show against the full frame's. The same pixels are
+#: rasterised through a different projection matrix, so a sub-sample at an edge or a texel boundary
+#: may fall the other way: one of a pixel's 4 sub-samples moves its mean by a quarter of the colour
+#: step there (measured on 17 frames: 4 grey levels at most, 1 on most frames), and the clean depth
+#: by float rounding (0.002 mm measured); no mask pixel and no millimetre of the sensor's depth
+#: has differed. A window one pixel off moves ``loc`` (or every pixel), so it fails these.
+TOL = dict(rgb_max=8, depth_max_mm=0, mask_px=0, clean_max_mm=0.01)
 
 
 def test_default_keys_unchanged_and_other_windows_keyed():
