@@ -21,10 +21,12 @@ from rgbdpose.data.window import (RENDER_WINDOWS, crop_box, crop_differences, cr
 #: Largest differences a ``crop`` crop may show against the full frame's. The same pixels are
 #: rasterised through a different projection matrix, so a sub-sample at an edge or a texel boundary
 #: may fall the other way: one of a pixel's 4 sub-samples moves its mean by a quarter of the colour
-#: step there (measured on 17 frames: 4 grey levels at most, 1 on most frames), and the clean depth
-#: by float rounding (0.002 mm measured); no mask pixel and no millimetre of the sensor's depth
-#: has differed. A window one pixel off moves ``loc`` (or every pixel), so it fails these.
-TOL = dict(rgb_max=8, depth_max_mm=0, mask_px=0, clean_max_mm=0.01)
+#: step there (measured on 28 frames: 5 grey levels at most, at 9 of 12 100 pixels; 1 on most
+#: frames), and the clean depth moves by float rounding (0.002 mm), which at a pixel whose depth
+#: lies that close to a disparity step flips the sensor's depth by one step (toy_truck, video 1:
+#: 1117.7008 vs 1117.7012 mm -> 1115 vs 1118; a step is 4.2 mm at 1.2 m). No mask pixel has
+#: differed. A window one pixel off moves ``loc`` (or every pixel), so it fails these.
+TOL = dict(rgb_max=8, depth_max_mm=5, depth_px=3, mask_px=0, clean_max_mm=0.01)
 
 
 def test_default_keys_unchanged_and_other_windows_keyed():
