@@ -3,7 +3,7 @@
 Issue 30's target: ten renders of the default variant in at most 30 minutes on 2 cores, render
 included (180 s a render). This benchmark writes a throwaway protocol with N fresh render seeds
 (never the protocol's own: ``--first-seed`` defaults to 9000), runs them through
-``rgbdpose.experiment.panel.run_panel`` (``--jobs`` at a time, one thread each), and reports the
+``rgbdpose.experiment.panel.run_panel`` (submitit's local executor, ``--jobs`` at a time, one thread each), and reports the
 panel's wall time per render against the target and, per run, the render's share (from each
 run's ``metrics.json``). The reference in the same run is the sum of the runs' own wall times: the
 ratio of that sum to the panel's wall time says how far the runs overlapped (not a speed-up over
@@ -28,6 +28,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rgbdpose.atomic import write_json  # noqa: E402
+from rgbdpose.experiment.launcher import LauncherSettings  # noqa: E402
 from rgbdpose.experiment.panel import load_protocol, run_panel  # noqa: E402
 
 TARGET_S_PER_RENDER = 30 * 60 / 10
@@ -57,7 +58,7 @@ def main(argv: list[str] | None = None) -> int:
     proto["overrides"] = [*proto["overrides"], *extra]
     proto["variants"] = {"default": {"overrides": [], "development": [], "confirmation": seeds}}
     t0 = time.perf_counter()
-    done = run_panel(proto, "confirmation", work, jobs=a.jobs)
+    done = run_panel(proto, "confirmation", work, launcher=LauncherSettings(jobs=a.jobs))
     wall = time.perf_counter() - t0
     rows = []
     for d in done:

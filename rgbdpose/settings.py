@@ -130,16 +130,19 @@ def choices(cls: type, name: str) -> tuple:
     return found
 
 
-def validate(obj: Any, section: str) -> None:
+def validate(obj: Any, section: str, name: Callable[[str], str] | None = None) -> None:
     """Check every field of a settings object: ``Literal`` membership and the fields' checks.
 
+    ``name`` spells a field's key where it is not a configuration key (a command-line option:
+    ``lambda f: "--" + f.replace("_", "-")``).
+
     Raises:
-        SettingsError: the first bad field, named ``<section>.<field>``, with its value.
+        SettingsError: the first bad field, named ``<section>.<field>`` (or ``name(field)``), with its value.
     """
     hints = _hints(type(obj))
     for f in dataclasses.fields(obj):
         value = getattr(obj, f.name)
-        key = f"{section}.{f.name}" if section else f.name
+        key = name(f.name) if name is not None else (f"{section}.{f.name}" if section else f.name)
         allowed = _literal_choices(hints[f.name])
         if allowed is not None and value not in allowed:
             shown = ", ".join("null" if a is None else str(a) for a in allowed)

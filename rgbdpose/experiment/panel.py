@@ -4,12 +4,14 @@ A protocol (``configs/protocol/*.yaml``, docs/protocol.md) names the configurati
 variants with their development and confirmation seeds, the family of comparisons and the
 analysis. This command runs ``train.py`` once per (variant, seed) of the chosen split into
 ``OUT/<variant>/seed-<seed>/`` (a finished run is kept and skipped, so an interrupted panel
-resumes), ``--jobs`` runs at a time with one thread each, then pools every variant's renders
+resumes), each run a submitit job with one thread (:mod:`rgbdpose.experiment.launcher`:
+``--jobs`` at a time on this machine, or a SLURM job array), then pools every variant's renders
 (:func:`rgbdpose.report.panel.pool_panels`, Holm over the whole family) into ``OUT/panel.md``,
 ``panel.json`` and ``panel.png``::
 
     python -m rgbdpose.experiment.panel configs/protocol/panel-v1.yaml --split confirmation \\
-        [--variants default,hard] [--out runs/panel-v1-confirmation] [--jobs 2] [--report-only]
+        [--variants default,hard] [--out runs/panel-v1-confirmation] [--jobs 2] [--report-only] \\
+        [--launcher local|slurm] [--time MIN] [--partition P] [--cpus N] [--mem-gb G]
 
 Each run renders its own set (cached under ``data.cache_dir``), so a panel's cost is its renders
 plus its runs; ``--jobs 2`` keeps both cores busy (one render or fit each).
@@ -18,16 +20,16 @@ plus its runs; ``--jobs 2`` keeps both cores busy (one render or fit each).
 from __future__ import annotations
 
 import argparse
-import os
-import subprocess
 import sys
 import time
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 from rgbdpose.report.panel import SPLITS, load_protocol
 
+from .launcher import LauncherSettings, Run, add_launcher_arguments, launch, launcher_settings
+
 __all__ = ["load_protocol", "panel_jobs", "run_panel", "report_panel", "main"]  # load_protocol: report.panel's
+
 
 def panel_jobs(proto: dict, split: str, variants: list[str] | None, out: Path) -> list[tuple[str, int, list[str], Path]]:
     """(variant, seed, train.py arguments, run folder) of every run of the split."""
@@ -48,34 +50,32 @@ def panel_jobs(proto: dict, split: str, variants: list[str] | None, out: Path) -
     return jobs
 
 
-def _run_one(job, env: dict) -> tuple[str, int, float, int]:
-    name, seed, args, folder = job
-    if (folder / "metrics.json").is_file():
-        return name, seed, 0.0, 0
-    folder.parent.mkdir(parents=True, exist_ok=True)
-    log = folder.parent / f"seed-{seed}.log"
-    t0 = time.perf_counter()
-    cmd = [sys.executable, "-c", "from rgbdpose.cli import train_main; raise SystemExit(train_main())", *args]
-    with open(log, "w") as fh:
-        code = subprocess.call(cmd, stdout=fh, stderr=subprocess.STDOUT, env=env)
-    return name, seed, time.perf_counter() - t0, code
+def run_panel(proto: dict, split: str, out: Path, variants: list[str] | None = None,
+              launcher: LauncherSettings | None = None) -> list[dict]:
+    """Run every missing run of the split through the launcher; returns one record per run.
 
+    A run whose folder holds ``metrics.json`` is kept (``seconds`` 0). A line is printed as each
+    run ends; failed runs raise ``RuntimeError`` naming their logs, once the others have ended.
+    """
+    jobs = panel_jobs(proto, split, variants, out)
+    done, todo, failed, t_start = [], {}, [], time.perf_counter()
 
-def run_panel(proto: dict, split: str, out: Path, variants: list[str] | None = None, jobs: int = 2) -> list[dict]:
-    """Run every missing run of the split, ``jobs`` at a time; returns one record per run."""
-    todo = panel_jobs(proto, split, variants, out)
-    env = dict(os.environ, OMP_NUM_THREADS="1", MKL_NUM_THREADS="1")
-    done, t_start = [], time.perf_counter()
-    with ThreadPoolExecutor(max_workers=max(1, jobs)) as pool:
-        for i, (name, seed, secs, code) in enumerate(pool.map(lambda j: _run_one(j, env), todo), 1):
-            status = "kept" if secs == 0.0 and code == 0 else ("ok" if code == 0 else f"FAILED ({code})")
-            print(f"[{i}/{len(todo)}] {name} seed {seed}: {status} {secs:.0f} s "
-                  f"(panel {time.perf_counter() - t_start:.0f} s)", flush=True)
-            done.append({"variant": name, "seed": seed, "seconds": secs, "code": code})
-    failed = [d for d in done if d["code"] != 0]
+    def record(name: str, seed: int, status: str, secs: float, code: int) -> None:
+        print(f"[{len(done) + 1}/{len(jobs)}] {name} seed {seed}: {status} {secs:.0f} s "
+              f"(panel {time.perf_counter() - t_start:.0f} s)", flush=True)
+        done.append({"variant": name, "seed": seed, "seconds": secs, "code": code})
+
+    for name, seed, args, folder in jobs:
+        if (folder / "metrics.json").is_file():
+            record(name, seed, "kept", 0.0, 0)
+        else:
+            todo[Run(f"{name} seed {seed}", tuple(args), folder.parent / f"seed-{seed}.log")] = (name, seed)
+    for o in launch(list(todo), launcher or LauncherSettings(), out / ".submitit"):
+        record(*todo[o.run], "ok" if o.code == 0 else f"FAILED ({o.error or f'exit {o.code}'})", o.seconds, o.code)
+        if o.code != 0:
+            failed.append(f"{o.run.label} (see {o.run.log})")
     if failed:
-        raise RuntimeError("runs failed: " + ", ".join(f"{d['variant']} seed {d['seed']} (see {out / d['variant']}/"
-                                                       f"seed-{d['seed']}.log)" for d in failed))
+        raise RuntimeError("runs failed: " + ", ".join(failed))
     return done
 
 
@@ -108,15 +108,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="development renders decide; confirmation renders only report")
     ap.add_argument("--variants", default=None, help="comma-separated variants of the protocol (default: all)")
     ap.add_argument("--out", default=None, help="default: runs/<protocol name>-<split>")
-    ap.add_argument("--jobs", type=int, default=2, help="runs at a time, one thread each")
     ap.add_argument("--report-only", action="store_true", help="pool the finished runs without running any")
+    add_launcher_arguments(ap)
     a = ap.parse_args(argv)
     try:
+        launcher = launcher_settings(a)
         proto = load_protocol(a.protocol)
         variants = a.variants.split(",") if a.variants else None
         out = Path(a.out or f"runs/{proto['name']}-{a.split}")
         if not a.report_only:
-            run_panel(proto, a.split, out, variants, a.jobs)
+            run_panel(proto, a.split, out, variants, launcher)
         from rgbdpose.report.panel import format_panel_markdown
 
         print(format_panel_markdown(report_panel(proto, a.split, out, variants)))
