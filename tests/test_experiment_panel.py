@@ -42,6 +42,8 @@ def _pooled(out: Path) -> dict:
     return json.loads((out / "panel.json").read_text().replace(str(out), "OUT"))
 
 
+# slow: five processes that each import torch and two renders; about a minute of CPU on two cores
+@pytest.mark.slow
 def test_a_killed_panel_resumes_to_the_uninterrupted_report(tmp_path, capsys):
     proto = _protocol(tmp_path, tmp_path / "cache")
     killed, fresh = tmp_path / "killed", tmp_path / "fresh"
@@ -51,7 +53,7 @@ def test_a_killed_panel_resumes_to_the_uninterrupted_report(tmp_path, capsys):
         p = subprocess.Popen(_command(proto, killed), cwd=REPO, stdout=log, stderr=subprocess.STDOUT,
                              start_new_session=True)
         t0 = time.time()
-        while not first.is_file() and p.poll() is None and time.time() - t0 < 600:
+        while not first.is_file() and p.poll() is None and time.time() - t0 < 1200:
             time.sleep(0.05)
         os.killpg(p.pid, signal.SIGKILL)
         p.wait(timeout=60)
@@ -61,7 +63,7 @@ def test_a_killed_panel_resumes_to_the_uninterrupted_report(tmp_path, capsys):
     assert panel_cli.main([str(proto), "--out", str(killed), "--jobs", "1"]) == 0
     out = capsys.readouterr().out
     assert "tiny seed 0: kept 0 s" in out and "tiny seed 1: ok" in out, out
-    assert panel_cli.main([str(proto), "--out", str(fresh), "--jobs", "1"]) == 0
+    assert panel_cli.main([str(proto), "--out", str(fresh), "--jobs", "2"]) == 0
     assert _pooled(killed) == _pooled(fresh)
     assert [p["renders"] for p in _pooled(fresh)["panels"]] == [[0, 1]]
 

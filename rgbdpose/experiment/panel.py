@@ -124,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
     except (FileNotFoundError, ValueError, RuntimeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("error: stopped; the finished runs are kept, the same command resumes the panel", file=sys.stderr)
+        return 130
     return 0
 
 
