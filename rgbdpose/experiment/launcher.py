@@ -191,8 +191,9 @@ def _executor(settings: LauncherSettings, folder: Path):
                   array_parallelism=settings.jobs, setup=setup)
     if settings.partition:
         params["partition"] = settings.partition
-    if settings.mem_gb:
-        params["mem_gb"] = settings.mem_gb  # submitit writes --mem in GB, or MB for a fraction
+    if settings.mem_gb:  # sbatch's --mem takes whole units: GB, or MB for a fraction of one
+        gb = settings.mem_gb
+        params["mem"] = f"{int(gb)}GB" if gb == int(gb) else f"{round(gb * 1024)}MB"
     ex.update_parameters(**params)
     return ex
 
