@@ -128,3 +128,32 @@ def test_bad_input_is_named():
         panel_bootstrap([np.nan, 2.0], [0.0, 0.0], [1, 1], ["a", "a"])
     with pytest.raises(ValueError, match="n_boot"):
         panel_bootstrap([1.0], [0.0], [1], ["a"], n_boot=0)
+
+
+def test_panels_with_a_true_effect_cover_it_about_95_percent():
+    # coverage of a non-zero effect: the interval is centred on the pooled mean, not pulled to 0
+    rng = np.random.default_rng(21)
+    covered = []
+    for k in range(200):
+        a, b, r, c = simulated_panel(rng, 1.0)
+        res = panel_bootstrap(a, b, r, c, n_boot=400, seed=k)
+        covered.append(res["low"] <= 1.0 <= res["high"])
+    assert 0.90 <= float(np.mean(covered)) <= 0.99
+
+
+def test_the_two_level_bootstrap_covers_a_category_level_effect_and_the_image_one_does_not():
+    # report.compare's interval (paired_bootstrap over categories, then images): one render of 10
+    # categories whose own effects vary (sd 2) around a true effect of 0.5, with image noise sd 6.
+    # Resampling images alone ignores the category effects and must under-cover (0.67 measured);
+    # the two-level interval covers 0.91 (the percentile interval's small-sample shortfall with 10
+    # categories, as the panel bootstrap's with 3 renders).
+    rng = np.random.default_rng(22)
+    two, flat = [], []
+    for k in range(200):
+        a, b, _, c = simulated_panel(rng, 0.5, renders=1, categories=10, images=30, tau=0.0, sigma_c=2.0, sigma=6.0)
+        res = paired_bootstrap(a, b, c, n_boot=400, seed=k)
+        two.append(res["low"] <= 0.5 <= res["high"])
+        res = paired_bootstrap(a, b, None, n_boot=400, seed=k)
+        flat.append(res["low"] <= 0.5 <= res["high"])
+    assert float(np.mean(two)) >= 0.88, np.mean(two)
+    assert float(np.mean(flat)) <= 0.75, np.mean(flat)
