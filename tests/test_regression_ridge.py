@@ -139,10 +139,16 @@ def test_kernel_ridge_state_roundtrip():
 
 
 def test_predict_before_fit_raises():
-    with pytest.raises(RuntimeError, match="not fitted"):
+    from rgbdpose.errors import NotFittedError
+    from rgbdpose.regression.ridge.nearest import NearestPose
+
+    # one not-fitted error across the package (a RuntimeError, as before)
+    with pytest.raises(NotFittedError, match="not fitted"):
         KernelRidge().predict(torch.eye(3, dtype=torch.float64))
-    with pytest.raises(RuntimeError, match="not fitted"):
+    with pytest.raises(NotFittedError, match="not fitted"):
         MultiKernelRidge().predict([torch.eye(3, dtype=torch.float64)])
+    with pytest.raises(NotFittedError, match="not fitted"):
+        NearestPose().predict(torch.eye(3, dtype=torch.float64))
 
 
 def test_mismatched_shapes_raise():

@@ -17,6 +17,7 @@ from typing import Any, Sequence
 import torch
 from torch import Tensor
 
+from rgbdpose.errors import NotFittedError
 from rgbdpose.regression.ridge.solve import solve_regularised
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.regression.validation import as_columns, check_alpha, check_kernels, check_matrix, check_targets, working_dtype
@@ -46,7 +47,7 @@ class _DualRidge:
 
     def _check_fitted(self, before: str = "predict") -> None:
         if not hasattr(self, "dual_coef_"):
-            raise RuntimeError(f"{type(self).__name__} is not fitted yet: call fit before {before}")
+            raise NotFittedError(f"{type(self).__name__} is not fitted yet: call fit before {before}")
 
     def _check_test_columns(self, K: Tensor, name: str) -> None:
         if K.shape[1] != self.n_train_:

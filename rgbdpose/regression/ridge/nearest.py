@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import torch
 
+from rgbdpose.errors import NotFittedError
+
 __all__ = ["NearestPose"]
 
 
@@ -35,7 +37,7 @@ class NearestPose:
 
     def predict(self, K_test: torch.Tensor) -> torch.Tensor:
         if not hasattr(self, "targets_"):
-            raise RuntimeError("NearestPose is not fitted: call fit() before predict()")
+            raise NotFittedError("NearestPose is not fitted: call fit() before predict()")
         if K_test.ndim != 2 or K_test.shape[1] != self.targets_.shape[0]:
             raise ValueError(
                 f"expected a test kernel of shape (m, {self.targets_.shape[0]}), got {tuple(K_test.shape)}"
