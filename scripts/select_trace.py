@@ -23,7 +23,7 @@ from pathlib import Path
 from rgbdpose.atomic import write_text
 from rgbdpose.cli import train_main
 from rgbdpose.regression.weighting import weightings
-from rgbdpose.regression.weighting.weightings import SelectWeighting, image_errors
+from rgbdpose.regression.weighting.weightings import SelectWeighting
 
 
 def _category_of(fused: list[float], mklf: dict) -> str:
@@ -46,9 +46,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def traced(self, held, V, alpha, settings=None):
         w, info = original(self, held, V, alpha, settings)
-        cands = [(1.0, 0.0), (0.0, 1.0), info["fused_weights"]]
-        errors = [image_errors(held, V, alpha, c).tolist() for c in cands]
-        records.append({"fused_weights": info["fused_weights"], "errors": errors})
+        records.append({"fused_weights": info["fused_weights"], "errors": info["errors"].tolist()})
         return w, info
 
     weightings.SelectWeighting.choose = traced

@@ -12,9 +12,9 @@
   computational biology", RIVF 2008; MKLpy's ``PWMK``): each kernel weighted by its own
   held-out performance, ``μ_r ∝ acc_r − δ·min_h acc_h`` (:func:`performance_weights`).
 * the one-standard-error selection (Hastie, Tibshirani & Friedman, *Elements of Statistical
-  Learning*, §7.10): keep the better single kernel unless a fused kernel beats it on held-out
-  data by more than ``margin`` standard errors of the paired difference
-  (:func:`one_se_choice`).
+  Learning*, §7.10): keep a reference single kernel unless another beats it on held-out data by
+  more than ``single_margin`` standard errors of the paired difference, then keep that kernel
+  unless a fused one beats it by more than ``margin`` (:func:`one_se_choice`).
 
 The centred alignment itself and the simplex-clipped ``align`` weights are in
 :mod:`rgbdpose.regression.weighting.closed_form`.
@@ -216,18 +216,12 @@ def one_se_choice(errors: Tensor, fused: int, singles: Sequence[int], margin: fl
     for name, m in (("margin", margin), ("single_margin", single_margin)):
         if not math.isfinite(m):
             raise ValueError(f"expected {name} as a finite number, got {m!r}")
-    single = singles[0]
-    if single_margin == 0.0:  # the least mean error (ties: the earlier row)
-        means = errors.mean(1)
-        single = min(singles, key=lambda c: (float(means[c]), list(singles).index(c)))
-    else:
-        better = []
-        for c in singles[1:]:
-            gain, se = _paired(errors, c, singles[0])
-            if gain > single_margin * se:
-                better.append(c)
-        if better:
-            single = min(better, key=lambda c: float(errors[c].mean()))
+    better = []
+    for c in singles[1:]:
+        gain, se = _paired(errors, c, singles[0])
+        if gain > (single_margin * se if single_margin else 0.0):  # 0 · inf SE (one image) is no margin
+            better.append(c)
+    single = min(better, key=lambda c: float(errors[c].mean())) if better else singles[0]
     gain, se = _paired(errors, fused, single)
     chosen = fused if gain > margin * se else single
     return chosen, {"gain": gain, "se": se, "single": single}

@@ -200,14 +200,16 @@ class SelectWeighting(Weighting):
         return self.choose(held, V, alpha, settings)[0]
 
     def choose(self, held, V, alpha, settings=None) -> tuple[torch.Tensor, dict]:
-        """The weights and the rule's numbers (the fused weights, both errors, the gain and its SE)."""
+        """The weights and the rule's numbers: the fused weights, each candidate's per-image held-out
+        errors ``(3, n)`` (visual, depth, fused) and their means, the gain and its SE."""
         settings = settings or RegressionSettings()
         fused = ClosedFormWeighting(self.fused).weights(held, V, alpha, settings).to(torch.float64)
         cands = [torch.tensor([1.0, 0.0], dtype=torch.float64), torch.tensor([0.0, 1.0], dtype=torch.float64), fused]
         errors = torch.stack([image_errors(held, V, alpha, w) for w in cands])
         chosen, info = one_se_choice(errors, fused=2, singles=[0, 1], margin=settings.select_margin,
                                      single_margin=settings.select_single_margin)
-        return cands[chosen], dict(info, fused_weights=fused.tolist(), mean_errors=errors.mean(1).tolist())
+        return cands[chosen], dict(info, fused_weights=fused.tolist(), mean_errors=errors.mean(1).tolist(),
+                                   errors=errors)
 
 
 @dataclass(frozen=True)
