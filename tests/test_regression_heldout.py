@@ -108,3 +108,22 @@ def test_one_alpha_on_a_kernel_that_is_not_positive_definite_takes_the_eigen_pat
     grid = fold_path_predictions(folds, V, [1e-12, 1.0])
     torch.testing.assert_close(one[0], grid[0], atol=1e-6, rtol=1e-6)
     assert torch.isfinite(one).all()
+
+
+def test_yaw_block_groups_known_answer():
+    # two videos of 8 views 45° apart; cv=2: video 1's arc [0, 180) and video 4's [180, 360) form fold 0
+    yaw = torch.arange(8, dtype=torch.float64) * 45.0
+    videos = torch.tensor([1] * 8 + [4] * 8)
+    groups = heldout_groups("yaw-blocks", videos, cv=2, poses=torch.cat([yaw, yaw - 360.0]))  # −360 wraps
+    assert groups.tolist() == [0, 0, 0, 0, 1, 1, 1, 1] + [1, 1, 1, 1, 0, 0, 0, 0]
+    # every fold holds out 1/cv of each video, and each held-out yaw stays in training at the other video
+    g3 = heldout_groups("yaw-blocks", videos, cv=3, poses=torch.cat([yaw, yaw]))
+    for g in range(3):
+        out = g3 == g
+        assert set(yaw[out[:8]].tolist()).isdisjoint(yaw[out[8:]].tolist())
+    with pytest.raises(ValueError, match="poses"):
+        heldout_groups("yaw-blocks", videos, cv=2)
+    with pytest.raises(ValueError, match="two videos"):
+        heldout_groups("yaw-blocks", torch.tensor([1, 1]), cv=2, poses=torch.tensor([0.0, 180.0]))
+    with pytest.raises(ValueError, match="no training image"):
+        heldout_groups("yaw-blocks", torch.tensor([1, 1, 4, 4]), cv=3, poses=torch.zeros(4))  # arc 0 only

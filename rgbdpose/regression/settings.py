@@ -122,9 +122,11 @@ class RegressionSettings:
     #: start of learned MKL's λ.
     alpha: float = setting(0.01, check=positive)
     #: Held-out scheme of the selection, MKL-M and learned weights: cross-elevation (fit on one
-    #: training elevation, score the other) | loo (exact leave-one-out) | kfold (cv folds).
-    heldout: Literal["cross-elevation", "loo", "kfold"] = "cross-elevation"
-    #: Folds of heldout=kfold.
+    #: training elevation, score the other) | loo (exact leave-one-out) | kfold (cv folds) |
+    #: yaw-blocks (cv folds of yaw blocks within each training video, staggered across videos so
+    #: that a held-out image's yaw stays in training at the other elevation).
+    heldout: Literal["cross-elevation", "loo", "kfold", "yaw-blocks"] = "cross-elevation"
+    #: Folds of heldout=kfold and heldout=yaw-blocks.
     cv: int = setting(5, check=positive_int)
     #: Where the alignment weightings (mkl-f, mkl-ca, mkl-alignf) read their scores: training (the
     #: in-sample training kernels, as the paper) | heldout (the held-out folds' rows against their

@@ -7,6 +7,11 @@ three schemes mean the same thing everywhere:
 * ``"cross-elevation"``: the groups are the training videos (the 30° and 60° elevations); fit on
   one, predict the other. It matches the test's shift to an unseen elevation (docs/method.md).
 * ``"kfold"``: ``cv`` seeded random folds.
+* ``"yaw-blocks"``: each training video's yaw circle cut into ``cv`` equal arcs, fold ``g``
+  holding out arc ``g − r (mod cv)`` of the ``r``-th video: every fold leaves out a ``1/cv`` share
+  of each video, and a held-out image's yaw stays in training at the other elevations (as a
+  test image's does), with its own elevation's neighbours beyond the arc's ends. An
+  interpolating scheme, between cross-elevation's extrapolation and kfold's random frames.
 * ``"loo"``: exact closed-form leave-one-out (no groups).
 
 The λ path uses one eigendecomposition per held-out fit: with ``K_tr = U diag(s) Uᵀ`` the
@@ -34,6 +39,7 @@ __all__ = [
     "HELDOUT_SCHEMES",
     "heldout_groups",
     "kfold_groups",
+    "yaw_block_groups",
     "heldout_residuals",
     "heldout_folds",
     "ridge_path_predictions",
@@ -43,7 +49,7 @@ __all__ = [
     "path_image_errors",
 ]
 
-def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> Tensor | None:
+def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0, poses: Tensor | None = None) -> Tensor | None:
     """Group label per training image for ``scheme``, or None for closed-form leave-one-out.
 
     Args:
@@ -51,12 +57,15 @@ def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> T
         videos: ``(n,)`` video id of each training image.
         cv: folds of ``"kfold"`` (2 <= cv <= n).
         seed: seeds the ``"kfold"`` permutation.
+        poses: ``(n,)`` yaw in degrees, needed by ``"yaw-blocks"``.
 
     Example:
         >>> heldout_groups("cross-elevation", torch.tensor([1, 1, 4, 4])).tolist()
         [1, 1, 4, 4]
         >>> heldout_groups("loo", torch.tensor([1, 4])) is None
         True
+        >>> heldout_groups("yaw-blocks", torch.tensor([1, 1, 4, 4]), 2, poses=torch.tensor([0., 200., 0., 200.])).tolist()
+        [0, 1, 1, 0]
     """
     if scheme not in HELDOUT_SCHEMES:
         raise ValueError(f"heldout must be one of {', '.join(HELDOUT_SCHEMES)}, got {scheme!r}")
@@ -72,7 +81,28 @@ def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> T
         if not (isinstance(cv, int) and 2 <= cv <= n):
             raise ValueError(f"regression.cv must be an int in [2, {n}] (training images), got {cv!r}")
         return kfold_groups(n, cv, seed).to(videos.device)
+    if scheme == "yaw-blocks":
+        return yaw_block_groups(videos, poses, cv)
     return None
+
+
+def yaw_block_groups(videos: Tensor, poses: Tensor | None, cv: int) -> Tensor:
+    """Fold id per image of ``heldout="yaw-blocks"``: arc ``floor(yaw · cv / 360)`` of the ``r``-th
+    video (videos in increasing id) goes to fold ``(arc + r) mod cv``."""
+    if poses is None:
+        raise ValueError("heldout='yaw-blocks' needs the training poses")
+    videos = torch.as_tensor(videos)
+    if torch.unique(videos).numel() < 2:
+        raise ValueError("heldout='yaw-blocks' needs training images from at least two videos; use heldout='kfold'")
+    if not (isinstance(cv, int) and cv >= 2):
+        raise ValueError(f"regression.cv must be an int >= 2 for heldout='yaw-blocks', got {cv!r}")
+    yaw = torch.remainder(torch.as_tensor(poses, dtype=torch.float64).cpu(), 360.0)
+    arc = torch.clamp(torch.floor(yaw * cv / 360.0).long(), max=cv - 1)
+    rank = torch.searchsorted(torch.unique(videos).cpu(), videos.cpu())
+    groups = torch.remainder(arc + rank, cv)
+    if torch.unique(groups).numel() < cv:
+        raise ValueError(f"heldout='yaw-blocks' with cv={cv}: some fold holds no training image (too few views)")
+    return groups.to(videos.device)
 
 
 def kfold_groups(n: int, cv: int, seed: int = 0) -> Tensor:
