@@ -121,6 +121,11 @@ def test_yaw_block_groups_known_answer():
     for g in range(3):
         out = g3 == g
         assert set(yaw[out[:8]].tolist()).isdisjoint(yaw[out[8:]].tolist())
+    # 8 arcs of 45° in 2 folds: alternate views of each video, staggered
+    g8 = heldout_groups("yaw-blocks", videos, cv=2, poses=torch.cat([yaw, yaw]), arcs=8)
+    assert g8.tolist() == [0, 1] * 4 + [1, 0] * 4
+    with pytest.raises(ValueError, match="yaw_arcs"):
+        heldout_groups("yaw-blocks", videos, cv=3, poses=torch.cat([yaw, yaw]), arcs=2)
     with pytest.raises(ValueError, match="poses"):
         heldout_groups("yaw-blocks", videos, cv=2)
     with pytest.raises(ValueError, match="two videos"):

@@ -5,8 +5,8 @@
 # and back) judge fusion unlike the 45° test video, which lies between the training elevations. On
 # panel-v4's renders the folds' own best η_rgb is 0.78 on average, the test video's 0.52; the folds
 # put gsGB's error at 60.0° where the test gives 48.8°, dHOG's at 84.7° against 84.9°.
-# What would refute it: with an interpolating scheme (yaw-blocks: a yaw arc of each training video
-# held out, its yaws kept at the other elevation; kfold: random frames), the folds' best η is as far
+# What would refute it: with an interpolating scheme (yaw-blocks: alternate 45° yaw arcs of each
+# training video held out, their yaws kept at the other elevation; kfold: random frames), the folds' best η is as far
 # from the test's (mean |gap| >= 0.38 on the default renders) and its test accuracy no better than
 # the cross-elevation folds' (72.99 %), and mkl-select / mkl-learned no better against MKL-F.
 # The cross-elevation arm is panel-v4's confirmation panel itself (runs/panel-v4-confirmation, same
@@ -25,20 +25,20 @@ overrides:
   - report.projector=false
   - report.weight_sweep_points=11
 variants:
-  default-yb2:
-    overrides: [regression.heldout=yaw-blocks, regression.cv=2]
+  default-yb8:
+    overrides: [regression.heldout=yaw-blocks, regression.cv=2, regression.yaw_arcs=8]
     development: [501, 502, 503, 504, 505, 506, 507, 508]
     confirmation: []
-  texture-only-yb2:
-    overrides: [data.turntable.variant=texture-only, regression.heldout=yaw-blocks, regression.cv=2]
+  texture-only-yb8:
+    overrides: [data.turntable.variant=texture-only, regression.heldout=yaw-blocks, regression.cv=2, regression.yaw_arcs=8]
     development: [501, 502, 503]
     confirmation: []
-  hard-yb2:
-    overrides: [data.turntable.variant=hard, data.crop_size=64, features.min_distance=3, regression.heldout=yaw-blocks, regression.cv=2]
+  hard-yb8:
+    overrides: [data.turntable.variant=hard, data.crop_size=64, features.min_distance=3, regression.heldout=yaw-blocks, regression.cv=2, regression.yaw_arcs=8]
     development: [501, 502, 503]
     confirmation: []
-  shape-only-oos20-yb2:
-    overrides: [data.turntable.variant=shape-only, embedding.dhog_oos_neighbors=20, regression.heldout=yaw-blocks, regression.cv=2]
+  shape-only-oos20-yb8:
+    overrides: [data.turntable.variant=shape-only, embedding.dhog_oos_neighbors=20, regression.heldout=yaw-blocks, regression.cv=2, regression.yaw_arcs=8]
     development: [501, 502, 503]
     confirmation: []
   default-kf2:
@@ -56,6 +56,13 @@ variants:
   shape-only-oos20-kf2:
     overrides: [data.turntable.variant=shape-only, embedding.dhog_oos_neighbors=20, regression.heldout=kfold, regression.cv=2]
     development: [501, 502, 503]
+    confirmation: []
+  # yaw arcs of 180° (yaw_arcs = cv = 2), stopped after four renders: a held-out image's own video
+  # keeps only the opposite half circle, and the folds put gsGB at 121° and dHOG at 129°, worse than
+  # chance (90°), where the test gives 46°; mkl-select then picked depth alone in 14 of 44 categories.
+  default-yb2:
+    overrides: [regression.heldout=yaw-blocks, regression.cv=2, regression.yaw_arcs=2]
+    development: [501, 502, 503, 504]
     confirmation: []
 comparisons:
   - {method: mkl-f, baseline: gsgb}

@@ -195,7 +195,7 @@ def fold_blocks(train: FeatureSet, cfg: Config):
     r = cfg.regression
     if r.heldout == "loo":
         return None
-    return heldout_groups(r.heldout, train.videos, r.cv, cfg.seed, train.poses)
+    return heldout_groups(r.heldout, train.videos, r.cv, cfg.seed, train.poses, r.yaw_arcs)
 
 
 def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Config, cache: StageCache,
@@ -213,6 +213,8 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
     for tr, ho in heldout_folds(groups):
         label = int(groups[ho[0]])
         fold = {"scheme": r.heldout, "label": label, "cv": r.cv if r.heldout in ("kfold", "yaw-blocks") else None}
+        if r.heldout == "yaw-blocks":
+            fold["arcs"] = r.yaw_arcs
         part = train.subset(tr)
         rest = sorted(set(groups.tolist()) - {label})  # the blocks of the fold's training part
         with warnings.catch_warnings():

@@ -89,7 +89,7 @@ class PoseRegressor:
             return LeaveOneOut(kernels)
         if folds is not None:
             return folds
-        return FoldKernels.shared(kernels, heldout_groups(r.heldout, train.videos, r.cv, self.seed, train.poses).to(kernels.device))
+        return FoldKernels.shared(kernels, heldout_groups(r.heldout, train.videos, r.cv, self.seed, train.poses, r.yaw_arcs).to(kernels.device))
 
     def needs_folds(self) -> bool:
         """Whether the fit reads held-out errors (a grid search, the M-measure or learned weights)."""

@@ -128,6 +128,9 @@ class RegressionSettings:
     heldout: Literal["cross-elevation", "loo", "kfold", "yaw-blocks"] = "cross-elevation"
     #: Folds of heldout=kfold and heldout=yaw-blocks.
     cv: int = setting(5, check=positive_int)
+    #: Yaw arcs per training video of heldout=yaw-blocks (arc a of the r-th video goes to fold
+    #: (a + r) mod cv); more arcs keep a held-out image's own-elevation neighbours nearer in yaw.
+    yaw_arcs: int = setting(8, check=positive_int)
     #: Where the alignment weightings (mkl-f, mkl-ca, mkl-alignf) read their scores: training (the
     #: in-sample training kernels, as the paper) | heldout (the held-out folds' rows against their
     #: training columns, embedded like a test image; needs heldout cross-elevation or kfold).

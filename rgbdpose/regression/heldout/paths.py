@@ -7,10 +7,10 @@ three schemes mean the same thing everywhere:
 * ``"cross-elevation"``: the groups are the training videos (the 30° and 60° elevations); fit on
   one, predict the other. It matches the test's shift to an unseen elevation (docs/method.md).
 * ``"kfold"``: ``cv`` seeded random folds.
-* ``"yaw-blocks"``: each training video's yaw circle cut into ``cv`` equal arcs, fold ``g``
-  holding out arc ``g − r (mod cv)`` of the ``r``-th video: every fold leaves out a ``1/cv`` share
-  of each video, and a held-out image's yaw stays in training at the other elevations (as a
-  test image's does), with its own elevation's neighbours beyond the arc's ends. An
+* ``"yaw-blocks"``: each training video's yaw circle cut into ``arcs`` equal arcs, arc ``a`` of
+  the ``r``-th video going to fold ``(a + r) mod cv``: every fold leaves out about a ``1/cv``
+  share of each video, and a held-out image's yaw stays in training at the other elevation (as a
+  test image's does), with its own elevation's neighbours beyond its arc's ends. An
   interpolating scheme, between cross-elevation's extrapolation and kfold's random frames.
 * ``"loo"``: exact closed-form leave-one-out (no groups).
 
@@ -49,7 +49,8 @@ __all__ = [
     "path_image_errors",
 ]
 
-def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0, poses: Tensor | None = None) -> Tensor | None:
+def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0, poses: Tensor | None = None,
+                   arcs: int | None = None) -> Tensor | None:
     """Group label per training image for ``scheme``, or None for closed-form leave-one-out.
 
     Args:
@@ -58,6 +59,7 @@ def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0, pose
         cv: folds of ``"kfold"`` (2 <= cv <= n).
         seed: seeds the ``"kfold"`` permutation.
         poses: ``(n,)`` yaw in degrees, needed by ``"yaw-blocks"``.
+        arcs: yaw arcs per video of ``"yaw-blocks"`` (None: ``cv``).
 
     Example:
         >>> heldout_groups("cross-elevation", torch.tensor([1, 1, 4, 4])).tolist()
@@ -82,12 +84,12 @@ def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0, pose
             raise ValueError(f"regression.cv must be an int in [2, {n}] (training images), got {cv!r}")
         return kfold_groups(n, cv, seed).to(videos.device)
     if scheme == "yaw-blocks":
-        return yaw_block_groups(videos, poses, cv)
+        return yaw_block_groups(videos, poses, cv, cv if arcs is None else arcs)
     return None
 
 
-def yaw_block_groups(videos: Tensor, poses: Tensor | None, cv: int) -> Tensor:
-    """Fold id per image of ``heldout="yaw-blocks"``: arc ``floor(yaw · cv / 360)`` of the ``r``-th
+def yaw_block_groups(videos: Tensor, poses: Tensor | None, cv: int, arcs: int) -> Tensor:
+    """Fold id per image of ``heldout="yaw-blocks"``: arc ``floor(yaw · arcs / 360)`` of the ``r``-th
     video (videos in increasing id) goes to fold ``(arc + r) mod cv``."""
     if poses is None:
         raise ValueError("heldout='yaw-blocks' needs the training poses")
@@ -97,11 +99,13 @@ def yaw_block_groups(videos: Tensor, poses: Tensor | None, cv: int) -> Tensor:
     if not (isinstance(cv, int) and cv >= 2):
         raise ValueError(f"regression.cv must be an int >= 2 for heldout='yaw-blocks', got {cv!r}")
     yaw = torch.remainder(torch.as_tensor(poses, dtype=torch.float64).cpu(), 360.0)
-    arc = torch.clamp(torch.floor(yaw * cv / 360.0).long(), max=cv - 1)
+    if not (isinstance(arcs, int) and arcs >= cv):
+        raise ValueError(f"regression.yaw_arcs must be an int >= regression.cv ({cv}), got {arcs!r}")
+    arc = torch.clamp(torch.floor(yaw * arcs / 360.0).long(), max=arcs - 1)
     rank = torch.searchsorted(torch.unique(videos).cpu(), videos.cpu())
     groups = torch.remainder(arc + rank, cv)
     if torch.unique(groups).numel() < cv:
-        raise ValueError(f"heldout='yaw-blocks' with cv={cv}: some fold holds no training image (too few views)")
+        raise ValueError(f"heldout='yaw-blocks' with cv={cv}, yaw_arcs={arcs}: some fold holds no training image (too few views)")
     return groups.to(videos.device)
 
 

@@ -43,7 +43,7 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
     Kt, Gt = kernels.test(test)
     reads_folds = (tuning == "grid" or heldout) and settings.heldout != "loo"
     if reads_folds and folds is None:
-        groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed, train.poses)
+        groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed, train.poses, settings.yaw_arcs)
         folds = FoldKernels.shared(kernels, groups.to(V.device))
     held = folds.at(None, None) if reads_folds else LeaveOneOutKernels(K, G)
     rel = torch.tensor(settings.alpha_grid, dtype=torch.float64)
