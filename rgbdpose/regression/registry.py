@@ -36,7 +36,7 @@ from rgbdpose.regression.ridge.fits import CNNFit, KernelRidgeFit, MultiKernelRi
 from rgbdpose.regression.search.searches import (ARDSearch, ConfiguredSearch, DepthBranchSearch, GridSearch, LearnedSearch,
                                                  Search)
 from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, LearnedWeighting,
-                                                      MMeasureWeighting, NoWeighting, PerformanceWeighting, SelectWeighting,
+                                                      MMeasureWeighting, NoWeighting, PerformanceWeighting, SelectWeighting, GatedWeighting,
                                                       Weighting)
 
 __all__ = [
@@ -132,6 +132,7 @@ REGISTRY: tuple[MethodSpec, ...] = (
     MethodSpec("mkl-pwmk", "MKL-PWMK", "MKL-PWMK (RGB+D)", "slategray", _BOTH, PerformanceWeighting(), _GRID, _RIDGE),
     MethodSpec("mkl-select", "MKL-select", "MKL-select (RGB+D)", "crimson", _BOTH, SelectWeighting(), _GRID, _RIDGE,
                default=True),
+    MethodSpec("mkl-gated", "MKL-gated", "MKL-gated (RGB+D)", "darkorange", _BOTH, GatedWeighting(), _GRID, _RIDGE),
     # learned end to end (#23, docs/learning.md): one bandwidth per embedding dimension from
     # mkl-learned's solution; the depth branch from the dHOG descriptor on, fused with the fixed K
     MethodSpec("mkl-ard", "MKL-ARD", "MKL-ARD (RGB+D)", "indigo", _BOTH, LearnedWeighting(), ARDSearch(), _RIDGE),

@@ -33,6 +33,10 @@ def _unit_closed(v) -> str | None:
     return None if isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v <= 1 else "must be in [0, 1]"
 
 
+def _open_unit(v) -> str | None:
+    return None if isinstance(v, (int, float)) and not isinstance(v, bool) and 0 < v < 1 else "must be in (0, 1)"
+
+
 def _non_negative(v) -> str | None:
     return None if isinstance(v, (int, float)) and not isinstance(v, bool) and v >= 0 else "must be >= 0"
 
@@ -147,6 +151,12 @@ class RegressionSettings:
     #: held-out error is lower by more than this many standard errors (0: the lower error, protocol
     #: v3's rule). 2 chosen on configs/protocol/v4-dev.yaml.
     select_single_margin: float = setting(2.0, check=_finite)
+    #: mkl-gated: a kernel keeps its F-measure weight only when its centred alignment with the yaw
+    #: targets (first or second circular harmonic) beats a label-permutation null at this level
+    #: (Bonferroni over the two harmonics; rgbdpose.regression.weighting.gate).
+    gate_level: float = setting(0.05, check=_open_unit)
+    #: mkl-gated: label permutations of the test (a fixed seed, 0: the same permutations in every run).
+    gate_permutations: int = setting(200, check=positive_int)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.search.grid.SEARCH_LIMITS).
     widen_at_edges: bool = True

@@ -19,11 +19,12 @@ from rgbdpose.regression.weighting.alignment import HELDOUT_SCORED, heldout_alig
 from rgbdpose.regression.heldout.paths import path_angular_error, path_image_errors
 from rgbdpose.regression.ridge.estimators import mean_diag, mkr_mean_diag
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_from_mse
+from rgbdpose.regression.weighting.gate import gated_weights
 from rgbdpose.regression.settings import RegressionSettings
 
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
-    "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "image_errors",
+    "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "GatedWeighting", "image_errors",
 ]
 
 
@@ -210,6 +211,27 @@ class SelectWeighting(Weighting):
                                      single_margin=settings.select_single_margin)
         return cands[chosen], dict(info, fused_weights=fused.tolist(), mean_errors=errors.mean(1).tolist(),
                                    errors=errors)
+
+
+@dataclass(frozen=True)
+class GatedWeighting(Weighting):
+    """The ``base`` closed-form weights, with weight exactly 0 for a kernel whose alignment with the
+    yaw targets a label-permutation test does not tell from chance (``regression.gate_level``,
+    ``regression.gate_permutations``; :mod:`rgbdpose.regression.weighting.gate`). Reads the
+    in-sample training kernels only, as the F-measure does."""
+
+    base: str = "f-measure"
+    name: ClassVar[str] = "gated"
+
+    def weights(self, held, V, alpha, settings=None):
+        return self.choose(held, V, alpha, settings)[0]
+
+    def choose(self, held, V, alpha, settings=None, seed: int = 0) -> tuple[torch.Tensor, dict]:
+        """The weights and the test's numbers (alignments, p-values, which kernels passed)."""
+        settings = settings or RegressionSettings()
+        base = CLOSED_FORM_WEIGHTS[self.base]([held.K, held.G], V, alpha, None, 0).to(torch.float64)
+        w, info = gated_weights([held.K, held.G], V, base, settings.gate_level, settings.gate_permutations, seed)
+        return w, dict(info, base_weights=base.tolist())
 
 
 @dataclass(frozen=True)
