@@ -1,4 +1,4 @@
-"""The layer contract (.importlinter) holds, and it would catch an upward import."""
+"""The layer contract (.importlinter) holds, covers every module, and it would catch an upward import."""
 
 import shutil
 import subprocess
@@ -18,6 +18,12 @@ def _lint(root: Path) -> subprocess.CompletedProcess:
                           text=True, timeout=300, env={"PYTHONPATH": str(root), "PATH": "/usr/bin:/bin"})
 
 
+def _copy(tmp_path: Path) -> Path:
+    shutil.copytree(REPO / "rgbdpose", tmp_path / "rgbdpose", ignore=shutil.ignore_patterns("__pycache__"))
+    shutil.copy(REPO / ".importlinter", tmp_path / ".importlinter")
+    return tmp_path / "rgbdpose"
+
+
 def test_the_package_keeps_its_layers():
     p = _lint(REPO)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-2000:]
@@ -29,12 +35,21 @@ def test_the_package_keeps_its_layers():
     # inside the regression stage: the ridge algebra must not reach up to the searches
     ("regression/ridge/solve.py", "rgbdpose.regression.search import grid",
      "rgbdpose.regression.ridge.solve -> rgbdpose.regression.search.grid"),
+    # the root modules are layers too: a helper at the bottom must not reach up to the engine,
+    ("errors.py", "rgbdpose.experiment import artifacts", "rgbdpose.errors -> rgbdpose.experiment.artifacts"),
+    # and the typed config sits under the engine
+    ("config.py", "rgbdpose.experiment import artifacts", "rgbdpose.config -> rgbdpose.experiment.artifacts"),
 ])
 def test_an_upward_import_breaks_the_contract(tmp_path, module, target, arrow):
-    shutil.copytree(REPO / "rgbdpose", tmp_path / "rgbdpose", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copy(REPO / ".importlinter", tmp_path / ".importlinter")
-    path = tmp_path / "rgbdpose" / module
+    path = _copy(tmp_path) / module
     path.write_text(path.read_text() + f"\nfrom {target}  # noqa: E402,F401 (upward on purpose)\n")
     p = _lint(tmp_path)
     assert p.returncode != 0
     assert "BROKEN" in p.stdout and arrow in p.stdout
+
+
+def test_a_module_without_a_layer_breaks_the_contract(tmp_path):
+    (_copy(tmp_path) / "helpers.py").write_text('"""A root module the contract does not place."""\n')
+    p = _lint(tmp_path)
+    assert p.returncode != 0
+    assert "not listed as layers" in p.stdout and "rgbdpose.helpers" in p.stdout
