@@ -1,4 +1,4 @@
-"""The layer contract (.importlinter) holds, covers every module, and it would catch an upward import."""
+"""The layer contracts (.importlinter) hold, cover every module, and would catch an upward import or a cycle."""
 
 import shutil
 import subprocess
@@ -27,7 +27,7 @@ def _copy(tmp_path: Path) -> Path:
 def test_the_package_keeps_its_layers():
     p = _lint(REPO)
     assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-2000:]
-    assert "2 kept, 0 broken" in p.stdout
+    assert "3 kept, 0 broken" in p.stdout
 
 
 @pytest.mark.parametrize("module, target, arrow", [
@@ -53,3 +53,12 @@ def test_a_module_without_a_layer_breaks_the_contract(tmp_path):
     p = _lint(tmp_path)
     assert p.returncode != 0
     assert "not listed as layers" in p.stdout and "rgbdpose.helpers" in p.stdout
+
+
+def test_an_import_cycle_breaks_the_contract(tmp_path):
+    # global_embedding imports estimator_state; a lazy import back is a cycle all the same
+    path = _copy(tmp_path) / "embedding" / "estimator_state.py"
+    path.write_text(path.read_text() + "\n\ndef _back():\n    from rgbdpose.embedding import global_embedding  # noqa: F401\n")
+    p = _lint(tmp_path)
+    assert p.returncode != 0
+    assert "No cycles are allowed in rgbdpose.embedding" in p.stdout

@@ -10,7 +10,7 @@ from rgbdpose.angles import circular_distance
 from rgbdpose.profiling import stage
 
 from .eigenmaps import laplacian_eigenmaps
-from .estimators import EstimatorState, check_n_components
+from .estimator_state import EstimatorState, check_n_components
 from .graph import resolve_bandwidth
 from .settings import PAPER_DIMS
 
