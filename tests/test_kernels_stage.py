@@ -74,7 +74,7 @@ def test_normalisations(data, cosine):
     got = Kte - Ktr.mean(0)[None] - Kte.mean(1, keepdim=True) + Ktr.mean()
     torch.testing.assert_close(got, want)
     Kt, Gt = cen.test(test)
-    assert Kt.shape == (len(test), len(train))
+    assert Kt.shape == Gt.shape == (len(test), len(train))
 
 
 def test_leave_self_out_rows_and_raw_depth(data):
