@@ -93,6 +93,24 @@ def _arrow_legend(fig: Figure, rgbd: bool, rgb: bool) -> None:
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), fontsize=8, frameon=False)
 
 
+def _draw_panel(ax: Axes, img: np.ndarray, angles: dict[str, float | None], title: str, radius: float,
+                circle: bool) -> None:
+    """One image of the grid, without ticks, with its dial, arrows and title."""
+    h, w = img.shape[:2]
+    ax.imshow(img, interpolation="nearest")
+    ax.set_xlim(-0.5, w - 0.5)
+    ax.set_ylim(h - 0.5, -0.5)
+    ax.set_xticks([])
+    ax.set_yticks([])
+    # Pixel centres run 0..W-1, so the image centre is at (W-1)/2, (H-1)/2 in imshow coordinates.
+    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
+    if circle:
+        _draw_dial(ax, cx, cy, radius)
+    _draw_arrows(ax, cx, cy, radius, angles)
+    if title:
+        ax.set_title(title, fontsize=8)
+
+
 def pose_arrow_grid(
     images: Any,
     true_deg: Any,
@@ -152,23 +170,11 @@ def pose_arrow_grid(
     # At least 3.8 in wide with a legend, so its three entries fit under a single panel.
     fig_w = max(panel_size * ncols, 3.8 if legend else 0.0)
     fig = new_figure(fig_w, panel_size * (h / w) * nrows + 0.42 * nrows + legend_h)
-    # Pixel centres run 0..W-1, so the image centre is at (W-1)/2, (H-1)/2 in imshow coordinates.
-    cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
     radius = arrow_scale * min(h, w)
     for i in range(n):
-        ax = fig.add_subplot(nrows, ncols, i + 1)
-        ax.imshow(imgs[i], interpolation="nearest")
-        ax.set_xlim(-0.5, w - 0.5)
-        ax.set_ylim(h - 0.5, -0.5)
-        ax.set_xticks([])
-        ax.set_yticks([])
-        if circle:
-            _draw_dial(ax, cx, cy, radius)
         angles = {"true": true[i], "rgbd": None if rgbd is None else rgbd[i], "rgb": None if rgb is None else rgb[i]}
-        _draw_arrows(ax, cx, cy, radius, angles)
         title = titles[i] if titles is not None else _default_title(angles)
-        if title:
-            ax.set_title(title, fontsize=8)
+        _draw_panel(fig.add_subplot(nrows, ncols, i + 1), imgs[i], angles, title, radius, circle)
     if legend:
         _arrow_legend(fig, rgbd is not None, rgb is not None)
         fig.tight_layout(rect=(0, legend_h / fig.get_figheight(), 1, 1), h_pad=1.0, w_pad=0.4)
