@@ -156,6 +156,80 @@ def check_keypoints(keypoints, valid, image):
     return valid
 
 
+def _grid_size(size: int, sigma: float, samples_per_sigma: Optional[float]) -> int:
+    """Points of a ring's blur grid along one side: every pixel, or about samples_per_sigma per sigma."""
+    if samples_per_sigma is None:
+        return size
+    return min(size, int(math.ceil((size - 1) * samples_per_sigma / sigma)) + 1)
+
+
+def _grid_blurs(edges: torch.Tensor, grid_rings: list[int], sigmas: Sequence[float],
+                samples_per_sigma: Optional[float], dtype, device) -> tuple[dict, dict]:
+    """The y blur matrices of the grid-sampled rings and the edges blurred along x for each.
+
+    Returns ``(gy, along_x)``, dicts by ring index: ``gy[j]`` is (Ny_j, H), ``along_x[j]`` is
+    (B, C, H, Nx_j), so ``gy[j] @ along_x[j]`` is ring j's blurred image on its grid.
+    """
+    h, w = edges.shape[-2:]
+    gx = {j: _blur_matrix(w, sigmas[j], _grid_size(w, sigmas[j], samples_per_sigma), dtype, device)
+          for j in grid_rings}
+    gy = {j: _blur_matrix(h, sigmas[j], _grid_size(h, sigmas[j], samples_per_sigma), dtype, device)
+          for j in grid_rings}
+    along_x = {}
+    if grid_rings:
+        # One product blurs along x for every pyramid ring at once: (B, C, H, sum Nx_j).
+        cat = torch.matmul(edges, torch.cat([gx[j] for j in grid_rings], dim=0).t())
+        along_x = dict(zip(grid_rings, cat.split([gx[j].shape[0] for j in grid_rings], -1)))
+    return gy, along_x
+
+
+def _sample_direct(edges: torch.Tensor, pos: torch.Tensor, sigma: float, dtype, device) -> torch.Tensor:
+    """(B, C, K, n) blurred edges at the (B, K, n, 2) points ``pos``, each one separable weighted sum."""
+    b, _, h, w = edges.shape
+    k, n = pos.shape[1:3]
+    wx = _bilinear_blur_rows(pos[..., 0].reshape(b, -1), w, sigma, dtype, device)
+    wy = _bilinear_blur_rows(pos[..., 1].reshape(b, -1), h, sigma, dtype, device)
+    t = torch.matmul(edges, wx.transpose(1, 2)[:, None])  # (B, C, H, P)
+    return (t * wy.transpose(1, 2)[:, None]).sum(2).view(b, -1, k, n)
+
+
+def _sample_rings(edges: torch.Tensor, kp: torch.Tensor, radii: Sequence[float], points: Sequence[int],
+                  sigmas: Sequence[float], samples_per_sigma: Optional[float]) -> torch.Tensor:
+    """(B, C, K, sum(points)) samples of each ring's blurred edges around the (B, K, 2) keypoints ``kp``."""
+    b, _, h, w = edges.shape
+    k = kp.shape[1]
+    dtype, device = kp.dtype, kp.device
+    offsets = ring_offsets(radii, points, dtype, device)
+    starts = [sum(points[:j]) for j in range(len(points))]
+    scale = torch.tensor([2.0 / (w - 1), 2.0 / (h - 1)], dtype=dtype, device=device)
+    limit = torch.tensor([w - 1.0, h - 1.0], dtype=dtype, device=device)
+
+    # Two exact-equivalent ways per ring (same values as bilinear sampling of the
+    # full-resolution blur): with few samples (K * n < image side) each sample is one
+    # separable weighted sum over the image ("direct"); otherwise blur the whole image
+    # (on a pyramid grid if samples_per_sigma is set) and grid_sample it.
+    direct = [k * n < min(h, w) for n in points]
+    grid_rings = [j for j in range(len(points)) if not direct[j]]
+    gy, along_x = _grid_blurs(edges, grid_rings, sigmas, samples_per_sigma, dtype, device)
+
+    samples = []
+    for j, n in enumerate(points):
+        pos = kp[:, :, None, :] + offsets[starts[j]:starts[j] + n]  # (B, K, n, 2)
+        # Samples outside the image are exactly 0 (not half-interpolated with the zero
+        # padding), so full-resolution and pyramid grids agree there.
+        inside = ((pos >= 0) & (pos <= limit)).all(-1)[:, None].to(dtype)  # (B, 1, K, n)
+        if direct[j]:
+            value = _sample_direct(edges, pos, sigmas[j], dtype, device)
+        else:
+            blurred = torch.matmul(gy[j], along_x[j])  # (B, C, Ny_j, Nx_j)
+            # align_corners=True: -1 and 1 are the first and last pixel centres, and the
+            # pyramid grids span the same [0, size - 1] range, so coordinates are shared.
+            value = F.grid_sample(blurred, pos * scale - 1.0, mode="bilinear",
+                                  padding_mode="zeros", align_corners=True)
+        samples.append(value * inside)
+    return torch.cat(samples, dim=-1)
+
+
 def geometric_blur(
     image: torch.Tensor,
     keypoints: torch.Tensor,
@@ -204,60 +278,14 @@ def geometric_blur(
     if samples_per_sigma is not None and not samples_per_sigma > 0:
         raise ValueError(f"expected samples_per_sigma > 0 or None, got {samples_per_sigma!r}")
     valid = check_keypoints(keypoints, valid, image)
-    b, _, h, w = image.shape
-    k = keypoints.shape[1]
+    b, k = keypoints.shape[:2]
     dtype, device = image.dtype, image.device
 
     edges = oriented_edges(image, channels)  # (B, C, H, W)
     sigmas = [alpha * float(r) + beta for r in radii]
-
-    def grid_size(size: int, sigma: float) -> int:
-        if samples_per_sigma is None:
-            return size
-        return min(size, int(math.ceil((size - 1) * samples_per_sigma / sigma)) + 1)
-
     kp = keypoints.to(dtype=dtype, device=device)
     kp = torch.where(valid.to(device)[..., None], kp, 0.0)  # invalid rows: harmless
-    offsets = ring_offsets(radii, points, dtype, device)
-    starts = [sum(points[:j]) for j in range(len(points))]
-    scale = torch.tensor([2.0 / (w - 1), 2.0 / (h - 1)], dtype=dtype, device=device)
-    limit = torch.tensor([w - 1.0, h - 1.0], dtype=dtype, device=device)
-
-    # Two exact-equivalent ways per ring (same values as bilinear sampling of the
-    # full-resolution blur): with few samples (K * n < image side) each sample is one
-    # separable weighted sum over the image ("direct"); otherwise blur the whole image
-    # (on a pyramid grid if samples_per_sigma is set) and grid_sample it.
-    direct = [k * n < min(h, w) for n in points]
-    grid_rings = [j for j in range(len(points)) if not direct[j]]
-    gx = {j: _blur_matrix(w, sigmas[j], grid_size(w, sigmas[j]), dtype, device)
-          for j in grid_rings}
-    gy = {j: _blur_matrix(h, sigmas[j], grid_size(h, sigmas[j]), dtype, device)
-          for j in grid_rings}
-    along_x = {}
-    if grid_rings:
-        # One product blurs along x for every pyramid ring at once: (B, C, H, sum Nx_j).
-        cat = torch.matmul(edges, torch.cat([gx[j] for j in grid_rings], dim=0).t())
-        along_x = dict(zip(grid_rings, cat.split([gx[j].shape[0] for j in grid_rings], -1)))
-
-    samples = []
-    for j, n in enumerate(points):
-        pos = kp[:, :, None, :] + offsets[starts[j]:starts[j] + n]  # (B, K, n, 2)
-        # Samples outside the image are exactly 0 (not half-interpolated with the zero
-        # padding), so full-resolution and pyramid grids agree there.
-        inside = ((pos >= 0) & (pos <= limit)).all(-1)[:, None].to(dtype)  # (B, 1, K, n)
-        if direct[j]:
-            wx = _bilinear_blur_rows(pos[..., 0].reshape(b, -1), w, sigmas[j], dtype, device)
-            wy = _bilinear_blur_rows(pos[..., 1].reshape(b, -1), h, sigmas[j], dtype, device)
-            t = torch.matmul(edges, wx.transpose(1, 2)[:, None])  # (B, C, H, P)
-            value = (t * wy.transpose(1, 2)[:, None]).sum(2).view(b, -1, k, n)
-        else:
-            blurred = torch.matmul(gy[j], along_x[j])  # (B, C, Ny_j, Nx_j)
-            # align_corners=True: -1 and 1 are the first and last pixel centres, and the
-            # pyramid grids span the same [0, size - 1] range, so coordinates are shared.
-            value = F.grid_sample(blurred, pos * scale - 1.0, mode="bilinear",
-                                  padding_mode="zeros", align_corners=True)
-        samples.append(value * inside)
-    desc = torch.cat(samples, dim=-1)  # (B, C, K, sum n)
+    desc = _sample_rings(edges, kp, radii, points, sigmas, samples_per_sigma)  # (B, C, K, sum n)
     desc = desc.permute(0, 2, 1, 3).reshape(b, k, -1)
     desc = desc / torch.sqrt((desc * desc).sum(-1, keepdim=True) + eps * eps)
     return desc * valid.to(device=device, dtype=dtype)[..., None]
