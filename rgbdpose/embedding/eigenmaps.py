@@ -234,6 +234,44 @@ def _solve_lobpcg(idx: Tensor, w: Tensor, deg: Tensor, n: int, k: int, tol: floa
     return 1.0 - mu[order], vec[:, order]
 
 
+def _check_n_components(n_components, n: int) -> None:
+    """``n_components`` is an int with ``1 <= n_components < N``."""
+    if isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer)):
+        raise TypeError(f"expected n_components as an int, got {type(n_components).__name__}")
+    if not 1 <= n_components < n:
+        raise ValueError(
+            f"expected 1 <= n_components < number of nodes N = {n} (the trivial eigenvector is dropped), "
+            f"got n_components = {n_components}"
+        )
+
+
+def _warn_if_disconnected(a: Tensor) -> None:
+    """:class:`DisconnectedGraphWarning` (at :func:`laplacian_eigenmaps`' caller) for more than one component."""
+    ncomp = _n_components_connected(a)
+    if ncomp > 1:
+        warnings.warn(
+            f"the affinity graph has {ncomp} connected components; the embedding will separate "
+            "components instead of following the manifold (raise n_neighbors or the bandwidths)",
+            DisconnectedGraphWarning,
+            stacklevel=3,
+        )
+
+
+def _solve(solver: str, a: Tensor, idx, vals, a64, deg: Tensor, dinv: Tensor, k: int, tol: float, seed: int,
+           max_iter) -> tuple[Tensor, Tensor]:
+    """The k smallest eigenpairs of ``I - D^{-1/2} A D^{-1/2}`` by the resolved ``solver``."""
+    n = a.shape[0]
+    if solver == "eigh":
+        return _solve_eigh(a, idx, vals, a64, dinv, k)
+    if not _is_sparse(a):
+        idx = (a64 != 0).nonzero().T
+        vals = a64[idx[0], idx[1]]
+    w = (vals * dinv[idx[0]] * dinv[idx[1]]).detach()
+    if solver == "eigsh":
+        return _solve_eigsh(idx, w, n, k, tol, seed, max_iter, a.device)
+    return _solve_lobpcg(idx, w, deg, n, k, tol, seed, max_iter, a.device)
+
+
 @stage("eigensolver")
 def laplacian_eigenmaps(
     affinity: Tensor,
@@ -292,38 +330,15 @@ def laplacian_eigenmaps(
         raise ValueError(f"expected solver in {_SOLVERS}, got {solver!r}")
     a = check_affinity(affinity, symmetry_tol=symmetry_tol)
     n = a.shape[0]
-    if isinstance(n_components, bool) or not isinstance(n_components, (int, np.integer)):
-        raise TypeError(f"expected n_components as an int, got {type(n_components).__name__}")
-    if not 1 <= n_components < n:
-        raise ValueError(
-            f"expected 1 <= n_components < number of nodes N = {n} (the trivial eigenvector is dropped), "
-            f"got n_components = {n_components}"
-        )
+    _check_n_components(n_components, n)
     k = int(n_components) + 1
     out_dtype = a.dtype
     solver = _choose_solver(solver, n, k, a.device, dense_max_nodes, n_components)
     idx, vals, a64, deg = _degree(a)
     if check_connected:
-        ncomp = _n_components_connected(a)
-        if ncomp > 1:
-            warnings.warn(
-                f"the affinity graph has {ncomp} connected components; the embedding will separate "
-                "components instead of following the manifold (raise n_neighbors or the bandwidths)",
-                DisconnectedGraphWarning,
-                stacklevel=2,
-            )
+        _warn_if_disconnected(a)
     dinv = deg.rsqrt()
-    if solver == "eigh":
-        evals, v = _solve_eigh(a, idx, vals, a64, dinv, k)
-    else:
-        if not _is_sparse(a):
-            idx = (a64 != 0).nonzero().T
-            vals = a64[idx[0], idx[1]]
-        w = (vals * dinv[idx[0]] * dinv[idx[1]]).detach()
-        if solver == "eigsh":
-            evals, v = _solve_eigsh(idx, w, n, k, tol, seed, max_iter, a.device)
-        else:
-            evals, v = _solve_lobpcg(idx, w, deg, n, k, tol, seed, max_iter, a.device)
+    evals, v = _solve(solver, a, idx, vals, a64, deg, dinv, k, tol, seed, max_iter)
 
     y = dinv[:, None] * v  # y = D^{-1/2} v, so Y^T D Y = V^T V = I
     y = deterministic_sign(y)
