@@ -191,6 +191,33 @@ def _faiss_threads(faiss, n: int):
         faiss.omp_set_num_threads(old)
 
 
+def _hnsw_search(xc: Tensor, want: int, hnsw_m: int, ef_construction: int, ef_search: int, seed: int,
+                 threads: int | None) -> Tensor:
+    """Row ids of the ``want`` nearest rows of every row of the float32 CPU ``xc`` by a faiss HNSW
+    index (built on one thread, rows inserted in a ``seed`` permutation), -1 where faiss found none."""
+    faiss = require_faiss()
+    m = xc.shape[0]
+    order = torch.randperm(m, generator=torch.Generator().manual_seed(int(seed)))
+    index = faiss.IndexHNSWFlat(xc.shape[1], int(hnsw_m))
+    index.hnsw.efConstruction = int(ef_construction)
+    with _faiss_threads(faiss, 1):  # one thread: a reproducible graph
+        index.add(xc[order].numpy())
+    index.hnsw.efSearch = max(int(ef_search), want)
+    with _faiss_threads(faiss, threads if threads is not None else torch.get_num_threads()):
+        _, found = index.search(xc.numpy(), want)
+    found = torch.from_numpy(found)
+    return torch.where(found >= 0, order[found.clamp(min=0)], -1)  # index positions -> row ids
+
+
+def _first_eligible(ids: Tensor, g: Tensor, k: int) -> Tensor:
+    """Each row's first ``k`` ids (in ``ids``' order) outside its own group ``g``; -1 where fewer."""
+    bad = (ids < 0) | (g[ids.clamp(min=0)] == g[:, None])
+    # faiss returns each row's neighbours nearest first; the stable sort keeps that order
+    # among the eligible ones and moves the ineligible ones to the end.
+    pos = torch.argsort(bad.to(torch.int8), dim=1, stable=True)[:, :k]
+    return ids.gather(1, pos).masked_fill(bad.gather(1, pos), -1)
+
+
 def approximate_knn(
     x: Tensor,
     n_neighbors: int,
@@ -259,24 +286,9 @@ def approximate_knn(
     biggest = int(torch.bincount(g - g.min()).max()) if m else 0
     if not 1 <= k <= m - biggest:
         raise ValueError(f"expected 1 <= n_neighbors <= {m - biggest} (rows outside the largest group), got {n_neighbors}")
-    faiss = require_faiss()
     xc = x.detach().to("cpu", torch.float32).contiguous()
-    order = torch.randperm(m, generator=torch.Generator().manual_seed(int(seed)))
-    index = faiss.IndexHNSWFlat(xc.shape[1], int(hnsw_m))
-    index.hnsw.efConstruction = int(ef_construction)
-    with _faiss_threads(faiss, 1):  # one thread: a reproducible graph
-        index.add(xc[order].numpy())
-    want = min(m, k + biggest)
-    index.hnsw.efSearch = max(int(ef_search), want)
-    with _faiss_threads(faiss, threads if threads is not None else torch.get_num_threads()):
-        _, found = index.search(xc.numpy(), want)
-    found = torch.from_numpy(found)
-    ids = torch.where(found >= 0, order[found.clamp(min=0)], -1)  # index positions -> row ids
-    bad = (ids < 0) | (g[ids.clamp(min=0)] == g[:, None])
-    # faiss returns each row's neighbours nearest first; the stable sort keeps that order
-    # among the eligible ones and moves the ineligible ones to the end.
-    pos = torch.argsort(bad.to(torch.int8), dim=1, stable=True)[:, :k]
-    nbr = ids.gather(1, pos).masked_fill(bad.gather(1, pos), -1)
+    ids = _hnsw_search(xc, min(m, k + biggest), hnsw_m, ef_construction, ef_search, seed, threads)
+    nbr = _first_eligible(ids, g, k)
     short = (nbr < 0).any(1)
     if bool(short.any()):
         q = short.nonzero(as_tuple=True)[0]
