@@ -186,6 +186,58 @@ def feature_neighbours(features: Tensor, valid: Tensor, n_neighbors: int, *, knn
     return (found, None) if blocks is not None else found
 
 
+def _check_settings(sigma_x, alpha, knn: str, sigma_theta) -> None:
+    """The checks of :func:`local_feature_graph`'s bandwidths, weight and search."""
+    if not float(sigma_x) > 0:
+        raise ValueError(f"expected sigma_x > 0, got {sigma_x!r}")
+    if not float(alpha) >= 0:
+        raise ValueError(f"expected alpha >= 0, got {alpha!r}")
+    if knn not in KNN_METHODS:
+        raise ValueError(f"expected knn in {KNN_METHODS}, got {knn!r}")
+    if sigma_theta is not None and not float(sigma_theta) > 0:
+        raise ValueError(f"expected sigma_theta > 0 or None, got {sigma_theta!r}")
+
+
+def _spatial_edges(locations: Tensor, valid: Tensor, node_img: Tensor, node_kp: Tensor, sigma_x: float,
+                   alpha: float, device) -> tuple[Tensor, Tensor, Tensor]:
+    """The within-image edges ``(rows, cols, vals)`` between global node ids (the ids on ``device``)."""
+    n_img, k_max = valid.shape
+    # Global node id of each (image, keypoint) slot; -1 at invalid slots.
+    slot_id = torch.full((n_img, k_max), -1, dtype=torch.long, device=device)
+    slot_id[node_img, node_kp] = torch.arange(node_img.shape[0], device=device)
+    # Batched over images on the (n_img, K, K) block (45 x 45 per image).
+    s, pair_ok = spatial_affinity(locations, valid, sigma_x, alpha)
+    bi, pi, pj = pair_ok.nonzero(as_tuple=True)
+    return slot_id[bi, pi], slot_id[bi, pj], s[bi, pi, pj]
+
+
+def _feature_edges(features: Tensor, valid: Tensor, m: int, n_neighbors: int, sigma_f, symmetrize: str, knn: str,
+                   seed: int, chunk_elements: int, neighbours: tuple[Tensor, Tensor] | None) -> tuple[Tensor, float]:
+    """The feature part, kNN among nodes of other images: the symmetric sparse ``U`` and the resolved ``sigma_f``."""
+    if neighbours is None:
+        d2f, nbr = feature_neighbours(features, valid, n_neighbors, knn=knn, seed=seed, chunk_elements=chunk_elements)
+    else:
+        d2f, nbr = neighbours
+        if d2f.shape != (m, n_neighbors) or nbr.shape != (m, n_neighbors):
+            raise ValueError(f"expected neighbours as two ({m}, {n_neighbors}) tensors, got {tuple(d2f.shape)} and "
+                             f"{tuple(nbr.shape)}")
+    sig_f = resolve_bandwidth(sigma_f, d2f.sqrt(), "sigma_f")
+    u_rows = torch.arange(m, device=features.device).repeat_interleave(n_neighbors)
+    u_cols = nbr.reshape(-1)
+    u_vals = torch.exp(-d2f.reshape(-1) / (2.0 * sig_f**2))
+    return symmetrize_edges(u_rows, u_cols, u_vals, m, mode=symmetrize), sig_f
+
+
+def _pose_prior(u: Tensor, node_pose: Tensor, sigma_theta: float) -> Tensor:
+    """The coalesced sparse ``u`` times the pose kernel of its edges' ends (``node_pose`` in degrees)."""
+    ui = u.indices()
+    dth = circular_distance(node_pose[ui[0]] - node_pose[ui[1]])
+    return torch.sparse_coo_tensor(
+        ui, u.values() * torch.exp(-dth.square() / (2.0 * float(sigma_theta) ** 2)), u.shape, is_coalesced=True,
+        check_invariants=False
+    )
+
+
 def local_feature_graph(
     features: Tensor,
     locations: Tensor,
@@ -240,49 +292,17 @@ def local_feature_graph(
         ValueError: bad shapes, non-finite values, or too few nodes for ``n_neighbors``.
     """
     _check_inputs(features, locations, valid, poses)
-    if not float(sigma_x) > 0:
-        raise ValueError(f"expected sigma_x > 0, got {sigma_x!r}")
-    if not float(alpha) >= 0:
-        raise ValueError(f"expected alpha >= 0, got {alpha!r}")
-    if knn not in KNN_METHODS:
-        raise ValueError(f"expected knn in {KNN_METHODS}, got {knn!r}")
-    if sigma_theta is not None and not float(sigma_theta) > 0:
-        raise ValueError(f"expected sigma_theta > 0 or None, got {sigma_theta!r}")
-    n_img, k_max = valid.shape
+    _check_settings(sigma_x, alpha, knn, sigma_theta)
     device, dtype = features.device, features.dtype
     node_img, node_kp = valid.nonzero(as_tuple=True)
     m = node_img.shape[0]
     _check_neighbour_count(valid, n_neighbors)
+    s_rows, s_cols, s_vals = _spatial_edges(locations.to(dtype), valid, node_img, node_kp, sigma_x, alpha, device)
 
-    # Global node id of each (image, keypoint) slot; -1 at invalid slots.
-    slot_id = torch.full((n_img, k_max), -1, dtype=torch.long, device=device)
-    slot_id[node_img, node_kp] = torch.arange(m, device=device)
-
-    # Spatial part, batched over images on the (n_img, K, K) block (45 x 45 per image).
-    s, pair_ok = spatial_affinity(locations.to(dtype), valid, sigma_x, alpha)
-    bi, pi, pj = pair_ok.nonzero(as_tuple=True)
-    s_rows, s_cols, s_vals = slot_id[bi, pi], slot_id[bi, pj], s[bi, pi, pj]
-
-    # Feature part: kNN among nodes of other images.
-    if neighbours is None:
-        d2f, nbr = feature_neighbours(features, valid, n_neighbors, knn=knn, seed=seed, chunk_elements=chunk_elements)
-    else:
-        d2f, nbr = neighbours
-        if d2f.shape != (m, n_neighbors) or nbr.shape != (m, n_neighbors):
-            raise ValueError(f"expected neighbours as two ({m}, {n_neighbors}) tensors, got {tuple(d2f.shape)} and "
-                             f"{tuple(nbr.shape)}")
-    sig_f = resolve_bandwidth(sigma_f, d2f.sqrt(), "sigma_f")
-    u_rows = torch.arange(m, device=device).repeat_interleave(n_neighbors)
-    u_cols = nbr.reshape(-1)
-    u_vals = torch.exp(-d2f.reshape(-1) / (2.0 * sig_f**2))
-    u = symmetrize_edges(u_rows, u_cols, u_vals, m, mode=symmetrize)
+    u, sig_f = _feature_edges(features, valid, m, n_neighbors, sigma_f, symmetrize, knn, seed, chunk_elements,
+                              neighbours)
     if poses is not None and sigma_theta is not None:
-        ui = u.indices()
-        th = poses.to(device=device, dtype=dtype)[node_img]
-        dth = circular_distance(th[ui[0]] - th[ui[1]])
-        u = torch.sparse_coo_tensor(
-            ui, u.values() * torch.exp(-dth.square() / (2.0 * float(sigma_theta) ** 2)), (m, m), is_coalesced=True, check_invariants=False
-        )
+        u = _pose_prior(u, poses.to(device=device, dtype=dtype)[node_img], sigma_theta)
 
     ui = u.indices()
     idx = torch.cat([torch.stack([s_rows, s_cols]), ui], dim=1)
