@@ -27,6 +27,49 @@ def _pad_to_square(t: torch.Tensor, value: float) -> torch.Tensor:
     return F.pad(t, (left, s - w - left, top, s - h - top), value=value)
 
 
+def _resize(t: torch.Tensor, size: int) -> torch.Tensor:
+    """``t`` resized to (size, size) with antialiased bilinear filtering (as it is if already that size)."""
+    if t.shape[-2:] == (size, size):
+        return t
+    return F.interpolate(t, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
+
+
+def _checked_mask(rgb, depth, mask, size, depth_scale) -> torch.Tensor:
+    """The checks of :func:`prepare_rgbd`'s inputs; returns the mask (all ones for None)."""
+    _check_image("rgb", rgb, 3)
+    _check_image("depth", depth, 1)
+    b, _, h, w = rgb.shape
+    if depth.shape[0] != b or depth.shape[-2:] != rgb.shape[-2:]:
+        raise ValueError(f"expected depth of shape ({b}, 1, {h}, {w}), got {tuple(depth.shape)}")
+    if mask is None:
+        mask = torch.ones_like(depth, dtype=torch.bool)
+    _check_image("mask", mask, 1)
+    if mask.shape != depth.shape:
+        raise ValueError(f"expected mask of shape {tuple(depth.shape)}, got {tuple(mask.shape)}")
+    if mask.dtype != torch.bool:
+        raise TypeError(f"expected a bool mask, got dtype {mask.dtype}")
+    if not isinstance(size, int) or size < 8:
+        raise ValueError(f"expected size to be an int >= 8, got {size!r}")
+    if not depth_scale > 0:
+        raise ValueError(f"expected depth_scale > 0, got {depth_scale}")
+    return mask
+
+
+def _centred_depth(d: torch.Tensor, valid: torch.Tensor, mask: torch.Tensor, depth_scale: float) -> torch.Tensor:
+    """(B, 1, H, W) depth minus each image's median object depth, over ``depth_scale``; 0 at holes."""
+    b = d.shape[0]
+    # Per-image median of the object's valid depth; fall back to all valid pixels.
+    flat_d = d.reshape(b, -1)
+    obj = (valid & mask).reshape(b, -1)
+    anyv = valid.reshape(b, -1)
+    use = torch.where(obj.any(dim=1, keepdim=True), obj, anyv)
+    med = torch.zeros(b, dtype=d.dtype, device=d.device)
+    for i in range(b):  # a masked median has no batched torch op; B is small
+        if use[i].any():
+            med[i] = flat_d[i][use[i]].median()
+    return torch.where(valid, (d - med.view(b, 1, 1, 1)) / depth_scale, torch.zeros_like(d))
+
+
 def prepare_rgbd(
     rgb: torch.Tensor,
     depth: torch.Tensor,
@@ -72,55 +115,25 @@ def prepare_rgbd(
         >>> prepare_rgbd(rgb, depth, depth > 0, size=32).shape
         torch.Size([2, 6, 32, 32])
     """
-    _check_image("rgb", rgb, 3)
-    _check_image("depth", depth, 1)
-    b, _, h, w = rgb.shape
-    if depth.shape[0] != b or depth.shape[-2:] != rgb.shape[-2:]:
-        raise ValueError(f"expected depth of shape ({b}, 1, {h}, {w}), got {tuple(depth.shape)}")
-    if mask is None:
-        mask = torch.ones_like(depth, dtype=torch.bool)
-    _check_image("mask", mask, 1)
-    if mask.shape != depth.shape:
-        raise ValueError(f"expected mask of shape {tuple(depth.shape)}, got {tuple(mask.shape)}")
-    if mask.dtype != torch.bool:
-        raise TypeError(f"expected a bool mask, got dtype {mask.dtype}")
-    if not isinstance(size, int) or size < 8:
-        raise ValueError(f"expected size to be an int >= 8, got {size!r}")
-    if not depth_scale > 0:
-        raise ValueError(f"expected depth_scale > 0, got {depth_scale}")
-
+    mask = _checked_mask(rgb, depth, mask, size, depth_scale)
+    h, w = rgb.shape[-2:]
     rgb = rgb.float()
     d = torch.nan_to_num(depth.float(), nan=0.0, posinf=0.0, neginf=0.0)
     valid = d > 0
     d = torch.where(valid, d, torch.zeros_like(d))
-
-    # Per-image median of the object's valid depth; fall back to all valid pixels.
-    flat_d = d.reshape(b, -1)
-    obj = (valid & mask).reshape(b, -1)
-    anyv = valid.reshape(b, -1)
-    use = torch.where(obj.any(dim=1, keepdim=True), obj, anyv)
-    med = torch.zeros(b, dtype=d.dtype, device=d.device)
-    for i in range(b):  # a masked median has no batched torch op; B is small
-        if use[i].any():
-            med[i] = flat_d[i][use[i]].median()
-    dn = torch.where(valid, (d - med.view(b, 1, 1, 1)) / depth_scale, torch.zeros_like(d))
+    dn = _centred_depth(d, valid, mask, depth_scale)
     vf = valid.float()
     mf = mask.float()
 
     if keep_aspect and h != w:
         rgb, dn, vf, mf = (_pad_to_square(t, 0.0) for t in (rgb, dn, vf, mf))
 
-    def resize(t: torch.Tensor) -> torch.Tensor:
-        if t.shape[-2:] == (size, size):
-            return t
-        return F.interpolate(t, size=(size, size), mode="bilinear", align_corners=False, antialias=True)
-
-    rgb_r = resize(rgb).clamp(0.0, 1.0)
-    num, den = resize(dn * vf), resize(vf)
+    rgb_r = _resize(rgb, size).clamp(0.0, 1.0)
+    num, den = _resize(dn * vf, size), _resize(vf, size)
     has_depth = den >= 0.5
     # den >= 0.5 wherever has_depth, so the division is safe there.
     d_r = torch.where(has_depth, num / den.clamp_min(0.5), torch.zeros_like(num)).clamp(-depth_clip, depth_clip)
     planes = [rgb_r, d_r, (~has_depth).float()]
     if with_mask:
-        planes.append((resize(mf) >= 0.5).float())
+        planes.append((_resize(mf, size) >= 0.5).float())
     return torch.cat(planes, dim=1).contiguous()
