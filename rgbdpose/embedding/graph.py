@@ -148,7 +148,6 @@ def _check_inputs(features: Tensor, locations: Tensor, valid: Tensor, poses: Ten
             raise ValueError(f"expected poses as a tensor of shape ({n_img},) in degrees, got {got}")
 
 
-@stage("graph")
 def _check_neighbour_count(valid: Tensor, n_neighbors: int) -> None:
     """``1 <= n_neighbors <=`` the fewest valid nodes of the other images."""
     m, counts = int(valid.sum()), valid.sum(dim=1)
@@ -238,6 +237,7 @@ def _pose_prior(u: Tensor, node_pose: Tensor, sigma_theta: float) -> Tensor:
     )
 
 
+@stage("graph")
 def local_feature_graph(
     features: Tensor,
     locations: Tensor,
