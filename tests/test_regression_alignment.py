@@ -107,7 +107,7 @@ def test_performance_weights_check_their_arguments():
 @pytest.mark.parametrize("name", HELDOUT_SCORED)
 def test_one_square_block_gives_the_in_sample_weights(name):
     ks, V = _pose_kernels()
-    want = CLOSED_FORM_WEIGHTS[name](ks, V, 0.01, None, 0)
+    want = CLOSED_FORM_WEIGHTS[name](ks, V, 0.01, LeaveOneOut())
     got = heldout_alignment_weights(name, [(ks, V @ V.T)])
     np.testing.assert_allclose(got.numpy(), want.numpy(), atol=1e-12)
 

@@ -171,7 +171,7 @@ def test_a_dimension_above_a_small_training_part_is_capped_and_a_bad_start_says_
     the eigenmap keeps p - 1 dimensions, as embedding.dhog_dim=auto does for the fold embeddings
     (before, dense_eigenmap's ValueError surfaced as "the initial held-out loss is not finite")."""
     from rgbdpose.regression.weighting.depth_branch import depth_branch_kernels
-    from rgbdpose.regression.weighting.learned import learn_hyperparameters
+    from rgbdpose.regression.weighting.learned import LearningOptions, learn_hyperparameters
 
     _, x = descriptors(n=12)
     capped = depth_branch_kernels(x, x[:3], 1.0, 1.0, 75)
@@ -184,4 +184,4 @@ def test_a_dimension_above_a_small_training_part_is_capped_and_a_bad_start_says_
 
     with pytest.raises(FloatingPointError, match="not finite: ValueError: expected 1 <= n_components"):
         learn_hyperparameters(bad_kernels, angles_to_targets(torch.zeros(12, dtype=torch.float64)), LeaveOneOut(),
-                              n_kernels=1, steps=1)
+                              LearningOptions(n_kernels=1, steps=1))

@@ -3,16 +3,16 @@
 import pytest
 import torch
 
-from rgbdpose.regression.heldout.schemes import LeaveGroupsOut
+from rgbdpose.regression.heldout.schemes import LeaveGroupsOut, LeaveOneOut, heldout_scheme
 
 from rgbdpose.regression import grouped_heldout_residuals, loo_residuals
 from rgbdpose.regression.heldout.paths import (
     heldout_groups,
-    heldout_residuals,
+    loo_path_predictions,
     path_angular_error,
     ridge_path_predictions,
 )
-from rgbdpose.regression.weighting.learned import learn_hyperparameters
+from rgbdpose.regression.weighting.learned import LearningOptions, learn_hyperparameters
 
 
 def _kernel(n=24, seed=0):
@@ -27,11 +27,12 @@ def _kernel(n=24, seed=0):
 def test_path_equals_one_solve_per_alpha(groups):
     _, K, V = _kernel()
     alphas = [1e-3, 1e-2, 0.3, 2.0]
-    path = ridge_path_predictions(K, V, alphas, groups)
+    path = loo_path_predictions(K, V, alphas) if groups is None else ridge_path_predictions(K, V, alphas, groups)
+    scheme = LeaveOneOut() if groups is None else LeaveGroupsOut(groups)
     for j, a in enumerate(alphas):
         res = loo_residuals(K, V, a) if groups is None else grouped_heldout_residuals(K, V, a, groups)
         torch.testing.assert_close(path[j], V - res, atol=1e-8, rtol=1e-8)
-        torch.testing.assert_close(heldout_residuals(K, V, a, groups), res)
+        torch.testing.assert_close(scheme.kernel_residuals(K, V, a), res)
     # the one-λ (Cholesky) branch agrees with the eigen branch
     if groups is not None:
         torch.testing.assert_close(ridge_path_predictions(K, V, [0.3], groups)[0], path[2], atol=1e-9, rtol=1e-9)
@@ -43,7 +44,7 @@ def test_fold_function_matches_matrix():
     fold = lambda tr, ho: (K[tr][:, tr], K[ho][:, tr])  # noqa: E731
     torch.testing.assert_close(ridge_path_predictions(fold, V, [0.1, 1.0], groups), ridge_path_predictions(K, V, [0.1, 1.0], groups))
     with pytest.raises(ValueError, match="leave-one-out"):
-        ridge_path_predictions(fold, V, [0.1], None)
+        loo_path_predictions(fold, V, [0.1])
     with pytest.raises(ValueError, match="alphas"):
         ridge_path_predictions(K, V, [0.0], groups)
 
@@ -51,7 +52,8 @@ def test_fold_function_matches_matrix():
 def test_heldout_groups():
     videos = torch.tensor([1, 1, 4, 4, 4])
     assert heldout_groups("cross-elevation", videos).tolist() == [1, 1, 4, 4, 4]
-    assert heldout_groups("loo", videos) is None
+    with pytest.raises(ValueError, match="single images"):
+        heldout_groups("loo", videos)
     folds = heldout_groups("kfold", videos, cv=2, seed=3)
     assert sorted(folds.tolist()) == [0, 0, 0, 1, 1]
     assert torch.equal(folds, heldout_groups("kfold", videos, cv=2, seed=3))
@@ -61,6 +63,19 @@ def test_heldout_groups():
         heldout_groups("bootstrap", videos)
     with pytest.raises(ValueError, match="cv"):
         heldout_groups("kfold", videos, cv=9)
+
+
+def test_heldout_scheme_is_built_once_from_the_setting():
+    videos = torch.tensor([1, 1, 4, 4, 4])
+    loo = heldout_scheme("loo", videos)
+    assert type(loo) is LeaveOneOut and loo.blocks is None
+    grouped = heldout_scheme("kfold", videos, cv=2, seed=3)
+    assert isinstance(grouped, LeaveGroupsOut)
+    assert torch.equal(grouped.blocks, heldout_groups("kfold", videos, cv=2, seed=3))
+    assert heldout_scheme("cross-elevation", videos).blocks.tolist() == [1, 1, 4, 4, 4]
+    with pytest.raises(ValueError, match="heldout"):
+        heldout_scheme("bootstrap", videos)
+    assert loo.refit_folds(None, lambda tr, ho: None) is None
 
 
 def test_path_angular_error_known_answer():
@@ -83,8 +98,8 @@ def test_learned_bandwidth_moves_towards_the_heldout_optimum():
     grid = torch.logspace(-1.5, 1.5, 61, dtype=torch.float64)
     err = [grouped_heldout_residuals(build([s])[0], V, 1e-2, groups).pow(2).sum(-1).mean() for s in grid]
     best = float(grid[int(torch.argmin(torch.stack(err)))])
-    res = learn_hyperparameters(build, V, LeaveGroupsOut(groups), n_kernels=1, alpha=1e-2, scales=[0.2],
-                                learn_alpha=False, steps=150, lr=0.05)
+    res = learn_hyperparameters(build, V, LeaveGroupsOut(groups), LearningOptions(
+        n_kernels=1, alpha=1e-2, scales=[0.2], learn_alpha=False, steps=150, lr=0.05))
     assert res.history["loss"][-1] < res.history["loss"][0]
     assert abs(torch.log(torch.tensor(res.scales[0] / best))) < abs(torch.log(torch.tensor(0.2 / best)))
     assert res.weights.tolist() == [1.0]

@@ -11,8 +11,7 @@ import torch
 from rgbdpose.regression.heldout.fold_kernels import FoldKernels
 from rgbdpose.regression.heldout.schemes import FoldPairs, LeaveGroupsOut, LeaveOneOut, LeaveOneOutKernels
 
-from rgbdpose.regression.heldout.paths import heldout_residuals
-from rgbdpose.regression.weighting.learned import (LEARNED_RANGES, BoundedLog, heldout_loss, learn_hyperparameters,
+from rgbdpose.regression.weighting.learned import (LEARNED_RANGES, BoundedLog, LearningOptions, heldout_loss, learn_hyperparameters,
                                          marginal_likelihood_loss)
 from rgbdpose.regression.pose import PoseRegressor
 from rgbdpose.regression.settings import LearnedSettings, RegressionSettings
@@ -83,7 +82,7 @@ def test_bounded_objectives_have_the_gradient_gradcheck_measures(objective):
         lam = a_map.value(ua)
         if objective == "marginal-likelihood":
             return marginal_likelihood_loss(K, V, lam)
-        return heldout_loss(heldout_residuals(K, V, lam, None), V, "cosine")
+        return heldout_loss(LeaveOneOut().kernel_residuals(K, V, lam), V, "cosine")
 
     args = (torch.tensor([0.3, -0.2], dtype=D, requires_grad=True), torch.tensor(-0.5, dtype=D, requires_grad=True),
             torch.tensor(0.4, dtype=D, requires_grad=True))
@@ -102,9 +101,9 @@ def test_evidence_recovers_the_generating_bandwidth_and_noise():
     def build(scales):
         return [_rbf(X, scales[0])]
 
-    res = learn_hyperparameters(build, Y, LeaveOneOut(), n_kernels=1, alpha=0.5, scales=[1.5], steps=100,
-                                optimizer="lbfgs", objective="marginal-likelihood",
-                                bounds={"alpha_rel": (1e-4, 10.0), "scale": (0.1, 10.0)})
+    res = learn_hyperparameters(build, Y, LeaveOneOut(), LearningOptions(
+        n_kernels=1, alpha=0.5, scales=[1.5], steps=100, optimizer="lbfgs", objective="marginal-likelihood",
+        bounds={"alpha_rel": (1e-4, 10.0), "scale": (0.1, 10.0)}))
     assert res.scales[0] == pytest.approx(s_true, rel=0.15)
     assert res.alpha == pytest.approx(lam_true, rel=0.5)
     assert res.history["on_edge"] == {"alpha": False, "scales": [False]}
@@ -112,7 +111,8 @@ def test_evidence_recovers_the_generating_bandwidth_and_noise():
     # holding it is drawn as one (rgbdpose.report.learning_curves)
     assert res.history["criterion"] == "marginal-likelihood" and "objective" not in res.history
     with pytest.raises(ValueError, match="folds"):
-        learn_hyperparameters(build, Y, FoldKernels([], None, "shared"), n_kernels=1, scales=[1.0], objective="marginal-likelihood")
+        learn_hyperparameters(build, Y, FoldKernels([], None, "shared"),
+                              LearningOptions(n_kernels=1, scales=[1.0], objective="marginal-likelihood"))
 
 
 def test_bounds_hold_where_the_unbounded_lambda_runs_away():
@@ -127,8 +127,8 @@ def test_bounds_hold_where_the_unbounded_lambda_runs_away():
         return [K]
 
     kw = dict(n_kernels=1, alpha=0.01, learn_scales=False, steps=60, optimizer="lbfgs", loss="mse")
-    free = learn_hyperparameters(build, V, LeaveOneOut(), **kw)
-    bounded = learn_hyperparameters(build, V, LeaveOneOut(), bounds=LEARNED_RANGES, **kw)
+    free = learn_hyperparameters(build, V, LeaveOneOut(), LearningOptions(**kw))
+    bounded = learn_hyperparameters(build, V, LeaveOneOut(), LearningOptions(bounds=LEARNED_RANGES, **kw))
     diag = float(K.diagonal().mean())
     assert free.alpha < 1e-4 * diag  # below the range: interpolation
     lo, hi = (x * diag for x in LEARNED_RANGES["alpha_rel"])
@@ -185,20 +185,21 @@ def test_prior_on_eta_pulls_the_learned_weights_to_its_centre():
     eta0 = torch.tensor([0.4, 0.6], dtype=torch.float64)
     kw = dict(n_kernels=2, alpha=0.01, learn_alpha=False, learn_scales=False, steps=50, optimizer="lbfgs",
               loss="cosine")
-    free = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), **kw)
-    same = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), prior=(eta0, 0.0), **kw)
+    free = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), LearningOptions(**kw))
+    same = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), LearningOptions(prior=(eta0, 0.0), **kw))
     assert same.weights.tolist() == free.weights.tolist() and same.history["loss"] == free.history["loss"]
-    held = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), prior=(eta0, 1e6), init_weights=eta0, **kw)
+    held = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups),
+                                 LearningOptions(prior=(eta0, 1e6), init_weights=eta0, **kw))
     assert torch.allclose(held.weights, eta0, atol=1e-4)
-    mid = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups), prior=(eta0, 0.3), init_weights=eta0, **kw)
+    mid = learn_hyperparameters(lambda s: [K, G], V, LeaveGroupsOut(groups),
+                                LearningOptions(prior=(eta0, 0.3), init_weights=eta0, **kw))
     assert float(free.weights[1]) < float(mid.weights[1]) < float(eta0[1])
 
     def penalised(logits):
-        from rgbdpose.regression.heldout.paths import heldout_residuals
         from rgbdpose.regression.weighting.objectives import heldout_loss
 
         w = torch.softmax(logits, 0)
-        fit = heldout_loss(heldout_residuals(w[0] * K + w[1] * G, V, 0.01, groups), V, "cosine")
+        fit = heldout_loss(LeaveGroupsOut(groups).kernel_residuals(w[0] * K + w[1] * G, V, 0.01), V, "cosine")
         return fit + 0.3 * (w - eta0).square().sum()
 
     assert torch.autograd.gradcheck(penalised, (torch.tensor([0.1, -0.2], dtype=torch.float64, requires_grad=True),))

@@ -8,7 +8,7 @@ import torch
 
 from rgbdpose.regression import KernelRidge, angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout.paths import kfold_groups
-from rgbdpose.regression.heldout.schemes import LeaveGroupsOut
+from rgbdpose.regression.heldout.schemes import LeaveGroupsOut, LeaveOneOut
 from rgbdpose.regression.weighting.learned import LearnedWeights, learned_weights
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
 from rgbdpose.regression.kernel_sum import WeightedKernelSum, combine_kernels
@@ -55,10 +55,10 @@ def test_m_measure_hand_computed_3x3():
     M = np.array([1.0, 43 / 27, 0.5])
     eta = (M.sum() - M) / ((3 - 1) * M.sum())
     np.testing.assert_allclose(eta, [113 / 334, 81 / 334, 140 / 334], rtol=1e-12)
-    for kw in ({"cv": 3}, {"cv": "loo"}, {"groups": [1, 2, 4]}):
-        w, mse = m_measure_weights(ks, V, alpha=1.0, return_mse=True, **kw)
-        np.testing.assert_allclose(mse.numpy(), M, rtol=1e-12, err_msg=str(kw))
-        np.testing.assert_allclose(w.numpy(), eta, rtol=1e-12, err_msg=str(kw))
+    for heldout in (LeaveGroupsOut(kfold_groups(3, 3)), LeaveOneOut(), LeaveGroupsOut([1, 2, 4])):
+        w, mse = m_measure_weights(ks, V, alpha=1.0, heldout=heldout, return_mse=True)
+        np.testing.assert_allclose(mse.numpy(), M, rtol=1e-12, err_msg=type(heldout).__name__)
+        np.testing.assert_allclose(w.numpy(), eta, rtol=1e-12, err_msg=type(heldout).__name__)
 
 
 def _np_heldout_mse(K, V, lam, groups):
@@ -78,13 +78,13 @@ def test_m_measure_grouped_and_kfold_match_numpy_refits():
     feats = [V + s * torch.randn(24, 2, generator=g, dtype=D) for s in (0.1, 0.5, 2.0)]
     ks = [_rbf(X, X, 1.0) for X in feats]
     groups = np.array([1, 4] * 12)
-    w, mse = m_measure_weights(ks, V, alpha=0.1, groups=torch.tensor(groups), return_mse=True)
+    w, mse = m_measure_weights(ks, V, alpha=0.1, heldout=LeaveGroupsOut(torch.tensor(groups)), return_mse=True)
     ref = np.array([_np_heldout_mse(k.numpy(), V.numpy(), 0.1, groups) for k in ks])
     np.testing.assert_allclose(mse.numpy(), ref, rtol=1e-10)
     np.testing.assert_allclose(w.numpy(), (ref.sum() - ref) / (2 * ref.sum()), rtol=1e-10)
     # K-fold: a seeded split, so reproducible per seed, and every fold is used once
-    w5a = m_measure_weights(ks, V, alpha=0.1, cv=5, seed=3)
-    w5b = m_measure_weights(ks, V, alpha=0.1, cv=5, seed=3)
+    w5a = m_measure_weights(ks, V, alpha=0.1, heldout=LeaveGroupsOut(kfold_groups(24, 5, seed=3)))
+    w5b = m_measure_weights(ks, V, alpha=0.1, heldout=LeaveGroupsOut(kfold_groups(24, 5, seed=3)))
     assert torch.equal(w5a, w5b)
     folds = kfold_groups(24, 5, seed=3).numpy()
     assert sorted(np.bincount(folds).tolist()) == [4, 5, 5, 5, 5]
@@ -141,7 +141,8 @@ def test_average_and_combine_and_module():
 def test_shape_errors():
     V, ks = _three_by_three()
     bad = ks[:2] + [torch.eye(4, dtype=D)]
-    for fn in (f_measure_weights, centered_alignment_weights, m_measure_weights, learned_weights):
+    m_measure = lambda ks, V: m_measure_weights(ks, V, heldout=LeaveOneOut())  # noqa: E731
+    for fn in (f_measure_weights, centered_alignment_weights, m_measure, learned_weights):
         with pytest.raises(ValueError, match="share the shape"):
             fn(bad, V)
     with pytest.raises(ValueError, match=r"expected targets of shape \(3, 2\)"):
@@ -150,10 +151,6 @@ def test_shape_errors():
         combine_kernels(ks, torch.ones(2, dtype=D))
     with pytest.raises(TypeError, match="non-empty list"):
         average_weights([])
-    with pytest.raises(ValueError, match="cv"):
-        m_measure_weights(ks, V, cv=7)
-    with pytest.raises(ValueError, match="needs groups"):
-        learned_weights(ks, V, objective="group")
 
 
 # ------------------------------------------------------------------ learned weights
@@ -186,7 +183,7 @@ def _mean_angular_error(Ktr, Kte, V, th_te, alpha=1e-2):
 @pytest.mark.parametrize("objective", ["group", "loo"])
 def test_learned_weights_ignore_noise_kernel(objective):
     train, test, V, th_te, groups = _noise_problem()
-    res = learned_weights(train, V, groups=groups if objective == "group" else None, objective=objective)
+    res = learned_weights(train, V, heldout=LeaveGroupsOut(groups) if objective == "group" else LeaveOneOut())
     assert isinstance(res, LearnedWeights)
     assert res.weights.sum().item() == pytest.approx(1.0)
     assert res.weights[1].item() < 0.05, res.weights
@@ -198,9 +195,9 @@ def test_learned_weights_ignore_noise_kernel(objective):
 
 def test_learned_weights_deterministic_and_history():
     train, _, V, _, groups = _noise_problem()
-    a = learned_weights(train, V, groups=groups, steps=40, seed=7, init="random")
-    b = learned_weights(train, V, groups=groups, steps=40, seed=7, init="random")
-    c = learned_weights(train, V, groups=groups, steps=40, seed=8, init="random")
+    a = learned_weights(train, V, heldout=LeaveGroupsOut(groups), steps=40, seed=7, init="random")
+    b = learned_weights(train, V, heldout=LeaveGroupsOut(groups), steps=40, seed=7, init="random")
+    c = learned_weights(train, V, heldout=LeaveGroupsOut(groups), steps=40, seed=8, init="random")
     assert torch.equal(a.weights, b.weights)
     assert a.history == b.history
     assert a.history["weights"][0] != c.history["weights"][0]
@@ -211,7 +208,7 @@ def test_learned_weights_deterministic_and_history():
 
 def test_learned_alpha_is_positive_and_moves():
     train, _, V, _, groups = _noise_problem()
-    res = learned_weights(train, V, groups=groups, steps=60, learn_alpha=True, alpha=1.0, lr=0.1)
+    res = learned_weights(train, V, heldout=LeaveGroupsOut(groups), steps=60, learn_alpha=True, alpha=1.0, lr=0.1)
     assert res.history["alpha"][0] == pytest.approx(1.0)
     assert all(a > 0 for a in res.history["alpha"])
     assert res.alpha < 0.9  # λ = 1 oversmooths this easy problem; the objective lowers it
@@ -220,7 +217,7 @@ def test_learned_alpha_is_positive_and_moves():
 
 def test_learned_init_from_closed_form():
     train, _, V, _, groups = _noise_problem()
-    res = learned_weights(train, V, groups=groups, steps=0, init="f-measure")
+    res = learned_weights(train, V, heldout=LeaveGroupsOut(groups), steps=0, init="f-measure")
     np.testing.assert_allclose(res.weights.numpy(), f_measure_weights(train, V).numpy(), rtol=1e-5)
 
 
@@ -267,10 +264,10 @@ def test_learned_init_names_start_from_their_weighting():
         "m-measure": torch.tensor([113 / 334, 81 / 334, 140 / 334], dtype=D),
     }
     for name, w in expect.items():
-        np.testing.assert_allclose(CLOSED_FORM_WEIGHTS[name](ks, V, 1.0, groups, 0).numpy(), w.numpy(), rtol=1e-12)
+        np.testing.assert_allclose(CLOSED_FORM_WEIGHTS[name](ks, V, 1.0, LeaveGroupsOut(groups)).numpy(), w.numpy(), rtol=1e-12)
     for name, weighting in CLOSED_FORM_WEIGHTS.items():  # every entry, also one added later
-        res = learned_weights(ks, V, alpha=1.0, groups=groups, steps=0, init=name)
-        w = weighting(ks, V, 1.0, groups, 0)
+        res = learned_weights(ks, V, alpha=1.0, heldout=LeaveGroupsOut(groups), steps=0, init=name)
+        w = weighting(ks, V, 1.0, LeaveGroupsOut(groups))
         np.testing.assert_allclose(res.weights.numpy(), w.numpy(), rtol=1e-5, atol=1e-5, err_msg=name)  # 0 starts at 1e-6
     with pytest.raises(ValueError, match="expected init"):
         learned_weights(ks, V, init="learned")
@@ -282,8 +279,7 @@ def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
     returned parameters."""
     import math
 
-    from rgbdpose.regression.heldout.paths import heldout_residuals
-    from rgbdpose.regression.weighting.learned import heldout_loss, learn_hyperparameters
+    from rgbdpose.regression.weighting.learned import LearningOptions, heldout_loss, learn_hyperparameters
 
     train, _, V, _, groups = _noise_problem()
 
@@ -291,17 +287,17 @@ def test_lbfgs_inner_optimiser_reaches_a_stationary_point_below_adams_loss():
         return train
 
     kw = dict(n_kernels=2, alpha=0.1, learn_alpha=True, learn_scales=False, steps=200, lr=0.05, loss="cosine")
-    adam = learn_hyperparameters(build, V, LeaveGroupsOut(groups), **kw)
-    lb = learn_hyperparameters(build, V, LeaveGroupsOut(groups), optimizer="lbfgs", **kw)
+    adam = learn_hyperparameters(build, V, LeaveGroupsOut(groups), LearningOptions(**kw))
+    lb = learn_hyperparameters(build, V, LeaveGroupsOut(groups), LearningOptions(optimizer="lbfgs", **kw))
     assert lb.history["loss"][-1] <= adam.history["loss"][-1] + 1e-9
     assert len(lb.history["loss"]) < len(adam.history["loss"])
     # stationary: the gradient in (logits, log λ) at the returned values is ~0
     logits = torch.log(lb.weights.clone()).requires_grad_(True)
     la = torch.tensor(math.log(lb.alpha), dtype=torch.float64, requires_grad=True)
     K = torch.softmax(logits, 0)[0] * train[0] + torch.softmax(logits, 0)[1] * train[1]
-    loss = heldout_loss(heldout_residuals(K, V, la.exp(), groups), V, "cosine")
+    loss = heldout_loss(LeaveGroupsOut(groups).kernel_residuals(K, V, la.exp()), V, "cosine")
     g = torch.autograd.grad(loss, [logits, la])
     assert max(float(x.abs().max()) for x in g) < 1e-5
     assert float(loss.detach()) == pytest.approx(lb.history["loss"][-1], rel=1e-9)
     with pytest.raises(ValueError, match="optimizer"):
-        learn_hyperparameters(build, V, LeaveGroupsOut(groups), optimizer="sgd", **kw)
+        LearningOptions(optimizer="sgd", **kw)

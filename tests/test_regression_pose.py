@@ -66,6 +66,7 @@ def test_heldout_schemes_go_through_the_regressor(data, kernels):
     (loo: exact leave-one-out, not 5-fold)."""
     from rgbdpose.regression import angles_to_targets, loo_residuals
     from rgbdpose.regression.heldout.paths import kfold_groups
+    from rgbdpose.regression.heldout.schemes import LeaveGroupsOut
     from rgbdpose.regression.weighting.closed_form import m_measure_from_mse, m_measure_weights
 
     train, _, _ = data
@@ -73,7 +74,7 @@ def test_heldout_schemes_go_through_the_regressor(data, kernels):
     V = angles_to_targets(train.poses)
     for heldout, groups in (("cross-elevation", train.videos), ("kfold", kfold_groups(len(train), 4, 0))):
         reg = PoseRegressor("mkl-m", RegressionSettings(tuning="fixed", heldout=heldout, cv=4)).fit(train, kernels)
-        torch.testing.assert_close(reg.weights_, m_measure_weights([K, G], V, alpha=0.01, groups=groups), atol=1e-5, rtol=1e-5)
+        torch.testing.assert_close(reg.weights_, m_measure_weights([K, G], V, alpha=0.01, heldout=LeaveGroupsOut(groups)), atol=1e-5, rtol=1e-5)
     # loo M-measure equals the M-measure of exact closed-form leave-one-out MSEs
     mse = torch.stack([loo_residuals(k, V, 0.01).pow(2).sum(-1).mean() for k in (K, G)])
     reg = PoseRegressor("mkl-m", RegressionSettings(tuning="fixed", heldout="loo")).fit(train, kernels)

@@ -7,7 +7,7 @@ import torch
 from rgbdpose.regression.registry import REGISTRY, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets
 from rgbdpose.regression.heldout.schemes import FoldPairs, LeaveGroupsOut, LeaveOneOut, LeaveOneOutKernels
-from rgbdpose.regression.heldout.paths import ridge_path_predictions
+from rgbdpose.regression.heldout.paths import loo_path_predictions
 from rgbdpose.regression.kernel_sum import combine_kernels
 from rgbdpose.regression.ridge.fits import KernelRidgeFit, MultiKernelRidgeFit, NearestPoseFit
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_weights
@@ -37,7 +37,7 @@ def test_registry_rows_hold_strategy_objects():
 @pytest.mark.parametrize("name", ["f-measure", "average", "centered-alignment"])
 def test_closed_form_weighting_is_its_function(name):
     K, G, V = _kernels()
-    want = CLOSED_FORM_WEIGHTS[name]([K, G], V, 0.01, None, 0)
+    want = CLOSED_FORM_WEIGHTS[name]([K, G], V, 0.01, LeaveOneOut())
     torch.testing.assert_close(ClosedFormWeighting(name).weights(LeaveOneOutKernels(K, G), V, 0.01), want)
 
 
@@ -47,7 +47,7 @@ def test_fixed_joint_and_m_measure_weights():
     assert JointWeighting().weights(LeaveOneOutKernels(K, G), V, 0.01) is None
     # leave-one-out M-measure at the configured λ, as the weight function computes it
     torch.testing.assert_close(MMeasureWeighting().weights(LeaveOneOutKernels(K, G), V, 0.01),
-                               m_measure_weights([K, G], V, alpha=0.01, cv="loo"), rtol=1e-6, atol=1e-8)
+                               m_measure_weights([K, G], V, alpha=0.01, heldout=LeaveOneOut()), rtol=1e-6, atol=1e-8)
 
 
 def test_candidate_errors_of_fixed_weights_are_the_combined_path():
@@ -55,7 +55,7 @@ def test_candidate_errors_of_fixed_weights_are_the_combined_path():
     rel = torch.tensor([1e-3, 1e-1])
     err, ws = FixedWeighting((0.5, 0.5)).candidate_errors(LeaveOneOutKernels(K, G), V, rel, 0.01)
     Kc = combine_kernels([K, G], torch.tensor([0.5, 0.5], dtype=torch.float64))
-    pred = ridge_path_predictions(Kc, V, rel * float(torch.diagonal(Kc).mean()), None)
+    pred = loo_path_predictions(Kc, V, rel * float(torch.diagonal(Kc).mean()))
     assert len(err) == len(ws) == 2 and err[0] != err[1]
     # the errors are the mean angular errors of that path's leave-one-out predictions, at the weights
     torch.testing.assert_close(torch.tensor(err, dtype=torch.float64), path_angular_error(pred, V))
@@ -183,8 +183,8 @@ def test_m_measure_candidates_keep_each_kernels_path_across_a_grid(monkeypatch):
     rel = torch.tensor([1e-3, 1e-2, 1e-1], dtype=torch.float64)
     plain = {(r, d): MMeasureWeighting().candidate_errors(LeaveOneOutKernels(Ks[r], Gs[d]), V, rel, 0.01) for r in Ks for d in Gs}
     calls = []
-    real = st.ridge_path_predictions
-    monkeypatch.setattr(st, "ridge_path_predictions", lambda k, *a: calls.append(k) or real(k, *a))
+    real = st.loo_path_predictions
+    monkeypatch.setattr(st, "loo_path_predictions", lambda k, *a: calls.append(k) or real(k, *a))
     memo = {}
     for (r, d), (err, ws) in plain.items():
         err2, ws2 = MMeasureWeighting().candidate_errors(LeaveOneOutKernels(Ks[r], Gs[d]), V, rel, 0.01, memo=(r, d, memo))

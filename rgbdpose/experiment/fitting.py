@@ -19,7 +19,7 @@ from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.kernels.stage import ImageKernels
 from rgbdpose.regression.heldout.fold_kernels import FoldKernels
 from rgbdpose.regression.registry import spec
-from rgbdpose.regression.heldout.paths import heldout_folds, heldout_groups
+from rgbdpose.regression.heldout.schemes import heldout_scheme
 from rgbdpose.regression.pose import PoseRegressor
 from rgbdpose.regression.search.sweep import eta_sweep
 from rgbdpose.regression.search.searches import LearnedSearch
@@ -188,14 +188,17 @@ class KernelStores:
         return fresh
 
 
+def heldout_scheme_of(train: FeatureSet, cfg: Config):
+    """The run's held-out scheme (``regression.heldout``) on the training images of ``train``."""
+    r = cfg.regression
+    return heldout_scheme(r.heldout, train.videos, r.cv, cfg.seed)
+
+
 def fold_blocks(train: FeatureSet, cfg: Config):
     """The held-out fold of each training image when :func:`fold_kernels` refits folds, else None:
     the category's embedding then keeps its nodes' neighbours within each fold, which make the
     folds' graphs and held-out neighbours without a search of their own."""
-    r = cfg.regression
-    if r.heldout == "loo":
-        return None
-    return heldout_groups(r.heldout, train.videos, r.cv, cfg.seed)
+    return heldout_scheme_of(train, cfg).blocks
 
 
 def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Config, cache: StageCache,
@@ -205,12 +208,11 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
     None under ``heldout=loo``. (A :class:`PoseRegressor` fitted without them, outside a run,
     slices ``kernels`` instead: ``FoldKernels.shared``.)"""
     r = cfg.regression
-    groups = fold_blocks(train, cfg)
-    if groups is None:
-        return None
-    local = kernels.embedding.local_  # a freshly fitted one kept its nodes' neighbours per fold
-    folds = []
-    for tr, ho in heldout_folds(groups):
+    scheme = heldout_scheme_of(train, cfg)
+    groups = scheme.blocks
+
+    def fold_of(tr, ho):
+        local = kernels.embedding.local_  # a freshly fitted one kept its nodes' neighbours per fold
         label = int(groups[ho[0]])
         fold = {"scheme": r.heldout, "label": label, "cv": r.cv if r.heldout == "kfold" else None}
         part = train.subset(tr)
@@ -233,8 +235,9 @@ def fold_kernels(group: str, train: FeatureSet, kernels: ImageKernels, cfg: Conf
         if found is not None:
             emb.local_.provide_neighbours(held.gb, found)
         kern = (stores or KernelStores(None)).stage(emb, part, held, cfg, group, fold, feature_key)
-        folds.append((tr.to(kernels.device), ho.to(kernels.device), kern, held))
-    return FoldKernels(folds, kernels, "refit")
+        return tr.to(kernels.device), ho.to(kernels.device), kern, held
+
+    return scheme.refit_folds(kernels, fold_of)
 
 
 def _kernels(embedding: CategoryEmbedding, train: FeatureSet, test: FeatureSet, cfg: Config, group: str,

@@ -29,8 +29,7 @@ import torch
 
 from rgbdpose.errors import NotFittedError
 from rgbdpose.regression import angles_to_targets, targets_to_angles
-from rgbdpose.regression.heldout.paths import heldout_groups
-from rgbdpose.regression.heldout.schemes import LeaveOneOut
+from rgbdpose.regression.heldout.schemes import LeaveOneOut, heldout_scheme
 from rgbdpose.regression.search.result import SearchTask
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.settings import drop_retired, from_config
@@ -82,14 +81,17 @@ class PoseRegressor:
 
     # ------------------------------------------------------------------ fit / predict
     def heldout_for(self, train, kernels, folds: FoldKernels | None = None):
-        """This method's held-out data: exact leave-one-out on ``kernels`` under ``heldout="loo"`` (or
-        for a method that reads none), else ``folds``, or the shared (in-sample) folds of its scheme."""
-        r = self.settings
-        if not self.needs_folds() or r.heldout == "loo":
+        """This method's held-out data: exact leave-one-out on ``kernels`` for a method that reads none,
+        else what its scheme (:meth:`heldout_scheme`) makes of ``kernels`` and ``folds``: the whole
+        kernels under ``heldout="loo"``, else ``folds``, or the shared (in-sample) folds of the scheme."""
+        if not self.needs_folds():
             return LeaveOneOut(kernels)
-        if folds is not None:
-            return folds
-        return FoldKernels.shared(kernels, heldout_groups(r.heldout, train.videos, r.cv, self.seed).to(kernels.device))
+        return self.heldout_scheme(train).data(kernels, folds)
+
+    def heldout_scheme(self, train):
+        """The held-out scheme of ``regression.heldout`` on the training images of ``train``."""
+        r = self.settings
+        return heldout_scheme(r.heldout, train.videos, r.cv, self.seed)
 
     def needs_folds(self) -> bool:
         """Whether the fit reads held-out errors (a grid search, the M-measure or learned weights)."""

@@ -1,8 +1,9 @@
 """Held-out schemes on the training images, and held-out ridge predictions for a whole λ grid.
 
 Every use of a held-out error (the M-measure's MSE, the learned weights' loss, the selection
-of λ and bandwidths) goes through :func:`heldout_groups` and :func:`heldout_residuals`, so the
-three schemes mean the same thing everywhere:
+of λ and bandwidths) goes through the scheme object that
+:func:`rgbdpose.regression.heldout.schemes.heldout_scheme` builds from the setting (its groups come
+from :func:`heldout_groups`), so the three schemes mean the same thing everywhere:
 
 * ``"cross-elevation"``: the groups are the training videos (the 30° and 60° elevations); fit on
   one, predict the other. It matches the test's shift to an unseen elevation (docs/method.md).
@@ -27,15 +28,15 @@ from torch import Tensor
 from rgbdpose.angles import circular_distance
 
 from rgbdpose.regression.circular import targets_to_angles
-from rgbdpose.regression.ridge.solve import grouped_heldout_residuals, heldout_folds, loo_residuals
+from rgbdpose.regression.ridge.solve import heldout_folds
 from rgbdpose.regression.settings import HELDOUT_SCHEMES
 
 __all__ = [
     "HELDOUT_SCHEMES",
     "heldout_groups",
     "kfold_groups",
-    "heldout_residuals",
     "heldout_folds",
+    "loo_path_predictions",
     "ridge_path_predictions",
     "fold_path_predictions",
     "fold_residuals",
@@ -43,11 +44,14 @@ __all__ = [
     "path_image_errors",
 ]
 
-def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> Tensor | None:
-    """Group label per training image for ``scheme``, or None for closed-form leave-one-out.
+def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> Tensor:
+    """Group label per training image for a grouped ``scheme`` (``"cross-elevation"`` or ``"kfold"``).
+
+    Leave-one-out has no groups: :func:`rgbdpose.regression.heldout.schemes.heldout_scheme` builds
+    its object without calling this.
 
     Args:
-        scheme: one of ``HELDOUT_SCHEMES``.
+        scheme: one of ``HELDOUT_SCHEMES`` other than ``"loo"``.
         videos: ``(n,)`` video id of each training image.
         cv: folds of ``"kfold"`` (2 <= cv <= n).
         seed: seeds the ``"kfold"`` permutation.
@@ -55,8 +59,6 @@ def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> T
     Example:
         >>> heldout_groups("cross-elevation", torch.tensor([1, 1, 4, 4])).tolist()
         [1, 1, 4, 4]
-        >>> heldout_groups("loo", torch.tensor([1, 4])) is None
-        True
     """
     if scheme not in HELDOUT_SCHEMES:
         raise ValueError(f"heldout must be one of {', '.join(HELDOUT_SCHEMES)}, got {scheme!r}")
@@ -72,7 +74,7 @@ def heldout_groups(scheme: str, videos: Tensor, cv: int = 5, seed: int = 0) -> T
         if not (isinstance(cv, int) and 2 <= cv <= n):
             raise ValueError(f"regression.cv must be an int in [2, {n}] (training images), got {cv!r}")
         return kfold_groups(n, cv, seed).to(videos.device)
-    return None
+    raise ValueError(f"heldout={scheme!r} holds out single images, not groups")
 
 
 def kfold_groups(n: int, cv: int, seed: int = 0) -> Tensor:
@@ -90,29 +92,55 @@ def kfold_groups(n: int, cv: int, seed: int = 0) -> Tensor:
     return folds
 
 
-def heldout_residuals(K: Tensor, V: Tensor, alpha, groups: Tensor | None) -> Tensor:
-    """Held-out residuals ``v_i − v̂_{-i}``: leave-one-group-out, or leave-one-out when ``groups`` is None.
-
-    Differentiable in ``K``, ``V`` and a tensor ``alpha``.
-    """
-    if groups is None:
-        return loo_residuals(K, V, alpha)
-    return grouped_heldout_residuals(K, V, alpha, groups)
-
-
 def _eig(K: Tensor) -> tuple[Tensor, Tensor]:
     # symmetrise against round-off; eigenvalues of a PSD kernel can be slightly negative
     s, U = torch.linalg.eigh(0.5 * (K + K.T))
     return s, U
 
 
+def _alpha_grid(alphas: Sequence[float] | Tensor) -> Tensor:
+    a = torch.as_tensor(alphas, dtype=torch.float64).reshape(-1)
+    if a.numel() == 0 or not bool((a > 0).all()):
+        raise ValueError(f"expected a non-empty grid of alphas > 0, got {a.tolist()}")
+    return a
+
+
+def loo_path_predictions(K: Tensor, V: Tensor, alphas: Sequence[float] | Tensor) -> Tensor:
+    """Exact leave-one-out ridge predictions of every training sample, for every λ of a grid.
+
+    Args:
+        K: the ``(n, n)`` training kernel.
+        V: ``(n, t)`` targets.
+        alphas: ``(L,)`` ridge penalties > 0.
+
+    Returns:
+        ``(L, n, t)`` held-out predictions, in the sample order of ``V``.
+
+    Example:
+        >>> K = torch.eye(3, dtype=torch.float64)
+        >>> loo_path_predictions(K, torch.ones(3, 1, dtype=torch.float64), [0.5]).abs().max().item()
+        0.0
+    """
+    a = _alpha_grid(alphas)
+    if callable(K):
+        raise ValueError("leave-one-out needs a precomputed kernel matrix, not a fold function")
+    V = V.to(torch.float64)
+    a = a.to(V.device)
+    s, U = _eig(K.to(torch.float64))
+    inv = 1.0 / (s[None, :] + a[:, None])  # (L, n)
+    UtV = U.T @ V  # (n, t)
+    B = torch.einsum("ij,lj,jt->lit", U, inv, UtV)  # (L, n, t)
+    diag = torch.einsum("ij,lj->li", U.square(), inv)  # (L, n)
+    return V[None] - B / diag[..., None]
+
+
 def ridge_path_predictions(
     K: Tensor | Callable[[Tensor, Tensor], tuple[Tensor, Tensor]],
     V: Tensor,
     alphas: Sequence[float] | Tensor,
-    groups: Tensor | None,
+    groups: Tensor,
 ) -> Tensor:
-    """Held-out ridge predictions of every training sample, for every λ of a grid.
+    """Leave-one-group-out ridge predictions of every training sample, for every λ of a grid.
 
     Args:
         K: the ``(n, n)`` training kernel, or a function ``(train_idx, heldout_idx) ->
@@ -120,8 +148,7 @@ def ridge_path_predictions(
             effective kernel ``K Kᵀ + G Gᵀ`` is built from the fold's training columns).
         V: ``(n, t)`` targets.
         alphas: ``(L,)`` ridge penalties > 0.
-        groups: ``(n,)`` labels (leave-one-group-out), or None for leave-one-out (only with
-            a matrix ``K``).
+        groups: ``(n,)`` labels (leave-one-out is :func:`loo_path_predictions`).
 
     Returns:
         ``(L, n, t)`` held-out predictions, in the sample order of ``V``.
@@ -132,21 +159,9 @@ def ridge_path_predictions(
         >>> ridge_path_predictions(K, V, [0.1, 1.0], torch.tensor([0, 0, 1, 1])).abs().max().item()
         0.0
     """
-    a = torch.as_tensor(alphas, dtype=torch.float64).reshape(-1)
-    if a.numel() == 0 or not bool((a > 0).all()):
-        raise ValueError(f"expected a non-empty grid of alphas > 0, got {a.tolist()}")
+    a = _alpha_grid(alphas)
     V = V.to(torch.float64)
-    n = V.shape[0]
     a = a.to(V.device)
-    if groups is None:
-        if callable(K):
-            raise ValueError("leave-one-out needs a precomputed kernel matrix, not a fold function")
-        s, U = _eig(K.to(torch.float64))
-        inv = 1.0 / (s[None, :] + a[:, None])  # (L, n)
-        UtV = U.T @ V  # (n, t)
-        B = torch.einsum("ij,lj,jt->lit", U, inv, UtV)  # (L, n, t)
-        diag = torch.einsum("ij,lj->li", U.square(), inv)  # (L, n)
-        return V[None] - B / diag[..., None]
     folds = []
     for tr, ho in heldout_folds(groups):
         tr, ho = tr.to(V.device), ho.to(V.device)
@@ -168,9 +183,7 @@ def fold_path_predictions(folds, V: Tensor, alphas: Sequence[float] | Tensor) ->
     Returns:
         ``(L, n, t)`` held-out predictions, in the sample order of ``V``.
     """
-    a = torch.as_tensor(alphas, dtype=torch.float64).reshape(-1)
-    if a.numel() == 0 or not bool((a > 0).all()):
-        raise ValueError(f"expected a non-empty grid of alphas > 0, got {a.tolist()}")
+    a = _alpha_grid(alphas)
     V = V.to(torch.float64)
     a = a.to(V.device)
     out = V.new_zeros(a.numel(), V.shape[0], V.shape[1])

@@ -12,6 +12,10 @@ asks which scheme it has (as scikit-learn's ``LeaveOneOut`` and ``KFold`` share 
 
 :class:`LeaveGroupsOut` is the grouped scheme on whole training kernels (learned weights of fixed
 kernels, :func:`rgbdpose.regression.weighting.learned.learned_weights`).
+
+:func:`heldout_scheme` turns the setting ``regression.heldout`` into one of the two scheme types
+once; past it, the scheme's methods make every choice between leave-one-out and folds (the held-out
+data of a fit, the residuals of a kernel, the blocks of a fold embedding).
 """
 
 from __future__ import annotations
@@ -22,12 +26,13 @@ from typing import Any, Callable, Sequence
 import torch
 from torch import Tensor
 
-from rgbdpose.regression.heldout.paths import fold_path_predictions, fold_residuals, ridge_path_predictions
+from rgbdpose.regression.heldout.paths import (fold_path_predictions, fold_residuals, heldout_folds, heldout_groups,
+                                               loo_path_predictions)
 from rgbdpose.regression.kernel_sum import combined_mean_diag, fold_sums, weighted_sum
 from rgbdpose.regression.ridge.estimators import mean_diag, mkr_effective
 from rgbdpose.regression.ridge.solve import grouped_heldout_residuals, loo_residuals
 
-__all__ = ["LeaveOneOut", "LeaveGroupsOut", "LeaveOneOutKernels", "FoldPairs", "corner"]
+__all__ = ["LeaveOneOut", "LeaveGroupsOut", "heldout_scheme", "LeaveOneOutKernels", "FoldPairs", "corner"]
 
 
 def corner(w) -> int | None:
@@ -49,20 +54,20 @@ class LeaveOneOutKernels:
         (a corner of the weights solves its kernel alone)."""
         m = corner(w)
         Kc = (self.K, self.G)[m] if m is not None else weighted_sum([self.K, self.G], torch.as_tensor(w, dtype=torch.float64).to(self.K.dtype))
-        return ridge_path_predictions(Kc, V, alphas, None)
+        return loo_path_predictions(Kc, V, alphas)
 
     def relative_path(self, w: Tensor, V: Tensor, rel: Tensor) -> Tensor:
         """:meth:`path` at λ = ``rel`` times the mean diagonal of the whole weighted kernel."""
         Kc = weighted_sum([self.K, self.G], w.to(self.K.dtype))
-        return ridge_path_predictions(Kc, V, rel * mean_diag(Kc), None)
+        return loo_path_predictions(Kc, V, rel * mean_diag(Kc))
 
     def kernel_path(self, m: int, V: Tensor, alphas) -> Tensor:
         """Held-out predictions of the ridge on kernel ``m`` alone."""
-        return ridge_path_predictions((self.K, self.G)[m], V, alphas, None)
+        return loo_path_predictions((self.K, self.G)[m], V, alphas)
 
     def mkr_path(self, V: Tensor, alphas) -> Tensor:
         """Held-out predictions of MKR (its effective kernel [K | G] [K | G]ᵀ)."""
-        return ridge_path_predictions(mkr_effective(self.K, self.G), V, alphas, None)
+        return loo_path_predictions(mkr_effective(self.K, self.G), V, alphas)
 
     def alignment_blocks(self, V: Tensor, name: str) -> list:
         raise ValueError(f"regression.weight_rows=heldout scores the {name!r} weights on held-out folds: "
@@ -111,13 +116,29 @@ class LeaveOneOut:
 
     Args:
         kernels: the category's :class:`rgbdpose.kernels.stage.ImageKernels` (None where only
-            :meth:`residuals` is used, on kernels a caller builds).
+            :meth:`residuals` or :meth:`kernel_residuals` is used, on kernels a caller builds).
     """
 
     whole_kernels = True  # learned values may also be scored by the marginal likelihood
+    #: The held-out block of each training image that a fold embedding keeps its neighbours
+    #: within: none, every image is its own block.
+    blocks = None
 
     def __init__(self, kernels: Any = None):
         self.kernels = kernels
+
+    def data(self, kernels, folds=None) -> "LeaveOneOut":
+        """The held-out data of a fit on ``kernels``: their whole training kernels (``folds`` unused)."""
+        return LeaveOneOut(kernels)
+
+    def refit_folds(self, kernels, fold_of: Callable) -> None:
+        """No folds to embed on their own: leave-one-out reads the whole training kernels."""
+        return None
+
+    def kernel_residuals(self, K: Tensor, V: Tensor, alpha) -> Tensor:
+        """Held-out residuals ``v_i − v̂_{-i}`` of the ridge on ``K`` (differentiable in ``K``, ``V``
+        and a tensor ``alpha``)."""
+        return loo_residuals(K, V, alpha)
 
     def at(self, rgb_scale, depth_scale) -> LeaveOneOutKernels:
         return LeaveOneOutKernels(*self.kernels.train(rgb_scale, depth_scale))
@@ -146,8 +167,8 @@ class LeaveOneOut:
                          "cross-elevation or kfold, not loo")
 
     def residuals(self, built: Sequence[Tensor], combine: Callable, V: Tensor, alpha) -> Tensor:
-        """Leave-one-out residuals of the ridge on ``combine(built)``, the fused kernels (differentiable)."""
-        return loo_residuals(combine(built), V, alpha)
+        """Held-out residuals of the ridge on ``combine(built)``, the fused kernels (differentiable)."""
+        return self.kernel_residuals(combine(built), V, alpha)
 
     def fused_mean_diag(self, built: Sequence[Tensor], combine: Callable) -> Tensor:
         """The mean diagonal of the fused training kernel (the scale of a bounded λ)."""
@@ -161,8 +182,49 @@ class LeaveGroupsOut(LeaveOneOut):
         super().__init__(kernels)
         self.groups = groups
 
-    def residuals(self, built, combine, V, alpha):
-        return grouped_heldout_residuals(combine(built), V, alpha, self.groups)
+    @property
+    def blocks(self):
+        """The group of each training image."""
+        return self.groups
+
+    def data(self, kernels, folds=None):
+        """The held-out data of a fit on ``kernels``: ``folds`` (each embedded on its own training part),
+        or where none are given the shared folds, slices of the whole training kernels."""
+        from rgbdpose.regression.heldout.fold_kernels import FoldKernels  # (it imports this module)
+
+        if folds is not None:
+            return folds
+        return FoldKernels.shared(kernels, torch.as_tensor(self.groups).to(kernels.device))
+
+    def refit_folds(self, kernels, fold_of: Callable):
+        """:class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels` of the refit folds, one
+        ``fold_of(train index, held-out index)`` per group, beside the whole set's ``kernels``."""
+        from rgbdpose.regression.heldout.fold_kernels import FoldKernels  # (it imports this module)
+
+        return FoldKernels([fold_of(tr, ho) for tr, ho in heldout_folds(self.groups)], kernels, "refit")
+
+    def kernel_residuals(self, K, V, alpha):
+        return grouped_heldout_residuals(K, V, alpha, self.groups)
+
+
+def heldout_scheme(name: str, videos: Tensor, cv: int = 5, seed: int = 0) -> LeaveOneOut:
+    """The held-out scheme ``regression.heldout=name`` of training images from ``videos``.
+
+    Args:
+        name: ``"loo"`` (:class:`LeaveOneOut`), ``"cross-elevation"`` or ``"kfold"``
+            (:class:`LeaveGroupsOut` on :func:`rgbdpose.regression.heldout.paths.heldout_groups`).
+        videos: ``(n,)`` video id of each training image.
+        cv, seed: the folds of ``"kfold"`` and the seed of their permutation.
+
+    Example:
+        >>> type(heldout_scheme("loo", torch.tensor([1, 4]))).__name__
+        'LeaveOneOut'
+        >>> heldout_scheme("cross-elevation", torch.tensor([1, 1, 4])).groups.tolist()
+        [1, 1, 4]
+    """
+    if name == "loo":
+        return LeaveOneOut()
+    return LeaveGroupsOut(heldout_groups(name, videos, cv, seed))
 
 
 def fold_mixed_residuals(built_rgb, built_depth, w: Tensor, V: Tensor, alpha) -> Tensor:

@@ -6,6 +6,7 @@ derivative of that objective (:func:`learn_rgb_scale`, through :func:`fused_held
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import torch
 
@@ -13,7 +14,7 @@ from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from rgbdpose.regression.search.grid import SEARCH_LIMITS
 from rgbdpose.regression.search.result import SearchResult, SearchTask
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
-from rgbdpose.regression.weighting.learned import learn_hyperparameters
+from rgbdpose.regression.weighting.learned import LearningOptions, learn_hyperparameters
 from rgbdpose.regression.weighting.objectives import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
 
 __all__ = ["STATIONARY_RTOL", "learn", "fused_heldout_loss", "learn_rgb_scale"]
@@ -33,20 +34,20 @@ def learn(task: SearchTask, kernels, heldout, init_scales) -> SearchResult:
     learned, V = settings.learned, task.V
     prior, start = None, None
     if learned.prior_strength > 0:  # η₀ of the training kernels at the configured scales and λ
-        eta0 = CLOSED_FORM_WEIGHTS[learned.prior](list(kernels.train()), V, settings.alpha, None, 0)
+        eta0 = CLOSED_FORM_WEIGHTS[learned.prior](list(kernels.train()), V, settings.alpha, LeaveOneOut())
         prior, start = (eta0.to(torch.float64), learned.prior_strength), eta0.to(torch.float64)
     if learned.objective != "heldout":
         heldout = LeaveOneOut(kernels)  # leave-one-out and the marginal likelihood read every training image
-    bounds = LEARNED_RANGES if learned.bounded else None
+    options = LearningOptions(
+        n_kernels=2, alpha=settings.alpha, learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
+        steps=learned.steps, loss=learned.loss, optimizer="lbfgs", bounds=LEARNED_RANGES if learned.bounded else None,
+        prior=prior, objective="marginal-likelihood" if learned.objective == "marginal-likelihood" else "heldout",
+    )  # fmt: skip
 
     def inner(r, d0, alpha0, weights0, steps):
         at = heldout.builder(r)
-        return learn_hyperparameters(
-            lambda sc: at(sc[0] if sc else d0), V, heldout, n_kernels=2, alpha=alpha0,
-            scales=[d0] if init_scales else [], learn_alpha=learned.learn_alpha, learn_scales=bool(init_scales),
-            steps=steps, init_weights=weights0, loss=learned.loss, optimizer="lbfgs", bounds=bounds, prior=prior,
-            objective="marginal-likelihood" if learned.objective == "marginal-likelihood" else "heldout",
-        )  # fmt: skip
+        start = replace(options, alpha=alpha0, scales=[d0] if init_scales else [], steps=steps, init_weights=weights0)
+        return learn_hyperparameters(lambda sc: at(sc[0] if sc else d0), V, heldout, start)
 
     if not init_scales:
         res = inner(None, s.depth_bandwidth_scale, settings.alpha, start, learned.steps)
@@ -115,28 +116,43 @@ def learn_rgb_scale(heldout, inner, V, init_scales, alpha0, learned):
         evals.append(e)
         return e
 
-    def stationary(e) -> bool:
-        return abs(e["grad_u"]) <= STATIONARY_RTOL * abs(e["loss"])  # False for a NaN derivative
+    best, bracketed = _search_scale(evaluate, evals, math.log(init_scales[0]), max(1, learned.scale_evaluations), lo, hi)
+    # Without a bracket the search stopped on its budget while the derivative still pointed
+    # outward: when the best evaluation is the outermost one, the optimum may lie beyond it, so
+    # the value is reported as on an edge (like a limit), not as a choice.
+    outer = max(evals, key=lambda e: -math.copysign(1, evals[0]["grad_u"]) * e["u"])
+    best["unbracketed"] = not bracketed and not _stationary(evals[-1]) and best is outer
+    return best, _scale_history(evals, learned)
 
-    def usable(e) -> bool:
-        # a derivative that is not finite (an ill-conditioned solve far out on the scale axis)
-        # ends the search at the evaluations made: it can neither bracket nor step
-        return math.isfinite(e["grad_u"]) and math.isfinite(e["loss"])
 
-    a = evaluate(math.log(init_scales[0]))
-    budget = max(1, learned.scale_evaluations)
+def _stationary(e) -> bool:
+    return abs(e["grad_u"]) <= STATIONARY_RTOL * abs(e["loss"])  # False for a NaN derivative
+
+
+def _usable(e) -> bool:
+    # a derivative that is not finite (an ill-conditioned solve far out on the scale axis)
+    # ends the search at the evaluations made: it can neither bracket nor step
+    return math.isfinite(e["grad_u"]) and math.isfinite(e["loss"])
+
+
+def _search_scale(evaluate, evals: list, u0: float, budget: int, lo: float, hi: float):
+    """:func:`learn_rgb_scale`'s walk from ``u0``: doubling steps downhill to a bracket, then regula falsi
+    with the Illinois halving, within ``budget`` evaluations (``evals``, appended by ``evaluate``). Returns
+    the evaluation of lowest finite loss, and whether a bracket was found."""
+    a = evaluate(u0)
     b, step = None, math.log(2.0)
-    while len(evals) < budget and usable(a) and not stationary(a):
+    while len(evals) < budget and _usable(a) and not _stationary(a):
         u = min(hi, max(lo, a["u"] - math.copysign(step, a["grad_u"])))
         if u == a["u"]:
             break  # at a documented limit
         c = evaluate(u)
-        if not usable(c):
+        if not _usable(c):
             break
         if math.copysign(1, c["grad_u"]) != math.copysign(1, a["grad_u"]):
             b = c
             break
         a, step = c, 2.0 * step  # the steps grow (s x2, x4, x16, ...): a bracket in few passes
+    bracketed = b is not None
     side = 0
     while b is not None and len(evals) < budget:
         # regula falsi on dL/du = 0 between a and b, with the Illinois halving against stagnation
@@ -145,7 +161,7 @@ def learn_rgb_scale(heldout, inner, V, init_scales, alpha0, learned):
         if abs(u - a["u"]) < 0.02 or abs(u - b["u"]) < 0.02:
             break
         c = evaluate(u)
-        if not usable(c) or stationary(c):
+        if not _usable(c) or _stationary(c):
             break
         if math.copysign(1, c["grad_u"]) == math.copysign(1, ga):
             a, side = c, side - 1
@@ -156,11 +172,11 @@ def learn_rgb_scale(heldout, inner, V, init_scales, alpha0, learned):
             if side > 1:
                 a = dict(a, grad_u=a["grad_u"] / 2)
     best = min((e for e in evals if math.isfinite(e["loss"])), key=lambda e: e["loss"])
-    # Without a bracket the search stopped on its budget while the derivative still pointed
-    # outward: when the best evaluation is the outermost one, the optimum may lie beyond it, so
-    # the value is reported as on an edge (like a limit), not as a choice.
-    outer = max(evals, key=lambda e: -math.copysign(1, evals[0]["grad_u"]) * e["u"])
-    best["unbracketed"] = b is None and not stationary(evals[-1]) and best is outer
+    return best, bracketed
+
+
+def _scale_history(evals: list, learned) -> dict:
+    """The inner runs' histories end to end, with each evaluation of the visual scale and where its run starts."""
     history = {k: [] for k in ("loss", "weights", "alpha", "scales", "lr")}
     for e in evals:
         for k in ("loss", "weights", "alpha", "lr"):
@@ -173,4 +189,4 @@ def learn_rgb_scale(heldout, inner, V, init_scales, alpha0, learned):
                                   start=st) for e, st in zip(evals, starts)]
     history["optimizer"] = "lbfgs"  # what one entry of the curves is (a step, or an evaluation)
     history["criterion"] = learned.objective
-    return best, history
+    return history

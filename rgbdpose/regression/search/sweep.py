@@ -10,8 +10,8 @@ import torch
 from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
 from rgbdpose.regression.ridge.estimators import KernelRidge
 from rgbdpose.regression.heldout.fold_kernels import FoldKernels
-from rgbdpose.regression.heldout.paths import heldout_groups, path_angular_error
-from rgbdpose.regression.heldout.schemes import LeaveOneOutKernels
+from rgbdpose.regression.heldout.paths import path_angular_error
+from rgbdpose.regression.heldout.schemes import heldout_scheme
 from rgbdpose.regression.kernel_sum import combine_kernels
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.regression.ridge.estimators import mean_diag
@@ -41,11 +41,9 @@ def eta_sweep(kernels, train, test, eta_grid: Sequence[float], settings: Regress
     V = angles_to_targets(train.poses.double()).to(kernels.device)
     K, G = kernels.train()
     Kt, Gt = kernels.test(test)
-    reads_folds = (tuning == "grid" or heldout) and settings.heldout != "loo"
-    if reads_folds and folds is None:
-        groups = heldout_groups(settings.heldout, train.videos, settings.cv, seed)
-        folds = FoldKernels.shared(kernels, groups.to(V.device))
-    held = folds.at(None, None) if reads_folds else LeaveOneOutKernels(K, G)
+    if tuning == "grid" or heldout:  # the held-out predictions at one scale pair, of the scheme's data
+        scheme = heldout_scheme(settings.heldout, train.videos, settings.cv, seed)
+        held = scheme.data(kernels, folds).at(None, None)
     rel = torch.tensor(settings.alpha_grid, dtype=torch.float64)
     preds, alphas, errors = [], [], []
     for e in eta_grid:

@@ -35,7 +35,7 @@ from torch import Tensor
 from rgbdpose.profiling import stage
 
 from rgbdpose.regression.weighting.alignment import alignf_weights, center_kernel
-from rgbdpose.regression.heldout.paths import heldout_residuals, kfold_groups
+from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from rgbdpose.regression.settings import RegressionSettings
 from rgbdpose.regression.validation import check_kernels, check_kernels_and_targets, working_dtype
 
@@ -145,41 +145,30 @@ def centered_alignment_weights(kernels: Sequence[Tensor], targets: Tensor) -> Te
     return _normalise_nonneg(scores, "centred alignment")
 
 
-def _cv_folds(cv: int | str, n: int, seed: int) -> Tensor | None:
-    """Fold ids of seeded ``cv``-fold CV, or None (closed-form leave-one-out) for ``cv="loo"``."""
-    if cv == "loo":
-        return None
-    if isinstance(cv, int) and not isinstance(cv, bool) and 2 <= cv <= n:
-        return kfold_groups(n, cv, seed)
-    raise ValueError(f"expected cv as an int in [2, n={n}] or 'loo', got {cv!r}")
-
-
 @stage("kernel_weights")
 def m_measure_weights(
     kernels: Sequence[Tensor],
     targets: Tensor,
     alpha: float = RegressionSettings.alpha,
-    cv: int | str = 5,
-    groups: Sequence[int] | Tensor | None = None,
-    seed: int = 0,
+    *,
+    heldout: LeaveOneOut,
     return_mse: bool = False,
 ) -> Tensor | tuple[Tensor, Tensor]:
     """M-measure weights: η_m = (Σ_h M_h − M_m) / ((P − 1) Σ_h M_h) (Qiu & Lane 2009).
 
-    M_m is the held-out mean squared error, mean_i ‖v_i − v̂_i‖², of kernel ridge on K_m alone.
-    Held-out scheme: with ``groups``, leave-one-group-out (e.g. groups = video ids: fit on
-    one elevation, predict the other); else ``cv``-fold CV over a permutation seeded by
-    ``seed``, or exact closed-form leave-one-out with ``cv="loo"``. The paper says "on
-    training data"; a held-out MSE is used because the training MSE of ridge is ≈ 0.
-    For P = 1 the weight is 1; if all M_m are 0 the weights are uniform.
+    M_m is the held-out mean squared error, mean_i ‖v_i − v̂_i‖², of kernel ridge on K_m alone,
+    under the scheme ``heldout``: :class:`rgbdpose.regression.heldout.schemes.LeaveGroupsOut`
+    (e.g. groups = video ids: fit on one elevation, predict the other; or seeded k-fold labels,
+    :func:`rgbdpose.regression.heldout.paths.kfold_groups`) or exact closed-form
+    :class:`rgbdpose.regression.heldout.schemes.LeaveOneOut`. The paper says "on training data";
+    a held-out MSE is used because the training MSE of ridge is ≈ 0. For P = 1 the weight is 1;
+    if all M_m are 0 the weights are uniform.
 
     Args:
         kernels: P kernels `(n, n)`.
         targets: `(n, 2)` targets V.
         alpha: ridge λ of the single-kernel regressors.
-        cv: number of folds (2 ≤ cv ≤ n) or ``"loo"``; ignored when ``groups`` is given.
-        groups: `(n,)` integer group labels for leave-one-group-out.
-        seed: seeds the K-fold split.
+        heldout: the held-out scheme.
         return_mse: also return the `(P,)` held-out MSEs.
 
     Returns:
@@ -188,9 +177,8 @@ def m_measure_weights(
     ks, V = check_kernels_and_targets(kernels, targets)
     dt = working_dtype(ks[0])
     V = V.to(dt)
-    folds = groups if groups is not None else _cv_folds(cv, ks[0].shape[0], seed)
     with torch.no_grad():
-        mse = torch.stack([heldout_residuals(k.to(dt), V, alpha, folds).pow(2).sum(-1).mean() for k in ks])
+        mse = torch.stack([heldout.kernel_residuals(k.to(dt), V, alpha).pow(2).sum(-1).mean() for k in ks])
     w = m_measure_from_mse(mse)
     return (w, mse) if return_mse else w
 
@@ -212,19 +200,14 @@ def m_measure_from_mse(mse: Tensor) -> Tensor:
     return torch.where(total > 0, w, torch.full_like(mse, 1.0 / P))
 
 
-def _m_measure(kernels, targets, alpha, groups, seed):
-    # groups None means exact leave-one-out: the scheme's one meaning in every caller
-    return m_measure_weights(kernels, targets, alpha=alpha, groups=groups, cv="loo", seed=seed)
-
-
-#: The closed-form weightings by name, each called as ``f(kernels, targets, alpha, groups, seed)``
-#: (``groups`` None: exact leave-one-out where the scheme holds data out). The pipeline's
-#: methods (``rgbdpose.regression.registry``, column ``weighting``) and learned MKL's ``init`` read this one
-#: table: a new closed-form scheme is one function and one entry here.
+#: The closed-form weightings by name, each called as ``f(kernels, targets, alpha, heldout)`` (``heldout``:
+#: the held-out scheme, :mod:`rgbdpose.regression.heldout.schemes`, which only the M-measure reads). The
+#: pipeline's methods (``rgbdpose.regression.registry``, column ``weighting``) and learned MKL's ``init``
+#: read this one table: a new closed-form scheme is one function and one entry here.
 CLOSED_FORM_WEIGHTS: dict[str, Callable[..., Tensor]] = {
-    "average": lambda ks, V, alpha, groups, seed: average_weights(ks, V),
-    "f-measure": lambda ks, V, alpha, groups, seed: f_measure_weights(ks, V),
-    "centered-alignment": lambda ks, V, alpha, groups, seed: centered_alignment_weights(ks, V),
-    "alignf": lambda ks, V, alpha, groups, seed: alignf_weights(ks, V),
-    "m-measure": _m_measure,
+    "average": lambda ks, V, alpha, heldout: average_weights(ks, V),
+    "f-measure": lambda ks, V, alpha, heldout: f_measure_weights(ks, V),
+    "centered-alignment": lambda ks, V, alpha, heldout: centered_alignment_weights(ks, V),
+    "alignf": lambda ks, V, alpha, heldout: alignf_weights(ks, V),
+    "m-measure": lambda ks, V, alpha, heldout: m_measure_weights(ks, V, alpha=alpha, heldout=heldout),
 }

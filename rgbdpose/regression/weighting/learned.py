@@ -23,7 +23,7 @@ from torch import Tensor
 
 from rgbdpose.profiling import stage
 
-from rgbdpose.regression.heldout.schemes import LeaveGroupsOut, LeaveOneOut
+from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from rgbdpose.regression.kernel_sum import simplex_logits, weighted_sum
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
 from rgbdpose.regression.weighting.objectives import LEARNED_RANGES, BoundedLog, heldout_loss, marginal_likelihood_loss
@@ -36,6 +36,7 @@ __all__ = [
     "marginal_likelihood_loss",
     "heldout_loss",
     "LearnedHyperparameters",
+    "LearningOptions",
     "learn_hyperparameters",
     "LearnedWeights",
     "learned_weights",
@@ -151,35 +152,11 @@ def lbfgs_descent(params: list[Tensor], loss_fn: Callable[[], Tensor], record: C
         record(loss_fn(), 1.0)
 
 
-def learn_hyperparameters(
-    build: Callable[[list[Tensor]], Sequence[Tensor]],
-    targets: Tensor,
-    heldout,
-    *,
-    n_kernels: int,
-    alpha: float = RegressionSettings.alpha,
-    scales: Sequence[float] = (),
-    learn_alpha: bool = True,
-    learn_scales: bool = True,
-    steps: int = LearnedSettings.steps,
-    lr: float = ADAM_LR,
-    max_lr_drops: int = 3,
-    init_weights: Tensor | None = None,
-    loss: str = "mse",
-    optimizer: str = "adam",
-    objective: str = "heldout",
-    bounds: dict | None = None,
-    prior: tuple[Tensor, float] | None = None,
-) -> LearnedHyperparameters:
-    """Adam (or L-BFGS) on the held-out loss (or the marginal likelihood) over (η, λ, scales).
+@dataclass(frozen=True)
+class LearningOptions:
+    """The start and the optimiser of :func:`learn_hyperparameters`, checked where they are made.
 
-    Args:
-        build: maps a list of scalar scale tensors to what ``heldout`` scores: P whole training
-            kernels ``(n, n)`` (:class:`rgbdpose.regression.heldout.schemes.LeaveOneOut`,
-            ``LeaveGroupsOut``), or per-fold ``(train index, held-out index, [P K_tr], [P K_ho])``
-            (:class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels`).
-        targets: ``(n, 2)`` unit-circle targets.
-        heldout: the held-out scheme whose residuals the loss reads.
+    Attributes:
         n_kernels: P.
         alpha: the initial λ.
         scales: initial bandwidth scales (one per entry ``build`` takes), learned as log-scales
@@ -193,7 +170,7 @@ def learn_hyperparameters(
         optimizer: ``"adam"`` (``steps`` steps at ``lr``) or ``"lbfgs"`` (at most ``steps``
             iterations with a strong-Wolfe line search, ending where the gradient or the step
             vanishes; ``lr`` unused; the history has one entry per loss evaluation).
-        objective: ``"heldout"`` (the held-out ``loss`` of ``heldout``'s residuals) or
+        objective: ``"heldout"`` (the held-out ``loss`` of the scheme's residuals) or
             ``"marginal-likelihood"`` (:func:`marginal_likelihood_loss` of the whole training
             kernel; not with folds).
         bounds: None (λ and the scales as unbounded log-parameters) or ``{"alpha_rel": (lo,
@@ -202,94 +179,145 @@ def learn_hyperparameters(
             training kernel at the start (fixed for the run, so λ's gradient is λ's own).
         prior: ``(η₀, τ)``: the objective gains ``τ ‖η − η₀‖²`` (a Gaussian prior on η centred
             on η₀, e.g. the F-measure weights; MAP instead of maximum held-out fit).
+    """
+
+    n_kernels: int
+    alpha: float = RegressionSettings.alpha
+    scales: Sequence[float] = ()
+    learn_alpha: bool = True
+    learn_scales: bool = True
+    steps: int = LearnedSettings.steps
+    lr: float = ADAM_LR
+    max_lr_drops: int = 3
+    init_weights: Tensor | None = None
+    loss: str = "mse"
+    optimizer: str = "adam"
+    objective: str = "heldout"
+    bounds: dict | None = None
+    prior: tuple[Tensor, float] | None = None
+
+    def __post_init__(self) -> None:
+        _check_schedule(self.steps, self.lr, self.alpha)
+        if self.optimizer not in ("adam", "lbfgs"):
+            raise ValueError(f"expected optimizer 'adam' or 'lbfgs', got {self.optimizer!r}")
+        if self.objective not in ("heldout", "marginal-likelihood"):
+            raise ValueError(f"expected objective 'heldout' or 'marginal-likelihood', got {self.objective!r}")
+
+
+class _Parameters:
+    """The unconstrained parameters of one :func:`learn_hyperparameters` run (gpytorch style: η =
+    softmax(logits), λ and the scales as log-parameters, bounded by :class:`BoundedLog` with
+    ``bounds``) and the values they map to."""
+
+    def __init__(self, o: LearningOptions, dev, build: Callable, heldout):
+        self.o, self.dev = o, dev
+        if o.init_weights is None:
+            logits = torch.zeros(o.n_kernels, dtype=torch.float64, device=dev)
+        else:
+            logits = simplex_logits(torch.as_tensor(o.init_weights, dtype=torch.float64, device=dev), o.n_kernels)
+        self.logits = logits.requires_grad_(True)
+        if o.bounds is not None:
+            with torch.no_grad():  # λ's range is relative to the fused kernel's mean diagonal at the start
+                built0 = build([torch.tensor(float(x), dtype=torch.float64, device=dev) for x in o.scales])
+                diag0 = heldout.fused_mean_diag(built0, self.combine)
+            diag0 = float(diag0)
+            if not (math.isfinite(diag0) and diag0 > 0):
+                raise ValueError(f"learn_hyperparameters: the fused kernel's mean diagonal is {diag0!r}, not > 0")
+            self.alpha_map = BoundedLog(o.bounds["alpha_rel"][0] * diag0, o.bounds["alpha_rel"][1] * diag0)
+            self.scale_map = BoundedLog(*o.bounds["scale"])
+            alpha0, scales0 = self.alpha_map.free(o.alpha), [self.scale_map.free(x) for x in o.scales]
+        else:
+            alpha0, scales0 = math.log(o.alpha), [math.log(x) for x in o.scales]
+        self.free_alpha = torch.tensor(alpha0, dtype=torch.float64, device=dev, requires_grad=o.learn_alpha)
+        self.free_scales = [torch.tensor(x, dtype=torch.float64, device=dev, requires_grad=o.learn_scales)
+                            for x in scales0]
+        self.learned = [self.logits] + ([self.free_alpha] if o.learn_alpha else []) + (
+            self.free_scales if o.learn_scales else [])
+        tau = 0.0 if o.prior is None else float(o.prior[1])
+        self.tau = tau
+        self.eta0 = None if tau == 0.0 else torch.as_tensor(o.prior[0], dtype=torch.float64, device=dev)
+
+    def weights(self) -> Tensor:
+        return torch.softmax(self.logits, 0)
+
+    def combine(self, ks) -> Tensor:
+        return weighted_sum([k.to(torch.float64) for k in ks], self.weights())
+
+    def alpha(self) -> Tensor:
+        # a fixed λ is used as given (exp(log λ) is not bit-exact)
+        if not self.o.learn_alpha:
+            return torch.tensor(float(self.o.alpha), dtype=torch.float64, device=self.dev)
+        return self.alpha_map.value(self.free_alpha) if self.o.bounds is not None else self.free_alpha.exp()
+
+    def scales(self) -> list[Tensor]:
+        if not self.o.learn_scales:  # a fixed scale is used as given
+            return [torch.tensor(float(x), dtype=torch.float64, device=self.dev) for x in self.o.scales]
+        return [self.scale_map.value(x) if self.o.bounds is not None else x.exp() for x in self.free_scales]
+
+    def penalty(self) -> Tensor | float:
+        return 0.0 if self.eta0 is None else self.tau * (self.weights() - self.eta0).square().sum()
+
+    def ends(self, history: dict) -> tuple[float, list[float]]:
+        """The final λ and scales; with bounds, their ranges and whether they ended on an edge go in ``history``."""
+        alpha_end, scales_end = float(self.alpha().detach()), [float(s.detach()) for s in self.scales()]
+        if self.o.bounds is not None:
+            a, s = self.alpha_map, self.scale_map
+            history["bounds"] = {"alpha": [math.exp(a.lo), math.exp(a.hi)], "scale": [math.exp(s.lo), math.exp(s.hi)]}
+            history["on_edge"] = {"alpha": self.o.learn_alpha and a.on_edge(alpha_end),
+                                  "scales": [self.o.learn_scales and s.on_edge(x) for x in scales_end]}
+        return alpha_end, scales_end
+
+
+def learn_hyperparameters(
+    build: Callable[[list[Tensor]], Sequence[Tensor]],
+    targets: Tensor,
+    heldout,
+    options: LearningOptions,
+) -> LearnedHyperparameters:
+    """Adam (or L-BFGS) on the held-out loss (or the marginal likelihood) over (η, λ, scales).
+
+    Args:
+        build: maps a list of scalar scale tensors to what ``heldout`` scores: P whole training
+            kernels ``(n, n)`` (:class:`rgbdpose.regression.heldout.schemes.LeaveOneOut`,
+            ``LeaveGroupsOut``), or per-fold ``(train index, held-out index, [P K_tr], [P K_ho])``
+            (:class:`rgbdpose.regression.heldout.fold_kernels.FoldKernels`).
+        targets: ``(n, 2)`` unit-circle targets.
+        heldout: the held-out scheme whose residuals the loss reads.
+        options: :class:`LearningOptions` (the start, what is learned, the optimiser).
 
     Returns:
-        :class:`LearnedHyperparameters`; with ``bounds``, ``history["on_edge"]`` says which
+        :class:`LearnedHyperparameters`; with ``options.bounds``, ``history["on_edge"]`` says which
         of λ and the scales ended within ``EDGE_FRACTION`` of an end of their range.
     """
-    _check_schedule(steps, lr, alpha)
-    if optimizer not in ("adam", "lbfgs"):
-        raise ValueError(f"expected optimizer 'adam' or 'lbfgs', got {optimizer!r}")
-    if objective not in ("heldout", "marginal-likelihood"):
-        raise ValueError(f"expected objective 'heldout' or 'marginal-likelihood', got {objective!r}")
-    if objective == "marginal-likelihood" and not heldout.whole_kernels:
+    o = options
+    if o.objective == "marginal-likelihood" and not heldout.whole_kernels:
         raise ValueError("the marginal likelihood is of the full training kernel: build must not return folds")
     V = targets.detach().to(torch.float64)
-    dev = V.device
-    if init_weights is None:
-        logits = torch.zeros(n_kernels, dtype=torch.float64, device=dev)
-    else:
-        logits = simplex_logits(torch.as_tensor(init_weights, dtype=torch.float64, device=dev), n_kernels)
-    logits.requires_grad_(True)
-
-    def combine(ks) -> Tensor:
-        return weighted_sum([k.to(torch.float64) for k in ks], torch.softmax(logits, 0))
-
-    if bounds is not None:
-        with torch.no_grad():  # λ's range is relative to the fused kernel's mean diagonal at the start
-            built0 = build([torch.tensor(float(x), dtype=torch.float64, device=dev) for x in scales])
-            diag0 = heldout.fused_mean_diag(built0, combine)
-        diag0 = float(diag0)
-        if not (math.isfinite(diag0) and diag0 > 0):
-            raise ValueError(f"learn_hyperparameters: the fused kernel's mean diagonal is {diag0!r}, not > 0")
-        alpha_map = BoundedLog(bounds["alpha_rel"][0] * diag0, bounds["alpha_rel"][1] * diag0)
-        scale_map = BoundedLog(*bounds["scale"])
-        free_alpha = torch.tensor(alpha_map.free(alpha), dtype=torch.float64, device=dev, requires_grad=learn_alpha)
-        free_scales = [torch.tensor(scale_map.free(s), dtype=torch.float64, device=dev, requires_grad=learn_scales)
-                       for s in scales]
-    else:
-        free_alpha = torch.tensor(math.log(alpha), dtype=torch.float64, device=dev, requires_grad=learn_alpha)
-        free_scales = [torch.tensor(math.log(s), dtype=torch.float64, device=dev, requires_grad=learn_scales)
-                       for s in scales]
-    params = [logits] + ([free_alpha] if learn_alpha else []) + (free_scales if learn_scales else [])
-
-    def current_alpha() -> Tensor:
-        # a fixed λ is used as given (exp(log λ) is not bit-exact)
-        if not learn_alpha:
-            return torch.tensor(float(alpha), dtype=torch.float64, device=dev)
-        return alpha_map.value(free_alpha) if bounds is not None else free_alpha.exp()
-
-    def current_scales() -> list[Tensor]:
-        if not learn_scales:  # a fixed scale is used as given
-            return [torch.tensor(float(x), dtype=torch.float64, device=dev) for x in scales]
-        return [scale_map.value(x) if bounds is not None else x.exp() for x in free_scales]
-
-    tau = 0.0 if prior is None else float(prior[1])
-    eta0 = None if tau == 0.0 else torch.as_tensor(prior[0], dtype=torch.float64, device=dev)
-
-    def penalty() -> Tensor | float:
-        return 0.0 if eta0 is None else tau * (torch.softmax(logits, 0) - eta0).square().sum()
+    p = _Parameters(o, V.device, build, heldout)
 
     def loss_fn() -> Tensor:
-        built = build(current_scales())
-        if objective == "marginal-likelihood":
-            return marginal_likelihood_loss(combine(built), V, current_alpha()) + penalty()
-        return heldout_loss(heldout.residuals(built, combine, V, current_alpha()), V, loss) + penalty()
+        built = build(p.scales())
+        if o.objective == "marginal-likelihood":
+            return marginal_likelihood_loss(p.combine(built), V, p.alpha()) + p.penalty()
+        return heldout_loss(heldout.residuals(built, p.combine, V, p.alpha()), V, o.loss) + p.penalty()
 
     history: dict[str, list] = {"loss": [], "weights": [], "alpha": [], "scales": [], "lr": []}
 
     def record(loss: Tensor, lr_now: float) -> None:
         history["loss"].append(float(loss.detach()))
-        history["weights"].append(torch.softmax(logits, 0).detach().cpu().tolist())
-        history["alpha"].append(float(current_alpha().detach()))
-        history["scales"].append([float(s.detach()) for s in current_scales()])
+        history["weights"].append(p.weights().detach().cpu().tolist())
+        history["alpha"].append(float(p.alpha().detach()))
+        history["scales"].append([float(s.detach()) for s in p.scales()])
         history["lr"].append(lr_now)
 
-    if optimizer == "lbfgs" and steps > 0:
-        lbfgs_descent(params, loss_fn, record, steps)
+    if o.optimizer == "lbfgs" and o.steps > 0:
+        lbfgs_descent(p.learned, loss_fn, record, o.steps)
     else:
-        adam_descent(params, loss_fn, record, steps, float(lr), max_lr_drops)
-    history["optimizer"] = optimizer
-    history["criterion"] = objective  # ("objective" is a guarded descent's curve, rgbdpose.report.learning_curves)
-    alpha_end, scales_end = float(current_alpha().detach()), [float(s.detach()) for s in current_scales()]
-    if bounds is not None:
-        history["bounds"] = {"alpha": [math.exp(alpha_map.lo), math.exp(alpha_map.hi)],
-                             "scale": [math.exp(scale_map.lo), math.exp(scale_map.hi)]}
-        history["on_edge"] = {"alpha": learn_alpha and alpha_map.on_edge(alpha_end),
-                              "scales": [learn_scales and scale_map.on_edge(x) for x in scales_end]}
-    return LearnedHyperparameters(
-        weights=torch.softmax(logits, 0).detach(), alpha=alpha_end, scales=scales_end, history=history,
-    )
+        adam_descent(p.learned, loss_fn, record, o.steps, float(o.lr), o.max_lr_drops)
+    history["optimizer"] = o.optimizer
+    history["criterion"] = o.objective  # ("objective" is a guarded descent's curve, rgbdpose.report.learning_curves)
+    alpha_end, scales_end = p.ends(history)
+    return LearnedHyperparameters(weights=p.weights().detach(), alpha=alpha_end, scales=scales_end, history=history)
 
 
 @dataclass(frozen=True)
@@ -309,17 +337,7 @@ class LearnedWeights:
     history: dict = field(default_factory=dict)
 
 
-def _resolve_objective(objective: str | None, groups: object) -> str:
-    if objective is None:
-        objective = "group" if groups is not None else "loo"
-    if objective not in ("group", "loo"):
-        raise ValueError(f"expected objective 'group', 'loo' or None, got {objective!r}")
-    if objective == "group" and groups is None:
-        raise ValueError("objective='group' needs groups (e.g. the video id per sample), got None")
-    return objective
-
-
-def _initial_weights(init: str | Tensor, ks: list[Tensor], V: Tensor, alpha: float, groups, seed: int) -> Tensor | None:
+def _initial_weights(init: str | Tensor, ks: list[Tensor], V: Tensor, alpha: float, heldout, seed: int) -> Tensor | None:
     """The starting η of :func:`learned_weights` (None: uniform)."""
     if isinstance(init, Tensor):
         return init
@@ -329,7 +347,7 @@ def _initial_weights(init: str | Tensor, ks: list[Tensor], V: Tensor, alpha: flo
         g = torch.Generator().manual_seed(int(seed))
         return torch.softmax(0.1 * torch.randn(len(ks), generator=g, dtype=torch.float64), 0)
     if init in CLOSED_FORM_WEIGHTS:
-        return CLOSED_FORM_WEIGHTS[init](ks, V, alpha, groups, seed)
+        return CLOSED_FORM_WEIGHTS[init](ks, V, alpha, heldout)
     raise ValueError(
         f"expected init 'uniform', 'random', one of {sorted(CLOSED_FORM_WEIGHTS)} or a (P,) tensor, got {init!r}"
     )
@@ -340,8 +358,7 @@ def learned_weights(
     kernels: Sequence[Tensor],
     targets: Tensor,
     alpha: float = RegressionSettings.alpha,
-    groups: Sequence[int] | Tensor | None = None,
-    objective: str | None = None,
+    heldout: LeaveOneOut = LeaveOneOut(),
     steps: int = LearnedSettings.steps,
     lr: float = ADAM_LR,
     seed: int = 0,
@@ -351,10 +368,11 @@ def learned_weights(
 ) -> LearnedWeights:
     """Learns η = softmax(raw logits) (and optionally λ = exp(log λ)) of fixed kernels by Adam.
 
-    The loss is the held-out MSE, mean_i ‖v_i − v̂_i‖², of kernel ridge on Σ η_m K_m:
-    ``objective="group"`` uses leave-one-group-out residuals (``groups`` required; the
-    cross-elevation default, docs/method.md §6), ``"loo"`` the exact closed-form leave-one-out
-    residuals. ``None`` picks ``"group"`` when ``groups`` is given, else ``"loo"``.
+    The loss is the held-out MSE, mean_i ‖v_i − v̂_i‖², of kernel ridge on Σ η_m K_m, under the
+    scheme ``heldout``: :class:`rgbdpose.regression.heldout.schemes.LeaveGroupsOut` (leave-one-group-out
+    residuals; with the video ids the cross-elevation default of a run, docs/method.md §6) or
+    :class:`rgbdpose.regression.heldout.schemes.LeaveOneOut` (the exact closed-form leave-one-out
+    residuals).
 
     On a non-finite loss the parameters go back to the last finite step and the learning rate
     drops 10×; after ``max_lr_drops`` drops a ``FloatingPointError`` is raised. Runs are
@@ -364,11 +382,10 @@ def learned_weights(
         kernels: P kernels `(n, n)` (normalise them first).
         targets: `(n, 2)` targets V.
         alpha: ridge λ (the initial value when ``learn_alpha``).
-        groups: `(n,)` integer labels for the grouped objective.
-        objective: ``"group"``, ``"loo"`` or ``None`` (auto).
+        heldout: the held-out scheme (also that of ``init="m-measure"``).
         steps: Adam steps.
         lr: Adam learning rate.
-        seed: seeds ``init="random"`` (and the folds of ``init="m-measure"`` without groups).
+        seed: seeds ``init="random"``.
         learn_alpha: also learn λ.
         init: ``"uniform"``, ``"random"`` (seeded small logits), a name of
             ``CLOSED_FORM_WEIGHTS`` (``"f-measure"``, ``"m-measure"``, ``"centered-alignment"``,
@@ -379,17 +396,15 @@ def learned_weights(
         :class:`LearnedWeights`.
     """
     ks, V = check_kernels_and_targets(kernels, targets)
-    objective = _resolve_objective(objective, groups)
     _check_schedule(steps, lr, alpha)
     dt = working_dtype(ks[0])
     stack = torch.stack([k.detach().to(dt) for k in ks])
     V = V.detach().to(dt)
-    init_w = _initial_weights(init, ks, V, alpha, groups, seed)
-    res = learn_hyperparameters(
-        lambda _scales: list(stack), V, LeaveGroupsOut(groups) if objective == "group" else LeaveOneOut(),
-        n_kernels=len(ks),
-        alpha=float(alpha), learn_alpha=learn_alpha, learn_scales=False, steps=steps, lr=lr,
+    init_w = _initial_weights(init, ks, V, alpha, heldout, seed)
+    options = LearningOptions(
+        n_kernels=len(ks), alpha=float(alpha), learn_alpha=learn_alpha, learn_scales=False, steps=steps, lr=lr,
         max_lr_drops=max_lr_drops, init_weights=None if init_w is None else init_w.detach().to(torch.float64),
     )  # fmt: skip
+    res = learn_hyperparameters(lambda _scales: list(stack), V, heldout, options)
     history = {k: res.history[k] for k in ("loss", "weights", "alpha", "lr")}
     return LearnedWeights(weights=res.weights.to(dtype=dt, device=ks[0].device), alpha=res.alpha, history=history)

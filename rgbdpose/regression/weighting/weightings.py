@@ -17,6 +17,7 @@ import torch
 
 from rgbdpose.regression.weighting.alignment import HELDOUT_SCORED, heldout_alignment_weights, one_se_choice, performance_weights
 from rgbdpose.regression.heldout.paths import path_angular_error, path_image_errors
+from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from rgbdpose.regression.ridge.estimators import mean_diag, mkr_mean_diag
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_from_mse
 from rgbdpose.regression.settings import RegressionSettings
@@ -119,7 +120,7 @@ class ClosedFormWeighting(Weighting):
     def weights(self, held, V, alpha, settings=None):
         if _heldout_scored(self.name, settings):
             return heldout_alignment_weights(self.name, held.alignment_blocks(V, self.name))
-        return CLOSED_FORM_WEIGHTS[self.name]([held.K, held.G], V, alpha, None, 0)
+        return CLOSED_FORM_WEIGHTS[self.name]([held.K, held.G], V, alpha, LeaveOneOut())
 
 
 def _heldout_scored(name: str, settings) -> bool:
