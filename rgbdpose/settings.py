@@ -39,6 +39,7 @@ __all__ = [
     "setting",
     "positive",
     "positive_int",
+    "optional_positive_int",
     "positive_or",
     "positive_list",
     "unit_interval",
@@ -80,6 +81,10 @@ def positive(v: Any) -> str | None:
 
 def positive_int(v: Any) -> str | None:
     return None if isinstance(v, int) and not isinstance(v, bool) and v > 0 else "must be a positive integer"
+
+
+def optional_positive_int(v: Any) -> str | None:
+    return None if v is None or positive_int(v) is None else "must be None or a positive integer"
 
 
 def unit_interval(v: Any) -> str | None:

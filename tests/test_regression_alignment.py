@@ -222,9 +222,9 @@ def test_pwmk_weighting_reads_each_kernels_heldout_accuracy():
 
 
 def test_registry_rows_of_the_new_weightings():
-    assert spec("mkl-alignf").weights == ClosedFormWeighting("alignf")
-    assert isinstance(spec("mkl-pwmk").weights, PerformanceWeighting)
-    assert isinstance(spec("mkl-select").weights, SelectWeighting) and spec("mkl-select").weights.fused == "f-measure"
+    assert spec("mkl-alignf").weighting == ClosedFormWeighting("alignf")
+    assert isinstance(spec("mkl-pwmk").weighting, PerformanceWeighting)
+    assert isinstance(spec("mkl-select").weighting, SelectWeighting) and spec("mkl-select").weighting.fused == "f-measure"
     for name in ("mkl-alignf", "mkl-pwmk", "mkl-select"):
         assert spec(name).kernels == ("rgb", "depth") and spec(name).sweep_marker
 

@@ -11,12 +11,12 @@ def test_rows_are_unique_and_complete():
     assert len({m.name for m in REGISTRY}) == len({m.key for m in REGISTRY}) == len(REGISTRY)
     for m in REGISTRY:
         assert set(m.kernels) <= {"rgb", "depth"}
-        assert (m.weighting == "fixed") == (m.fixed_weights is not None), m.name
+        assert (m.weighting.name == "fixed") == (m.fixed_weights is not None), m.name
         if m.fixed_weights is not None:
             assert sum(m.fixed_weights) == pytest.approx(1.0)
             # a fixed weight is zero exactly on the kernels the method does not read
             assert [w > 0 for w in m.fixed_weights] == [k in m.kernels for k in ("rgb", "depth")], m.name
-        assert (m.regressor.name == "cnn") == (not m.kernels) == (m.weighting == "none"), m.name
+        assert (m.regressor.name == "cnn") == (not m.kernels) == (m.weighting.name == "none"), m.name
     with pytest.raises(KeyError, match="choose from dhog, gsgb"):
         spec("svm")
 
@@ -49,5 +49,5 @@ def test_weight_sweep_markers_are_the_combined_ridge_weightings():
     assert markers[:5] == ["MKL-F", "MKL-M", "MKL-learned", "MKL-avg", "MKL-CA"]
     # the rule, for any row added later: a weighted kernel-ridge method is marked, nothing else
     for m in REGISTRY:
-        weighted = m.regressor.name == "kernel-ridge" and m.weighting not in ("fixed", "joint", "none")
+        weighted = m.regressor.name == "kernel-ridge" and m.weighting.name not in ("fixed", "joint", "none")
         assert m.sweep_marker == weighted, m.name

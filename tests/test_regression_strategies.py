@@ -27,10 +27,10 @@ def _kernels(n=24, seed=0):
 
 def test_registry_rows_hold_strategy_objects():
     for m in REGISTRY:
-        assert isinstance(m.weights, Weighting), m.name
+        assert isinstance(m.weighting, Weighting), m.name
         if m.kernels:
             assert m.search is not None and m.regressor.model is not None, m.name
-    assert spec("mkr").weighting == "joint" and isinstance(spec("mkr").regressor, MultiKernelRidgeFit)
+    assert spec("mkr").weighting.name == "joint" and isinstance(spec("mkr").regressor, MultiKernelRidgeFit)
     assert [m.key for m in REGISTRY if m.baseline] == ["gsGB"]
 
 

@@ -84,6 +84,7 @@ def test_the_run_config_is_the_stages_settings():
     ("regression.learned.steps=0", "regression.learned.steps must be"),
     ("embedding.solver=qr", "embedding.solver='qr' is not one of auto, eigh, lobpcg, eigsh"),
     ("cnn.warmup=1", r"cnn.warmup must be in \[0, 1\)"),
+    ("embedding.dhog_oos_neighbors=0", "embedding.dhog_oos_neighbors must be None or a positive integer"),
     ("kernels.seed=1", "Key 'seed' not in"),
 ])
 def test_config_errors_come_from_the_stage_checks(override, message):

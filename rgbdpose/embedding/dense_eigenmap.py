@@ -129,11 +129,11 @@ def dense_eigenmap(w: Tensor, n_components: int, backward: str = "subspace") -> 
 
 
 def weighted_mean_out_of_sample(x_new: Tensor, x_train: Tensor, y_train: Tensor, sigma: Tensor | float,
-                                neighbors: int | None = None) -> Tensor:
+                                oos_neighbors: int | None = None) -> Tensor:
     """Coordinates of new images: the affinity-weighted mean of the training coordinates.
 
     ``softmax_b(-||x - x_b||^2 / 2 sigma^2)`` over the training images (or over the
-    ``neighbors`` most similar ones) times ``y_train``: ``GlobalEmbedding.transform``'s
+    ``oos_neighbors`` most similar ones) times ``y_train``: ``GlobalEmbedding.transform``'s
     formula, differentiable in all inputs (the neighbour choice is piecewise constant).
 
     Args:
@@ -141,7 +141,7 @@ def weighted_mean_out_of_sample(x_new: Tensor, x_train: Tensor, y_train: Tensor,
         x_train: ``(n, D)``.
         y_train: ``(n, d)``.
         sigma: the graph's bandwidth.
-        neighbors: None (every training image) or an int.
+        oos_neighbors: None (every training image) or an int (``GlobalEmbedding``'s ``oos_neighbors``).
 
     Returns:
         ``(m, d)``.
@@ -152,7 +152,7 @@ def weighted_mean_out_of_sample(x_new: Tensor, x_train: Tensor, y_train: Tensor,
         raise ValueError(f"expected x_new (m, {x_train.shape[1]}) and y_train ({x_train.shape[0]}, d), got "
                          f"{tuple(x_new.shape)} and {tuple(y_train.shape)}")
     logits = -scaled_sq_dist(x_new.to(x_train.dtype), x_train) / (2.0 * sigma * sigma)
-    if neighbors is not None:
-        top = logits.topk(min(int(neighbors), logits.shape[1]), dim=1)
+    if oos_neighbors is not None:
+        top = logits.topk(min(int(oos_neighbors), logits.shape[1]), dim=1)
         return (torch.softmax(top.values, 1)[..., None] * y_train[top.indices]).sum(1)
     return torch.softmax(logits, 1) @ y_train

@@ -9,7 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal, Optional
 
-from rgbdpose.settings import positive, positive_int, positive_or, setting, to_dict, validate
+from rgbdpose.settings import optional_positive_int, positive, positive_int, positive_or, setting, to_dict, validate
 
 __all__ = ["EmbeddingSettings", "PAPER_DIMS"]
 
@@ -53,7 +53,7 @@ class EmbeddingSettings:
     #: training images (null = all). Over all of them the mean shrinks test points to the
     #: centre of the embedding; 20 raised dHOG-only accuracy from 57.1 to 61.0 % on the
     #: embedded set (docs/embedding.md).
-    dhog_oos_neighbors: Optional[int] = None
+    dhog_oos_neighbors: Optional[int] = setting(None, check=optional_positive_int)
     #: Between-image neighbour search of the local graph: exact (brute force, O(M^2) in the
     #: M local features) or approx (a faiss HNSW index, about O(M log M), needs
     #: `pip install 'rgbdpose[fast]'`; recall 0.996 against exact on a protocol-sized

@@ -19,11 +19,11 @@ them; each level's deviations are therefore scaled to contribute its own varianc
 a null effect's 95 % interval covers 0 in 90-99 % of panels.
 
 The family of comparisons a protocol names is corrected by Holm's step-down method
-(:func:`holm`), which keeps the family-wise error rate at ``alpha`` for any dependence between
+(:func:`holm`), which keeps the family-wise error rate at ``fwer`` for any dependence between
 the comparisons (Holm, "A simple sequentially rejective multiple test procedure", Scand. J.
 Statist. 6, 1979). Each comparison's p-value is the two-sided bootstrap p-value of its percentile
-interval: twice the smaller share of replicates on either side of 0, so the ``1 − alpha``
-percentile interval excludes 0 exactly when ``p < alpha`` (up to ties at 0).
+interval: twice the smaller share of replicates on either side of 0, so the percentile interval
+at ``level`` excludes 0 exactly when ``p < 1 − level`` (up to ties at 0).
 """
 
 from __future__ import annotations
@@ -117,8 +117,8 @@ def paired_bootstrap(
         sums = g[rng.integers(0, g.size, size=(m, g.size))].sum(axis=1)
         np.add.at(total, np.repeat(np.arange(n_boot), counts[:, c]), sums)
     reps = total / size
-    alpha = (1.0 - level) / 2.0
-    low, high = np.quantile(reps, [alpha, 1.0 - alpha])
+    tail_p = (1.0 - level) / 2.0
+    low, high = np.quantile(reps, [tail_p, 1.0 - tail_p])
     return {
         "diff": float(d.mean()),
         "low": float(low),
@@ -263,19 +263,19 @@ def panel_bootstrap(acc_a, acc_b, renders: Sequence, categories: Sequence, n_boo
         sums = x[rng.integers(0, x.size, size=(m, x.size))].sum(axis=1)
         np.add.at(total, np.repeat(np.arange(n_boot), counts[:, g]), k_i * sums)
     reps = total / (counts @ sizes)
-    alpha = (1.0 - level) / 2.0
-    low, high = np.quantile(reps, [alpha, 1.0 - alpha])
+    tail_p = (1.0 - level) / 2.0
+    low, high = np.quantile(reps, [tail_p, 1.0 - tail_p])
     return {"diff": grand, "low": float(low), "high": float(high), "p": bootstrap_p_value(reps),
             "level": float(level), "n_boot": n_boot, "n": int(d.size), "n_renders": n_renders,
             "n_categories": n_groups}
 
 
-def holm(p_values: Sequence[float], alpha: float = 0.05) -> tuple[list[float], list[bool]]:
+def holm(p_values: Sequence[float], fwer: float = 0.05) -> tuple[list[float], list[bool]]:
     """Holm's step-down correction of a family of p-values.
 
     The i-th smallest p-value (1-based) is multiplied by ``m − i + 1``, the products are made
     non-decreasing in that order and capped at 1; a comparison is significant where its adjusted
-    p-value is below ``alpha``.
+    p-value is below ``fwer``, the family-wise error rate.
 
     Returns:
         (adjusted p-values in the input order, significant flags in the input order).
@@ -295,4 +295,4 @@ def holm(p_values: Sequence[float], alpha: float = 0.05) -> tuple[list[float], l
     adj_sorted = np.minimum(1.0, np.maximum.accumulate((m - np.arange(m)) * p[order]))
     adj = np.empty(m)
     adj[order] = adj_sorted
-    return [float(x) for x in adj], [bool(x < alpha) for x in adj]
+    return [float(x) for x in adj], [bool(x < fwer) for x in adj]

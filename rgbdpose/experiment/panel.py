@@ -94,7 +94,7 @@ def report_panel(proto: dict, split: str, out: Path, variants: list[str] | None 
     extra = {name: v["comparisons"] for name, v in proto["variants"].items() if v.get("comparisons")}
     a = proto["analysis"]
     pooled = pool_panels(runs, proto["comparisons"], n_boot=a["n_boot"], seed=a["seed"], level=a["level"],
-                         alpha=a["alpha"], panels=panels, extra=extra)
+                         fwer=a["alpha"], panels=panels, extra=extra)
     pooled.update(protocol=proto["name"], protocol_file=proto["path"], split=split)
     paths = write_panel(pooled, out)
     print(f"wrote {', '.join(map(str, paths))}")

@@ -96,7 +96,7 @@ class PoseRegressor:
     def needs_folds(self) -> bool:
         """Whether the fit reads held-out errors (a grid search, the M-measure or learned weights)."""
         sp = self.spec
-        return sp.weights.reads_heldout(self.settings) or sp.search.reads_heldout(self.settings)
+        return sp.weighting.reads_heldout(self.settings) or sp.search.reads_heldout(self.settings)
 
     def fit(self, train, kernels, folds: FoldKernels | None = None) -> "PoseRegressor":
         """Choose the hyperparameters on held-out training data, then fit on all training images.
@@ -114,7 +114,7 @@ class PoseRegressor:
         self._validate()
         sp = self.spec
         V = angles_to_targets(train.poses.double()).to(kernels.device)
-        task = SearchTask(weighting=sp.weights, uses=sp.kernels, settings=self.settings, V=V,
+        task = SearchTask(weighting=sp.weighting, uses=sp.kernels, settings=self.settings, V=V,
                           poses=train.poses.double().to(kernels.device), dhog=train.dhog)
         res = sp.search.run(task, kernels, self.heldout_for(train, kernels, folds))
         self.search_ = res

@@ -21,7 +21,7 @@ Example:
     (0.0, 1.0)
     >>> [m.key for m in REGISTRY if m.default]
     ['dHOG', 'gsGB', 'MKR', 'MKL-F', 'MKL-M', 'MKL-learned', 'MKL-select']
-    >>> spec("mkl-m").weighting, spec("mkl-m").search.name, spec("mkl-m").regressor.name
+    >>> spec("mkl-m").weighting.name, spec("mkl-m").search.name, spec("mkl-m").regressor.name
     ('m-measure', 'grid', 'kernel-ridge')
     >>> BASELINE
     'gsGB'
@@ -67,7 +67,8 @@ class MethodSpec:
         label: the results-table row label (the modality in brackets, as in the paper).
         color: a matplotlib colour for every figure, or None for the next spare colour.
         kernels: the image kernels it reads, of ``("rgb", "depth")``; empty for the CNN.
-        weights: how its (rgb, depth) kernel weights are obtained (a ``Weighting``).
+        weighting: how its (rgb, depth) kernel weights are obtained (a ``Weighting``; its ``name``
+            says which: ``"fixed"``, ``"joint"``, ``"f-measure"``, ``"m-measure"``, ...).
         search: how its hyperparameters are chosen (a ``Search``; None for the CNN).
         regressor: the model fitted on the (combined) kernels (a ``RegressorFit``).
         default: fitted by the default run, and shown first in the table in registry order
@@ -82,27 +83,22 @@ class MethodSpec:
     label: str
     color: Optional[str]
     kernels: tuple[str, ...]
-    weights: Weighting
+    weighting: Weighting
     search: Optional[Search]
     regressor: RegressorFit
     default: bool = False
     baseline: bool = False
 
     @property
-    def weighting(self) -> str:
-        """The weighting's name (``"fixed"``, ``"joint"``, ``"f-measure"``, ``"m-measure"``, ...)."""
-        return self.weights.name
-
-    @property
     def fixed_weights(self) -> Optional[tuple[float, float]]:
         """The (rgb, depth) weights of a fixed-weight method, else None."""
-        return self.weights.values if isinstance(self.weights, FixedWeighting) else None
+        return self.weighting.values if isinstance(self.weighting, FixedWeighting) else None
 
     @property
     def sweep_marker(self) -> bool:
         """Its weights are one point η_rgb of the (rgb, depth) line, drawn as a marker on the
         kernel-weight sweep: a ridge on a combined kernel whose weights are not a fixed corner."""
-        return isinstance(self.regressor, KernelRidgeFit) and self.weights.combines
+        return isinstance(self.regressor, KernelRidgeFit) and self.weighting.combines
 
 
 _BOTH = ("rgb", "depth")

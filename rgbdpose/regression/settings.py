@@ -12,17 +12,12 @@ from typing import Literal, Optional, Tuple
 
 import numpy as np
 
-from rgbdpose.settings import choices, positive, positive_int, positive_list, setting, to_dict, validate
+from rgbdpose.settings import choices, optional_positive_int, positive, positive_int, positive_list, setting, to_dict, validate
 
 __all__ = ["DEFAULT_ALPHA_GRID", "GuardSettings", "LearnedSettings", "RegressionSettings", "HELDOUT_SCHEMES"]
 
 #: λ relative to the mean diagonal of the regularised kernel: 1e-4 ... 10, 3 values a decade.
 DEFAULT_ALPHA_GRID = tuple(float(x) for x in np.logspace(-4, 1, 16))
-
-
-def _patience(v) -> str | None:
-    return None if v is None or (isinstance(v, int) and not isinstance(v, bool) and v > 0) else \
-        "must be None or a positive integer"
 
 
 def _finite(v) -> str | None:
@@ -61,7 +56,7 @@ class GuardSettings:
     monitor_sectors: int = setting(8, check=_sectors)
     #: Evaluations without a new best monitor loss before stopping (None: run every step; the
     #: best-monitor parameters are still the ones returned).
-    patience: Optional[int] = setting(30, check=_patience)
+    patience: Optional[int] = setting(30, check=optional_positive_int)
     #: Weight of the mean squared distance of the log-bandwidths to their start.
     weight_decay: float = setting(0.0, check=_non_negative)
     #: Learning-rate drops allowed on a non-finite loss (see rgbdpose.regression.weighting.learned).

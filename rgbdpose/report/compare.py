@@ -326,7 +326,8 @@ def _pool_main(a: argparse.Namespace) -> int:
 
             proto = load_protocol(a.protocol)
             comps = proto["comparisons"]
-            opts = {k: proto["analysis"][k] for k in ("n_boot", "seed", "level", "alpha")}
+            opts = {k: proto["analysis"][k] for k in ("n_boot", "seed", "level")}
+            opts["fwer"] = proto["analysis"]["alpha"]  # the protocol files' key
         elif a.baseline:
             comps = [{"method": m, "baseline": a.baseline} for m in available if m != a.baseline]
         if not comps:

@@ -124,7 +124,7 @@ def _panel_name(runs: Sequence, idx: Sequence[int], settings: Mapping[str, Seque
 
 
 def pool_panels(runs: Sequence, comparisons: Sequence[Mapping] = DEFAULT_COMPARISONS, key: str = RENDER_KEY,
-                n_boot: int = 2000, seed: int = 0, level: float = 0.95, alpha: float = 0.05,
+                n_boot: int = 2000, seed: int = 0, level: float = 0.95, fwer: float = 0.05,
                 panels: Mapping[str, Sequence[int]] | None = None,
                 extra: Mapping[str, Sequence[Mapping]] | None = None) -> dict:
     """Pool runs that differ only in ``key`` and compare methods per render and pooled.
@@ -135,7 +135,8 @@ def pool_panels(runs: Sequence, comparisons: Sequence[Mapping] = DEFAULT_COMPARI
         key: the dotted config key that differs between the renders of a panel.
         panels: optional ``{name: run indices}``, instead of grouping by configuration.
         extra: optional ``{panel name: comparisons}`` added to the family for that panel only.
-        n_boot, seed, level: the bootstraps' settings; alpha: Holm's family-wise level.
+        n_boot, seed, level: the bootstraps' settings; fwer: Holm's family-wise error rate (a
+            protocol's ``analysis.alpha``; the result keeps it under ``"alpha"``).
 
     Returns:
         ``{"key", "level", "alpha", "n_boot", "panels": [{"name", "renders": [values of key],
@@ -180,10 +181,10 @@ def pool_panels(runs: Sequence, comparisons: Sequence[Mapping] = DEFAULT_COMPARI
                  for m in available if all(m in r.predictions.pred_deg for r in members)}
         out.append({"name": name, "renders": renders, "runs": [str(r.path) for r in members], "means": means,
                     "comparisons": rows})
-    adj, sig = holm([row["pooled"]["p"] for row in family], alpha)
+    adj, sig = holm([row["pooled"]["p"] for row in family], fwer)
     for row, p, s in zip(family, adj, sig):
         row["pooled"].update(p_holm=p, significant=s)
-    return {"key": key, "level": float(level), "alpha": float(alpha), "n_boot": int(n_boot), "family_size": len(family),
+    return {"key": key, "level": float(level), "alpha": float(fwer), "n_boot": int(n_boot), "family_size": len(family),
             "panels": out}
 
 

@@ -265,7 +265,7 @@ class DepthBranchSearch(Search):
         with torch.no_grad():
             return depth_branch_kernels(L["x_train"].to(device), x_rows, L["graph_scale"], L["kernel_scale"],
                                         L["n_components"], poses=L["poses"].to(device) if L["pose_prior"] else None,
-                                        sigma_theta=L["sigma_theta"], neighbors=L["oos_neighbors"])
+                                        sigma_theta=L["sigma_theta"], oos_neighbors=L["oos_neighbors"])
 
     def train_kernels(self, reg, kernels):
         K, _ = kernels.train(reg.rgb_scale_, None)

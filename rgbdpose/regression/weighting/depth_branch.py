@@ -47,7 +47,7 @@ from rgbdpose.embedding.dense_eigenmap import (dense_eigenmap, image_affinity, m
                                                weighted_mean_out_of_sample)
 from rgbdpose.errors import NotFittedError
 from rgbdpose.distances import scaled_sq_dist
-from rgbdpose.settings import positive, positive_int, setting, validate
+from rgbdpose.settings import optional_positive_int, positive, positive_int, setting, validate
 
 from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
 from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
@@ -79,10 +79,6 @@ class DepthFold:
     poses_train: Tensor | None = None
 
 
-def _neighbors(v) -> str | None:
-    return None if v is None or positive_int(v) is None else "must be None or a positive integer"
-
-
 @dataclass(frozen=True)
 class DepthBranchSettings:
     """The end-to-end depth branch: the embedding's settings it mirrors, and its optimiser."""
@@ -93,8 +89,9 @@ class DepthBranchSettings:
     #: The graph's pose prior (the embedding's ``dhog_pose_prior``) and its bandwidth in degrees.
     pose_prior: bool = False
     sigma_theta: float = setting(30.0, check=positive)
-    #: Out-of-sample weights over this many most similar training images (None: all).
-    oos_neighbors: Optional[int] = setting(None, check=_neighbors)
+    #: Out-of-sample weights over this many most similar training images (None: all; the
+    #: embedding's ``dhog_oos_neighbors``, checked as there).
+    oos_neighbors: Optional[int] = setting(None, check=optional_positive_int)
     learn_alpha: bool = True
     #: ``"subspace"`` or ``"eigh"`` (the latter only to compare: see dense_eigenmap).
     eig_backward: str = "subspace"
@@ -128,7 +125,7 @@ class DepthBranchResult:
 
 def depth_branch_kernels(x_train: Tensor, x_rows: Tensor | None, graph_scale: Tensor | float,
                          kernel_scale: Tensor | float, n_components: int, *, poses: Tensor | None = None,
-                         sigma_theta: float = 30.0, neighbors: int | None = None,
+                         sigma_theta: float = 30.0, oos_neighbors: int | None = None,
                          eig_backward: str = "subspace") -> tuple[Tensor, Tensor | None]:
     """G of the training images and of ``x_rows`` against them, from the raw descriptors.
 
@@ -144,7 +141,7 @@ def depth_branch_kernels(x_train: Tensor, x_rows: Tensor | None, graph_scale: Te
             caps the fold embeddings of the kernel stage.
         poses: ``(p,)`` training poses (degrees) for the pose prior, or None.
         sigma_theta: the prior's bandwidth.
-        neighbors: out-of-sample neighbours (None: all training images).
+        oos_neighbors: out-of-sample neighbours (None: all training images).
         eig_backward: ``"subspace"`` or ``"eigh"``.
 
     Returns:
@@ -157,7 +154,7 @@ def depth_branch_kernels(x_train: Tensor, x_rows: Tensor | None, graph_scale: Te
     G_tr = torch.exp(-scaled_sq_dist(y, y) * gamma)
     if x_rows is None:
         return G_tr, None
-    z = weighted_mean_out_of_sample(x_rows, x_train, y, sig, neighbors)
+    z = weighted_mean_out_of_sample(x_rows, x_train, y, sig, oos_neighbors)
     return G_tr, torch.exp(-scaled_sq_dist(z, y) * gamma)
 
 
@@ -188,7 +185,7 @@ def depth_branch_objective(folds: Sequence[DepthFold], targets: Tensor, graph_sc
         prior = f.poses_train if settings.pose_prior else None
         G_tr, G_ho = depth_branch_kernels(f.x_train, f.x_heldout, graph_scale, kernel_scale, settings.n_components,
                                           poses=prior, sigma_theta=settings.sigma_theta,
-                                          neighbors=settings.oos_neighbors, eig_backward=settings.eig_backward)
+                                          oos_neighbors=settings.oos_neighbors, eig_backward=settings.eig_backward)
         G_tr, G_ho = G_tr.double(), G_ho.double()
         if visual is not None:
             K_tr, K_ho = visual[j]
@@ -285,7 +282,7 @@ class DepthBranchRegressor:
         with torch.no_grad():
             G_tr, G_rows = depth_branch_kernels(self.x_train_, x_rows, r.graph_scale, r.kernel_scale, s.n_components,
                                                 poses=self.poses_ if s.pose_prior else None,
-                                                sigma_theta=s.sigma_theta, neighbors=s.oos_neighbors)
+                                                sigma_theta=s.sigma_theta, oos_neighbors=s.oos_neighbors)
         G = (G_tr if x_rows is None else G_rows).double()
         if r.weights is None:
             return G
