@@ -7,12 +7,11 @@ import pytest
 import torch
 
 from rgbdpose.kernels import median_heuristic, rbf_kernel, set_kernel
-from rgbdpose.regression.weighting.ard import (ARDPoseRegressor, ARDSettings, ARDStart, Coordinates, FoldCoordinates,
+from rgbdpose.regression.weighting.ard import (ARDSettings, ARDStart, Coordinates, FoldCoordinates,
                                      ard_fold_pairs, ard_kernels, ard_objective, learn_ard)
-from rgbdpose.regression.circular import angles_to_targets
-from rgbdpose.regression.weighting.early_stopping import GuardSettings, sector_monitor_mask
+from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, monitor_mask, sector_monitor_mask
 from rgbdpose.regression.weighting.learned import heldout_loss
-from rgbdpose.errors import NotFittedError
 
 
 def problem(n=48, k=5, dv=6, dz=5, informative=2, noise=1.0, seed=0):
@@ -170,17 +169,25 @@ def test_weight_decay_holds_the_scales_near_the_start():
     assert spread[1] < 0.5 * spread[0]
 
 
-def test_estimator_fits_and_predicts():
+def test_learned_kernels_predict_new_poses():
+    """learn_ard on the folds (monitor: every other pose sector), then one ridge on all training
+    images' ARD kernels, as mkl-ard's search and PoseRegressor do (scikit-learn's ridge here)."""
+    from sklearn.kernel_ridge import KernelRidge as SkKernelRidge
+
     theta, y, v, z = problem(n=40, informative=2)
-    reg = ARDPoseRegressor(ARDSettings(guard=GuardSettings(steps=20, monitor_sectors=4)))
-    with pytest.raises(NotFittedError):
-        reg.predict(coordinates(y, v, z, training=False))
-    train = torch.arange(32)
-    reg.fit(two_folds(y[:32], v[:32], z[:32]), coordinates(y, v, z, train), theta[:32])
-    pred = reg.predict(coordinates(y, v, z, torch.arange(32, 40), False))
+    s = ARDSettings(guard=GuardSettings(steps=20, monitor_sectors=4))
+    V = angles_to_targets(theta[:32])
+    res = learn_ard(two_folds(y[:32], v[:32], z[:32]), V, settings=s, monitor=monitor_mask(theta[:32], s.guard))
+    assert res.history["monitor"][0] is not None
+    train, test = coordinates(y, v, z, torch.arange(32)), coordinates(y, v, z, torch.arange(32, 40), False)
+    with torch.no_grad():
+        (K, G), (Kt, Gt) = (ard_kernels(train, res.rgb_log_scales, res.depth_log_scales, rows, s.normalize)
+                            for rows in (None, test))
+    w = res.weights.double()
+    kr = SkKernelRidge(alpha=res.alpha, kernel="precomputed").fit((w[0] * K + w[1] * G).numpy(), V.numpy())
+    pred = targets_to_angles(torch.from_numpy(kr.predict((w[0] * Kt + w[1] * Gt).numpy())))
     err = torch.remainder(pred - theta[32:] + 180, 360) - 180
     assert pred.shape == (8,) and float(err.abs().mean()) < 20
-    assert reg.history_["monitor"][0] is not None
 
 
 def test_bad_monitor():

@@ -1,5 +1,5 @@
 """The end-to-end depth branch: the closed-form start, a sklearn reference, gradcheck, a repeated
-kept eigenvalue, dHOG's depth normalisation, and the learner and estimator."""
+kept eigenvalue, dHOG's depth normalisation, and the learner with the ridge fitted on its kernels."""
 
 import math
 
@@ -13,10 +13,10 @@ from sklearn.kernel_ridge import KernelRidge as SkKernelRidge
 from rgbdpose.embedding import GlobalEmbedding
 from rgbdpose.features.hog import dhog
 from rgbdpose.kernels import median_heuristic, rbf_kernel
-from rgbdpose.regression.circular import angles_to_targets
-from rgbdpose.regression.weighting.depth_branch import (DepthBranchRegressor, DepthBranchSettings, DepthBranchStart, DepthFold,
+from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
+from rgbdpose.regression.weighting.depth_branch import (DepthBranchSettings, DepthBranchStart, DepthFold,
                                               depth_branch_kernels, depth_branch_objective, learn_depth_branch)
-from rgbdpose.regression.weighting.early_stopping import GuardSettings
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, monitor_mask
 
 
 def descriptors(n=24, D=6, seed=0, noise=0.3):
@@ -145,25 +145,39 @@ def test_learner_lowers_the_objective_and_keeps_the_guard():
     assert abs(math.log(decayed.graph_scale / 4.0)) < abs(math.log(res.graph_scale / 4.0))
 
 
-def test_estimator_with_and_without_a_visual_kernel():
+def _learn_and_predict(x, theta, tr, te, s, K=None):
+    """learn_depth_branch on two folds of ``tr`` (monitor: every other pose sector), then a ridge
+    (scikit-learn's) on all of ``tr``'s kernels, as mkl-depth-e2e's search and PoseRegressor do;
+    ``K``: a fixed visual kernel on every image, fused with G."""
+    folds = two_folds(x[tr], theta[tr])
+    Ktr = None if K is None else K[tr][:, tr]
+    visual = None if K is None else [(Ktr[f.train_index][:, f.train_index], Ktr[f.heldout_index][:, f.train_index])
+                                     for f in folds]
+    V = angles_to_targets(theta[tr])
+    res = learn_depth_branch(folds, V, settings=s, visual=visual, monitor=monitor_mask(theta[tr], s.guard))
+    with torch.no_grad():
+        G, Gt = depth_branch_kernels(x[tr], x[te], res.graph_scale, res.kernel_scale, s.n_components,
+                                     poses=theta[tr] if s.pose_prior else None, sigma_theta=s.sigma_theta,
+                                     oos_neighbors=s.oos_neighbors)
+    if K is not None:
+        G, Gt = (res.weights[0] * k + res.weights[1] * g for k, g in ((Ktr, G), (K[te][:, tr], Gt)))
+    kr = SkKernelRidge(alpha=res.alpha, kernel="precomputed").fit(G.numpy(), V.numpy())
+    return res, targets_to_angles(torch.from_numpy(kr.predict(Gt.numpy())))
+
+
+def test_learned_branch_predicts_with_and_without_a_visual_kernel():
     theta, x = descriptors(48, noise=0.2)
     tr, te = torch.arange(40), torch.arange(40, 48)
     # the dense weighted mean pulls test points to the centre of a circle: 5 neighbours keep them on it
     s = DepthBranchSettings(n_components=4, oos_neighbors=5, guard=GuardSettings(steps=10, monitor_sectors=4))
-    reg = DepthBranchRegressor(s).fit(two_folds(x[tr], theta[tr]), x[tr], theta[tr])
-    err = torch.remainder(reg.predict(x[te]) - theta[te] + 180, 360) - 180
-    assert float(err.abs().mean()) < 30 and reg.result_.weights is None
-    assert reg.history_["monitor"][0] is not None
+    res, pred = _learn_and_predict(x, theta, tr, te, s)
+    err = torch.remainder(pred - theta[te] + 180, 360) - 180
+    assert float(err.abs().mean()) < 30 and res.weights is None
+    assert res.history["monitor"][0] is not None
     s = DepthBranchSettings(n_components=4, pose_prior=True, guard=GuardSettings(steps=10, monitor_sectors=4))
     # a fused visual kernel (here an RBF on the pose-free noise: little use, but it must be carried)
-    K = rbf_kernel(x, x, 3.0)
-    visual = [(K[f.train_index][:, f.train_index], K[f.heldout_index][:, f.train_index]) for f in two_folds(x[tr])]
-    fused = DepthBranchRegressor(s).fit(two_folds(x[tr], theta[tr]), x[tr], theta[tr], visual=visual,
-                                       visual_train=K[tr][:, tr])
-    assert fused.result_.weights.shape == (2,)
-    assert fused.predict(x[te], K[te][:, tr]).shape == (8,)
-    with pytest.raises(ValueError, match="visual kernel"):
-        fused.predict(x[te])
+    res, pred = _learn_and_predict(x, theta, tr, te, s, K=rbf_kernel(x, x, 3.0))
+    assert res.weights.shape == (2,) and pred.shape == (8,)
 
 
 def test_a_dimension_above_a_small_training_part_is_capped_and_a_bad_start_says_why():

@@ -110,11 +110,23 @@ def test_ard_at_zero_steps_is_mkl_learned(synthetic_split, cosine):
     assert d.max() < 1e-3
 
 
-def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
+def _sklearn_ridge_predictions(reg, kernels, train, K, G, Kt, Gt):
+    """Poses in degrees of scikit-learn's ridge on ``reg``'s weights and λ over the kernels given."""
+    import numpy as np
+    from sklearn.kernel_ridge import KernelRidge as SkKernelRidge
+
+    from rgbdpose.regression import angles_to_targets, targets_to_angles
+
+    w = reg.weights_.double()
+    kr = SkKernelRidge(alpha=reg.alpha_, kernel="precomputed").fit(
+        (w[0] * K.double() + w[1] * G.double()).cpu().numpy(), angles_to_targets(train.poses.double()).numpy())
+    return targets_to_angles(torch.from_numpy(kr.predict((w[0] * Kt.double() + w[1] * Gt.double()).cpu().numpy()))).numpy()
+
+
+def test_ard_search_predicts_from_its_learned_scales_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
     import numpy as np
 
-    from rgbdpose.regression.weighting.ard import (ARDPoseRegressor, ARDSettings, ARDStart, coordinates_of,
-                                         fold_coordinates_of, query_coordinates_of)
+    from rgbdpose.regression.weighting.ard import ard_kernels, coordinates_of, query_coordinates_of
     from rgbdpose.regression.pose import PoseRegressor
 
     regs, kernels, train, test = _fit_pair(synthetic_split, cosine, method="mkl-ard", steps=3)
@@ -122,38 +134,40 @@ def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, 
     h = ard.hyperparameters()["learned"]
     assert h["steps_taken"] == 3 and len(ard.history_["objective"]) == 4
     assert len(ard.learned_["rgb_log_scales"]) == kernels.visual_coordinates.shape[-1]
-    est = ARDPoseRegressor(ARDSettings(guard=ard.settings.ard, normalize="cosine")).fit(
-        fold_coordinates_of(ard.heldout_for(train, kernels)), coordinates_of(kernels), train.poses,
-        ARDStart.from_result(regs["mkl-learned"].search_))
-    np.testing.assert_allclose(ard.predict(test, kernels), est.predict(query_coordinates_of(kernels, test)).numpy(),
-                               atol=1e-6)
+    # the prediction is a ridge on the ARD kernels at the learned per-dimension scales
+    u, w = ard.learned_["rgb_log_scales"], ard.learned_["depth_log_scales"]
+    with torch.no_grad():
+        K, G = ard_kernels(coordinates_of(kernels), u, w, None, "cosine")
+        Kt, Gt = ard_kernels(coordinates_of(kernels), u, w, query_coordinates_of(kernels, test), "cosine")
+    np.testing.assert_allclose(ard.predict(test, kernels), _sklearn_ridge_predictions(ard, kernels, train, K, G, Kt, Gt),
+                               atol=1e-3)
     torch.save(ard.to_state(), tmp_path / "m.pt")
     back = PoseRegressor.from_state(torch.load(tmp_path / "m.pt", weights_only=True))
     assert np.array_equal(back.predict(test, kernels), ard.predict(test, kernels))
     assert back.hyperparameters() == ard.hyperparameters()
 
 
-def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
+def test_depth_branch_search_predicts_from_its_learned_branch_and_its_state_round_trips(synthetic_split, cosine,
+                                                                                        tmp_path):
     import numpy as np
 
-    from rgbdpose.regression.weighting.depth_branch import DepthBranchRegressor, DepthBranchStart, DepthFold
+    from rgbdpose.regression.weighting.depth_branch import depth_branch_kernels
     from rgbdpose.regression.pose import PoseRegressor
-    from rgbdpose.regression.search.searches import branch_settings
 
     regs, kernels, train, test = _fit_pair(synthetic_split, cosine, method="mkl-depth-e2e", steps=4)
     reg = regs["mkl-depth-e2e"]
     h = reg.hyperparameters()
     assert h["learned"]["steps_taken"] == 4 and h["rgb_scale"] == 1.0 and h["depth_scale"] == h["learned"]["kernel_scale"]
     assert reg.history_["objective"][-1] < reg.history_["objective"][0]
-    # the same fit by the estimator of rgbdpose.regression.weighting.depth_branch
-    x, folds = train.dhog.double(), reg.heldout_for(train, kernels)
-    pairs = folds.pairs(1.0, None)
-    est = DepthBranchRegressor(branch_settings(reg.settings, kernels)).fit(
-        [DepthFold(tr, ho, x[tr], x[ho], train.poses[tr]) for tr, ho, _, _ in pairs], x, train.poses,
-        DepthBranchStart(alpha=reg.settings.alpha), visual=[(ktr[0], kho[0]) for _, _, ktr, kho in pairs],
-        visual_train=kernels.train(1.0, None)[0])
-    want = est.predict(test.dhog.double(), kernels.test(test, 1.0, None)[0]).numpy()
-    np.testing.assert_allclose(reg.predict(test, kernels), want, atol=1e-6)
+    # the prediction is a ridge on the fixed visual K and the depth branch at its learned scales
+    L, e = reg.learned_, kernels.embedding
+    assert L["n_components"] == int(e.dhog_dim_) and L["oos_neighbors"] == e.settings.dhog_oos_neighbors
+    with torch.no_grad():
+        G, Gt = depth_branch_kernels(train.dhog.double(), test.dhog.double(), L["graph_scale"], L["kernel_scale"],
+                                     L["n_components"], poses=train.poses.double() if L["pose_prior"] else None,
+                                     sigma_theta=L["sigma_theta"], oos_neighbors=L["oos_neighbors"])
+    want = _sklearn_ridge_predictions(reg, kernels, train, kernels.train(1.0, None)[0], G, kernels.test(test, 1.0, None)[0], Gt)
+    np.testing.assert_allclose(reg.predict(test, kernels), want, atol=1e-3)
     torch.save(reg.to_state(), tmp_path / "m.pt")
     back = PoseRegressor.from_state(torch.load(tmp_path / "m.pt", weights_only=True))
     assert np.array_equal(back.predict(test, kernels), reg.predict(test, kernels))

@@ -30,7 +30,9 @@ relevances transfer from the folds to the final fit by index; with shared folds
 (``FoldKernels.shared``, the folds sliced from the whole set's coordinates) the dimensions are the same ones.
 
 Wiring: :func:`coordinates_of`, :func:`query_coordinates_of` and :func:`fold_coordinates_of` read
-the coordinates out of the kernel stage's objects; :class:`ARDPoseRegressor` is the estimator.
+the coordinates out of the kernel stage's objects. The method is ``mkl-ard``: its search,
+:class:`rgbdpose.regression.search.searches.ARDSearch`, calls :func:`learn_ard`, and
+:class:`rgbdpose.regression.pose.PoseRegressor` fits and predicts.
 """
 
 from __future__ import annotations
@@ -42,14 +44,11 @@ from typing import Literal, Sequence
 import torch
 from torch import Tensor
 
-from rgbdpose.errors import NotFittedError
 from rgbdpose.kernels import exact_set_kernel_ard, exact_set_kernel_diag, normalize_kernel
 from rgbdpose.kernels.ard import ard_rbf_kernel
 from rgbdpose.settings import validate
 
-from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
-from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
-from rgbdpose.regression.ridge.estimators import KernelRidge
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, split_loss
 from rgbdpose.regression.heldout.paths import fold_residuals
 from rgbdpose.regression.kernel_sum import simplex_logits, weighted_sum
 
@@ -63,7 +62,6 @@ __all__ = [
     "ard_fold_pairs",
     "ard_objective",
     "learn_ard",
-    "ARDPoseRegressor",
     "coordinates_of",
     "query_coordinates_of",
     "fold_coordinates_of",
@@ -308,59 +306,6 @@ def learn_ard(folds: Sequence[FoldCoordinates], targets: Tensor, *, start: ARDSt
     res = guarded_descent(params, evaluate, snapshot, g)
     return ARDResult(weights=torch.softmax(logits, 0).detach().cpu(), alpha=float(alpha().detach()),
                      rgb_log_scales=u.detach().cpu(), depth_log_scales=w.detach().cpu(), history=res.history)
-
-
-class ARDPoseRegressor:
-    """Pose regression on ARD kernels: :func:`learn_ard` on the folds, then one ridge fit on all training images.
-
-    Args:
-        settings: :class:`ARDSettings`.
-
-    Example:
-        >>> reg = ARDPoseRegressor().fit(fold_coordinates_of(folds), coordinates_of(kernels),
-        ...                              train.poses, ARDStart.from_regressor(mkl_learned))  # doctest: +SKIP
-        >>> degrees = reg.predict(query_coordinates_of(kernels, test_features))               # doctest: +SKIP
-    """
-
-    def __init__(self, settings: ARDSettings = ARDSettings()):
-        if not isinstance(settings, ARDSettings):
-            raise TypeError(f"settings must be an ARDSettings, got {type(settings).__name__}")
-        self.settings = settings
-
-    def fit(self, folds: Sequence[FoldCoordinates], train: Coordinates, poses: Tensor,
-            start: ARDStart = ARDStart()) -> "ARDPoseRegressor":
-        """Learn on the folds (monitor: every other pose sector), then fit ridge on ``train``.
-
-        Args:
-            folds: held-out folds' coordinates.
-            train: all training images' :class:`Coordinates` (with bandwidths).
-            poses: ``(n,)`` training poses in degrees.
-            start: :class:`ARDStart`.
-        """
-        V = angles_to_targets(torch.as_tensor(poses).double())
-        monitor = monitor_mask(poses, self.settings.guard)
-        res = learn_ard(folds, V, start=start, settings=self.settings, monitor=monitor)
-        self.result_ = res
-        self.train_ = train
-        self.weights_, self.alpha_ = res.weights, res.alpha
-        K = self._combined(None)
-        self.regressor_ = KernelRidge(alpha=self.alpha_).fit(K, V.to(K.device))
-        self.history_ = res.history
-        return self
-
-    def _combined(self, rows: Coordinates | None) -> Tensor:
-        """``η_1 K + η_2 G`` of ``rows`` (None: the training images) against the training images."""
-        r = self.result_
-        with torch.no_grad():
-            K, G = ard_kernels(self.train_, r.rgb_log_scales.to(self.train_.y.device),
-                               r.depth_log_scales.to(self.train_.y.device), rows, self.settings.normalize)
-        return weighted_sum([K, G], self.weights_)
-
-    def predict(self, test: Coordinates) -> Tensor:
-        """Poses in degrees ``(m,)`` of the test images."""
-        if not hasattr(self, "regressor_"):
-            raise NotFittedError("this ARDPoseRegressor is not fitted: call fit() before predict()")
-        return targets_to_angles(self.regressor_.predict(self._combined(test)))
 
 
 def coordinates_of(kernels) -> Coordinates:

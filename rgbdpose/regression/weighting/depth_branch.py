@@ -45,13 +45,10 @@ from torch import Tensor
 
 from rgbdpose.embedding.dense_eigenmap import (dense_eigenmap, image_affinity, median_distance,
                                                weighted_mean_out_of_sample)
-from rgbdpose.errors import NotFittedError
 from rgbdpose.distances import scaled_sq_dist
 from rgbdpose.settings import optional_positive_int, positive, positive_int, setting, validate
 
-from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
-from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
-from rgbdpose.regression.ridge.estimators import KernelRidge
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, split_loss
 from rgbdpose.regression.heldout.paths import fold_residuals
 from rgbdpose.regression.kernel_sum import simplex_logits, weighted_sum
 
@@ -63,7 +60,6 @@ __all__ = [
     "depth_branch_kernels",
     "depth_branch_objective",
     "learn_depth_branch",
-    "DepthBranchRegressor",
 ]
 
 
@@ -238,61 +234,3 @@ def learn_depth_branch(folds: Sequence[DepthFold], targets: Tensor, *, start: De
                              alpha=float(alpha().detach()),
                              weights=None if logits is None else torch.softmax(logits, 0).detach().cpu(),
                              history=res.history)
-
-
-class DepthBranchRegressor:
-    """Pose regression with the depth branch learned end to end (optionally fused with a fixed K).
-
-    Example:
-        >>> reg = DepthBranchRegressor().fit(depth_folds, train.dhog.double(), train.poses)  # doctest: +SKIP
-        >>> degrees = reg.predict(test.dhog.double())                                        # doctest: +SKIP
-    """
-
-    def __init__(self, settings: DepthBranchSettings = DepthBranchSettings()):
-        if not isinstance(settings, DepthBranchSettings):
-            raise TypeError(f"settings must be a DepthBranchSettings, got {type(settings).__name__}")
-        self.settings = settings
-
-    def fit(self, folds: Sequence[DepthFold], x_train: Tensor, poses: Tensor, start: DepthBranchStart = DepthBranchStart(),
-            visual: Sequence[tuple[Tensor, Tensor]] | None = None, visual_train: Tensor | None = None):
-        """Learn on the folds (monitor: every other pose sector), then ridge on all training images.
-
-        Args:
-            folds: :class:`DepthFold` per fold.
-            x_train: ``(n, D)`` every training image's dHOG.
-            poses: ``(n,)`` training poses in degrees.
-            start: :class:`DepthBranchStart`.
-            visual: per fold fixed visual kernels (fused branch), or None (G alone).
-            visual_train: ``(n, n)`` the whole training set's visual kernel, with ``visual``.
-        """
-        if (visual is None) != (visual_train is None):
-            raise ValueError("expected visual fold kernels and visual_train together, or neither")
-        V = angles_to_targets(torch.as_tensor(poses).double())
-        monitor = monitor_mask(poses, self.settings.guard)
-        res = learn_depth_branch(folds, V, start=start, settings=self.settings, visual=visual, monitor=monitor)
-        self.result_, self.history_ = res, res.history
-        self.x_train_ = x_train
-        self.poses_ = torch.as_tensor(poses)
-        self.visual_train_ = visual_train
-        self.regressor_ = KernelRidge(alpha=res.alpha).fit(self._combined(None, None), V)
-        return self
-
-    def _combined(self, x_rows: Tensor | None, visual_rows: Tensor | None) -> Tensor:
-        r, s = self.result_, self.settings
-        with torch.no_grad():
-            G_tr, G_rows = depth_branch_kernels(self.x_train_, x_rows, r.graph_scale, r.kernel_scale, s.n_components,
-                                                poses=self.poses_ if s.pose_prior else None,
-                                                sigma_theta=s.sigma_theta, oos_neighbors=s.oos_neighbors)
-        G = (G_tr if x_rows is None else G_rows).double()
-        if r.weights is None:
-            return G
-        K = self.visual_train_ if x_rows is None else visual_rows
-        if K is None:
-            raise ValueError("this regressor fuses a visual kernel: give the test images' visual kernel")
-        return weighted_sum([K.double(), G], r.weights)
-
-    def predict(self, x_test: Tensor, visual_test: Tensor | None = None) -> Tensor:
-        """Poses in degrees ``(m,)``; ``visual_test`` ``(m, n)`` when fitted with a visual kernel."""
-        if not hasattr(self, "regressor_"):
-            raise NotFittedError("this DepthBranchRegressor is not fitted: call fit() before predict()")
-        return targets_to_angles(self.regressor_.predict(self._combined(x_test, visual_test)))
