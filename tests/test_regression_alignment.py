@@ -107,7 +107,7 @@ def test_performance_weights_check_their_arguments():
 @pytest.mark.parametrize("name", HELDOUT_SCORED)
 def test_one_square_block_gives_the_in_sample_weights(name):
     ks, V = _pose_kernels()
-    want = CLOSED_FORM_WEIGHTS[name](ks, V, 0.01, None, 0)
+    want = CLOSED_FORM_WEIGHTS[name](ks, V, 0.01, LeaveOneOut())
     got = heldout_alignment_weights(name, [(ks, V @ V.T)])
     np.testing.assert_allclose(got.numpy(), want.numpy(), atol=1e-12)
 
@@ -222,9 +222,9 @@ def test_pwmk_weighting_reads_each_kernels_heldout_accuracy():
 
 
 def test_registry_rows_of_the_new_weightings():
-    assert spec("mkl-alignf").weights == ClosedFormWeighting("alignf")
-    assert isinstance(spec("mkl-pwmk").weights, PerformanceWeighting)
-    assert isinstance(spec("mkl-select").weights, SelectWeighting) and spec("mkl-select").weights.fused == "f-measure"
+    assert spec("mkl-alignf").weighting == ClosedFormWeighting("alignf")
+    assert isinstance(spec("mkl-pwmk").weighting, PerformanceWeighting)
+    assert isinstance(spec("mkl-select").weighting, SelectWeighting) and spec("mkl-select").weighting.fused == "f-measure"
     for name in ("mkl-alignf", "mkl-pwmk", "mkl-select"):
         assert spec(name).kernels == ("rgb", "depth") and spec(name).sweep_marker
 

@@ -93,7 +93,7 @@ def test_mkl_gated_row_reads_the_settings():
     K = _rbf(torch.cat([V, 0.3 * torch.randn(80, 2, generator=g, dtype=torch.float64)], 1))
     G = _rbf(torch.cat([V, 6.0 * torch.randn(80, 2, generator=g, dtype=torch.float64)], 1), 6.0)  # weak yaw
     row = spec("mkl-gated")
-    assert isinstance(row.weights, GatedWeighting) and row.kernels == ("rgb", "depth")
+    assert isinstance(row.weighting, GatedWeighting) and row.kernels == ("rgb", "depth")
     held = LeaveOneOutKernels(K, G)
     w, info = GatedWeighting().choose(held, V, 0.01, RegressionSettings(gate_permutations=999))
     p_depth = min(info["p"][1].tolist())

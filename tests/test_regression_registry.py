@@ -14,12 +14,12 @@ def test_rows_are_unique_and_complete():
     assert len({m.name for m in REGISTRY}) == len({m.key for m in REGISTRY}) == len(REGISTRY)
     for m in REGISTRY:
         assert set(m.kernels) <= {"rgb", "depth"}
-        assert (m.weighting == "fixed") == (m.fixed_weights is not None), m.name
+        assert (m.weighting.name == "fixed") == (m.fixed_weights is not None), m.name
         if m.fixed_weights is not None:
             assert sum(m.fixed_weights) == pytest.approx(1.0)
             # a fixed weight is zero exactly on the kernels the method does not read
             assert [w > 0 for w in m.fixed_weights] == [k in m.kernels for k in ("rgb", "depth")], m.name
-        assert (m.regressor.name == "cnn") == (not m.kernels) == (m.weighting == "none"), m.name
+        assert (m.regressor.name == "cnn") == (not m.kernels) == (m.weighting.name == "none"), m.name
     with pytest.raises(KeyError, match="choose from dhog, gsgb"):
         spec("svm")
 
@@ -99,7 +99,7 @@ def test_fixed_weights_are_the_fitted_weights_and_only_theirs_are(fitted):
         m = spec(name)
         if m.fixed_weights is not None:
             assert reg.weights_.tolist() == list(m.fixed_weights), name
-        elif m.weighting == "joint":
+        elif m.weighting.name == "joint":
             assert reg.weights_ is None, name
         else:  # obtained from the data: a point of the (rgb, depth) line (alignf's QP may pick a corner)
             assert reg.weights_.shape == (2,) and float(reg.weights_.sum()) == pytest.approx(1.0), name

@@ -7,7 +7,7 @@ import torch
 from rgbdpose.regression.registry import REGISTRY, spec
 from rgbdpose.regression import KernelRidge, MultiKernelRidge, NearestPose, angles_to_targets
 from rgbdpose.regression.heldout.schemes import FoldPairs, LeaveGroupsOut, LeaveOneOut, LeaveOneOutKernels
-from rgbdpose.regression.heldout.paths import ridge_path_predictions
+from rgbdpose.regression.heldout.paths import loo_path_predictions
 from rgbdpose.regression.kernel_sum import combine_kernels
 from rgbdpose.regression.ridge.fits import KernelRidgeFit, MultiKernelRidgeFit, NearestPoseFit
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_weights
@@ -27,17 +27,17 @@ def _kernels(n=24, seed=0):
 
 def test_registry_rows_hold_strategy_objects():
     for m in REGISTRY:
-        assert isinstance(m.weights, Weighting), m.name
+        assert isinstance(m.weighting, Weighting), m.name
         if m.kernels:
             assert m.search is not None and m.regressor.model is not None, m.name
-    assert spec("mkr").weighting == "joint" and isinstance(spec("mkr").regressor, MultiKernelRidgeFit)
+    assert spec("mkr").weighting.name == "joint" and isinstance(spec("mkr").regressor, MultiKernelRidgeFit)
     assert [m.key for m in REGISTRY if m.baseline] == ["gsGB"]
 
 
 @pytest.mark.parametrize("name", ["f-measure", "average", "centered-alignment"])
 def test_closed_form_weighting_is_its_function(name):
     K, G, V = _kernels()
-    want = CLOSED_FORM_WEIGHTS[name]([K, G], V, 0.01, None, 0)
+    want = CLOSED_FORM_WEIGHTS[name]([K, G], V, 0.01, LeaveOneOut())
     torch.testing.assert_close(ClosedFormWeighting(name).weights(LeaveOneOutKernels(K, G), V, 0.01), want)
 
 
@@ -47,7 +47,7 @@ def test_fixed_joint_and_m_measure_weights():
     assert JointWeighting().weights(LeaveOneOutKernels(K, G), V, 0.01) is None
     # leave-one-out M-measure at the configured λ, as the weight function computes it
     torch.testing.assert_close(MMeasureWeighting().weights(LeaveOneOutKernels(K, G), V, 0.01),
-                               m_measure_weights([K, G], V, alpha=0.01, cv="loo"), rtol=1e-6, atol=1e-8)
+                               m_measure_weights([K, G], V, alpha=0.01, heldout=LeaveOneOut()), rtol=1e-6, atol=1e-8)
 
 
 def test_candidate_errors_of_fixed_weights_are_the_combined_path():
@@ -55,7 +55,7 @@ def test_candidate_errors_of_fixed_weights_are_the_combined_path():
     rel = torch.tensor([1e-3, 1e-1])
     err, ws = FixedWeighting((0.5, 0.5)).candidate_errors(LeaveOneOutKernels(K, G), V, rel, 0.01)
     Kc = combine_kernels([K, G], torch.tensor([0.5, 0.5], dtype=torch.float64))
-    pred = ridge_path_predictions(Kc, V, rel * float(torch.diagonal(Kc).mean()), None)
+    pred = loo_path_predictions(Kc, V, rel * float(torch.diagonal(Kc).mean()))
     assert len(err) == len(ws) == 2 and err[0] != err[1]
     # the errors are the mean angular errors of that path's leave-one-out predictions, at the weights
     torch.testing.assert_close(torch.tensor(err, dtype=torch.float64), path_angular_error(pred, V))
@@ -110,11 +110,23 @@ def test_ard_at_zero_steps_is_mkl_learned(synthetic_split, cosine):
     assert d.max() < 1e-3
 
 
-def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
+def _sklearn_ridge_predictions(reg, kernels, train, K, G, Kt, Gt):
+    """Poses in degrees of scikit-learn's ridge on ``reg``'s weights and λ over the kernels given."""
+    import numpy as np
+    from sklearn.kernel_ridge import KernelRidge as SkKernelRidge
+
+    from rgbdpose.regression import angles_to_targets, targets_to_angles
+
+    w = reg.weights_.double()
+    kr = SkKernelRidge(alpha=reg.alpha_, kernel="precomputed").fit(
+        (w[0] * K.double() + w[1] * G.double()).cpu().numpy(), angles_to_targets(train.poses.double()).numpy())
+    return targets_to_angles(torch.from_numpy(kr.predict((w[0] * Kt.double() + w[1] * Gt.double()).cpu().numpy()))).numpy()
+
+
+def test_ard_search_predicts_from_its_learned_scales_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
     import numpy as np
 
-    from rgbdpose.regression.weighting.ard import (ARDPoseRegressor, ARDSettings, ARDStart, coordinates_of,
-                                         fold_coordinates_of, query_coordinates_of)
+    from rgbdpose.regression.weighting.ard import ard_kernels, coordinates_of, query_coordinates_of
     from rgbdpose.regression.pose import PoseRegressor
 
     regs, kernels, train, test = _fit_pair(synthetic_split, cosine, method="mkl-ard", steps=3)
@@ -122,38 +134,40 @@ def test_ard_search_is_the_estimator_and_its_state_round_trips(synthetic_split, 
     h = ard.hyperparameters()["learned"]
     assert h["steps_taken"] == 3 and len(ard.history_["objective"]) == 4
     assert len(ard.learned_["rgb_log_scales"]) == kernels.visual_coordinates.shape[-1]
-    est = ARDPoseRegressor(ARDSettings(guard=ard.settings.ard, normalize="cosine")).fit(
-        fold_coordinates_of(ard.heldout_for(train, kernels)), coordinates_of(kernels), train.poses,
-        ARDStart.from_result(regs["mkl-learned"].search_))
-    np.testing.assert_allclose(ard.predict(test, kernels), est.predict(query_coordinates_of(kernels, test)).numpy(),
-                               atol=1e-6)
+    # the prediction is a ridge on the ARD kernels at the learned per-dimension scales
+    u, w = ard.learned_["rgb_log_scales"], ard.learned_["depth_log_scales"]
+    with torch.no_grad():
+        K, G = ard_kernels(coordinates_of(kernels), u, w, None, "cosine")
+        Kt, Gt = ard_kernels(coordinates_of(kernels), u, w, query_coordinates_of(kernels, test), "cosine")
+    np.testing.assert_allclose(ard.predict(test, kernels), _sklearn_ridge_predictions(ard, kernels, train, K, G, Kt, Gt),
+                               atol=1e-3)
     torch.save(ard.to_state(), tmp_path / "m.pt")
     back = PoseRegressor.from_state(torch.load(tmp_path / "m.pt", weights_only=True))
     assert np.array_equal(back.predict(test, kernels), ard.predict(test, kernels))
     assert back.hyperparameters() == ard.hyperparameters()
 
 
-def test_depth_branch_search_is_the_estimator_and_its_state_round_trips(synthetic_split, cosine, tmp_path):
+def test_depth_branch_search_predicts_from_its_learned_branch_and_its_state_round_trips(synthetic_split, cosine,
+                                                                                        tmp_path):
     import numpy as np
 
-    from rgbdpose.regression.weighting.depth_branch import DepthBranchRegressor, DepthBranchStart, DepthFold
+    from rgbdpose.regression.weighting.depth_branch import depth_branch_kernels
     from rgbdpose.regression.pose import PoseRegressor
-    from rgbdpose.regression.search.searches import branch_settings
 
     regs, kernels, train, test = _fit_pair(synthetic_split, cosine, method="mkl-depth-e2e", steps=4)
     reg = regs["mkl-depth-e2e"]
     h = reg.hyperparameters()
     assert h["learned"]["steps_taken"] == 4 and h["rgb_scale"] == 1.0 and h["depth_scale"] == h["learned"]["kernel_scale"]
     assert reg.history_["objective"][-1] < reg.history_["objective"][0]
-    # the same fit by the estimator of rgbdpose.regression.weighting.depth_branch
-    x, folds = train.dhog.double(), reg.heldout_for(train, kernels)
-    pairs = folds.pairs(1.0, None)
-    est = DepthBranchRegressor(branch_settings(reg.settings, kernels)).fit(
-        [DepthFold(tr, ho, x[tr], x[ho], train.poses[tr]) for tr, ho, _, _ in pairs], x, train.poses,
-        DepthBranchStart(alpha=reg.settings.alpha), visual=[(ktr[0], kho[0]) for _, _, ktr, kho in pairs],
-        visual_train=kernels.train(1.0, None)[0])
-    want = est.predict(test.dhog.double(), kernels.test(test, 1.0, None)[0]).numpy()
-    np.testing.assert_allclose(reg.predict(test, kernels), want, atol=1e-6)
+    # the prediction is a ridge on the fixed visual K and the depth branch at its learned scales
+    L, e = reg.learned_, kernels.embedding
+    assert L["n_components"] == int(e.dhog_dim_) and L["oos_neighbors"] == e.settings.dhog_oos_neighbors
+    with torch.no_grad():
+        G, Gt = depth_branch_kernels(train.dhog.double(), test.dhog.double(), L["graph_scale"], L["kernel_scale"],
+                                     L["n_components"], poses=train.poses.double() if L["pose_prior"] else None,
+                                     sigma_theta=L["sigma_theta"], oos_neighbors=L["oos_neighbors"])
+    want = _sklearn_ridge_predictions(reg, kernels, train, kernels.train(1.0, None)[0], G, kernels.test(test, 1.0, None)[0], Gt)
+    np.testing.assert_allclose(reg.predict(test, kernels), want, atol=1e-3)
     torch.save(reg.to_state(), tmp_path / "m.pt")
     back = PoseRegressor.from_state(torch.load(tmp_path / "m.pt", weights_only=True))
     assert np.array_equal(back.predict(test, kernels), reg.predict(test, kernels))
@@ -175,7 +189,7 @@ def test_end_to_end_searches_refuse_what_they_cannot_learn_on(synthetic_split):
 def test_m_measure_candidates_keep_each_kernels_path_across_a_grid(monkeypatch):
     """A grid search's memo makes one single-kernel path per (kernel, scale, λ grid), and the errors
     and weights are those computed without it."""
-    import rgbdpose.regression.heldout.schemes as st
+    import rgbdpose.regression.heldout.pairs as st
 
     K1, G1, V = _kernels(seed=1)
     K2, G2, _ = _kernels(seed=2)
@@ -183,8 +197,8 @@ def test_m_measure_candidates_keep_each_kernels_path_across_a_grid(monkeypatch):
     rel = torch.tensor([1e-3, 1e-2, 1e-1], dtype=torch.float64)
     plain = {(r, d): MMeasureWeighting().candidate_errors(LeaveOneOutKernels(Ks[r], Gs[d]), V, rel, 0.01) for r in Ks for d in Gs}
     calls = []
-    real = st.ridge_path_predictions
-    monkeypatch.setattr(st, "ridge_path_predictions", lambda k, *a: calls.append(k) or real(k, *a))
+    real = st.loo_path_predictions
+    monkeypatch.setattr(st, "loo_path_predictions", lambda k, *a: calls.append(k) or real(k, *a))
     memo = {}
     for (r, d), (err, ws) in plain.items():
         err2, ws2 = MMeasureWeighting().candidate_errors(LeaveOneOutKernels(Ks[r], Gs[d]), V, rel, 0.01, memo=(r, d, memo))

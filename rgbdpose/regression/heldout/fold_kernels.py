@@ -16,7 +16,7 @@ from torch import Tensor
 from rgbdpose.kernels.stage import ImageKernels
 
 from rgbdpose.regression.heldout.paths import heldout_folds
-from rgbdpose.regression.heldout.schemes import FoldPairs, fold_fused_mean_diag, fold_learning_residuals, fold_mixed_residuals
+from rgbdpose.regression.heldout.pairs import FoldPairs, fold_fused_mean_diag, fold_learning_residuals, fold_mixed_residuals
 
 __all__ = ["FoldKernels"]
 

@@ -45,13 +45,10 @@ from torch import Tensor
 
 from rgbdpose.embedding.dense_eigenmap import (dense_eigenmap, image_affinity, median_distance,
                                                weighted_mean_out_of_sample)
-from rgbdpose.errors import NotFittedError
 from rgbdpose.distances import scaled_sq_dist
-from rgbdpose.settings import positive, positive_int, setting, validate
+from rgbdpose.settings import optional_positive_int, positive, positive_int, setting, validate
 
-from rgbdpose.regression.circular import angles_to_targets, targets_to_angles
-from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, monitor_mask, split_loss
-from rgbdpose.regression.ridge.estimators import KernelRidge
+from rgbdpose.regression.weighting.early_stopping import GuardSettings, check_monitor, guarded_descent, split_loss
 from rgbdpose.regression.heldout.paths import fold_residuals
 from rgbdpose.regression.kernel_sum import simplex_logits, weighted_sum
 
@@ -63,7 +60,6 @@ __all__ = [
     "depth_branch_kernels",
     "depth_branch_objective",
     "learn_depth_branch",
-    "DepthBranchRegressor",
 ]
 
 
@@ -79,10 +75,6 @@ class DepthFold:
     poses_train: Tensor | None = None
 
 
-def _neighbors(v) -> str | None:
-    return None if v is None or positive_int(v) is None else "must be None or a positive integer"
-
-
 @dataclass(frozen=True)
 class DepthBranchSettings:
     """The end-to-end depth branch: the embedding's settings it mirrors, and its optimiser."""
@@ -93,8 +85,9 @@ class DepthBranchSettings:
     #: The graph's pose prior (the embedding's ``dhog_pose_prior``) and its bandwidth in degrees.
     pose_prior: bool = False
     sigma_theta: float = setting(30.0, check=positive)
-    #: Out-of-sample weights over this many most similar training images (None: all).
-    oos_neighbors: Optional[int] = setting(None, check=_neighbors)
+    #: Out-of-sample weights over this many most similar training images (None: all; the
+    #: embedding's ``dhog_oos_neighbors``, checked as there).
+    oos_neighbors: Optional[int] = setting(None, check=optional_positive_int)
     learn_alpha: bool = True
     #: ``"subspace"`` or ``"eigh"`` (the latter only to compare: see dense_eigenmap).
     eig_backward: str = "subspace"
@@ -128,7 +121,7 @@ class DepthBranchResult:
 
 def depth_branch_kernels(x_train: Tensor, x_rows: Tensor | None, graph_scale: Tensor | float,
                          kernel_scale: Tensor | float, n_components: int, *, poses: Tensor | None = None,
-                         sigma_theta: float = 30.0, neighbors: int | None = None,
+                         sigma_theta: float = 30.0, oos_neighbors: int | None = None,
                          eig_backward: str = "subspace") -> tuple[Tensor, Tensor | None]:
     """G of the training images and of ``x_rows`` against them, from the raw descriptors.
 
@@ -144,7 +137,7 @@ def depth_branch_kernels(x_train: Tensor, x_rows: Tensor | None, graph_scale: Te
             caps the fold embeddings of the kernel stage.
         poses: ``(p,)`` training poses (degrees) for the pose prior, or None.
         sigma_theta: the prior's bandwidth.
-        neighbors: out-of-sample neighbours (None: all training images).
+        oos_neighbors: out-of-sample neighbours (None: all training images).
         eig_backward: ``"subspace"`` or ``"eigh"``.
 
     Returns:
@@ -157,7 +150,7 @@ def depth_branch_kernels(x_train: Tensor, x_rows: Tensor | None, graph_scale: Te
     G_tr = torch.exp(-scaled_sq_dist(y, y) * gamma)
     if x_rows is None:
         return G_tr, None
-    z = weighted_mean_out_of_sample(x_rows, x_train, y, sig, neighbors)
+    z = weighted_mean_out_of_sample(x_rows, x_train, y, sig, oos_neighbors)
     return G_tr, torch.exp(-scaled_sq_dist(z, y) * gamma)
 
 
@@ -188,7 +181,7 @@ def depth_branch_objective(folds: Sequence[DepthFold], targets: Tensor, graph_sc
         prior = f.poses_train if settings.pose_prior else None
         G_tr, G_ho = depth_branch_kernels(f.x_train, f.x_heldout, graph_scale, kernel_scale, settings.n_components,
                                           poses=prior, sigma_theta=settings.sigma_theta,
-                                          neighbors=settings.oos_neighbors, eig_backward=settings.eig_backward)
+                                          oos_neighbors=settings.oos_neighbors, eig_backward=settings.eig_backward)
         G_tr, G_ho = G_tr.double(), G_ho.double()
         if visual is not None:
             K_tr, K_ho = visual[j]
@@ -241,61 +234,3 @@ def learn_depth_branch(folds: Sequence[DepthFold], targets: Tensor, *, start: De
                              alpha=float(alpha().detach()),
                              weights=None if logits is None else torch.softmax(logits, 0).detach().cpu(),
                              history=res.history)
-
-
-class DepthBranchRegressor:
-    """Pose regression with the depth branch learned end to end (optionally fused with a fixed K).
-
-    Example:
-        >>> reg = DepthBranchRegressor().fit(depth_folds, train.dhog.double(), train.poses)  # doctest: +SKIP
-        >>> degrees = reg.predict(test.dhog.double())                                        # doctest: +SKIP
-    """
-
-    def __init__(self, settings: DepthBranchSettings = DepthBranchSettings()):
-        if not isinstance(settings, DepthBranchSettings):
-            raise TypeError(f"settings must be a DepthBranchSettings, got {type(settings).__name__}")
-        self.settings = settings
-
-    def fit(self, folds: Sequence[DepthFold], x_train: Tensor, poses: Tensor, start: DepthBranchStart = DepthBranchStart(),
-            visual: Sequence[tuple[Tensor, Tensor]] | None = None, visual_train: Tensor | None = None):
-        """Learn on the folds (monitor: every other pose sector), then ridge on all training images.
-
-        Args:
-            folds: :class:`DepthFold` per fold.
-            x_train: ``(n, D)`` every training image's dHOG.
-            poses: ``(n,)`` training poses in degrees.
-            start: :class:`DepthBranchStart`.
-            visual: per fold fixed visual kernels (fused branch), or None (G alone).
-            visual_train: ``(n, n)`` the whole training set's visual kernel, with ``visual``.
-        """
-        if (visual is None) != (visual_train is None):
-            raise ValueError("expected visual fold kernels and visual_train together, or neither")
-        V = angles_to_targets(torch.as_tensor(poses).double())
-        monitor = monitor_mask(poses, self.settings.guard)
-        res = learn_depth_branch(folds, V, start=start, settings=self.settings, visual=visual, monitor=monitor)
-        self.result_, self.history_ = res, res.history
-        self.x_train_ = x_train
-        self.poses_ = torch.as_tensor(poses)
-        self.visual_train_ = visual_train
-        self.regressor_ = KernelRidge(alpha=res.alpha).fit(self._combined(None, None), V)
-        return self
-
-    def _combined(self, x_rows: Tensor | None, visual_rows: Tensor | None) -> Tensor:
-        r, s = self.result_, self.settings
-        with torch.no_grad():
-            G_tr, G_rows = depth_branch_kernels(self.x_train_, x_rows, r.graph_scale, r.kernel_scale, s.n_components,
-                                                poses=self.poses_ if s.pose_prior else None,
-                                                sigma_theta=s.sigma_theta, neighbors=s.oos_neighbors)
-        G = (G_tr if x_rows is None else G_rows).double()
-        if r.weights is None:
-            return G
-        K = self.visual_train_ if x_rows is None else visual_rows
-        if K is None:
-            raise ValueError("this regressor fuses a visual kernel: give the test images' visual kernel")
-        return weighted_sum([K.double(), G], r.weights)
-
-    def predict(self, x_test: Tensor, visual_test: Tensor | None = None) -> Tensor:
-        """Poses in degrees ``(m,)``; ``visual_test`` ``(m, n)`` when fitted with a visual kernel."""
-        if not hasattr(self, "regressor_"):
-            raise NotFittedError("this DepthBranchRegressor is not fitted: call fit() before predict()")
-        return targets_to_angles(self.regressor_.predict(self._combined(x_test, visual_test)))

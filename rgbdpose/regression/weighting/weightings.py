@@ -17,6 +17,7 @@ import torch
 
 from rgbdpose.regression.weighting.alignment import HELDOUT_SCORED, heldout_alignment_weights, one_se_choice, performance_weights
 from rgbdpose.regression.heldout.paths import path_angular_error, path_image_errors
+from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from rgbdpose.regression.ridge.estimators import mean_diag, mkr_mean_diag
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS, m_measure_from_mse
 from rgbdpose.regression.weighting.gate import gated_weights
@@ -120,7 +121,7 @@ class ClosedFormWeighting(Weighting):
     def weights(self, held, V, alpha, settings=None):
         if _heldout_scored(self.name, settings):
             return heldout_alignment_weights(self.name, held.alignment_blocks(V, self.name))
-        return CLOSED_FORM_WEIGHTS[self.name]([held.K, held.G], V, alpha, None, 0)
+        return CLOSED_FORM_WEIGHTS[self.name]([held.K, held.G], V, alpha, LeaveOneOut())
 
 
 def _heldout_scored(name: str, settings) -> bool:
@@ -229,7 +230,7 @@ class GatedWeighting(Weighting):
     def choose(self, held, V, alpha, settings=None, seed: int = 0) -> tuple[torch.Tensor, dict]:
         """The weights and the test's numbers (alignments, p-values, which kernels passed)."""
         settings = settings or RegressionSettings()
-        base = CLOSED_FORM_WEIGHTS[self.base]([held.K, held.G], V, alpha, None, 0).to(torch.float64)
+        base = CLOSED_FORM_WEIGHTS[self.base]([held.K, held.G], V, alpha, LeaveOneOut()).to(torch.float64)
         w, info = gated_weights([held.K, held.G], V, base, settings.gate_level, settings.gate_permutations, seed)
         return w, dict(info, base_weights=base.tolist())
 
