@@ -227,11 +227,12 @@ class GatedWeighting(Weighting):
     def weights(self, held, V, alpha, settings=None):
         return self.choose(held, V, alpha, settings)[0]
 
-    def choose(self, held, V, alpha, settings=None, seed: int = 0) -> tuple[torch.Tensor, dict]:
-        """The weights and the test's numbers (alignments, p-values, which kernels passed)."""
+    def choose(self, held, V, alpha, settings=None) -> tuple[torch.Tensor, dict]:
+        """The weights and the test's numbers (alignments, p-values, which kernels passed); the
+        permutations are seeded by 0, the same in every run."""
         settings = settings or RegressionSettings()
         base = CLOSED_FORM_WEIGHTS[self.base]([held.K, held.G], V, alpha, LeaveOneOut()).to(torch.float64)
-        w, info = gated_weights([held.K, held.G], V, base, settings.gate_level, settings.gate_permutations, seed)
+        w, info = gated_weights([held.K, held.G], V, base, settings.gate_level, settings.gate_permutations, 0)
         return w, dict(info, base_weights=base.tolist())
 
 
