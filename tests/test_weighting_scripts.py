@@ -36,6 +36,26 @@ def test_diagnostics_summary_known_answer():
     assert -1 <= s["corr"] <= 1
 
 
+def test_diagnostics_from_f_known_answer():
+    diag = _load("weighting_diagnostics")
+    eta = np.linspace(0, 1, 5)
+    # a: at η_F 0.5 the held-out error falls towards η 1 and the test accuracy rises there (agree);
+    # b: at η_F 0.25 the held-out error falls towards η 0 while the test accuracy rises towards 1 (disagree)
+    a = {"group": "a", "eta": eta, "acc": np.array([50.0, 60, 70, 80, 90]), "held": np.array([90.0, 80, 70, 60, 50]),
+         "select": None, "eta_f": 0.5, "eta_learned": 0.75}
+    b = {"group": "b", "eta": eta, "acc": np.array([50.0, 60, 70, 80, 90]), "held": np.array([40.0, 50, 60, 70, 80]),
+         "select": None, "eta_f": 0.25, "eta_learned": 0.0}
+    s = diag.from_f([a, b])
+    assert s["categories"] == 2 and s["agree_n"] == 2 and s["agree"] == pytest.approx(0.5)
+    assert s["acc_at_f"] == pytest.approx((70 + 60) / 2)
+    # the folds' picks are η 1 (acc 90) and η 0 (acc 50); the test's η 1 in both
+    assert s["acc_at_heldout_pick_minus_f"] == pytest.approx(((90 - 70) + (50 - 60)) / 2)
+    assert s["acc_at_test_pick_minus_f"] == pytest.approx(((90 - 70) + (90 - 60)) / 2)
+    assert s["learned_minus_f_on_curve"] == pytest.approx(((80 - 70) + (50 - 60)) / 2)
+    assert s["binom_p"] == pytest.approx(1.0)
+    assert diag.from_f([{**a, "eta_f": None}]) == {"categories": 0}
+
+
 def test_weight_spread_known_answer(tmp_path):
     spread = _load("weight_spread")
     for seed, (d_f, d_l) in enumerate([(0.2, 0.0), (0.3, 0.5), (0.25, 1.0)]):
