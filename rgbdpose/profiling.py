@@ -4,8 +4,9 @@ Every stage of the package runs inside ``with stage("graph"):``. That one call
 
 * opens a ``torch.profiler.record_function("graph")`` range, so the stage is a named span of a
   ``torch.profiler`` trace (TensorBoard's profiler plugin, Perfetto, ``chrome://tracing``), and
-* adds the stage's wall time, under the same name, to every :class:`StageClock` listening at
-  the time: the run's timing table (``metrics.json``'s ``timing_s``) and the benchmarks'
+* adds the stage's wall time and CPU time (this process's, plus that of the child processes it
+  waited for inside the range, e.g. the renderer's workers), under the same name, to every
+  :class:`StageClock` listening at the time: the run's timing table (``metrics.json``'s ``timing_s``) and the benchmarks'
   per-stage tables (``benchmarks/protocol_scale.py``).
 
 So nothing has to replace a package function to time it, and a range that moves with its
@@ -21,6 +22,7 @@ The package's ranges (:data:`STAGES`) are listed in ``docs/architecture.md``.
 
 from __future__ import annotations
 
+import os
 import threading
 import time
 from collections import defaultdict
@@ -29,7 +31,7 @@ from pathlib import Path
 
 import torch
 
-__all__ = ["STAGES", "StageClock", "profile_trace", "stage"]
+__all__ = ["STAGES", "StageClock", "cpu_seconds", "profile_trace", "stage"]
 
 #: The named ranges the package opens, in pipeline order (the docs and the benchmarks read
 #: this list; a new range is added here).
@@ -48,6 +50,12 @@ class _State(threading.local):
 
 
 _state = _State()
+
+
+def cpu_seconds() -> float:
+    """CPU seconds used so far: this process's (every thread) and its waited-for children's."""
+    t = os.times()
+    return time.process_time() + t.children_user + t.children_system
 
 
 @contextmanager
@@ -73,20 +81,20 @@ def stage(name: str):
         for c in clocks:
             c._enter(name)
         st.open.append(name)
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), cpu_seconds()
         try:
             yield
         finally:
             for c in clocks:
                 c.sync()
-            dt = time.perf_counter() - t0
+            dt, dc = time.perf_counter() - t0, cpu_seconds() - c0
             st.open.pop()
             for c in clocks:
-                c._exit(name, dt)
+                c._exit(name, dt, dc)
 
 
 class StageClock:
-    """Wall seconds and call counts per range name, of every :func:`stage` range it hears.
+    """Wall seconds, CPU seconds and call counts per range name, of every :func:`stage` range it hears.
 
     A clock listens inside ``with clock:`` and inside each of its own ranges, ``with
     clock("fit"):``, which opens the range ``fit`` (so the ranges that the package opens
@@ -98,7 +106,9 @@ class StageClock:
             counted in the range that launched them.
 
     Attributes:
-        seconds: ``{name: seconds}``, accumulated over calls.
+        seconds: ``{name: wall seconds}``, accumulated over calls.
+        cpu_seconds: ``{name: CPU seconds}`` (:func:`cpu_seconds`: above the wall time when several
+            threads or child processes worked, below it when the process waited).
         calls: ``{name: number of ranges}``.
     """
 
@@ -106,6 +116,7 @@ class StageClock:
         self.only = None if only is None else frozenset(only)
         self.cuda_sync = bool(cuda_sync)
         self.seconds: dict[str, float] = defaultdict(float)
+        self.cpu_seconds: dict[str, float] = defaultdict(float)
         self.calls: dict[str, int] = defaultdict(int)
         self._depth = 0
 
@@ -140,9 +151,10 @@ class StageClock:
             self.sync()
             self.on_enter(name)
 
-    def _exit(self, name: str, seconds: float) -> None:
+    def _exit(self, name: str, seconds: float, cpu: float = 0.0) -> None:
         if self.wants(name):
             self.seconds[name] += seconds
+            self.cpu_seconds[name] += cpu
             self.calls[name] += 1
             self.on_exit(name, seconds)
 

@@ -39,3 +39,25 @@ def test_slurm_script_carries_the_options(tmp_path, monkeypatch):
     assert "#SBATCH --array=0-99%40" in ex._make_submission_file_text("cmd", "uid")
     half = launcher._executor(launcher.LauncherSettings("slurm", mem_gb=7.5), tmp_path)
     assert "#SBATCH --mem=7680MB" in half._make_submission_file_text("cmd", "uid")
+
+
+def test_bytecode_setup_follows_pycache_sh(tmp_path):
+    from rgbdpose.experiment.launcher import bytecode_setup
+
+    folder = tmp_path / "pycache"
+    lines = bytecode_setup({"PYTHONDONTWRITEBYTECODE": "1"}, prefix=folder)
+    assert lines == [f"export PYTHONPYCACHEPREFIX='{folder}'", "unset PYTHONDONTWRITEBYTECODE"]
+    # left alone: bytecode written anyway, a prefix of the caller's, the switch off, a folder that cannot be written
+    assert bytecode_setup({}, prefix=folder) == []
+    assert bytecode_setup({"PYTHONDONTWRITEBYTECODE": "1", "PYTHONPYCACHEPREFIX": "/x"}, prefix=folder) == []
+    assert bytecode_setup({"PYTHONDONTWRITEBYTECODE": "1", "RGBDPOSE_BYTECODE": "0"}, prefix=folder) == []
+    locked = tmp_path / "locked"
+    locked.mkdir()
+    locked.chmod(0o500)
+    try:
+        import os
+
+        if not os.access(locked, os.W_OK):  # root writes anywhere: then the case cannot be built here
+            assert bytecode_setup({"PYTHONDONTWRITEBYTECODE": "1"}, prefix=locked / "pycache") == []
+    finally:
+        locked.chmod(0o700)

@@ -58,6 +58,38 @@ def test_clock_call_opens_a_range_and_listens_inside_it_only_filters():
     assert a.calls["x"] == b.calls["x"] == 1
 
 
+def _spin(seconds):
+    import time
+
+    t0 = time.process_time()
+    while time.process_time() - t0 < seconds:
+        pass
+
+
+def _spin_child():  # a module-level target, so any start method can pickle it
+    _spin(0.3)
+
+
+def test_cpu_seconds_count_work_not_waiting_and_waited_children():
+    import multiprocessing as mp
+    import time
+
+    clock = StageClock()
+    with clock:
+        with stage("busy"):
+            _spin(0.2)
+        with stage("sleep"):
+            time.sleep(0.2)
+        with stage("child"):
+            p = mp.get_context("spawn").Process(target=_spin_child)
+            p.start()
+            p.join()
+    assert clock.cpu_seconds["busy"] >= 0.2 and clock.cpu_seconds["busy"] <= clock.seconds["busy"] + 0.05
+    assert clock.seconds["sleep"] >= 0.2 and clock.cpu_seconds["sleep"] < 0.05
+    # the child's own 0.3 s of CPU is in the range that waited for it; the parent mostly waited
+    assert clock.cpu_seconds["child"] >= 0.3
+
+
 def test_hooks_see_every_recorded_range():
     seen = []
 

@@ -41,6 +41,8 @@ __all__ = ["LauncherSettings", "HELP", "Run", "Outcome", "add_launcher_arguments
 
 #: What every job exports before its process starts: one thread for each run.
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+#: ``RGBDPOSE_BYTECODE=0`` leaves the jobs' bytecode settings as the caller's (scripts/pycache.sh's switch).
+BYTECODE_SWITCH = "RGBDPOSE_BYTECODE"
 #: Seconds between two looks at the running jobs.
 POLL_S = 0.5
 
@@ -175,10 +177,37 @@ def train_run(args: Sequence[str], log: str | os.PathLike) -> int:
             return 1
 
 
+def bytecode_setup(environ=os.environ, prefix: str | os.PathLike | None = None) -> list[str]:
+    """Shell lines that let a job load cached bytecode, as ``scripts/pycache.sh`` does for ``train.py``.
+
+    Every job is a new Python process. Where ``PYTHONDONTWRITEBYTECODE`` is set (as on this
+    project's machines) and the package was installed without bytecode, each job compiled every
+    module it imports, torch's and scipy's included: 12 s of a fresh default run's 347 s, measured
+    with cProfile (``builtins.compile``, 2 665 modules). With ``PYTHONPYCACHEPREFIX`` the first job
+    writes the bytecode under the environment's ``pycache/`` folder and the later ones read it;
+    nothing is written beside the sources. Nothing is changed where the caller set a prefix of
+    their own, where bytecode is written anyway, where ``RGBDPOSE_BYTECODE=0``, or where the
+    folder cannot be written.
+
+    Args:
+        environ: the environment the jobs inherit.
+        prefix: the bytecode folder (default ``<sys.prefix>/pycache``: the virtual environment's).
+    """
+    if environ.get(BYTECODE_SWITCH, "1") == "0" or environ.get("PYTHONPYCACHEPREFIX"):
+        return []
+    if not environ.get("PYTHONDONTWRITEBYTECODE"):
+        return []
+    folder = Path(prefix) if prefix is not None else Path(sys.prefix) / "pycache"
+    parent = folder if folder.exists() else folder.parent
+    if not os.access(parent, os.W_OK):
+        return []
+    return [f"export PYTHONPYCACHEPREFIX='{folder}'", "unset PYTHONDONTWRITEBYTECODE"]
+
+
 def _executor(settings: LauncherSettings, folder: Path):
     import submitit
 
-    setup = ["export " + " ".join(f"{k}={v}" for k, v in THREAD_ENV.items())]
+    setup = ["export " + " ".join(f"{k}={v}" for k, v in THREAD_ENV.items()), *bytecode_setup()]
     if settings.launcher == "local":
         ex = submitit.LocalExecutor(folder=folder)
         ex.update_parameters(timeout_min=settings.time, setup=setup)

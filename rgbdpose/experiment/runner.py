@@ -19,7 +19,7 @@ from rgbdpose.config import Config, check_protocol, default_run_dir, to_yaml
 from rgbdpose.data import load_symmetry
 from rgbdpose.distributed import DistContext, assign_groups
 from rgbdpose.errors import ExperimentError
-from rgbdpose.profiling import profile_trace
+from rgbdpose.profiling import cpu_seconds, profile_trace
 from rgbdpose.report.table import format_selection
 
 from .artifacts import EMBEDDING_VERSION, FEATURES_VERSION, KERNELS_VERSION, load_finished, result_key, save_group, write_results
@@ -98,15 +98,18 @@ def _fit_groups(run: _Run, groups: dict, train_ds, test_ds) -> tuple[list, dict]
     return results, caches.reused
 
 
-def _merge(gathered: list[dict]) -> tuple[list, dict, dict]:
-    """Every process's results in group order; stage times and reuse counts summed over processes."""
+def _merge(gathered: list[dict]) -> tuple[list, dict, dict, dict]:
+    """Every process's results in group order; stage wall and CPU times and reuse counts summed over
+    processes."""
     results = sorted((r for part in gathered for r in part["results"]), key=lambda r: r.group)
     reused = {k: sum(part["reused"][k] for part in gathered) for k in gathered[0]["reused"]}
-    stage_s = defaultdict(float)
-    for part in gathered:  # CPU-seconds of work
+    stage_s, stage_cpu = defaultdict(float), defaultdict(float)
+    for part in gathered:  # seconds of work
         for k, v in part["timing"].items():
             stage_s[k] += v
-    return results, reused, stage_s
+        for k, v in part["cpu"].items():
+            stage_cpu[k] += v
+    return results, reused, stage_s, stage_cpu
 
 
 def run_training(cfg: Config, echo: Callable[[str], None] = print, sweep: dict | None = None) -> Path:
@@ -127,7 +130,7 @@ def run_training(cfg: Config, echo: Callable[[str], None] = print, sweep: dict |
 
 
 def _train(cfg: Config, echo: Callable[[str], None], sweep: dict | None = None) -> Path:
-    t_start = time.perf_counter()
+    t_start, cpu_start = time.perf_counter(), cpu_seconds()
     run = start_run(cfg, echo)
     train_ds, test_ds = open_datasets(cfg, run.root)
     symmetry = load_symmetry(run.root)
@@ -139,18 +142,21 @@ def _train(cfg: Config, echo: Callable[[str], None], sweep: dict | None = None) 
         f"{len(test_ds)} test images (videos {list(cfg.data.test_videos)}), {len(groups)} {cfg.data.model_level} groups"
     )
     results, reused = _fit_groups(run, groups, train_ds, test_ds)
-    gathered = run.ctx.gather({"results": results, "timing": dict(run.timer.seconds), "reused": reused})
+    gathered = run.ctx.gather({"results": results, "timing": dict(run.timer.seconds),
+                               "cpu": dict(run.timer.cpu_seconds), "reused": reused})
     run.ctx.close()  # the last collective: every rank leaves the group now, before rank 0 writes
     if not run.ctx.is_main:
         return run.run_dir
-    results, reused, stage_s = _merge(gathered)
+    results, reused, stage_s, stage_cpu = _merge(gathered)
     run.echo(
         f"cache: reused {reused['groups']} finished groups, {reused['features']} feature sets, "
         f"{reused['embeddings']} embeddings and {reused['kernels']} groups' kernels"
     )
     timing = {k: round(v, 3) for k, v in stage_s.items()}
     timing["total"] = round(time.perf_counter() - t_start, 3)
-    metrics = compute_metrics(results, cfg, symmetry, len(train_ds), len(test_ds), timing,
+    cpu = {k: round(v, 3) for k, v in stage_cpu.items()}
+    cpu["total"] = round(cpu_seconds() - cpu_start, 3)
+    metrics = compute_metrics(results, cfg, symmetry, len(train_ds), len(test_ds), timing, cpu,
                               run=machine_info(run.commit, run.device, run.ctx.world_size, run.threads))
     write_results(run.run_dir, results, metrics)
     selection = format_selection(metrics)

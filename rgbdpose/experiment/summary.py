@@ -115,6 +115,7 @@ def compute_metrics(
     n_train: int,
     n_test: int,
     timing: dict,
+    timing_cpu: dict | None = None,
     run: dict | None = None,
 ) -> dict:
     """The ``metrics.json`` dict (see :mod:`rgbdpose.report.table` for its layout).
@@ -124,7 +125,8 @@ def compute_metrics(
         cfg: the run's config (its methods and protocol).
         symmetry: category -> n-fold symmetry, for the symmetry-aware columns.
         n_train, n_test: image counts of the protocol.
-        timing: stage -> seconds.
+        timing: stage -> wall seconds.
+        timing_cpu: stage -> CPU seconds (``metrics.json``'s ``timing_cpu_s``; None: not written).
         run: the commit/device/machine block, or None (eval).
     """
     methods = {}
@@ -159,6 +161,7 @@ def compute_metrics(
             "model_level": cfg.data.model_level,
         },
         "timing_s": timing,
+        **({"timing_cpu_s": timing_cpu} if timing_cpu is not None else {}),
         "collapse": collapse_flags(per_category_means(methods)),
         "notes": dict(NOTES),
     }

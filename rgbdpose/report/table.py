@@ -5,7 +5,7 @@ Both formatters read the ``metrics.json`` schema written by :mod:`rgbdpose.exper
     {"methods": {"<method>": {"median": %, "mean": %, "std_over_categories": %,
                               "per_category": {"<cat>": {"median": %, "mean": %, "n": int}},
                               "symmetry_aware": {"median": %, "mean": %}}},
-     "weights": {...}, "protocol": {...}, "timing_s": {...}}
+     "weights": {...}, "protocol": {...}, "timing_s": {...}, "timing_cpu_s": {...}}
 
 Only ``methods`` is required; ``per_category``, ``symmetry_aware`` and ``protocol`` are used when
 present. Accuracies are percent, per image ``1 - delta / 180`` (docs/method.md §1).
