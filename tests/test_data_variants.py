@@ -42,6 +42,20 @@ def test_variant_settings():
     assert set(CONTROLLED_VARIANTS) == {"shape-only", "texture-only", "shape-texture"}
 
 
+def test_supersample_key_is_the_variants_own_unless_set():
+    from rgbdpose.settings import SettingsError
+
+    assert EmbeddedSetSettings().render_settings().supersample == 2
+    assert EmbeddedSetSettings(variant="hard").render_settings().supersample == 4
+    # the variant's own value given explicitly is the same set (same cache key); another is another set
+    assert EmbeddedSetSettings(supersample=2).render_settings().key() == TurntableSettings().key()
+    one = EmbeddedSetSettings(supersample=1).render_settings()
+    assert one.supersample == 1 and one.key() != TurntableSettings().key()
+    assert EmbeddedSetSettings(variant="hard", supersample=1).render_settings().supersample == 1
+    with pytest.raises(SettingsError, match="data.turntable.supersample must be None or a positive integer"):
+        EmbeddedSetSettings(supersample=0)
+
+
 @pytest.mark.parametrize("category", STRIPED_CATEGORIES)
 def test_stripes_stand_under_one_disparity_step_and_break_the_symmetry(category):
     sensor = TurntableSettings().sensor()

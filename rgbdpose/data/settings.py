@@ -8,12 +8,13 @@ the renderer's full description, which keys its cache, is
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal, Optional, Tuple
 
 from rgbdpose.data.turntable_settings import (RENDER_WINDOWS, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
                                               variant_settings)
-from rgbdpose.settings import positive_int, setting, validate
+from rgbdpose.settings import optional_positive_int, positive_int, setting, validate
 
 _RENDER = TurntableSettings()
 
@@ -53,6 +54,10 @@ class EmbeddedSetSettings:
     #: the full frame gives, with fewer pixels drawn than box; full: the whole 640×480 frame, the
     #: slow reference. crop and full are rendered and cached as separate sets.
     render_window: Literal[RENDER_WINDOWS] = _RENDER.render_window
+    #: Colour sub-samples per pixel along each axis (rendered at k× and box-filtered); null: the
+    #: variant's own (2, the hard set 4; every set so far). 1 renders a default frame 2.8× as fast
+    #: with aliased edges (docs/benchmarks.md): another set, cached under its own key.
+    supersample: Optional[int] = setting(None, check=optional_positive_int)
 
     def __post_init__(self) -> None:
         validate(self, "data.turntable")
@@ -62,7 +67,8 @@ class EmbeddedSetSettings:
         kw = {k: getattr(self, k) for k in ("instances_per_category", "views_per_video", "seed", "rgb_degradation",
                                             "render_window")}
         cats = None if self.categories is None else tuple(self.categories)
-        return variant_settings(TurntableSettings(**kw), self.variant, cats)
+        st = variant_settings(TurntableSettings(**kw), self.variant, cats)
+        return st if self.supersample is None else dataclasses.replace(st, supersample=int(self.supersample))
 
 
 @dataclass(frozen=True)

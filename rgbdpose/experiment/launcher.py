@@ -3,7 +3,7 @@
 A panel (:mod:`rgbdpose.experiment.panel`) hands each of its (variant, seed) runs to
 :func:`launch` as a :class:`Run`: ``train.py``'s arguments and the log file its output goes to.
 Each run is one submitit job, :func:`train_run` in the job's own process with one thread
-(``OMP_NUM_THREADS=1``, exported by the job's setup):
+(``OMP_NUM_THREADS=1``, exported by the job's setup, with :func:`bytecode_setup`'s lines):
 
 * ``launcher="local"``: :class:`submitit.LocalExecutor`, ``jobs`` processes at a time on this
   machine (submitit starts every job it is given, so :func:`launch` submits the next run only
@@ -37,7 +37,8 @@ from typing import Literal, Optional
 
 from rgbdpose.settings import SettingsError, choices, positive, positive_int, setting, validate
 
-__all__ = ["LauncherSettings", "HELP", "Run", "Outcome", "add_launcher_arguments", "launcher_settings", "train_run", "launch"]
+__all__ = ["LauncherSettings", "HELP", "Run", "Outcome", "add_launcher_arguments", "launcher_settings", "train_run", "launch",
+           "bytecode_setup"]
 
 #: What every job exports before its process starts: one thread for each run.
 THREAD_ENV = {"OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
