@@ -107,3 +107,32 @@ def test_mkl_gated_row_reads_the_settings():
         RegressionSettings(gate_level=0.0)
     with pytest.raises(ValueError, match="gate_permutations"):
         RegressionSettings(gate_permutations=0)
+
+
+def test_gated_learned_is_the_passing_kernel_alone_or_learned_mkl(synthetic_split, cosine):
+    """mkl-gated-learned: with a dHOG that holds no yaw the gate leaves the visual kernel alone, weight exactly
+    1, and the predictions are gsGB's; where both kernels carry the yaw it is mkl-learned, to the bit."""
+    from dataclasses import replace
+
+    from rgbdpose.embedding.category import CategoryEmbedding
+    from rgbdpose.kernels.stage import ImageKernels
+    from rgbdpose.regression.pose import PoseRegressor
+    from rgbdpose.regression.settings import LearnedSettings
+
+    train, test, emb = synthetic_split
+    settings = RegressionSettings(tuning="fixed", learned=LearnedSettings(steps=5, scale_evaluations=2))
+    kernels = ImageKernels(emb, train, cosine)
+    both = {m: PoseRegressor(m, settings).fit(train, kernels) for m in ("mkl-learned", "mkl-gated-learned")}
+    assert torch.equal(both["mkl-learned"].weights_, both["mkl-gated-learned"].weights_)
+    assert 0.0 < float(both["mkl-learned"].weights_[1]) < 1.0
+    assert np.array_equal(both["mkl-learned"].predict(test, kernels), both["mkl-gated-learned"].predict(test, kernels))
+
+    g = torch.Generator().manual_seed(5)  # a dHOG of noise: the depth kernel holds no yaw
+    noise = lambda fs: replace(fs, dhog=torch.rand(fs.dhog.shape, generator=g, dtype=fs.dhog.dtype))  # noqa: E731
+    train_n, test_n = noise(train), noise(test)
+    kernels_n = ImageKernels(CategoryEmbedding(emb.settings).fit(train_n), train_n, cosine)
+    gated = PoseRegressor("mkl-gated-learned", settings).fit(train_n, kernels_n)
+    rgb = PoseRegressor("gsgb", settings).fit(train_n, kernels_n)
+    assert gated.weights_.tolist() == [1.0, 0.0] and gated.history_ is None
+    assert np.array_equal(gated.predict(test_n, kernels_n), rgb.predict(test_n, kernels_n))
+    assert float(PoseRegressor("mkl-learned", settings).fit(train_n, kernels_n).weights_[1]) > 0.0

@@ -129,6 +129,9 @@ REGISTRY: tuple[MethodSpec, ...] = (
     MethodSpec("mkl-select", "MKL-select", "MKL-select (RGB+D)", "crimson", _BOTH, SelectWeighting(), _GRID, _RIDGE,
                default=True),
     MethodSpec("mkl-gated", "MKL-gated", "MKL-gated (RGB+D)", "darkorange", _BOTH, GatedWeighting(), _GRID, _RIDGE),
+    # mkl-gated's test first, then mkl-learned's descent where both kernels pass (docs/learning.md)
+    MethodSpec("mkl-gated-learned", "MKL-gated-learned", "MKL-gated-learned (RGB+D)", "sienna", _BOTH,
+               LearnedWeighting(gate=True), LearnedSearch(), _RIDGE),
     # learned end to end (#23, docs/learning.md): one bandwidth per embedding dimension from
     # mkl-learned's solution; the depth branch from the dHOG descriptor on, fused with the fixed K
     MethodSpec("mkl-ard", "MKL-ARD", "MKL-ARD (RGB+D)", "indigo", _BOTH, LearnedWeighting(), ARDSearch(), _RIDGE),

@@ -14,6 +14,7 @@ from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from rgbdpose.regression.search.grid import SEARCH_LIMITS
 from rgbdpose.regression.search.result import SearchResult, SearchTask
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
+from rgbdpose.regression.weighting.gate import gated_weights
 from rgbdpose.regression.weighting.learned import LearningOptions, learn_hyperparameters
 from rgbdpose.regression.weighting.objectives import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
 
@@ -32,6 +33,12 @@ def learn(task: SearchTask, kernels, heldout, init_scales) -> SearchResult:
     """
     s, settings = kernels.settings, task.settings
     learned, V = settings.learned, task.V
+    if getattr(task.weighting, "gate", False):
+        alone = _gated_single_kernel(kernels, V, settings)
+        if alone is not None:
+            return SearchResult(weights=alone, alpha=float(settings.alpha), alpha_rel=None,
+                                rgb_scale=float(s.rgb_bandwidth_scale), depth_scale=float(s.depth_bandwidth_scale),
+                                edges={"alpha": False, "rgb_scale": False, "depth_scale": False}, history=None)
     prior, start = None, None
     if learned.prior_strength > 0:  # η₀ of the training kernels at the configured scales and λ
         eta0 = CLOSED_FORM_WEIGHTS[learned.prior](list(kernels.train()), V, settings.alpha, LeaveOneOut())
@@ -63,6 +70,16 @@ def learn(task: SearchTask, kernels, heldout, init_scales) -> SearchResult:
                         rgb_scale=best["rgb_scale"], depth_scale=res.scales[0], history=history,
                         edges={"alpha": bool(ends["alpha"]), "rgb_scale": best["on_limit"] or best["unbracketed"],
                                "depth_scale": bool(ends["scales"][0])})
+
+
+def _gated_single_kernel(kernels, V, settings):
+    """The one-hot weights of the only kernel that passes the gate's permutation test (the test
+    ``mkl-gated`` runs, on the training kernels at the configured scales), or None where both or
+    neither pass (then η is learned as without the gate)."""
+    train = list(kernels.train())
+    base = CLOSED_FORM_WEIGHTS["f-measure"](train, V, settings.alpha, LeaveOneOut()).to(torch.float64)
+    w, info = gated_weights(train, V, base, settings.gate_level, settings.gate_permutations, 0)
+    return w.cpu() if sum(info["passed"]) == 1 else None
 
 
 #: Learned MKL's visual-scale search stops where |dL/du| <= this times the loss: the loss is

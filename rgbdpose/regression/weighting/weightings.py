@@ -238,8 +238,13 @@ class GatedWeighting(Weighting):
 
 @dataclass(frozen=True)
 class LearnedWeighting(Weighting):
-    """η on the simplex by gradient descent on a held-out ridge loss (with :class:`LearnedSearch`)."""
+    """η on the simplex by gradient descent on a held-out ridge loss (with :class:`LearnedSearch`).
 
+    ``gate``: first :class:`GatedWeighting`'s permutation test on the training kernels (same level,
+    permutations and seed); where exactly one kernel passes, that kernel alone (weight exactly 1,
+    nothing learned), otherwise the descent as without the gate (``mkl-gated-learned``)."""
+
+    gate: bool = False
     name: ClassVar[str] = "learned"
     heldout: ClassVar[bool] = True
 
