@@ -77,6 +77,20 @@ def test_normalisations(data, cosine):
     assert Kt.shape == Gt.shape == (len(test), len(train))
 
 
+def test_depth_out_of_sample_rows_change_g_only(data):
+    train, test, emb = data
+    base = ImageKernels(emb, train, KernelSettings(normalize="cosine"))
+    dep = ImageKernels(emb, train, KernelSettings(normalize="cosine", train_rows="depth-out-of-sample"))
+    assert torch.equal(dep.visual_coordinates, base.visual_coordinates)
+    torch.testing.assert_close(dep.depth_coordinates, emb.global_.transform_leave_one_out(), rtol=0, atol=0)
+    assert not torch.allclose(dep.depth_coordinates, base.depth_coordinates)
+    K0, G0 = base.train()
+    K1, G1 = dep.train()
+    assert torch.equal(K0, K1) and not torch.allclose(G0, G1)
+    # the test rows are embedded the same way in both: only the bandwidth (median of the training rows) moves
+    assert torch.equal(base.test(test)[0], dep.test(test)[0])
+
+
 def test_leave_self_out_rows_and_raw_depth(data):
     train, test, emb = data
     oos = ImageKernels(emb, train, KernelSettings(normalize="cosine", train_rows="out-of-sample"))

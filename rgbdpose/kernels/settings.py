@@ -30,8 +30,9 @@ class KernelSettings:
     #: Scales at which both kernels are computed for selection (the fixed scales are added).
     scale_grid: Tuple[float, ...] = setting((0.25, 0.5, 1.0, 2.0, 4.0), check=_scales)
     #: in-sample: training rows from the eigenmap itself; out-of-sample: every training image
-    #: embedded like a test image, itself left out (an ablation, docs/fusion.md).
-    train_rows: Literal["in-sample", "out-of-sample"] = "in-sample"
+    #: embedded like a test image, itself left out (an ablation, docs/fusion.md);
+    #: depth-out-of-sample: so for the depth kernel's rows only, the visual rows in sample.
+    train_rows: Literal["in-sample", "out-of-sample", "depth-out-of-sample"] = "in-sample"
     #: G on the dHOG embedding (the paper) or on the raw dHOG descriptor.
     depth_features: Literal["embedding", "raw"] = "embedding"
     #: The visual kernel: exact (mean-map set kernel, O(n^2 K^2 d)) or rff (inner products

@@ -16,7 +16,9 @@ Settings the paper leaves open, each a :class:`KernelSettings` field:
   feature space, Schölkopf, Smola & Müller 1998, eq. for the centred test kernel).
 * ``train_rows``: ``"in-sample"`` (the training coordinates are the eigenmap's own, the paper's
   reading) or ``"out-of-sample"`` (every training image is embedded like a test image, with
-  itself left out, so training and test rows of the kernels are built the same way).
+  itself left out, so training and test rows of the kernels are built the same way), or
+  ``"depth-out-of-sample"`` (the visual rows in sample, the depth rows so: G's training rows built
+  by the same out-of-sample map as its test rows, e.g. the 20-neighbour one).
 * ``depth_features``: G on the dHOG ``"embedding"`` (the paper) or on the ``"raw"`` descriptor.
 """
 
@@ -96,6 +98,9 @@ class ImageKernels(StageStore):
         s = self.settings
         if s.train_rows == "in-sample":
             Y, Z = self.embedding.train_embeddings()
+        elif s.train_rows == "depth-out-of-sample":
+            Y, _ = self.embedding.train_embeddings()
+            Z = self.embedding.global_.transform_leave_one_out()
         else:
             Y, Z = self.embedding.transform_leave_one_out(train)
         if s.depth_features == "raw":

@@ -82,7 +82,7 @@ class StageStore:
             "diag_K": torch.stack([self._rgb[x][1] for x in scales]).cpu(),
         }
         # the coordinates only when the embedding cannot give them back (it is saved beside this)
-        if self.settings.train_rows != "in-sample":
+        if self.settings.train_rows == "out-of-sample":
             state["Y"] = self._Y.cpu()
         if self.settings.train_rows != "in-sample" or self.settings.depth_features != "embedding":
             state["Z"] = self._Z.cpu()
