@@ -6,8 +6,9 @@ Every stage of the package runs inside ``with stage("graph"):``. That one call
   ``torch.profiler`` trace (TensorBoard's profiler plugin, Perfetto, ``chrome://tracing``), and
 * adds the stage's wall time and CPU time (this process's, plus that of the child processes it
   waited for inside the range, e.g. the renderer's workers), under the same name, to every
-  :class:`StageClock` listening at the time: the run's timing table (``metrics.json``'s ``timing_s``) and the benchmarks'
-  per-stage tables (``benchmarks/protocol_scale.py``).
+  :class:`StageClock` listening at the time: the run's timing tables (``metrics.json``'s
+  ``timing_s`` and ``timing_cpu_s``) and the benchmarks' per-stage tables
+  (``benchmarks/protocol_scale.py``, ``benchmarks/panel.py``).
 
 So nothing has to replace a package function to time it, and a range that moves with its
 code keeps its name. With no clock listening and no profiler running a range costs a few

@@ -68,7 +68,7 @@ class EmbeddedSetSettings:
                                             "render_window")}
         cats = None if self.categories is None else tuple(self.categories)
         st = variant_settings(TurntableSettings(**kw), self.variant, cats)
-        return st if self.supersample is None else dataclasses.replace(st, supersample=int(self.supersample))
+        return st if self.supersample is None else dataclasses.replace(st, supersample=self.supersample)
 
 
 @dataclass(frozen=True)

@@ -14,9 +14,9 @@ from rgbdpose.regression.heldout.schemes import LeaveOneOut
 from rgbdpose.regression.search.grid import SEARCH_LIMITS
 from rgbdpose.regression.search.result import SearchResult, SearchTask
 from rgbdpose.regression.weighting.closed_form import CLOSED_FORM_WEIGHTS
-from rgbdpose.regression.weighting.gate import gated_weights
 from rgbdpose.regression.weighting.learned import LearningOptions, learn_hyperparameters
 from rgbdpose.regression.weighting.objectives import LEARNED_RANGES, heldout_loss, marginal_likelihood_loss
+from rgbdpose.regression.weighting.weightings import gate_closed_form
 
 __all__ = ["STATIONARY_RTOL", "learn", "fused_heldout_loss", "learn_rgb_scale"]
 
@@ -73,12 +73,10 @@ def learn(task: SearchTask, kernels, heldout, init_scales) -> SearchResult:
 
 
 def _gated_single_kernel(kernels, V, settings):
-    """The one-hot weights of the only kernel that passes the gate's permutation test (the test
-    ``mkl-gated`` runs, on the training kernels at the configured scales), or None where both or
-    neither pass (then η is learned as without the gate)."""
-    train = list(kernels.train())
-    base = CLOSED_FORM_WEIGHTS["f-measure"](train, V, settings.alpha, LeaveOneOut()).to(torch.float64)
-    w, info = gated_weights(train, V, base, settings.gate_level, settings.gate_permutations, 0)
+    """The one-hot weights of the only kernel that passes mkl-gated's permutation test (on the
+    training kernels at the configured scales), or None where both or neither pass (then η is
+    learned as without the gate)."""
+    w, info = gate_closed_form(kernels.train(), V, settings.alpha, settings)
     return w.cpu() if sum(info["passed"]) == 1 else None
 
 

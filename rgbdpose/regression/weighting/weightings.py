@@ -26,6 +26,7 @@ from rgbdpose.regression.settings import RegressionSettings
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
     "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "GatedWeighting", "image_errors",
+    "gate_closed_form",
 ]
 
 
@@ -230,10 +231,18 @@ class GatedWeighting(Weighting):
     def choose(self, held, V, alpha, settings=None) -> tuple[torch.Tensor, dict]:
         """The weights and the test's numbers (alignments, p-values, which kernels passed); the
         permutations are seeded by 0, the same in every run."""
-        settings = settings or RegressionSettings()
-        base = CLOSED_FORM_WEIGHTS[self.base]([held.K, held.G], V, alpha, LeaveOneOut()).to(torch.float64)
-        w, info = gated_weights([held.K, held.G], V, base, settings.gate_level, settings.gate_permutations, 0)
-        return w, dict(info, base_weights=base.tolist())
+        return gate_closed_form([held.K, held.G], V, alpha, settings, self.base)
+
+
+def gate_closed_form(kernels, V, alpha: float, settings=None, base: str = "f-measure") -> tuple[torch.Tensor, dict]:
+    """``base``'s closed-form weights of the training ``kernels``, gated by the permutation test at
+    the settings' level and permutation count (seed 0): mkl-gated's weights, and the test
+    mkl-gated-learned runs first. Returns ``(weights, info)`` as :func:`gated_weights`, with
+    ``info["base_weights"]``."""
+    settings = settings or RegressionSettings()
+    w0 = CLOSED_FORM_WEIGHTS[base](list(kernels), V, alpha, LeaveOneOut()).to(torch.float64)
+    w, info = gated_weights(list(kernels), V, w0, settings.gate_level, settings.gate_permutations, 0)
+    return w, dict(info, base_weights=w0.tolist())
 
 
 @dataclass(frozen=True)
