@@ -91,6 +91,40 @@ def test_eigh_and_eigsh_agree_on_a_few_thousand_nodes():
     assert_columns_up_to_sign(y1, y2, atol=1e-4 * y1.abs().max().item())
 
 
+def test_single_precision_eigsh_matches_dense_double_and_calls_single_arpack():
+    """precision="single" hands ARPACK a float32 matrix (its ssaupd path) and still gives the dense
+    float64 eigenpairs to single precision's accuracy; the result comes back in the input dtype."""
+    a = knn_rbf_graph(1500, seed=5, k=10)
+    y1, ev1 = laplacian_eigenmaps(a, 5, solver="eigh", return_eigenvalues=True)
+    seen = []
+    real = scipy.sparse.linalg.eigsh
+
+    def spy(mat, *args, **kw):
+        seen.append((mat.dtype, kw["v0"].dtype))
+        return real(mat, *args, **kw)
+
+    with mock.patch.object(scipy.sparse.linalg, "eigsh", spy):
+        y2, ev2 = laplacian_eigenmaps(a.to_sparse(), 5, solver="eigsh", precision="single", return_eigenvalues=True)
+    assert seen == [(np.float32, np.float32)]
+    assert y2.dtype == ev2.dtype == torch.float64
+    torch.testing.assert_close(ev1, ev2, atol=1e-5, rtol=0)
+    assert principal_angle_max(y1, y2) < 1e-2
+    assert_columns_up_to_sign(y1, y2, atol=1e-2 * y1.abs().max().item())
+    # double precision is the default and unchanged by the option's existence
+    y3 = laplacian_eigenmaps(a.to_sparse(), 5, solver="eigsh", seed=0)
+    y4 = laplacian_eigenmaps(a.to_sparse(), 5, solver="eigsh", seed=0, precision="double")
+    assert torch.equal(y3, y4)
+
+
+def test_single_precision_lobpcg_agrees_with_dense():
+    a = knn_rbf_graph(400, seed=6)
+    y1, ev1 = laplacian_eigenmaps(a, 3, solver="eigh", return_eigenvalues=True)
+    y2, ev2 = laplacian_eigenmaps(a.to_sparse(), 3, solver="lobpcg", tol=1e-5, precision="single",
+                                  return_eigenvalues=True)
+    torch.testing.assert_close(ev1, ev2, atol=1e-4, rtol=0)
+    assert principal_angle_max(y1, y2) < 2e-2
+
+
 def test_eigh_and_lobpcg_agree():
     a = knn_rbf_graph(400, seed=6)
     y1, ev1 = laplacian_eigenmaps(a, 3, solver="eigh", return_eigenvalues=True)
@@ -181,6 +215,8 @@ def test_bad_sparse_and_settings_raise():
         laplacian_eigenmaps(a, 0)
     with pytest.raises(ValueError, match="solver"):
         laplacian_eigenmaps(a, 2, solver="arpack")
+    with pytest.raises(ValueError, match="precision"):
+        laplacian_eigenmaps(a, 2, precision="half")
     iso = a.clone()
     iso[0, :] = 0
     iso[:, 0] = 0

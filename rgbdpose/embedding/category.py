@@ -95,6 +95,7 @@ class CategoryEmbedding:
             pose_prior=s.pose_prior,
             sigma_theta=s.sigma_theta,
             solver=s.solver,
+            solver_precision=s.solver_precision,
             knn=s.knn,
             seed=self.seed,
         ).fit(train.gb, train.keypoints, train.valid, poses, blocks=blocks, neighbours=local_neighbours)
@@ -106,6 +107,7 @@ class CategoryEmbedding:
             pose_prior=depth_prior,
             sigma_theta=s.sigma_theta,
             solver=s.solver,
+            solver_precision=s.solver_precision,
             seed=self.seed,
         ).fit(train.dhog, train.poses if depth_prior else None)
         return self

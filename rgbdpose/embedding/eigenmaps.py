@@ -24,6 +24,14 @@ Solvers:
 * ``"auto"``: ``"eigh"`` for ``N <= dense_max_nodes``, else ``"eigsh"`` on CPU and
   ``"lobpcg"`` on CUDA.
 
+``precision="single"`` runs the iterative solvers in float32 (ARPACK's ``ssaupd`` instead of
+``dsaupd``; LOBPCG on a float32 matrix). Their cost is memory traffic over the Lanczos basis,
+so a solve takes about half the time: 1.6-1.8 s against 2.8 s for the 100 vectors of a
+13 500-node default category graph, one thread, with eigenvalues within 4e-6 of double
+precision's and every eigenvector's cosine with it above 0.99999 (measured 2026-12-24,
+docs/benchmarks.md). The degrees and ``D^{-1/2}`` stay float64; the dense ``"eigh"`` always
+runs in float64 (it carries the gradient).
+
 The diagonal of ``A`` is ignored (self-loops cancel in ``L`` but would change ``D``); this
 matches ``scipy.sparse.csgraph.laplacian``, which sklearn uses.
 """
@@ -45,6 +53,7 @@ __all__ = [
 ]
 
 _SOLVERS = ("auto", "eigh", "lobpcg", "eigsh")
+_PRECISIONS = {"double": torch.float64, "single": torch.float32}
 
 
 class DisconnectedGraphWarning(UserWarning):
@@ -203,33 +212,38 @@ def _solve_eigh(a: Tensor, idx, vals, a64, dinv: Tensor, k: int) -> tuple[Tensor
     return evals[:k], evecs[:, :k]
 
 
-def _solve_eigsh(idx: Tensor, w: Tensor, n: int, k: int, tol: float, seed: int, max_iter, device) -> tuple[Tensor, Tensor]:
+def _solve_eigsh(idx: Tensor, w: Tensor, n: int, k: int, tol: float, seed: int, max_iter, device,
+                 dtype: torch.dtype = torch.float64) -> tuple[Tensor, Tensor]:
     """ARPACK on the sparse ``M = D^{-1/2} A D^{-1/2}`` (entries ``w`` at ``idx``): its k largest
-    eigenpairs are the k smallest of ``I - M``."""
+    eigenpairs are the k smallest of ``I - M``. ``dtype`` float32 runs ARPACK in single precision;
+    the eigenpairs come back in float64 either way."""
     from scipy.sparse import coo_matrix
     from scipy.sparse.linalg import eigsh
 
     ij = idx.cpu().numpy()
-    mat = coo_matrix((w.cpu().numpy(), (ij[0], ij[1])), shape=(n, n)).tocsr()
+    npdt = np.float32 if dtype == torch.float32 else np.float64
+    mat = coo_matrix((w.cpu().numpy().astype(npdt), (ij[0], ij[1])), shape=(n, n)).tocsr()
     rng = np.random.default_rng(seed)
-    v0 = rng.uniform(-1.0, 1.0, n)
+    v0 = rng.uniform(-1.0, 1.0, n).astype(npdt)
     # Lanczos subspace: a bit more than 2k speeds convergence of clustered eigenvalues.
     ncv = min(n, max(2 * k + 1, k + 64))
     mu, vec = eigsh(mat, k=k, which="LA", tol=tol, v0=v0, ncv=ncv, maxiter=max_iter)
+    mu, vec = mu.astype(np.float64), vec.astype(np.float64)
     order = np.argsort(-mu)
     return torch.from_numpy(1.0 - mu[order]).to(device), torch.from_numpy(np.ascontiguousarray(vec[:, order])).to(device)
 
 
 def _solve_lobpcg(idx: Tensor, w: Tensor, deg: Tensor, n: int, k: int, tol: float, seed: int, max_iter,
-                  device) -> tuple[Tensor, Tensor]:
-    """torch.lobpcg on the same sparse ``M`` (it runs on CUDA)."""
-    mat = torch.sparse_coo_tensor(idx, w, (n, n), dtype=torch.float64, device=device, check_invariants=False).coalesce()
+                  device, dtype: torch.dtype = torch.float64) -> tuple[Tensor, Tensor]:
+    """torch.lobpcg on the same sparse ``M`` (it runs on CUDA), in ``dtype``; float64 eigenpairs back."""
+    mat = torch.sparse_coo_tensor(idx, w.to(dtype), (n, n), dtype=dtype, device=device, check_invariants=False).coalesce()
     gen = torch.Generator(device="cpu").manual_seed(seed)
     x0 = torch.randn(n, k, generator=gen, dtype=torch.float64).to(device)
     # The trivial eigenvector of M is known exactly: start from it for faster convergence.
     x0[:, 0] = deg.sqrt()
     with torch.no_grad():
-        mu, vec = torch.lobpcg(mat, k=k, X=x0, largest=True, tol=tol, niter=max_iter if max_iter else 1000)
+        mu, vec = torch.lobpcg(mat, k=k, X=x0.to(dtype), largest=True, tol=tol, niter=max_iter if max_iter else 1000)
+    mu, vec = mu.to(torch.float64), vec.to(torch.float64)
     order = torch.argsort(-mu)
     return 1.0 - mu[order], vec[:, order]
 
@@ -258,7 +272,7 @@ def _warn_if_disconnected(a: Tensor) -> None:
 
 
 def _solve(solver: str, a: Tensor, idx, vals, a64, deg: Tensor, dinv: Tensor, k: int, tol: float, seed: int,
-           max_iter) -> tuple[Tensor, Tensor]:
+           max_iter, dtype: torch.dtype = torch.float64) -> tuple[Tensor, Tensor]:
     """The k smallest eigenpairs of ``I - D^{-1/2} A D^{-1/2}`` by the resolved ``solver``."""
     n = a.shape[0]
     if solver == "eigh":
@@ -268,8 +282,8 @@ def _solve(solver: str, a: Tensor, idx, vals, a64, deg: Tensor, dinv: Tensor, k:
         vals = a64[idx[0], idx[1]]
     w = (vals * dinv[idx[0]] * dinv[idx[1]]).detach()
     if solver == "eigsh":
-        return _solve_eigsh(idx, w, n, k, tol, seed, max_iter, a.device)
-    return _solve_lobpcg(idx, w, deg, n, k, tol, seed, max_iter, a.device)
+        return _solve_eigsh(idx, w, n, k, tol, seed, max_iter, a.device, dtype)
+    return _solve_lobpcg(idx, w, deg, n, k, tol, seed, max_iter, a.device, dtype)
 
 
 @stage("eigensolver")
@@ -286,6 +300,7 @@ def laplacian_eigenmaps(
     max_iter: int | None = None,
     check_connected: bool = True,
     drop_first: bool = True,
+    precision: str = "double",
 ):
     """Laplacian eigenmap of a graph: the generalized eigenvectors of ``L y = lambda D y``.
 
@@ -308,6 +323,8 @@ def laplacian_eigenmaps(
         check_connected: count connected components and warn when there is more than one.
         drop_first: drop the trivial eigenvector (default). With False, ``d + 1`` columns come
             back, the first constant on a connected graph.
+        precision: ``"double"`` (default) or ``"single"``: the working precision of the iterative
+            solvers (see the module docstring); ``"eigh"`` ignores it.
 
     Returns:
         ``Y`` of shape ``(N, d)`` with ``Y^T D Y = I``, columns ordered by ascending
@@ -328,6 +345,8 @@ def laplacian_eigenmaps(
     """
     if solver not in _SOLVERS:
         raise ValueError(f"expected solver in {_SOLVERS}, got {solver!r}")
+    if precision not in _PRECISIONS:
+        raise ValueError(f"expected precision in {tuple(_PRECISIONS)}, got {precision!r}")
     a = check_affinity(affinity, symmetry_tol=symmetry_tol)
     n = a.shape[0]
     _check_n_components(n_components, n)
@@ -338,7 +357,7 @@ def laplacian_eigenmaps(
     if check_connected:
         _warn_if_disconnected(a)
     dinv = deg.rsqrt()
-    evals, v = _solve(solver, a, idx, vals, a64, deg, dinv, k, tol, seed, max_iter)
+    evals, v = _solve(solver, a, idx, vals, a64, deg, dinv, k, tol, seed, max_iter, _PRECISIONS[precision])
 
     y = dinv[:, None] * v  # y = D^{-1/2} v, so Y^T D Y = V^T V = I
     y = deterministic_sign(y)

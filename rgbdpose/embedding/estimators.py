@@ -45,6 +45,8 @@ class LocalFeatureEmbedding(EstimatorState):
         sigma_theta: pose-prior bandwidth in degrees (30, the value of docs/method.md §6).
         solver: eigen-solver, see :func:`laplacian_eigenmaps` (``"auto"``).
         seed: seed of the iterative solver.
+        solver_precision: ``"double"`` (default) or ``"single"``: the iterative solver's working
+            precision (:func:`laplacian_eigenmaps`' ``precision``).
         symmetrize: ``"max"`` or ``"mean"`` kNN symmetrisation (``"max"``).
         dense_max_nodes: threshold of the ``"auto"`` solver (2000).
         knn: between-image neighbour search, ``"exact"`` or ``"approx"`` (see
@@ -65,7 +67,7 @@ class LocalFeatureEmbedding(EstimatorState):
 
     _params = (
         "n_components", "sigma_x", "sigma_f", "n_neighbors", "alpha", "pose_prior",
-        "sigma_theta", "solver", "seed", "symmetrize", "dense_max_nodes", "knn",
+        "sigma_theta", "solver", "seed", "symmetrize", "dense_max_nodes", "knn", "solver_precision",
     )  # fmt: skip
     _fitted = ("embedding_", "train_features_", "train_embedding_", "train_valid_", "sigma_f_", "eigenvalues_")
     block_neighbours_ = None  # set by a fit with blocks; never saved
@@ -85,6 +87,7 @@ class LocalFeatureEmbedding(EstimatorState):
         symmetrize: str = "max",
         dense_max_nodes: int = 2000,
         knn: str = "exact",
+        solver_precision: str = "double",
     ) -> None:
         self.n_components = n_components
         self.sigma_x = sigma_x
@@ -98,6 +101,7 @@ class LocalFeatureEmbedding(EstimatorState):
         self.symmetrize = symmetrize
         self.dense_max_nodes = dense_max_nodes
         self.knn = knn
+        self.solver_precision = solver_precision
 
     def fit(self, features: Tensor, locations: Tensor, valid: Tensor, poses: Tensor | None = None, *,
             blocks: Tensor | None = None, neighbours: tuple[Tensor, Tensor] | None = None):
@@ -136,7 +140,7 @@ class LocalFeatureEmbedding(EstimatorState):
             )  # fmt: skip
         y, ev = laplacian_eigenmaps(
             a, self.n_components, solver=self.solver, dense_max_nodes=self.dense_max_nodes, seed=self.seed,
-            return_eigenvalues=True,
+            return_eigenvalues=True, precision=self.solver_precision,
         )  # fmt: skip
         n_img, k = valid.shape
         full = y.new_zeros(n_img, k, y.shape[1])

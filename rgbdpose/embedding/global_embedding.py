@@ -39,6 +39,7 @@ class GlobalEmbedding(EstimatorState):
         sigma_theta: its bandwidth in degrees (30).
         solver: eigen-solver (``"auto"``).
         seed: iterative-solver seed.
+        solver_precision: ``"double"`` or ``"single"``, the iterative solvers' working precision.
 
     Attributes (after ``fit``):
         embedding_: ``(n, d)``.
@@ -47,7 +48,8 @@ class GlobalEmbedding(EstimatorState):
         eigenvalues_: ``(d,)``.
     """
 
-    _params = ("n_components", "sigma", "n_neighbors", "pose_prior", "sigma_theta", "solver", "seed", "oos_neighbors")
+    _params = ("n_components", "sigma", "n_neighbors", "pose_prior", "sigma_theta", "solver", "seed", "oos_neighbors",
+               "solver_precision")
     _fitted = ("embedding_", "train_X_", "sigma_", "eigenvalues_")
 
     def __init__(
@@ -60,6 +62,7 @@ class GlobalEmbedding(EstimatorState):
         sigma_theta: float = 30.0,
         solver: str = "auto",
         seed: int = 0,
+        solver_precision: str = "double",
     ) -> None:
         self.n_components = n_components
         self.sigma = sigma
@@ -69,6 +72,7 @@ class GlobalEmbedding(EstimatorState):
         self.sigma_theta = sigma_theta
         self.solver = solver
         self.seed = seed
+        self.solver_precision = solver_precision
 
     @staticmethod
     def _check_x(x: Tensor, d: int | None = None) -> None:
@@ -110,7 +114,8 @@ class GlobalEmbedding(EstimatorState):
             dth = circular_distance(th[:, None] - th[None, :])
             w = w * torch.exp(-dth.square() / (2.0 * float(self.sigma_theta) ** 2))
         w = 0.5 * (w + w.T)
-        y, ev = laplacian_eigenmaps(w, self.n_components, solver=self.solver, seed=self.seed, return_eigenvalues=True)
+        y, ev = laplacian_eigenmaps(w, self.n_components, solver=self.solver, seed=self.seed, return_eigenvalues=True,
+                                   precision=self.solver_precision)
         self.embedding_ = y
         self.train_X_ = x.clone()
         self.sigma_ = float(sig)

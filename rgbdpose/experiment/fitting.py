@@ -84,7 +84,8 @@ def cache_settings(settings: dict) -> dict:
     out, so that caches made before it existed stay valid. An approximate-search embedding also
     names its search backend (the faiss HNSW search replaced an older approximate one, so its
     graphs differ); exact-search embeddings keep their old keys."""
-    out = {k: v for k, v in settings.items() if not (k == "dhog_pose_prior" and v is None)}
+    out = {k: v for k, v in settings.items()
+           if not (k == "dhog_pose_prior" and v is None) and not (k == "solver_precision" and v == "double")}
     # keyed by the names the caches were made with, so they stay valid: embedding.spatial_weight
     # was embedding.alpha, spatial_bandwidth and feature_bandwidth were sigma_x and sigma_f
     out = {CACHE_NAMES.get(k, k): v for k, v in out.items()}
