@@ -110,6 +110,35 @@ def test_knn_search_matches_the_reference():
     assert knn_recall(idx, torch.from_numpy(ref_idx)) == 1.0
 
 
+@pytest.mark.parametrize("contiguous", [True, False])
+def test_knn_search_group_and_block_slices_equal_the_dense_masks(contiguous, monkeypatch):
+    """The search's fast paths (own-group exclusion by slices where groups are contiguous runs; a
+    column view for a contiguous block) give the same bits as the dense mask and the column copy,
+    and the search still matches the NumPy reference; non-contiguous groups take the dense path."""
+    import rgbdpose.embedding.knn as knn_mod
+
+    x, groups = clustered(m=900, seed=9, group_size=45)
+    blocks = (groups >= 10).long()  # images 0-9 and 10-19: two contiguous blocks, as two videos
+    if not contiguous:
+        perm = torch.randperm(900, generator=torch.Generator().manual_seed(1))
+        x, groups, blocks = x[perm], groups[perm], blocks[perm]
+    assert (knn_mod._group_spans(groups) is None) == (not contiguous)
+    assert isinstance(knn_mod._as_range(torch.nonzero(blocks == 0).flatten()), slice) == contiguous
+    fast = knn_search(x, x, 7, groups, groups, database_blocks=blocks, chunk_elements=900 * 64)
+    monkeypatch.setattr(knn_mod, "_group_spans", lambda g: None)
+    monkeypatch.setattr(knn_mod, "_as_range", lambda cols: cols)
+    dense = knn_search(x, x, 7, groups, groups, database_blocks=blocks, chunk_elements=900 * 64)
+    (d_f, i_f), b_f = fast
+    (d_d, i_d), b_d = dense
+    assert torch.equal(d_f, d_d) and torch.equal(i_f, i_d)
+    for label in b_d.index:
+        for field in ("sq_dist", "index", "search_dist", "complete"):
+            assert torch.equal(getattr(b_f, field)[label], getattr(b_d, field)[label]), (label, field)
+    ref_d2, ref_idx = reference_knn(x, groups, 7)
+    np.testing.assert_allclose(d_f.numpy(), ref_d2, rtol=1e-10, atol=1e-12)
+    assert knn_recall(i_f, torch.from_numpy(ref_idx)) == 1.0
+
+
 def test_knn_recall_known_answer():
     found = torch.tensor([[1, 2], [3, 4]])
     exact = torch.tensor([[2, 9], [4, 3]])

@@ -64,22 +64,25 @@ def knn_search(
     if database_blocks is not None:
         if database_blocks.shape != (n,):
             raise ValueError(f"expected database_blocks of shape ({n},), got {tuple(database_blocks.shape)}")
-        blocks = [(b, torch.nonzero(database_blocks == b).flatten()) for b in torch.unique(database_blocks).tolist()]
+        blocks = [(b, _as_range(torch.nonzero(database_blocks == b).flatten()))
+                  for b in torch.unique(database_blocks).tolist()]
         per_block = {b: ([], [], [], []) for b, _ in blocks}
+    spans = _group_spans(database_groups) if query_groups is not None and database_groups is not None else None
     for s in range(0, q, chunk):
         qs = qsearch[s : s + chunk]
         d2 = torch.cdist(qs, dsearch)
         if query_groups is not None and database_groups is not None:
-            same = query_groups[s : s + chunk, None] == database_groups[None, :]
-            d2 = d2.masked_fill(same, float("inf"))
+            d2 = _exclude_own_group(d2, query_groups[s : s + chunk], database_groups, spans)
         _, ind = torch.topk(d2, n_neighbors, dim=1, largest=False)
         val, ind = _exact_sorted(queries[s : s + chunk], database, ind)
         out_d.append(val)
         out_i.append(ind)
         if database_blocks is not None:
             for b, cols in blocks:
-                dist, j = torch.topk(d2.index_select(1, cols), min(n_neighbors, cols.numel()), dim=1, largest=False)
-                bv, bi, order = _exact_sorted(queries[s : s + chunk], database, cols[j], return_order=True)
+                part = d2[:, cols] if isinstance(cols, slice) else d2.index_select(1, cols)
+                dist, j = torch.topk(part, min(n_neighbors, part.shape[1]), dim=1, largest=False)
+                ids = j + cols.start if isinstance(cols, slice) else cols[j]
+                bv, bi, order = _exact_sorted(queries[s : s + chunk], database, ids, return_order=True)
                 per_block[b][0].append(bv)
                 per_block[b][1].append(bi)
                 per_block[b][2].append(dist.gather(1, order))
@@ -88,6 +91,44 @@ def knn_search(
     if database_blocks is None:
         return found
     return found, BlockNeighbours(database_blocks, *({b: torch.cat(v[f]) for b, v in per_block.items()} for f in range(4)))
+
+
+def _as_range(cols: Tensor):
+    """``cols`` (ascending ids) as a ``slice`` when they are one contiguous run, else unchanged: a
+    column slice of the distance block is a view, where ``index_select`` copies it."""
+    if cols.numel() and int(cols[-1]) - int(cols[0]) + 1 == cols.numel():
+        return slice(int(cols[0]), int(cols[-1]) + 1)
+    return cols
+
+
+def _group_spans(groups: Tensor) -> dict | None:
+    """``{group: (first, stop)}`` when every group's rows are one contiguous run (the graph's nodes
+    come image by image), else None."""
+    if groups.numel() == 0:
+        return None
+    change = torch.nonzero(groups[1:] != groups[:-1]).flatten() + 1
+    starts = torch.cat([change.new_zeros(1), change]).tolist()
+    stops = starts[1:] + [groups.numel()]
+    labels = groups[starts].tolist()
+    if len(set(labels)) != len(labels):  # a group in more than one run
+        return None
+    return dict(zip(labels, zip(starts, stops)))
+
+
+def _exclude_own_group(d2: Tensor, q_groups: Tensor, db_groups: Tensor, spans: dict | None) -> Tensor:
+    """``d2`` with +inf where a query and a database row share a group. With ``spans`` (contiguous
+    database groups) the same entries are set by slices, query group by query group, instead of
+    through a dense ``(chunk, N)`` mask; the values are the same either way."""
+    if spans is None:
+        return d2.masked_fill(q_groups[:, None] == db_groups[None, :], float("inf"))
+    change = torch.nonzero(q_groups[1:] != q_groups[:-1]).flatten() + 1
+    starts = torch.cat([change.new_zeros(1), change]).tolist()
+    stops = starts[1:] + [q_groups.numel()]
+    for a, b, g in zip(starts, stops, q_groups[starts].tolist()):
+        span = spans.get(g)
+        if span is not None:
+            d2[a:b, span[0]:span[1]] = float("inf")
+    return d2
 
 
 @dataclass(frozen=True)
