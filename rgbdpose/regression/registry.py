@@ -37,7 +37,7 @@ from rgbdpose.regression.search.searches import (ARDSearch, ConfiguredSearch, De
                                                  Search)
 from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, LearnedWeighting,
                                                       MMeasureWeighting, NoWeighting, PerformanceWeighting, SelectWeighting, GatedWeighting,
-                                                      Weighting)
+                                                      ShiftWeighting, Weighting)
 
 __all__ = [
     "MethodSpec",
@@ -129,6 +129,9 @@ REGISTRY: tuple[MethodSpec, ...] = (
     MethodSpec("mkl-select", "MKL-select", "MKL-select (RGB+D)", "crimson", _BOTH, SelectWeighting(), _GRID, _RIDGE,
                default=True),
     MethodSpec("mkl-gated", "MKL-gated", "MKL-gated (RGB+D)", "darkorange", _BOTH, GatedWeighting(), _GRID, _RIDGE),
+    # mkl-gated, then one held-out move towards the better single kernel past a threshold (protocol v7)
+    MethodSpec("mkl-gated-shift", "MKL-gated-shift", "MKL-gated-shift (RGB+D)", "olivedrab", _BOTH, ShiftWeighting(),
+               _GRID, _RIDGE),
     # mkl-gated's test first, then mkl-learned's descent where both kernels pass (docs/learning.md)
     MethodSpec("mkl-gated-learned", "MKL-gated-learned", "MKL-gated-learned (RGB+D)", "sienna", _BOTH,
                LearnedWeighting(gate=True), LearnedSearch(), _RIDGE),

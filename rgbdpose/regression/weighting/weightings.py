@@ -26,7 +26,7 @@ from rgbdpose.regression.settings import RegressionSettings
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
     "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "GatedWeighting", "image_errors",
-    "gate_closed_form",
+    "gate_closed_form", "ShiftWeighting", "SHIFT_GRID_POINTS",
 ]
 
 
@@ -243,6 +243,57 @@ def gate_closed_form(kernels, V, alpha: float, settings=None, base: str = "f-mea
     w0 = CLOSED_FORM_WEIGHTS[base](list(kernels), V, alpha, LeaveOneOut()).to(torch.float64)
     w, info = gated_weights(list(kernels), V, w0, settings.gate_level, settings.gate_permutations, 0)
     return w, dict(info, base_weights=w0.tolist())
+
+
+#: mkl-gated-shift's grid of η_rgb over [0, 1] (steps of 0.01).
+SHIFT_GRID_POINTS = 101
+
+
+@dataclass(frozen=True)
+class ShiftWeighting(Weighting):
+    """mkl-gated's weights, then at most one move towards the better single kernel on held-out data.
+
+    Where the gate (:func:`gate_closed_form`) leaves both kernels in, η starts at the F-measure's
+    η_F. Over a grid of η_rgb (:data:`SHIFT_GRID_POINTS`) the held-out folds' mean angular error
+    is computed at the configured λ; η moves to the grid's least-error η* only when both hold:
+
+    * η* lies on the side of η_F of the better single kernel (the end of the grid, η_rgb = 1 or 0,
+      with the lower held-out error), so a move can only give the weaker kernel less weight;
+    * the mean held-out error at η* is lower than at η_F by more than
+      ``regression.shift_threshold_deg`` degrees.
+
+    Otherwise η stays η_F (mkl-gated's weights). Why one-sided and why a threshold: on the seen
+    renders (docs/learning.md) the cross-elevation folds prefer more visual weight than the test
+    video does by a few hundredths of η in most categories (following them everywhere loses the
+    fusion gain), but where the depth kernel's test rows mislead (the 20-neighbour map) the folds'
+    gain is several degrees. Reads the held-out folds (embedded like the test video)."""
+
+    base: str = "f-measure"
+    name: ClassVar[str] = "gated-shift"
+    heldout: ClassVar[bool] = True
+
+    def weights(self, held, V, alpha, settings=None):
+        return self.choose(held, V, alpha, settings)[0]
+
+    def choose(self, held, V, alpha, settings=None) -> tuple[torch.Tensor, dict]:
+        """The weights and the rule's numbers: the gate's, η_F, the grid's η*, the held-out errors
+        (degrees) at η_F and η*, and whether η moved."""
+        settings = settings or RegressionSettings()
+        w, info = gate_closed_form([held.K, held.G], V, alpha, settings, self.base)
+        if bool((w == 0).any()):  # the gate kept one kernel: nothing to weigh
+            return w, dict(info, shifted=False)
+        grid = torch.linspace(0.0, 1.0, SHIFT_GRID_POINTS, dtype=torch.float64)
+        mean_err = torch.stack([image_errors(held, V, alpha, torch.stack([g, 1.0 - g])).mean() for g in grid])
+        err_f = float(image_errors(held, V, alpha, w).mean())
+        i = int(torch.argmin(mean_err))
+        eta_f, eta_star = float(w[0]), float(grid[i])
+        better_end = 1.0 if float(mean_err[-1]) <= float(mean_err[0]) else 0.0
+        towards = (eta_star - eta_f) * (better_end - eta_f) > 0
+        gain = err_f - float(mean_err[i])
+        shifted = bool(towards and gain > settings.shift_threshold_deg)
+        out = torch.tensor([eta_star, 1.0 - eta_star], dtype=torch.float64) if shifted else w
+        return out, dict(info, shifted=shifted, eta_f=eta_f, eta_star=eta_star, heldout_error_f=err_f,
+                         heldout_error_star=float(mean_err[i]), better_end=better_end)
 
 
 @dataclass(frozen=True)
