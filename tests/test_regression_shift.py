@@ -1,4 +1,4 @@
-"""mkl-gated-shift: mkl-gated's weights, then one held-out move towards the better single kernel."""
+"""mkl-gated-shift: mkl-gated's weights, then one held-out move towards the visual kernel."""
 
 import torch
 
@@ -57,6 +57,18 @@ def test_moves_towards_the_better_kernel_by_the_reference_rule_and_not_below_the
     # a threshold above the gain: mkl-gated's weights, unchanged
     w_stay, info = ShiftWeighting().choose(held, V, alpha, RegressionSettings(shift_threshold_deg=gain + 0.01))
     assert not info["shifted"] and torch.equal(w_stay, w_gated)
+
+
+def test_never_moves_towards_the_depth_kernel():
+    V, K, G = _case()
+    held = LeaveOneOutKernels(G, K)  # the informative kernel now in the depth slot
+    settings = RegressionSettings(shift_threshold_deg=0.0)
+    w_gated, _ = GatedWeighting().choose(held, V, 0.05, settings)
+    grid = torch.linspace(0, 1, SHIFT_GRID_POINTS, dtype=torch.float64)
+    ref = torch.tensor([_loo_error(G, K, V, float(e), 0.05) for e in grid])
+    assert bool((w_gated > 0).all()) and float(grid[int(torch.argmin(ref))]) < float(w_gated[0])
+    w, info = ShiftWeighting().choose(held, V, 0.05, settings)
+    assert not info["shifted"] and torch.equal(w, w_gated)
 
 
 def test_the_gate_closing_is_mkl_gated_and_the_registry_row():

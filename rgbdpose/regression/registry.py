@@ -129,7 +129,7 @@ REGISTRY: tuple[MethodSpec, ...] = (
     MethodSpec("mkl-select", "MKL-select", "MKL-select (RGB+D)", "crimson", _BOTH, SelectWeighting(), _GRID, _RIDGE,
                default=True),
     MethodSpec("mkl-gated", "MKL-gated", "MKL-gated (RGB+D)", "darkorange", _BOTH, GatedWeighting(), _GRID, _RIDGE),
-    # mkl-gated, then one held-out move towards the better single kernel past a threshold (protocol v7)
+    # mkl-gated, then one held-out move towards the visual kernel past a threshold (protocol v7)
     MethodSpec("mkl-gated-shift", "MKL-gated-shift", "MKL-gated-shift (RGB+D)", "olivedrab", _BOTH, ShiftWeighting(),
                _GRID, _RIDGE),
     # mkl-gated's test first, then mkl-learned's descent where both kernels pass (docs/learning.md)

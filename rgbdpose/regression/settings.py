@@ -153,10 +153,10 @@ class RegressionSettings:
     #: mkl-gated: label permutations of the test (a fixed seed, 0: the same permutations in every run).
     gate_permutations: int = setting(200, check=positive_int)
     #: mkl-gated-shift: where both kernels pass the gate, η moves from the F-measure's to the η of
-    #: least held-out error (a 101-point grid) only if that η lies towards the better single kernel
-    #: and lowers the mean held-out angular error by more than this many degrees. 3 chosen on
-    #: seen renders (docs/learning.md, "mkl-gated-shift"; protocol v7).
-    shift_threshold_deg: float = setting(3.0, check=_non_negative)
+    #: least held-out error (a 101-point grid) only if that η gives the visual kernel more weight
+    #: and lowers the mean held-out angular error by more than this many degrees. 4 chosen on the
+    #: seen renders of panels v5 and v6 (the middle of the plateau 3.5-5; docs/learning.md).
+    shift_threshold_deg: float = setting(4.0, check=_non_negative)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.search.grid.SEARCH_LIMITS).
     widen_at_edges: bool = True

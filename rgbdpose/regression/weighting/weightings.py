@@ -251,22 +251,23 @@ SHIFT_GRID_POINTS = 101
 
 @dataclass(frozen=True)
 class ShiftWeighting(Weighting):
-    """mkl-gated's weights, then at most one move towards the better single kernel on held-out data.
+    """mkl-gated's weights, then at most one move towards the visual kernel on held-out data.
 
     Where the gate (:func:`gate_closed_form`) leaves both kernels in, η starts at the F-measure's
     η_F. Over a grid of η_rgb (:data:`SHIFT_GRID_POINTS`) the held-out folds' mean angular error
     is computed at the configured λ; η moves to the grid's least-error η* only when both hold:
 
-    * η* lies on the side of η_F of the better single kernel (the end of the grid, η_rgb = 1 or 0,
-      with the lower held-out error), so a move can only give the weaker kernel less weight;
+    * η* > η_F: the move gives the visual kernel more weight (the visual kernel is the reference,
+      as in mkl-select: it is the better single kernel in every variant of every panel so far);
     * the mean held-out error at η* is lower than at η_F by more than
       ``regression.shift_threshold_deg`` degrees.
 
-    Otherwise η stays η_F (mkl-gated's weights). Why one-sided and why a threshold: on the seen
-    renders (docs/learning.md) the cross-elevation folds prefer more visual weight than the test
-    video does by a few hundredths of η in most categories (following them everywhere loses the
-    fusion gain), but where the depth kernel's test rows mislead (the 20-neighbour map) the folds'
-    gain is several degrees. Reads the held-out folds (embedded like the test video)."""
+    Otherwise η stays η_F (mkl-gated's weights). Why one-sided and why a threshold, measured on
+    seen renders (docs/learning.md, "mkl-gated-shift"): the cross-elevation folds prefer another η
+    than the test video does in most categories, so following them everywhere loses the fusion
+    gain, while where the depth kernel's test rows mislead (the 20-neighbour map) the folds' gain
+    is several degrees and in the visual kernel's direction; moves towards depth lost on the hard
+    renders. Reads the held-out folds (embedded like the test video)."""
 
     base: str = "f-measure"
     name: ClassVar[str] = "gated-shift"
@@ -287,13 +288,11 @@ class ShiftWeighting(Weighting):
         err_f = float(image_errors(held, V, alpha, w).mean())
         i = int(torch.argmin(mean_err))
         eta_f, eta_star = float(w[0]), float(grid[i])
-        better_end = 1.0 if float(mean_err[-1]) <= float(mean_err[0]) else 0.0
-        towards = (eta_star - eta_f) * (better_end - eta_f) > 0
         gain = err_f - float(mean_err[i])
-        shifted = bool(towards and gain > settings.shift_threshold_deg)
+        shifted = bool(eta_star > eta_f and gain > settings.shift_threshold_deg)
         out = torch.tensor([eta_star, 1.0 - eta_star], dtype=torch.float64) if shifted else w
         return out, dict(info, shifted=shifted, eta_f=eta_f, eta_star=eta_star, heldout_error_f=err_f,
-                         heldout_error_star=float(mean_err[i]), better_end=better_end)
+                         heldout_error_star=float(mean_err[i]))
 
 
 @dataclass(frozen=True)
