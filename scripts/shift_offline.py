@@ -1,0 +1,166 @@
+"""Development tool for mkl-gated-shift (issue 35): per-category held-out curves over η, and rules on them.
+
+Two steps, both on a finished panel folder (``OUT/<variant>/seed-<s>/``, seen renders only):
+
+``collect`` reruns each run (its own ``config.yaml``, caches warm) with ``methods=[gsgb,mkl-f,mkl-learned]``
+(mkl-learned only so that the held-out folds are refitted and embedded like the test video; with
+single-kernel and closed-form methods alone the fit slices the in-sample kernels instead) and, for every
+category, writes ``DATA/<variant>-<seed>/<category>.npz``: a 101-point grid of η_rgb, the held-out
+angular error of every training image at each η (the folds' predictions at the configured λ), the
+test predictions at each η and the true test poses::
+
+    python scripts/shift_offline.py collect runs/panel-v6-confirmation --data /tmp/curves-v6 --work /tmp/curves-v6-runs
+
+``rules`` composes, per category, a choice of η from those curves with the panel's own MKL-F and
+MKL-gated weights (``metrics.json``) and prints, per variant, the mean over renders of the rule's test
+accuracy minus gsGB's and minus MKL-F's, and how often the rule moved η::
+
+    python scripts/shift_offline.py rules runs/panel-v6-confirmation --data /tmp/curves-v6 --thresholds 3 4 5
+
+The rule is mkl-gated-shift's (rgbdpose.regression.weighting.weightings.ShiftWeighting): the gate's
+single kernel where it closes, else η_F, moved to the grid's least-error η* when η* > η_F and the mean
+held-out error falls by more than the threshold (degrees); ``--both-sides`` also allows moves towards
+the depth kernel when it is the better single kernel on held-out data. Offline the errors at η_F are
+the nearest grid point's (the method computes them at η_F itself).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+GRID = np.linspace(0.0, 1.0, 101)
+
+
+def _collector(data_dir: str) -> None:
+    """Inside a training process: wrap the fixed-η sweep so that it also writes the curves."""
+    import torch
+
+    from rgbdpose.experiment import fitting
+    from rgbdpose.regression import angles_to_targets, targets_to_angles
+    from rgbdpose.regression.heldout.schemes import heldout_scheme
+    from rgbdpose.regression.kernel_sum import combine_kernels
+    from rgbdpose.regression.ridge.estimators import KernelRidge
+
+    original = fitting.eta_sweep
+
+    def sweep(kernels, train, test, eta_grid, settings, *, seed=0, folds=None, heldout=False):
+        out = original(kernels, train, test, eta_grid, settings, seed=seed, folds=folds, heldout=heldout)
+        V = angles_to_targets(train.poses.double()).to(kernels.device)
+        scheme = heldout_scheme(settings.heldout, train.videos, settings.cv, seed, train.poses, settings.yaw_arcs)
+        held = scheme.data(kernels, folds).at(None, None)
+        true = train.poses.double().cpu().numpy()
+        K, G = kernels.train()
+        Kt, Gt = kernels.test(test)
+        errors, preds = [], []
+        for e in GRID:
+            w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
+            ang = targets_to_angles(held.path(w, V, [settings.alpha])[0]).cpu().numpy()
+            d = np.abs((ang - true + 180.0) % 360.0 - 180.0)
+            errors.append(d.astype(np.float32))
+            reg = KernelRidge(alpha=settings.alpha).fit(combine_kernels([K, G], w), V)
+            preds.append(targets_to_angles(reg.predict(combine_kernels([Kt, Gt], w))).cpu().numpy())
+        os.makedirs(data_dir, exist_ok=True)
+        np.savez(Path(data_dir) / f"{test.categories[0]}.npz", grid=GRID, eimg=np.array(errors), tpred=np.array(preds),
+                 ttrue=test.poses.double().cpu().numpy())
+        return out
+
+    fitting.eta_sweep = sweep
+
+
+def collect(panel: Path, data: Path, work: Path) -> None:
+    runs = sorted(p for p in panel.glob("*/seed-*") if (p / "config.yaml").exists())
+    if not runs:
+        raise SystemExit(f"{panel}: no run folders (<variant>/seed-<s>/config.yaml)")
+    for i, run in enumerate(runs, 1):
+        name = f"{run.parent.name}-{run.name.split('-', 1)[1]}"
+        if (work / name / "metrics.json").exists():
+            continue
+        print(f"[{i}/{len(runs)}] {name}", flush=True)
+        code = ("import sys; sys.path.insert(0, %r); import shift_offline as s; s._collector(%r); "
+                "from rgbdpose.cli import train_main; sys.argv = ['train.py'] + sys.argv[1:]; sys.exit(train_main())"
+                % (str(ROOT / "scripts"), str(data / name)))
+        subprocess.run([sys.executable, "-c", code, "--config", str(run / "config.yaml"), f"out={work / name}",
+                        "methods=[gsgb,mkl-f,mkl-learned]", "report.weight_sweep_points=11",
+                        "report.tensorboard=false"], check=True, cwd=ROOT,
+                       env=dict(os.environ, OMP_NUM_THREADS="1"), stdout=subprocess.DEVNULL)
+
+
+def _accuracy(pred, true) -> float:
+    from rgbdpose.evaluation.metrics import pose_accuracy
+
+    a = float(np.mean(pose_accuracy(pred, true)))
+    return 100.0 * a if a <= 1.0 else a
+
+
+def choose(c: dict, threshold: float, both_sides: bool = False) -> float:
+    if c["gate"] is not None:
+        return c["gate"]
+    e = c["eimg"].astype(np.float64)
+    mean = e.mean(1)
+    i_f = int(np.argmin(np.abs(GRID - c["eta_f"])))
+    i = int(np.argmin(mean))
+    end = (1.0 if mean[-1] <= mean[0] else 0.0) if both_sides else 1.0
+    towards = (GRID[i] - c["eta_f"]) * (end - c["eta_f"]) > 0
+    return float(GRID[i]) if towards and mean[i_f] - mean[i] > threshold else c["eta_f"]
+
+
+def rules(panel: Path, data: Path, thresholds: list[float], both_sides: bool) -> None:
+    by_variant = defaultdict(dict)
+    for d in sorted(data.glob("*")):
+        variant, seed = d.name.rsplit("-", 1)
+        metrics = json.loads((panel / variant / f"seed-{seed}" / "metrics.json").read_text())
+        w = metrics["weights"]
+        cats = []
+        for f in sorted(d.glob("*.npz")):
+            z = np.load(f)
+            g = f.stem
+            gw = w["MKL-gated"][g]
+            cats.append(dict(eimg=z["eimg"], acc=np.array([_accuracy(p, z["ttrue"]) for p in z["tpred"]]),
+                             eta_f=w["MKL-F"][g]["rgb"],
+                             gate=None if (gw["rgb"] > 0 and gw["depth"] > 0) else gw["rgb"]))
+        by_variant[variant][seed] = cats
+    print(f"{panel}: rule - gsGB / rule - MKL-F (share of categories moved); [MKL-F - gsGB]")
+    for variant, seeds in by_variant.items():
+        line = f"  {variant:17s} renders {len(seeds)}"
+        gs = [np.mean([np.interp(1.0, GRID, c["acc"]) for c in cats]) for cats in seeds.values()]
+        fs = [np.mean([np.interp(c["eta_f"], GRID, c["acc"]) for c in cats]) for cats in seeds.values()]
+        line += f" [{np.mean(np.subtract(fs, gs)):+.2f}]"
+        for t in thresholds:
+            rs = [np.mean([np.interp(choose(c, t, both_sides), GRID, c["acc"]) for c in cats]) for cats in seeds.values()]
+            moved = np.mean([choose(c, t, both_sides) != (c["gate"] if c["gate"] is not None else c["eta_f"])
+                             for cats in seeds.values() for c in cats])
+            line += f" | {t:g}: {np.mean(np.subtract(rs, gs)):+.2f} / {np.mean(np.subtract(rs, fs)):+.3f} ({moved:.2f})"
+        print(line)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="step", required=True)
+    c = sub.add_parser("collect")
+    c.add_argument("panel", type=Path)
+    c.add_argument("--data", type=Path, required=True)
+    c.add_argument("--work", type=Path, required=True)
+    r = sub.add_parser("rules")
+    r.add_argument("panel", type=Path)
+    r.add_argument("--data", type=Path, required=True)
+    r.add_argument("--thresholds", type=float, nargs="+", default=[3.0, 4.0, 5.0])
+    r.add_argument("--both-sides", action="store_true")
+    a = ap.parse_args(argv)
+    if a.step == "collect":
+        collect(a.panel, a.data, a.work)
+    else:
+        rules(a.panel, a.data, a.thresholds, a.both_sides)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
