@@ -485,7 +485,11 @@ def test_cache_keys_change_only_for_sift_and_the_approximate_search(tmp_path):
     # keyed by the names the caches were made with
     old_names = {"spatial_weight": "alpha", "spatial_bandwidth": "sigma_x", "feature_bandwidth": "sigma_f"}
     assert cache_settings(exact) == {old_names.get(k, k): v for k, v in exact.items()
-                                      if not (k == "dhog_pose_prior" and v is None)}
+                                      if not (k == "dhog_pose_prior" and v is None)
+                                      and not (k == "solver_precision" and v == "double")}
+    # the eigensolver's precision joins the key only when it is not the double precision of older caches
+    single = {**exact, "solver_precision": "single"}
+    assert cache_settings(single) == {**cache_settings(exact), "solver_precision": "single"}
     approx = {**exact, "knn": "approx"}
     assert cache_settings(approx) == {**cache_settings(exact), "knn": "approx", "knn_backend": "faiss-hnsw"}
     assert cache_key(cache_settings(approx)) != cache_key({**cache_settings(exact), "knn": "approx"})
