@@ -60,3 +60,28 @@ def test_explicit_dimensions_that_do_not_fit_are_errors():
         CategoryEmbedding(EmbeddingSettings(gb_dim="big", dhog_dim=3, **SMALL)).fit(train)
     emb = CategoryEmbedding(EmbeddingSettings(gb_dim=58, dhog_dim=5, **SMALL)).fit(train)  # the largest that fit
     assert (emb.gb_dim_, emb.dhog_dim_) == (58, 5)
+
+
+def test_solver_precision_reaches_arpack_and_keeps_the_embedding():
+    """embedding.solver_precision=single hands ARPACK a float32 matrix for the local graph (solver
+    eigsh) and gives the double-precision embedding back to single precision's accuracy."""
+    from unittest import mock
+
+    import scipy.linalg
+    import scipy.sparse.linalg
+
+    train = features(40, 10)
+    real, seen = scipy.sparse.linalg.eigsh, []
+
+    def spy(mat, *args, **kw):
+        seen.append(mat.dtype)
+        return real(mat, *args, **kw)
+
+    out = {}
+    for precision in ("double", "single"):
+        s = EmbeddingSettings(gb_dim=5, dhog_dim=4, solver="eigsh", solver_precision=precision, **SMALL)
+        with mock.patch.object(scipy.sparse.linalg, "eigsh", spy):
+            out[precision] = CategoryEmbedding(s).fit(train).local_.embedding_
+    assert [str(d) for d in seen] == ["float64", "float64", "float32", "float32"]  # local and dHOG graphs
+    angle = scipy.linalg.subspace_angles(out["double"].numpy(), out["single"].numpy()).max()
+    assert angle < 1e-2
