@@ -60,17 +60,21 @@ def _collector(data_dir: str) -> None:
         true = train.poses.double().cpu().numpy()
         K, G = kernels.train()
         Kt, Gt = kernels.test(test)
-        errors, preds = [], []
-        for e in GRID:
-            w = torch.tensor([e, 1.0 - e], dtype=torch.float64, device=K.device)
-            ang = targets_to_angles(held.path(w, V, [settings.alpha])[0]).cpu().numpy()
-            d = np.abs((ang - true + 180.0) % 360.0 - 180.0)
-            errors.append(d.astype(np.float32))
-            reg = KernelRidge(alpha=settings.alpha).fit(combine_kernels([K, G], w), V)
-            preds.append(targets_to_angles(reg.predict(combine_kernels([Kt, Gt], w))).cpu().numpy())
+        curves = {}
+        # "fused": w = (e, 1 - e); "masked": w = (e, 0), the visual kernel alone at λ / e (e > 0)
+        for kind, weights in (("", lambda e: (e, 1.0 - e)), ("m", lambda e: (max(e, 1e-3), 0.0))):
+            errors, preds = [], []
+            for e in GRID:
+                w = torch.tensor(weights(e), dtype=torch.float64, device=K.device)
+                ang = targets_to_angles(held.path(w, V, [settings.alpha])[0]).cpu().numpy()
+                d = np.abs((ang - true + 180.0) % 360.0 - 180.0)
+                errors.append(d.astype(np.float32))
+                reg = KernelRidge(alpha=settings.alpha).fit(combine_kernels([K, G], w), V)
+                preds.append(targets_to_angles(reg.predict(combine_kernels([Kt, Gt], w))).cpu().numpy())
+            curves[kind + "eimg"], curves[kind + "tpred"] = np.array(errors), np.array(preds)
         os.makedirs(data_dir, exist_ok=True)
-        np.savez(Path(data_dir) / f"{test.categories[0]}.npz", grid=GRID, eimg=np.array(errors), tpred=np.array(preds),
-                 ttrue=test.poses.double().cpu().numpy())
+        np.savez(Path(data_dir) / f"{test.categories[0]}.npz", grid=GRID, ttrue=test.poses.double().cpu().numpy(),
+                 **curves)
         return out
 
     fitting.eta_sweep = sweep

@@ -6,7 +6,8 @@ from rgbdpose.regression import angles_to_targets, targets_to_angles
 from rgbdpose.regression.heldout.schemes import LeaveOneOutKernels
 from rgbdpose.regression.registry import spec
 from rgbdpose.regression.settings import RegressionSettings
-from rgbdpose.regression.weighting.weightings import SHIFT_GRID_POINTS, GatedWeighting, ShiftWeighting
+from rgbdpose.regression.weighting.weightings import (CHANCE_ERROR_DEG, SHIFT_GRID_POINTS, CheckedShiftWeighting,
+                                                      GatedWeighting, ShiftWeighting)
 
 
 def _rbf(X, s=1.0):
@@ -81,3 +82,40 @@ def test_the_gate_closing_is_mkl_gated_and_the_registry_row():
     row = spec("mkl-gated-shift")
     assert isinstance(row.weighting, ShiftWeighting) and row.weighting.reads_heldout(RegressionSettings())
     assert row.key == "MKL-gated-shift" and not row.default
+
+
+def test_checked_shift_keeps_a_closure_only_below_chance_by_the_margin():
+    """mkl-checked-shift: the closure stands iff the kept kernel's held-out error (the refitting
+    leave-one-out reference) is below 90 - margin; otherwise the F-measure's weights come back."""
+    V, K, _ = _case()
+    g = torch.Generator().manual_seed(5)
+    noise = _rbf(torch.randn(len(V), 4, generator=g, dtype=torch.float64))
+    held, alpha = LeaveOneOutKernels(K, noise), 0.05
+    kept = _loo_error(K, noise, V, 1.0, alpha)
+    assert kept < 60.0  # the visual kernel carries the yaw
+    no_move = dict(shift_threshold_deg=1e9)
+    w, info = CheckedShiftWeighting().choose(held, V, alpha, RegressionSettings(
+        gate_chance_margin_deg=CHANCE_ERROR_DEG - kept - 0.01, **no_move))
+    assert w.tolist() == [1.0, 0.0] and info["closure_checked"] is True
+    assert abs(info["kept_heldout_error"] - kept) < 1e-6
+    w, info = CheckedShiftWeighting().choose(held, V, alpha, RegressionSettings(
+        gate_chance_margin_deg=CHANCE_ERROR_DEG - kept + 0.01, **no_move))
+    assert info["closure_checked"] is False and not info["shifted"]
+    base = torch.tensor(info["base_weights"], dtype=torch.float64)
+    assert bool((base > 0).all()) and torch.equal(w, base)  # the F-measure's weights, both kernels in
+    # the default margin (8 degrees): this visual kernel is far below chance, so mkl-gated's choice
+    w, _ = CheckedShiftWeighting().choose(held, V, alpha)
+    assert w.tolist() == [1.0, 0.0]
+
+
+def test_checked_shift_is_gated_shift_where_the_gate_keeps_both():
+    V, K, G = _case()
+    held = LeaveOneOutKernels(K, G)
+    settings = RegressionSettings(shift_threshold_deg=0.5)
+    w_shift, info_shift = ShiftWeighting().choose(held, V, 0.05, settings)
+    w, info = CheckedShiftWeighting().choose(held, V, 0.05, settings)
+    assert info["closure_checked"] is None and info["shifted"] == info_shift["shifted"]
+    assert torch.equal(w, w_shift)
+    row = spec("mkl-checked-shift")
+    assert isinstance(row.weighting, CheckedShiftWeighting) and row.weighting.reads_heldout(RegressionSettings())
+    assert row.key == "MKL-checked-shift" and not row.default

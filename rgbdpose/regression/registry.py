@@ -37,7 +37,7 @@ from rgbdpose.regression.search.searches import (ARDSearch, ConfiguredSearch, De
                                                  Search)
 from rgbdpose.regression.weighting.weightings import (ClosedFormWeighting, FixedWeighting, JointWeighting, LearnedWeighting,
                                                       MMeasureWeighting, NoWeighting, PerformanceWeighting, SelectWeighting, GatedWeighting,
-                                                      ShiftWeighting, Weighting)
+                                                      ShiftWeighting, CheckedShiftWeighting, Weighting)
 
 __all__ = [
     "MethodSpec",
@@ -132,6 +132,9 @@ REGISTRY: tuple[MethodSpec, ...] = (
     # mkl-gated, then one held-out move towards the visual kernel past a threshold (protocol v7)
     MethodSpec("mkl-gated-shift", "MKL-gated-shift", "MKL-gated-shift (RGB+D)", "olivedrab", _BOTH, ShiftWeighting(),
                _GRID, _RIDGE),
+    # mkl-gated-shift whose gate closures must keep a kernel that beats chance on held-out data (protocol v8)
+    MethodSpec("mkl-checked-shift", "MKL-checked-shift", "MKL-checked-shift (RGB+D)", "teal", _BOTH,
+               CheckedShiftWeighting(), _GRID, _RIDGE),
     # mkl-gated's test first, then mkl-learned's descent where both kernels pass (docs/learning.md)
     MethodSpec("mkl-gated-learned", "MKL-gated-learned", "MKL-gated-learned (RGB+D)", "sienna", _BOTH,
                LearnedWeighting(gate=True), LearnedSearch(), _RIDGE),

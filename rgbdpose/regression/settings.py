@@ -157,6 +157,12 @@ class RegressionSettings:
     #: and lowers the mean held-out angular error by more than this many degrees. 4 chosen on the
     #: seen renders of panels v5 and v6 (the middle of the plateau 3.5-5; docs/learning.md).
     shift_threshold_deg: float = setting(4.0, check=_non_negative)
+    #: mkl-checked-shift: a gate closure stands only if the kept kernel's mean held-out angular
+    #: error is below chance (90 degrees) by more than this many degrees; else the F-measure's
+    #: weights. 8 is about 2.6 standard deviations of the held-out error of kernels at chance (the
+    #: ball: 91.0 ± 3.1 over 24 closures on seen renders) and the middle of the plateau 79-84
+    #: (docs/learning.md, "mkl-checked-shift").
+    gate_chance_margin_deg: float = setting(8.0, check=_non_negative)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.search.grid.SEARCH_LIMITS).
     widen_at_edges: bool = True

@@ -26,7 +26,7 @@ from rgbdpose.regression.settings import RegressionSettings
 __all__ = [
     "Weighting", "FixedWeighting", "ClosedFormWeighting", "MMeasureWeighting", "JointWeighting",
     "LearnedWeighting", "NoWeighting", "PerformanceWeighting", "SelectWeighting", "GatedWeighting", "image_errors",
-    "gate_closed_form", "ShiftWeighting", "SHIFT_GRID_POINTS",
+    "gate_closed_form", "ShiftWeighting", "CheckedShiftWeighting", "CHANCE_ERROR_DEG", "SHIFT_GRID_POINTS",
 ]
 
 
@@ -283,6 +283,10 @@ class ShiftWeighting(Weighting):
         w, info = gate_closed_form([held.K, held.G], V, alpha, settings, self.base)
         if bool((w == 0).any()):  # the gate kept one kernel: nothing to weigh
             return w, dict(info, shifted=False)
+        return self._shift(held, V, alpha, settings, w, info)
+
+    def _shift(self, held, V, alpha, settings, w, info) -> tuple[torch.Tensor, dict]:
+        """The one-sided held-out move from the fused weights ``w`` (both > 0)."""
         grid = torch.linspace(0.0, 1.0, SHIFT_GRID_POINTS, dtype=torch.float64)
         mean_err = torch.stack([image_errors(held, V, alpha, torch.stack([g, 1.0 - g])).mean() for g in grid])
         err_f = float(image_errors(held, V, alpha, w).mean())
@@ -293,6 +297,42 @@ class ShiftWeighting(Weighting):
         out = torch.tensor([eta_star, 1.0 - eta_star], dtype=torch.float64) if shifted else w
         return out, dict(info, shifted=shifted, eta_f=eta_f, eta_star=eta_star, heldout_error_f=err_f,
                          heldout_error_star=float(mean_err[i]))
+
+
+@dataclass(frozen=True)
+class CheckedShiftWeighting(ShiftWeighting):
+    """mkl-gated-shift whose gate closures are checked on the held-out folds.
+
+    The permutation gate reads the in-sample training kernels, and the visual kernel's eigenmap
+    uses the training poses (its pose prior), so the visual kernel passes the gate even where its
+    held-out predictions are at chance (the symmetric ball of every panel so far: both kernels at
+    chance on held-out data, 91.0 ± 3.1 degrees over 24 closures on seen renders). A closure then
+    chooses between two kernels that carry nothing, and only adds noise against the base weights.
+    Here a closure stands only when the kernel it keeps carries the yaw on held-out data: its mean
+    held-out angular error is below chance (90 degrees, the mean error of a uniform guess) by more
+    than ``regression.gate_chance_margin_deg``. Otherwise the gate is set aside: the F-measure's
+    weights, then mkl-gated-shift's move, as where both kernels pass. Reads the held-out folds
+    (embedded like the test video)."""
+
+    name: ClassVar[str] = "checked-shift"
+
+    def choose(self, held, V, alpha, settings=None) -> tuple[torch.Tensor, dict]:
+        """As :meth:`ShiftWeighting.choose`, plus the kept kernel's held-out error and whether the
+        closure stood (``closure_checked``: None where the gate kept both kernels)."""
+        settings = settings or RegressionSettings()
+        w, info = gate_closed_form([held.K, held.G], V, alpha, settings, self.base)
+        if not bool((w == 0).any()):
+            return self._shift(held, V, alpha, settings, w, dict(info, closure_checked=None))
+        kept_error = float(image_errors(held, V, alpha, w).mean())
+        if kept_error < CHANCE_ERROR_DEG - settings.gate_chance_margin_deg:
+            return w, dict(info, shifted=False, closure_checked=True, kept_heldout_error=kept_error)
+        base = torch.as_tensor(info["base_weights"], dtype=torch.float64)
+        return self._shift(held, V, alpha, settings, base,
+                           dict(info, closure_checked=False, kept_heldout_error=kept_error))
+
+
+#: The mean angular error (degrees) of a guess uniform on the circle: |U(-180, 180)| has mean 90.
+CHANCE_ERROR_DEG = 90.0
 
 
 @dataclass(frozen=True)
