@@ -105,9 +105,12 @@ def _accuracy(pred, true) -> float:
     return 100.0 * a if a <= 1.0 else a
 
 
-def choose(c: dict, threshold: float, both_sides: bool = False) -> float:
+def choose(c: dict, threshold: float, both_sides: bool = False, chance_margin: float | None = None) -> float:
     if c["gate"] is not None:
-        return c["gate"]
+        kept = c["eimg"][int(round(c["gate"] * (len(GRID) - 1)))].astype(np.float64).mean()
+        if chance_margin is None or kept < 90.0 - chance_margin:
+            return c["gate"]
+        # mkl-checked-shift: the kept kernel is at chance on held-out data, the closure is set aside
     e = c["eimg"].astype(np.float64)
     mean = e.mean(1)
     i_f = int(np.argmin(np.abs(GRID - c["eta_f"])))
@@ -117,7 +120,8 @@ def choose(c: dict, threshold: float, both_sides: bool = False) -> float:
     return float(GRID[i]) if towards and mean[i_f] - mean[i] > threshold else c["eta_f"]
 
 
-def rules(panel: Path, data: Path, thresholds: list[float], both_sides: bool) -> None:
+def rules(panel: Path, data: Path, thresholds: list[float], both_sides: bool,
+          chance_margin: float | None = None) -> None:
     by_variant = defaultdict(dict)
     for d in sorted(data.glob("*")):
         variant, seed = d.name.rsplit("-", 1)
@@ -139,11 +143,40 @@ def rules(panel: Path, data: Path, thresholds: list[float], both_sides: bool) ->
         fs = [np.mean([np.interp(c["eta_f"], GRID, c["acc"]) for c in cats]) for cats in seeds.values()]
         line += f" [{np.mean(np.subtract(fs, gs)):+.2f}]"
         for t in thresholds:
-            rs = [np.mean([np.interp(choose(c, t, both_sides), GRID, c["acc"]) for c in cats]) for cats in seeds.values()]
-            moved = np.mean([choose(c, t, both_sides) != (c["gate"] if c["gate"] is not None else c["eta_f"])
+            rs = [np.mean([np.interp(choose(c, t, both_sides, chance_margin), GRID, c["acc"]) for c in cats])
+                  for cats in seeds.values()]
+            moved = np.mean([choose(c, t, both_sides, chance_margin) != (c["gate"] if c["gate"] is not None else c["eta_f"])
                              for cats in seeds.values() for c in cats])
             line += f" | {t:g}: {np.mean(np.subtract(rs, gs)):+.2f} / {np.mean(np.subtract(rs, fs)):+.3f} ({moved:.2f})"
         print(line)
+
+
+def closures(panel: Path, data: Path) -> None:
+    """Every category where the gate kept one kernel: the kept kernel's mean held-out error, the
+    test accuracy of the closure, of MKL-F and of the visual kernel alone at λ/η_F (does MKL-F's
+    gain there come from the kernel sum's smaller scale, i.e. a larger effective λ?)."""
+    kept_errors = defaultdict(list)
+    print("variant seed category: kept held-out error | test: closure, MKL-F, visual at λ/η_F")
+    for d in sorted(data.glob("*")):
+        variant, seed = d.name.rsplit("-", 1)
+        w = json.loads((panel / variant / f"seed-{seed}" / "metrics.json").read_text())["weights"]
+        for f in sorted(d.glob("*.npz")):
+            gw = w["MKL-gated"][f.stem]
+            if gw["rgb"] > 0 and gw["depth"] > 0:
+                continue
+            z = np.load(f)
+            k = int(round(gw["rgb"] * (len(GRID) - 1)))
+            eta_f = w["MKL-F"][f.stem]["rgb"]
+            acc = np.array([_accuracy(p, z["ttrue"]) for p in z["tpred"]])
+            macc = np.array([_accuracy(p, z["ttrue"]) for p in z["mtpred"]]) if "mtpred" in z else None
+            kept = float(z["eimg"][k].astype(np.float64).mean())
+            kept_errors[f.stem == "ball"].append(kept)
+            masked = f"{np.interp(eta_f, GRID, macc):6.2f}" if macc is not None else "     -"
+            print(f"  {variant} {seed} {f.stem:13s}: {kept:5.1f} | {acc[k]:6.2f} {np.interp(eta_f, GRID, acc):6.2f} {masked}")
+    for is_ball, errs in kept_errors.items():
+        e = np.array(errs)
+        print(f"{'ball' if is_ball else 'other categories'}: {len(e)} closures, kept held-out error "
+              f"{e.mean():.1f} ± {e.std(ddof=1) if len(e) > 1 else 0:.1f} (min {e.min():.1f}, max {e.max():.1f})")
 
 
 def main(argv=None) -> int:
@@ -158,11 +191,20 @@ def main(argv=None) -> int:
     r.add_argument("--data", type=Path, required=True)
     r.add_argument("--thresholds", type=float, nargs="+", default=[3.0, 4.0, 5.0])
     r.add_argument("--both-sides", action="store_true")
+    r.add_argument("--chance-margin", type=float, default=None,
+                   help="mkl-checked-shift's rule: a closure stands only if the kept kernel's mean held-out "
+                        "error is below 90 minus this (degrees)")
+    m = sub.add_parser("closures", help="every gate closure: the kept kernel's held-out error, the test cost "
+                                        "against MKL-F, and the visual kernel alone at λ/η_F (the masked curve)")
+    m.add_argument("panel", type=Path)
+    m.add_argument("--data", type=Path, required=True)
     a = ap.parse_args(argv)
     if a.step == "collect":
         collect(a.panel, a.data, a.work)
-    else:
-        rules(a.panel, a.data, a.thresholds, a.both_sides)
+    elif a.step == "rules":
+        rules(a.panel, a.data, a.thresholds, a.both_sides, a.chance_margin)
+    elif a.step == "closures":
+        closures(a.panel, a.data)
     return 0
 
 
