@@ -161,7 +161,7 @@ class RegressionSettings:
     #: error is below chance (90 degrees) by more than this many degrees; else the F-measure's
     #: weights. 8 is about 2.6 standard deviations of the held-out error of kernels at chance (the
     #: ball: 91.0 ± 3.1 over 24 closures on seen renders) and the middle of the plateau 79-84
-    #: (docs/learning.md, "mkl-checked-shift").
+    #: (docs/learning.md, "After protocol v7", probe 5).
     gate_chance_margin_deg: float = setting(8.0, check=_non_negative)
     #: Widen an axis of the grid search (λ, a bandwidth scale) while its best value is on an
     #: edge, up to documented hard limits (rgbdpose.regression.search.grid.SEARCH_LIMITS).
