@@ -107,8 +107,10 @@ def _accuracy(pred, true) -> float:
 
 def choose(c: dict, threshold: float, both_sides: bool = False, chance_margin: float | None = None) -> float:
     if c["gate"] is not None:
+        from rgbdpose.regression.weighting.weightings import CHANCE_ERROR_DEG
+
         kept = c["eimg"][int(round(c["gate"] * (len(GRID) - 1)))].astype(np.float64).mean()
-        if chance_margin is None or kept < 90.0 - chance_margin:
+        if chance_margin is None or kept < CHANCE_ERROR_DEG - chance_margin:
             return c["gate"]
         # mkl-checked-shift: the kept kernel is at chance on held-out data, the closure is set aside
     e = c["eimg"].astype(np.float64)

@@ -299,6 +299,10 @@ class ShiftWeighting(Weighting):
                          heldout_error_star=float(mean_err[i]))
 
 
+#: The mean angular error (degrees) of a guess uniform on the circle: |U(-180, 180)| has mean 90.
+CHANCE_ERROR_DEG = 90.0
+
+
 @dataclass(frozen=True)
 class CheckedShiftWeighting(ShiftWeighting):
     """mkl-gated-shift whose gate closures are checked on the held-out folds.
@@ -329,10 +333,6 @@ class CheckedShiftWeighting(ShiftWeighting):
         base = torch.as_tensor(info["base_weights"], dtype=torch.float64)
         return self._shift(held, V, alpha, settings, base,
                            dict(info, closure_checked=False, kept_heldout_error=kept_error))
-
-
-#: The mean angular error (degrees) of a guess uniform on the circle: |U(-180, 180)| has mean 90.
-CHANCE_ERROR_DEG = 90.0
 
 
 @dataclass(frozen=True)
