@@ -222,3 +222,24 @@ def test_bad_sparse_and_settings_raise():
     iso[:, 0] = 0
     with pytest.raises(ValueError, match="isolated"):
         laplacian_eigenmaps(iso, 2)
+
+
+@pytest.mark.parametrize("pattern", ["symmetric", "asymmetric"])
+def test_sparse_asymmetry_is_that_of_the_coalesced_difference(pattern):
+    """The sort-based asymmetry of check_affinity equals max |A - A^T| from coalescing A - A^T."""
+    from rgbdpose.embedding.eigenmaps import _sparse_asymmetry
+
+    g = torch.Generator().manual_seed(3)
+    n = 400
+    r = torch.randint(0, n, (3000,), generator=g)
+    c = torch.randint(0, n, (3000,), generator=g)
+    v = torch.rand(3000, generator=g, dtype=torch.float64)
+    if pattern == "symmetric":  # same pattern both ways, values off by up to 1e-3
+        idx = torch.stack([torch.cat([r, c]), torch.cat([c, r])])
+        vals = torch.cat([v, v + 1e-3 * torch.rand(3000, generator=g, dtype=torch.float64)])
+    else:
+        idx, vals = torch.stack([r, c]), v
+    a = torch.sparse_coo_tensor(idx, vals, (n, n)).coalesce()
+    ref = (a - a.t()).coalesce().values().abs().max()
+    assert float(_sparse_asymmetry(a)) == float(ref)
+    assert float(ref) > 0

@@ -245,3 +245,22 @@ def test_block_neighbours_are_the_searches_of_the_blocks():
     assert bn.among(torch.arange(10), [1], 7) is None  # more neighbours than kept
     with pytest.raises(ValueError, match="database_blocks"):
         knn_search(x, x, 6, groups, groups, database_blocks=blocks[:10])
+
+
+@pytest.mark.parametrize("rows", [26, 310, 700])
+def test_search_distances_are_cdists_before_its_root(rows):
+    """The search ranks by squared distances from the product torch.cdist uses: their roots are
+    cdist's distances bit for bit, so the search keeps cdist's order (the root is monotone)."""
+    from rgbdpose.embedding.knn import _augmented, _search_sq_dist
+
+    g = torch.Generator().manual_seed(rows)
+    db = torch.randn(1500, 204, generator=g)
+    q = torch.randn(rows, 204, generator=g)
+    q[:3] = db[:3]  # a zero distance, clamped as cdist clamps it
+    d2 = _search_sq_dist(q, _augmented(db, database_side=True))
+    assert (d2 >= 0).all()
+    assert torch.equal(d2.sqrt(), torch.cdist(q, db))
+    # and the exact search's neighbours are the reference's (scipy, float64)
+    ref = np.argsort(cdist(q.double().numpy(), db.double().numpy(), "sqeuclidean"), axis=1, kind="stable")[:, :7]
+    _, ind = knn_search(q, db, 7)
+    assert (ind.numpy() == ref).mean() > 0.999

@@ -68,9 +68,9 @@ def knn_search(
                   for b in torch.unique(database_blocks).tolist()]
         per_block = {b: ([], [], [], []) for b, _ in blocks}
     spans = _group_spans(database_groups) if query_groups is not None and database_groups is not None else None
+    daug = _augmented(dsearch, database_side=True)
     for s in range(0, q, chunk):
-        qs = qsearch[s : s + chunk]
-        d2 = torch.cdist(qs, dsearch)
+        d2 = _search_sq_dist(qsearch[s : s + chunk], daug)
         if query_groups is not None and database_groups is not None:
             d2 = _exclude_own_group(d2, query_groups[s : s + chunk], database_groups, spans)
         _, ind = torch.topk(d2, n_neighbors, dim=1, largest=False)
@@ -91,6 +91,26 @@ def knn_search(
     if database_blocks is None:
         return found
     return found, BlockNeighbours(database_blocks, *({b: torch.cat(v[f]) for b, v in per_block.items()} for f in range(4)))
+
+
+def _augmented(x: Tensor, database_side: bool) -> Tensor:
+    """``x`` with two columns appended so that one matrix product gives squared distances:
+    ``[-2x, |x|^2, 1]`` for queries, ``[x, 1, |x|^2]`` for the database. The same construction,
+    in the same order, as ``torch.cdist``'s matrix-product path (ATen's ``_euclidean_dist``), so
+    the products are the ones ``cdist`` squares its roots from."""
+    sq = x.pow(2).sum(-1, keepdim=True)
+    one = torch.ones_like(sq)
+    return torch.cat([x, one, sq], -1) if database_side else torch.cat([x.mul(-2), sq, one], -1)
+
+
+def _search_sq_dist(queries: Tensor, database_aug: Tensor) -> Tensor:
+    """``(Q, N)`` squared Euclidean distances for the neighbour search, clamped at 0.
+
+    ``torch.cdist`` would take their square roots, a monotone map, so the ``k`` smallest are the
+    same rows; skipping the root, and building the database's augmented matrix once per search
+    instead of once per chunk, makes a chunk about a quarter cheaper (docs/benchmarks.md).
+    ``cdist(q, d) == _search_sq_dist(q, _augmented(d, True)).sqrt()`` bit for bit (tested)."""
+    return (_augmented(queries, database_side=False) @ database_aug.mT).clamp_min_(0)
 
 
 def _as_range(cols: Tensor):
@@ -145,7 +165,7 @@ class BlockNeighbours:
         blocks: ``(N,)`` block label of each database row.
         sq_dist: label -> ``(Q, k)`` exact squared distances, ascending.
         index: label -> ``(Q, k)`` database indices.
-        search_dist: label -> ``(Q, k)`` the search's own (float32) distances of those rows,
+        search_dist: label -> ``(Q, k)`` the search's own (float32) squared distances of those rows,
             by which :meth:`among` selects, as the search does.
         complete: label -> ``(Q,)`` bool: the query has ``k`` eligible rows in the block.
     """
