@@ -8,7 +8,8 @@ cameras), each group 6 instances x 50 views per video (600 / 300 images). Then i
 table, ``train.py`` with the default methods, once per seed's set, under ``torchrun`` with
 ``--processes`` ranks (as ``scripts/run.sh`` does), for each of ``--paths``:
 
-* ``exact``: the default pipeline (exact neighbour search, exact set kernel);
+* ``exact``: exact neighbour search, exact set kernel, double-precision eigensolver (the default
+  pipeline until 2026-12-24);
 * ``scalable``: ``configs/ablation/scalable.yaml``'s paths (faiss HNSW neighbours, ``rff`` set
   kernel with 1024 frequencies; needs ``pip install 'rgbdpose[fast]'``).
 
@@ -51,7 +52,11 @@ from rgbdpose.data.turntable import TurntableSettings, ensure_turntable  # noqa:
 
 #: The RGB-D Object dataset's categories, and the protocol's size of one (docs/data.md).
 REAL_GROUPS, INSTANCES, VIEWS = 51, 6, 50
-PATHS = {"exact": [], "scalable": ["embedding.knn=approx", "kernels.set_kernel=rff", "kernels.rff_frequencies=1024"]}
+#: Each path's overrides, spelled out: the default changed on 2026-12-24 (rff set kernel, single
+#: precision eigensolver), and these paths are the ones every earlier measurement ran.
+PATHS = {"exact": ["kernels.set_kernel=exact", "embedding.solver_precision=double"],
+         "scalable": ["embedding.knn=approx", "kernels.set_kernel=rff", "kernels.rff_frequencies=1024",
+                      "embedding.solver_precision=double"]}
 #: The stages of ``timing_s`` reported per path (seconds summed over ranks).
 STAGES = ("features", "graph", "knn", "eigensolver", "embedding", "kernels", "folds", "fit", "predict")
 QUICK_OVERRIDES = ["embedding.gb_dim=8", "embedding.dhog_dim=4", "embedding.n_neighbors=5", "embedding.solver=eigh",

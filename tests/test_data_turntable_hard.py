@@ -87,9 +87,16 @@ def test_default_keys_unchanged_and_the_hard_set_has_its_own():
 def test_the_config_selects_the_hard_variant(tmp_path):
     cfg = load_config("configs/ablation/hard.yaml", [])
     assert cfg.data.turntable.variant == "hard" and cfg.data.crop_size == 64
-    assert EmbeddedSetSettings(variant="hard").render_settings() == hard_variant(TurntableSettings())
-    assert EmbeddedSetSettings().render_settings().key() == "d1dbc1105af4"
-    assert EmbeddedSetSettings(variant="hard", rgb_degradation="kinect").render_settings() == hard_variant()
+    # the hard set keeps its own 4x4 sub-samples; every run renders the crop's window (dataset v2)
+    assert EmbeddedSetSettings(variant="hard").render_settings() == hard_variant(TurntableSettings(render_window="crop"))
+    assert EmbeddedSetSettings(variant="hard").render_settings().supersample == 4
+    assert EmbeddedSetSettings(variant="hard", rgb_degradation="kinect").render_settings() == hard_variant(
+        TurntableSettings(render_window="crop"))
+    # dataset version 2 (2026-12-24): one sample a pixel, the crop's window; version 1's key is
+    # the cached sets' of protocols v1-v8, reached by setting its two values
+    assert EmbeddedSetSettings().render_settings() == TurntableSettings(supersample=1, render_window="crop")
+    assert EmbeddedSetSettings().render_settings().key() == "b5211c64ba96"
+    assert EmbeddedSetSettings(supersample=2, render_window="box").render_settings().key() == "d1dbc1105af4"
     with pytest.raises(ConfigError, match="variant"):
         load_config(None, ["data.turntable.variant=extreme"])
 

@@ -12,11 +12,19 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Literal, Optional, Tuple
 
-from rgbdpose.data.turntable_settings import (RENDER_WINDOWS, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
-                                              variant_settings)
+from rgbdpose.data.turntable_settings import (HARD_OVERRIDES, RENDER_WINDOWS, RGB_DEGRADATIONS, TURNTABLE_VARIANTS,
+                                              TurntableSettings, variant_settings)
 from rgbdpose.settings import optional_positive_int, positive_int, setting, validate
 
 _RENDER = TurntableSettings()
+#: The colour sub-samples per pixel of dataset version 2 (2026-12-24 on) where the variant fixes
+#: none: one a pixel. Version 1 (every set before) drew 2x2.
+DATASET_SUPERSAMPLE = 1
+
+
+def variant_fixes_supersample(variant: str) -> bool:
+    """Whether the variant sets its own sub-samples (the hard set's 160x120 sensor: 4)."""
+    return variant == "hard" and "supersample" in HARD_OVERRIDES
 
 __all__ = ["DataSettings", "EmbeddedSetSettings"]
 
@@ -48,15 +56,18 @@ class EmbeddedSetSettings:
     #: shapes, one colour each), by painted stripes only (solids of revolution), or by both.
     #: Each is rendered and cached as a separate set.
     variant: Literal[TURNTABLE_VARIANTS] = "default"
-    #: The pixel window the renderer rasterises a frame (docs/data.md). box: the projected
-    #: bounding box of the turned object, padded by 6 px, the crop cut inside it (every set so
-    #: far); crop: the crop's own window, bounded from the parts' geometry, so the crop is the one
-    #: the full frame gives, with fewer pixels drawn than box; full: the whole 640×480 frame, the
-    #: slow reference. crop and full are rendered and cached as separate sets.
-    render_window: Literal[RENDER_WINDOWS] = _RENDER.render_window
+    #: The pixel window the renderer rasterises a frame (docs/data.md). crop (the default since
+    #: dataset version 2, 2026-12-24): the crop's own window, bounded from the parts' geometry, so
+    #: the crop is the one the full frame gives; box: the projected bounding box of the turned
+    #: object, padded by 6 px, the crop cut inside it (dataset version 1: every set before
+    #: 2026-12-24; it can cut a crop); full: the whole 640×480 frame, the slow reference. Each is
+    #: rendered and cached as a separate set.
+    render_window: Literal[RENDER_WINDOWS] = "crop"
     #: Colour sub-samples per pixel along each axis (rendered at k× and box-filtered); null: the
-    #: variant's own (2, the hard set 4; every set so far). 1 renders a default frame 2.8× as fast
-    #: with aliased edges (docs/benchmarks.md): another set, cached under its own key.
+    #: variant's own where it fixes one (the hard set's 4), else DATASET_SUPERSAMPLE = 1 (dataset
+    #: version 2; a default frame renders 2.8× as fast as at 2, with aliased edges,
+    #: docs/benchmarks.md). 2 with render_window=box gives dataset version 1, every set before
+    #: 2026-12-24 (configs/ablation/exact.yaml).
     supersample: Optional[int] = setting(None, check=optional_positive_int)
 
     def __post_init__(self) -> None:
@@ -68,7 +79,10 @@ class EmbeddedSetSettings:
                                             "render_window")}
         cats = None if self.categories is None else tuple(self.categories)
         st = variant_settings(TurntableSettings(**kw), self.variant, cats)
-        return st if self.supersample is None else dataclasses.replace(st, supersample=self.supersample)
+        ss = self.supersample
+        if ss is None:
+            ss = st.supersample if variant_fixes_supersample(self.variant) else DATASET_SUPERSAMPLE
+        return dataclasses.replace(st, supersample=ss)
 
 
 @dataclass(frozen=True)

@@ -47,10 +47,11 @@ class EmbeddingSettings:
     sigma_theta: float = setting(30.0, check=positive)
     #: Eigensolver: eigh (dense), lobpcg or eigsh (sparse, iterative); auto picks by graph size.
     solver: Literal["auto", "eigh", "lobpcg", "eigsh"] = "auto"
-    #: Working precision of the iterative eigensolvers (eigsh, lobpcg): double, or single (float32,
-    #: about half the time of a default category's ARPACK solve; eigenvectors within a cosine of
-    #: 0.99999 of double's, docs/benchmarks.md). The dense eigh is always double.
-    solver_precision: Literal["double", "single"] = "double"
+    #: Working precision of the iterative eigensolvers (eigsh, lobpcg): single (float32, the default
+    #: since 2026-12-24: about half the time of a default category's ARPACK solve; eigenvectors
+    #: within a cosine of 0.99999 of double's, docs/benchmarks.md) or double (before). The dense
+    #: eigh is always double.
+    solver_precision: Literal["double", "single"] = "single"
     #: Bandwidth of the dHOG graph's RBF affinity: a number, or median (the median pairwise distance).
     dhog_sigma: Any = setting("median", check=positive_or("median"))
     #: The dHOG out-of-sample point is the affinity-weighted mean of this many most similar

@@ -35,9 +35,11 @@ class KernelSettings:
     train_rows: Literal["in-sample", "out-of-sample", "depth-out-of-sample"] = "in-sample"
     #: G on the dHOG embedding (the paper) or on the raw dHOG descriptor.
     depth_features: Literal["embedding", "raw"] = "embedding"
-    #: The visual kernel: exact (mean-map set kernel, O(n^2 K^2 d)) or rff (inner products
-    #: of random Fourier mean maps, O(n K d D + n^2 D); see docs/embedding.md).
-    set_kernel: Literal["exact", "rff"] = "exact"
+    #: The visual kernel: rff (inner products of random Fourier mean maps, O(n K d D + n^2 D), an
+    #: unbiased estimate of the mean-map kernel at the fixed bandwidth; the default since
+    #: 2026-12-24, a fifth of exact's time) or exact (the mean-map set kernel, O(n^2 K^2 d), whose
+    #: bandwidth is also selected on scale_grid; see docs/embedding.md).
+    set_kernel: Literal["exact", "rff"] = "rff"
     #: Orthogonal random frequencies of the rff kernel (2x as many features).
     rff_frequencies: int = setting(1024, check=positive_int)
     #: Seeds the random frequencies; the run's top-level ``seed``.
