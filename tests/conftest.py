@@ -46,8 +46,9 @@ def pytest_collection_modifyitems(config, items):
 # The synthetic descriptors are unit vectors on a small graph: the median feature bandwidth and
 # the 20-neighbour dHOG map suit them (the run's defaults are tuned for real crops)
 _EMB = dict(gb_dim=8, dhog_dim=6, n_neighbors=6, spatial_bandwidth=0.2, feature_bandwidth="median", dhog_oos_neighbors=20)
-#: The mechanism tests below use cosine-normalised kernels (unit diagonal: λ relative = λ).
-_COSINE = KernelSettings(normalize="cosine")
+#: The mechanism tests below use cosine-normalised kernels (unit diagonal: λ relative = λ), with the
+#: exact set kernel, which exists at every visual bandwidth (the run default, rff, at one only).
+_COSINE = KernelSettings(normalize="cosine", set_kernel="exact")
 
 
 def _synthetic(poses, videos, seed, K=10, F=16, D=24, noise=0.05):

@@ -36,7 +36,7 @@ def test_variant_settings():
     assert len({shape.key(), tex.key(), both.key(), s.key()}) == 4
     assert variant_settings(s, "shape-only", ("duck",)).categories == ("duck",)
     assert EmbeddedSetSettings(variant="texture-only", seed=3).render_settings() == variant_settings(
-        TurntableSettings(seed=3), "texture-only")
+        TurntableSettings(seed=3, supersample=1, render_window="crop"), "texture-only")
     with pytest.raises(ValueError, match="variant must be one of"):
         variant_settings(s, "nope")
     assert set(CONTROLLED_VARIANTS) == {"shape-only", "texture-only", "shape-texture"}
@@ -45,12 +45,17 @@ def test_variant_settings():
 def test_supersample_key_is_the_variants_own_unless_set():
     from rgbdpose.settings import SettingsError
 
-    assert EmbeddedSetSettings().render_settings().supersample == 2
+    # dataset version 2: one sample a pixel where the variant fixes none, the hard set its own 4
+    for variant in ("default", "shape-only", "texture-only", "shape-texture"):
+        assert EmbeddedSetSettings(variant=variant).render_settings().supersample == 1
+    assert EmbeddedSetSettings(rgb_degradation="kinect").render_settings().supersample == 1
     assert EmbeddedSetSettings(variant="hard").render_settings().supersample == 4
-    # the variant's own value given explicitly is the same set (same cache key); another is another set
-    assert EmbeddedSetSettings(supersample=2).render_settings().key() == TurntableSettings().key()
-    one = EmbeddedSetSettings(supersample=1).render_settings()
-    assert one.supersample == 1 and one.key() != TurntableSettings().key()
+    # the default's value given explicitly is the same set (same cache key); another is another set
+    v2 = TurntableSettings(supersample=1, render_window="crop")
+    assert EmbeddedSetSettings(supersample=1).render_settings().key() == v2.key()
+    two = EmbeddedSetSettings(supersample=2).render_settings()
+    assert two.supersample == 2 and two.key() != v2.key()
+    assert EmbeddedSetSettings(supersample=2, render_window="box").render_settings().key() == TurntableSettings().key()
     assert EmbeddedSetSettings(variant="hard", supersample=1).render_settings().supersample == 1
     with pytest.raises(SettingsError, match="data.turntable.supersample must be None or a positive integer"):
         EmbeddedSetSettings(supersample=0)

@@ -34,7 +34,10 @@ def test_default_keys_unchanged_and_other_windows_keyed():
     assert st.render_window == "box" and "render_window" not in st.to_dict()
     assert st.key() == "d1dbc1105af4" and hard_variant(st).key() == "3cfefa1c8138"
     assert dataclasses.replace(st, rgb_degradation="kinect").key() == "3fad59437417"
-    assert EmbeddedSetSettings().render_settings().key() == "d1dbc1105af4"
+    # a run's default is dataset version 2 (one sample a pixel, the crop's window); version 1's
+    # values give version 1's key, the cached sets of every earlier run
+    assert EmbeddedSetSettings(supersample=2, render_window="box").render_settings().key() == "d1dbc1105af4"
+    assert EmbeddedSetSettings().render_settings().key() == "b5211c64ba96"
     keys = {w: dataclasses.replace(st, render_window=w).key() for w in RENDER_WINDOWS}
     assert len(set(keys.values())) == 3 and keys["box"] == st.key()
     crop = EmbeddedSetSettings(render_window="crop").render_settings()

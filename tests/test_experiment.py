@@ -78,6 +78,15 @@ def first_run(cache_dir, tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def exact_run(cache_dir, tmp_path_factory):
+    """The first run with the exact set kernel, whose visual bandwidth is searched and learned
+    (the default rff kernel has one bandwidth)."""
+    out = tmp_path_factory.mktemp("run") / "exact"
+    run_training(_cfg(cache_dir, out, ["threads=2", "kernels.set_kernel=exact"]), echo=lambda *_: None)
+    return out
+
+
 def test_run_writes_every_artifact(first_run):
     m = json.loads((first_run / "metrics.json").read_text())
     assert set(SIX) <= set(m["methods"])
@@ -131,7 +140,8 @@ def test_metrics_are_written_once_and_do_not_depend_on_the_figures(cache_dir, tm
     assert b["weight_sweep"] == a["weight_sweep"] and b["methods"] == a["methods"]
 
 
-def test_tensorboard_holds_metrics_learning_and_figures(first_run):
+def test_tensorboard_holds_metrics_learning_and_figures(exact_run):
+    first_run = exact_run
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     from rgbdpose.experiment.reporting import FIGURES_GROUP, tensorboard_run
@@ -460,7 +470,7 @@ def test_turntable_rgb_degradation_reaches_the_renderer(monkeypatch, tmp_path):
         cfg = load_config(None, [f"data.turntable.rgb_degradation={value}", f"data.cache_dir={tmp_path}"])
         inputs.resolve_data_root(cfg, timer, False)
     assert [s.rgb_degradation for s in seen] == ["none", "kinect"]
-    assert seen[0].key() == "d1dbc1105af4"  # the clean set of every earlier run
+    assert seen[0].key() == "b5211c64ba96"  # the clean set of dataset version 2 (tests/test_data_window.py)
     assert seen[1].key() != seen[0].key()
 
 

@@ -39,7 +39,8 @@ def run(tmp_path_factory, cache):
 #: What makes a run of every registry method take seconds: few steps of the guarded descents
 #: (mkl-ard's larger step moves it off mkl-learned's solution, so its own state is what predicts),
 #: a small CNN, and only the fixed λ and bandwidths learned MKL learns by default.
-EVERY_METHOD = ["methods=[" + ",".join(METHOD_NAMES) + "]", "regression.learned.learn_alpha=false",
+EVERY_METHOD = ["methods=[" + ",".join(METHOD_NAMES) + "]", "kernels.set_kernel=exact",  # mkl-ard needs it
+                "regression.learned.learn_alpha=false",
                 "regression.learned.learn_bandwidths=false", "regression.ard.steps=6", "regression.ard.lr=0.3",
                 "regression.depth_e2e.steps=3", "cnn.steps=10", "cnn.lr_grid=[0.003]", "cnn.input_size=32",
                 "features.n_keypoints=20", "report.weight_sweep_points=0", "report.figures=false",
@@ -81,7 +82,10 @@ def test_api_reproduces_the_runs_predictions(run):
             # predictions.csv keeps 3 decimals
             assert _gap(pred[m], [table[s][m] for s in stems]) < 1.5e-3, m
         one = model.predict(*read_crop(stems[0]))  # a frame alone: the same as in the batch
-        assert all(abs(one[m] - pred[m][0]) < 1e-4 for m in model.methods)  # float rounding of the batch
+        # float rounding of the batch: the default rff visual kernel's mean maps are float32 inner
+        # products of 2 048 features whose rounding depends on the batch's size (measured 4.5e-4
+        # and 1.6e-3 degrees for gsGB on two renders of this test; 1e-4 held for the exact kernel)
+        assert all(abs(one[m] - pred[m][0]) < 5e-3 for m in model.methods), {m: one[m] - pred[m][0] for m in model.methods}
 
 
 def test_arrays_in_other_forms_give_the_same_yaw(run):

@@ -225,7 +225,7 @@ def test_a_stored_stage_without_row_normalisation_never_embeds_the_test_features
     """Under normalize=none (the default) the stored rows make the out-of-sample neighbour search
     of the test images' local features unnecessary: it is not run."""
     train, test, emb = data
-    plain = KernelSettings(normalize="none")
+    plain = KernelSettings(normalize="none", set_kernel="exact")  # a store holds exact passes
     first = ImageKernels(emb, train, plain)
     want = first.test(test, 1.0)[0]
     _, want_learn, g0 = _learn_step(first, test, 0.8)

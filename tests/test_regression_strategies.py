@@ -224,9 +224,11 @@ def test_ard_on_folds_with_fewer_embedding_dimensions_than_the_whole_set(synthet
     from rgbdpose.regression.pose import PoseRegressor
     from rgbdpose.regression.settings import GuardSettings, LearnedSettings, RegressionSettings
     from rgbdpose.regression.search.searches import pad_log_scales
+    from rgbdpose.kernels.settings import KernelSettings
 
     train, test, _ = synthetic_split
-    cfg = replace(Config(), embedding=EmbeddingSettings(**{**emb_kwargs, "dhog_dim": "auto"}))
+    cfg = replace(Config(), embedding=EmbeddingSettings(**{**emb_kwargs, "dhog_dim": "auto"}),
+                  kernels=KernelSettings(set_kernel="exact"))  # mkl-ard reads exact kernels
     with pytest.warns(UserWarning):
         emb = CategoryEmbedding(cfg.embedding).fit(train)
     kernels = ImageKernels(emb, train, cfg.kernels)

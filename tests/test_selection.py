@@ -11,6 +11,7 @@ import torch
 from rgbdpose.embedding.category import CategoryEmbedding
 from rgbdpose.embedding.settings import EmbeddingSettings
 from rgbdpose.features.descriptors import FeatureSet
+from rgbdpose.kernels.settings import KernelSettings
 from rgbdpose.kernels.stage import ImageKernels
 from rgbdpose.regression.heldout.fold_kernels import FoldKernels
 from rgbdpose.regression import angles_to_targets
@@ -259,7 +260,8 @@ def test_refit_folds_at_one_visual_scale_give_the_pairs_to_the_bit_and_the_depth
     from rgbdpose.config import Config
     from rgbdpose.experiment.fitting import fold_kernels
 
-    cfg = replace(Config(), embedding=EmbeddingSettings(**emb_kwargs))
+    # the exact set kernel: rff's visual kernel has one bandwidth, no gradient in it
+    cfg = replace(Config(), embedding=EmbeddingSettings(**emb_kwargs), kernels=KernelSettings(set_kernel="exact"))
     kernels = ImageKernels(CategoryEmbedding(cfg.embedding).fit(train), train, cfg.kernels)
     folds = fold_kernels("obj", train, kernels, cfg, StageCache(tmp_path, "embeddings", "t"), "k")
     at = folds.pairs_at(0.7)

@@ -106,8 +106,8 @@ def test_two_run_sweep_makes_two_run_folders_that_differ_in_the_swept_setting(sw
     cache_lines = [ln for ln in p.stdout.splitlines() if ln.startswith("cache: ")]
     assert cache_lines == [
         "cache: reused 0 finished groups, 0 feature sets, 0 embeddings and 0 groups' kernels",
-        # the raw visual kernels do not depend on kernels.normalize: the second run makes no pass
-        "cache: reused 0 finished groups, 4 feature sets, 2 embeddings and 2 groups' kernels",
+        # the default rff visual kernel is remade from its mean maps each run, never reused
+        "cache: reused 0 finished groups, 4 feature sets, 2 embeddings and 0 groups' kernels",
     ], cache_lines
     assert "sweep: 2 runs in sweep/ (swept: kernels.normalize)" in p.stdout
 

@@ -31,8 +31,6 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from scipy.stats import norm as normal
-from scipy.stats import t as student_t
 
 
 __all__ = ["check_paired", "paired_bootstrap", "panel_bootstrap", "bootstrap_p_value", "holm"]
@@ -188,6 +186,8 @@ def _level_scales(dev_r: np.ndarray, dev_g: np.ndarray, resid: np.ndarray, n_ren
     # correction of ours; at 95 %, with 8 renders t/z = 1.20, with 3 renders 2.19).
     q = (1.0 + level) / 2.0
     if n_renders > 1:
+        from scipy.stats import norm as normal, t as student_t  # here: scipy.stats takes ~2 s to import
+
         tau2 *= (student_t.ppf(q, n_renders - 1) / normal.ppf(q)) ** 2
     return scale(tau2, dev_r), scale(sigma_c2, dev_g), scale(s_i2, resid)
 

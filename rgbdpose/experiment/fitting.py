@@ -180,8 +180,10 @@ class KernelStores:
         return kern
 
     def save(self) -> bool:
-        """Save the stages that made a pass; True if none did (every kernel came from the cache)."""
-        fresh = True
+        """Save the stages that made a pass; True if none did (every kernel came from the cache).
+        A group without cached stages (the rff visual kernel, remade from its mean maps each run
+        at a fraction of a pass's time) reused nothing: False."""
+        fresh = bool(self.entries)
         for kern, name, key in self.entries:
             if kern.passes:
                 self.cache.save(name, key, kern.store())

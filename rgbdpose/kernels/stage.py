@@ -150,7 +150,9 @@ class ImageKernels(StageStore):
         if not (math.isfinite(scale) and scale > 0):
             raise ValueError(f"rgb bandwidth scale must be a positive finite number, got {scale!r}")
         if self.settings.set_kernel == "rff" and not math.isclose(scale, self.settings.rgb_bandwidth_scale, rel_tol=1e-9):
-            raise ValueError(f"the rgb kernel exists only at scale {self.settings.rgb_bandwidth_scale}, got {scale}")
+            raise ValueError(f"the rgb kernel exists only at scale {self.settings.rgb_bandwidth_scale} with "
+                             f"kernels.set_kernel=rff (its frequencies are drawn for one bandwidth), got {scale}; "
+                             "set kernels.set_kernel=exact to select or learn the visual bandwidth")
 
     def add_rgb_scales(self, scales) -> None:
         """Compute the training visual kernel at every new scale, in one pass over the feature pairs."""
