@@ -57,6 +57,7 @@ from .colour_camera import degrade_rgb
 from .contact_sheet import write_comparison_sheet, write_contact_sheet
 from .objects import CATEGORY_SYMMETRY, make_instance
 from .occluders import occluder_candidates
+from .png import write_png
 from .scene import SceneRenderer
 from .turntable_settings import (HARD_OVERRIDES, RENDERER_VERSION, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
                                  hard_variant, variant_settings)
@@ -81,9 +82,9 @@ def _worker_init(supersample: int, shadows: bool) -> None:
 
 
 def _save_png(arr: np.ndarray, path: Path) -> None:
-    from PIL import Image
-
-    Image.fromarray(arr).save(path, format="PNG", compress_level=1)
+    # rgbdpose.data.png: the same decoded pixels as Pillow's compress_level=1 files, in a fraction
+    # of Pillow's time for these small crops (docs/benchmarks.md)
+    write_png(arr, path)
 
 
 def render_frames(settings: TurntableSettings, category: str, instance: int, video: int,

@@ -1,0 +1,63 @@
+"""The renderer's PNG writer: standard files whose decoded pixels are the arrays written."""
+
+import io
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from rgbdpose.data.layout import FrameRecord, load_frame
+from rgbdpose.data.png import encode_png, write_png
+
+
+def _arrays(seed=0):
+    g = np.random.default_rng(seed)
+    h, w = 37, 53  # odd sizes: rows of any length
+    return {"rgb": g.integers(0, 256, (h, w, 3), dtype=np.uint8),
+            "mask": (g.random((h, w)) > 0.5).astype(np.uint8) * 255,
+            "depth": g.integers(0, 65536, (h, w), dtype=np.uint16)}
+
+
+@pytest.mark.parametrize("kind", ["rgb", "mask", "depth"])
+@pytest.mark.parametrize("level", [0, 1, 9])
+def test_pillow_decodes_the_array_written(kind, level):
+    arr = _arrays()[kind]
+    im = Image.open(io.BytesIO(encode_png(arr, level)))
+    im.load()  # the decoder checks the CRCs and the zlib stream
+    assert im.format == "PNG" and im.size == (arr.shape[1], arr.shape[0])
+    got = np.asarray(im)
+    assert got.dtype == arr.dtype and np.array_equal(got, arr)
+    # the same pixels as Pillow's own file of the array
+    buf = io.BytesIO()
+    Image.fromarray(arr).save(buf, format="PNG", compress_level=1)
+    assert np.array_equal(np.asarray(Image.open(buf)), got)
+
+
+def test_the_dataset_reader_loads_a_frame_written_so_as_pillows(tmp_path):
+    """A frame in the dataset's layout (crop, depthcrop, maskcrop, loc) reads back identically
+    whichever writer made its PNGs."""
+    a = _arrays(1)
+    a["depth"] = (a["depth"] % 4000).astype(np.uint16)
+    frames = {}
+    for name, save in (("ours", lambda x, p: write_png(x, p)),
+                       ("pillow", lambda x, p: Image.fromarray(x).save(p, format="PNG", compress_level=1))):
+        d = tmp_path / name / "coffee_mug" / "coffee_mug_1"
+        d.mkdir(parents=True)
+        stem = d / "coffee_mug_1_2_1"
+        save(a["rgb"], f"{stem}_crop.png")
+        save(a["depth"], f"{stem}_depthcrop.png")
+        save(a["mask"], f"{stem}_maskcrop.png")
+        (d / "coffee_mug_1_2_1_loc.txt").write_text("100,200\n")
+        frames[name] = load_frame(FrameRecord("coffee_mug", "coffee_mug_1", 2, 1, 0.0, (100, 200), str(stem), True))
+    ours, theirs = frames["ours"], frames["pillow"]
+    assert ours.keys() == theirs.keys()
+    for k in ours:
+        x, y = ours[k], theirs[k]
+        assert np.array_equal(np.asarray(x), np.asarray(y)), k
+
+
+@pytest.mark.parametrize("bad", [np.zeros((4, 4), np.float32), np.zeros((4, 4, 4), np.uint8),
+                                 np.zeros((0, 4), np.uint8)])
+def test_other_images_are_refused(bad):
+    with pytest.raises(ValueError, match="expected"):
+        encode_png(bad)
