@@ -61,3 +61,44 @@ def test_the_dataset_reader_loads_a_frame_written_so_as_pillows(tmp_path):
 def test_other_images_are_refused(bad):
     with pytest.raises(ValueError, match="expected"):
         encode_png(bad)
+
+
+@pytest.mark.parametrize("kind", ["rgb", "mask", "depth"])
+def test_the_fast_reader_gives_the_array_written(kind, tmp_path):
+    from rgbdpose.data.png import read_plain_png
+
+    arr = _arrays(2)[kind]
+    write_png(arr, tmp_path / "a.png")
+    got = read_plain_png(tmp_path / "a.png")
+    assert got is not None and got.dtype == arr.dtype and np.array_equal(got, arr)
+
+
+def test_the_fast_reader_leaves_filtered_and_broken_files_to_pillow(tmp_path):
+    from rgbdpose.data.layout import DatasetError
+    from rgbdpose.data.png import read_plain_png
+
+    # a smooth gradient: Pillow's adaptive filters pick Sub/Up rows, which the fast path refuses
+    ramp = np.add.outer(np.arange(40), np.arange(50)).astype(np.uint8)
+    Image.fromarray(ramp).save(tmp_path / "pillow.png", format="PNG", compress_level=1)
+    assert read_plain_png(tmp_path / "pillow.png") is None
+    # one flipped byte in the zlib stream: the CRC check refuses it, and Pillow reports the file
+    good = encode_png(_arrays(3)["rgb"])
+    bad = bytearray(good)
+    bad[60] ^= 0xFF
+    d = tmp_path / "coffee_mug" / "coffee_mug_1"
+    d.mkdir(parents=True)
+    stem = d / "coffee_mug_1_2_1"
+    (tmp_path / "bad.png").write_bytes(bytes(bad))
+    assert read_plain_png(tmp_path / "bad.png") is None
+    Path = type(tmp_path)
+    Path(f"{stem}_crop.png").write_bytes(bytes(bad))
+    write_png(np.full((37, 53), 900, np.uint16), f"{stem}_depthcrop.png")
+    write_png(np.full((37, 53), 255, np.uint8), f"{stem}_maskcrop.png")
+    rec = FrameRecord("coffee_mug", "coffee_mug_1", 2, 1, 0.0, (1, 1), str(stem), True)
+    with pytest.raises(DatasetError, match="crop.png"):
+        load_frame(rec)
+    # a depth of another size than the crop: the fast path steps aside and the check names the file
+    Path(f"{stem}_crop.png").write_bytes(good)
+    write_png(np.full((30, 53), 900, np.uint16), f"{stem}_depthcrop.png")
+    with pytest.raises(DatasetError, match="depthcrop.png: depth size"):
+        load_frame(rec)

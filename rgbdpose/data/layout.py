@@ -151,6 +151,26 @@ def _decode_png(path: str):
         raise DatasetError(f"{path}: cannot decode PNG, the file is corrupt or truncated ({type(e).__name__}: {e})") from None
 
 
+def _load_plain_frame(crop: str, dcrop: str, mcrop: str | None) -> dict | None:
+    """The frame when its PNGs are the embedded renderer's plain ones (:mod:`rgbdpose.data.png`:
+    unfiltered rows, RGB, 16-bit and 8-bit grey) and their sizes agree; None for anything else,
+    which :func:`load_frame` then decodes with Pillow and checks as ever."""
+    from rgbdpose.data.png import read_plain_png
+
+    rgb = read_plain_png(crop)
+    if rgb is None or rgb.ndim != 3:
+        return None
+    depth = read_plain_png(dcrop)
+    if depth is None or depth.dtype != np.uint16 or depth.shape != rgb.shape[:2]:
+        return None
+    if mcrop is None:
+        return {"rgb": rgb, "depth": depth, "mask": depth > 0}
+    mask = read_plain_png(mcrop)
+    if mask is None or mask.ndim != 2 or mask.shape != depth.shape:
+        return None
+    return {"rgb": rgb, "depth": depth, "mask": mask > 0}
+
+
 def load_frame(rec: FrameRecord) -> dict:
     """Decode one frame's images and check them against each other.
 
@@ -162,6 +182,9 @@ def load_frame(rec: FrameRecord) -> dict:
             16-bit, or images of different sizes.
     """
     crop, dcrop, mcrop = rec.file("crop.png"), rec.file("depthcrop.png"), rec.file("maskcrop.png")
+    fast = _load_plain_frame(crop, dcrop, mcrop if rec.has_mask else None)
+    if fast is not None:
+        return fast
     im = _decode_png(crop)
     if im.mode not in ("RGB", "RGBA", "L", "P", "LA"):
         raise DatasetError(f"{crop}: expected an 8-bit RGB PNG, got mode {im.mode}")

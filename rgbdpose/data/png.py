@@ -1,5 +1,9 @@
 """A minimal PNG writer for the renderer's crops: 8-bit RGB, 8-bit grey and 16-bit grey.
 
+:func:`read_plain_png` is the reader's fast path for exactly such files (unfiltered rows, the
+three sample formats above): every chunk's CRC and the zlib stream are checked, and anything else,
+a real dataset's PNG included, is left to Pillow.
+
 The renderer writes three small PNGs a frame (colour, depth in millimetres, mask; about 90×60
 pixels). Pillow spends about 0.4 ms on each, most of it per-call overhead and adaptive row
 filtering rather than compression (measured 2026-12-24, docs/benchmarks.md); these images need
@@ -23,7 +27,7 @@ import zlib
 
 import numpy as np
 
-__all__ = ["encode_png", "write_png"]
+__all__ = ["encode_png", "read_plain_png", "write_png"]
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -68,3 +72,66 @@ def write_png(arr: np.ndarray, path: str | os.PathLike, level: int = 1) -> None:
     """Write ``arr`` as a PNG file at ``path`` (see :func:`encode_png`)."""
     with open(path, "wb") as f:
         f.write(encode_png(arr, level))
+
+
+_FORMATS = {(8, 2): (np.uint8, 3), (8, 0): (np.uint8, 1), (16, 0): (np.dtype(">u2"), 1)}
+
+
+def read_plain_png(path: str | os.PathLike) -> np.ndarray | None:
+    """The image of a PNG file as :func:`encode_png` writes it, or None for any other file.
+
+    "As written here": 8-bit RGB, 8-bit or 16-bit grey, no interlace, every row unfiltered.
+    None also for a missing chunk, a CRC or zlib error or a size mismatch, so the caller's general
+    decoder (Pillow) reads the file or reports what is wrong with it.
+
+    Returns:
+        ``(H, W, 3)`` uint8, ``(H, W)`` uint8 or ``(H, W)`` uint16 (native byte order), or None.
+    """
+    try:
+        with open(path, "rb") as f:
+            data = f.read()
+    except OSError:
+        return None
+    if not data.startswith(_SIGNATURE):
+        return None
+    pos, header, idat = len(_SIGNATURE), None, []
+    while pos + 12 <= len(data):
+        (n,) = struct.unpack_from(">I", data, pos)
+        kind, body = data[pos + 4 : pos + 8], data[pos + 8 : pos + 8 + n]
+        if len(body) != n or pos + 12 + n > len(data):
+            return None
+        (crc,) = struct.unpack_from(">I", data, pos + 8 + n)
+        if zlib.crc32(kind + body) & 0xFFFFFFFF != crc:
+            return None
+        pos += 12 + n
+        if kind == b"IHDR":
+            if n != 13:
+                return None
+            header = struct.unpack(">IIBBBBB", body)
+        elif kind == b"IDAT":
+            idat.append(body)
+        elif kind == b"IEND":
+            break
+        elif not kind[:1].islower():  # an unknown critical chunk (PLTE, ...): not ours
+            return None
+    else:
+        return None  # no IEND
+    if header is None or not idat:
+        return None
+    w, h, depth, colour, compression, filtering, interlace = header
+    fmt = _FORMATS.get((depth, colour))
+    if fmt is None or compression or filtering or interlace or w == 0 or h == 0:
+        return None
+    dtype, channels = fmt
+    stride = w * channels * np.dtype(dtype).itemsize
+    try:
+        raw = zlib.decompress(b"".join(idat))
+    except zlib.error:
+        return None
+    if len(raw) != h * (stride + 1):
+        return None
+    rows = np.frombuffer(raw, dtype=np.uint8).reshape(h, stride + 1)
+    if rows[:, 0].any():  # a filtered row: Pillow's (or any other writer's) file
+        return None
+    img = np.ascontiguousarray(rows[:, 1:]).view(dtype).reshape((h, w, 3) if channels == 3 else (h, w))
+    return img.astype(np.uint16) if depth == 16 else img
