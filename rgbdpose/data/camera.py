@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -37,18 +38,24 @@ class Camera:
     near: float = 0.1
     far: float = 4.0
 
-    @property
+    # R and t are computed once per camera (a frame projects through them several times) and
+    # handed out read-only, since every caller shares the one array.
+    @cached_property
     def R(self) -> np.ndarray:
         fwd = np.subtract(self.target, self.eye).astype(np.float64)
         fwd /= np.linalg.norm(fwd)
         right = np.cross(fwd, self.up)
         right /= np.linalg.norm(right)
         down = np.cross(fwd, right)
-        return np.stack([right, down, fwd])
+        r = np.stack([right, down, fwd])
+        r.setflags(write=False)
+        return r
 
-    @property
+    @cached_property
     def t(self) -> np.ndarray:
-        return -self.R @ np.asarray(self.eye, dtype=np.float64)
+        t = -self.R @ np.asarray(self.eye, dtype=np.float64)
+        t.setflags(write=False)
+        return t
 
     def project(self, pts: np.ndarray) -> np.ndarray:
         """(N, 3) world points -> (N, 2) 1-based full-frame pixel coordinates (u, v)."""
