@@ -106,3 +106,23 @@ def test_flat_shading_shows_one_colour_where_lit_shading_shows_the_shape(tmp_pat
     # flat: one colour plus the 8-bit noise (std 2) alone; lit: shading varies over the surface
     assert (sd_flat < 2.0 * TINY.rgb_noise + 0.5).all(), sd_flat
     assert (sd_lit > 3.0 * sd_flat).all(), (sd_lit, sd_flat)
+
+
+def test_the_render_command_renders_what_a_run_reads(tmp_path, capsys):
+    """python -m rgbdpose.data.turntable renders the set train.py would read (dataset version 2
+    by default; version 1 with --supersample 2 --window box), under the same cache key."""
+    import json
+
+    from rgbdpose.data.turntable import main
+
+    args = ["--views", "2", "--instances", "1", "--categories", "ball", "--no-progress", "--workers", "1"]
+    assert main(["--out", str(tmp_path / "v2"), *args]) == 0
+    want = EmbeddedSetSettings(instances_per_category=1, views_per_video=2, categories=("ball",)).render_settings()
+    (root,) = (tmp_path / "v2").glob("turntable-*/rgbd-dataset")
+    assert root.parent.name == f"turntable-{want.key()}"
+    assert TurntableSettings.from_dict(json.loads((root / "settings.json").read_text())["settings"]) == want
+    assert want.supersample == 1 and want.render_window == "crop"
+    assert main(["--out", str(tmp_path / "v1"), *args, "--supersample", "2", "--window", "box"]) == 0
+    v1 = EmbeddedSetSettings(instances_per_category=1, views_per_video=2, categories=("ball",), supersample=2,
+                             render_window="box").render_settings()
+    assert (tmp_path / "v1" / f"turntable-{v1.key()}" / "rgbd-dataset" / "settings.json").is_file()

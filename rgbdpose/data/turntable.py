@@ -59,7 +59,7 @@ from .objects import CATEGORY_SYMMETRY, make_instance
 from .occluders import occluder_candidates
 from .png import write_png
 from .scene import SceneRenderer
-from .turntable_settings import (HARD_OVERRIDES, RENDERER_VERSION, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
+from .turntable_settings import (HARD_OVERRIDES, RENDER_WINDOWS, RENDERER_VERSION, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
                                  hard_variant, variant_settings)
 
 # The settings and the contact sheets are re-exported, so this module is the set's one entry point.
@@ -269,12 +269,23 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variant", default="default", choices=TURNTABLE_VARIANTS,
                     help="hard: textureless objects, 160x120 frames, stronger colour drift and noise, noisier depth; "
                          "shape-only / texture-only / shape-texture: the controlled variants (docs/data.md)")
+    ap.add_argument("--supersample", type=int, default=None,
+                    help="colour sub-samples a pixel per axis (default: as train.py, dataset version 2: 1, "
+                         "the hard variant 4; version 1: 2)")
+    ap.add_argument("--window", default="crop", choices=RENDER_WINDOWS,
+                    help="render window (default crop, as train.py; version 1: box)")
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--no-progress", action="store_true")
     a = ap.parse_args(argv)
-    st = dataclasses.replace(d, views_per_video=a.views, seed=a.seed, instances_per_category=a.instances,
-                             categories=tuple(a.categories), rgb_degradation=a.rgb_degradation)
-    st = variant_settings(st, a.variant, tuple(a.categories) if a.categories != list(d.categories) else None)
+    from .settings import EmbeddedSetSettings  # the run's choice of set, so this renders what train.py reads
+
+    cats = tuple(a.categories) if a.categories != list(d.categories) else None
+    try:
+        st = EmbeddedSetSettings(instances_per_category=a.instances, views_per_video=a.views, seed=a.seed,
+                                 categories=cats, rgb_degradation=a.rgb_degradation, variant=a.variant,
+                                 render_window=a.window, supersample=a.supersample).render_settings()
+    except ValueError as e:
+        ap.error(str(e))
     if a.hole_rate is not None:
         st = dataclasses.replace(st, hole_rate=a.hole_rate)
     t0 = time.perf_counter()
