@@ -129,6 +129,11 @@ def _validate(cfg: DictConfig) -> None:
         from rgbdpose.embedding.knn import FAISS_MISSING
 
         raise ConfigError(FAISS_MISSING)
+    if "mkl-ard" in list(cfg.methods) and cfg.kernels.set_kernel != "exact":
+        # found here, not after the features and embeddings are made (the search says it again)
+        raise ConfigError("methods: mkl-ard learns a bandwidth per embedding dimension of the exact set kernel; "
+                          f"kernels.set_kernel is {cfg.kernels.set_kernel!r} (the default rff kernel has one "
+                          "bandwidth): add kernels.set_kernel=exact")
 
 
 def _did_you_mean(full_key: str | None) -> str:

@@ -189,3 +189,10 @@ def test_renamed_keys_load_from_files_and_saved_states_and_are_named_on_the_comm
              "regressor": ridge.to_state()}
     back = PoseRegressor.from_state(state)
     assert back.settings.tuning == "grid" and back.settings.widen_at_edges is False
+
+
+def test_mkl_ard_with_the_rff_kernel_is_refused_before_the_run():
+    with pytest.raises(ConfigError, match="mkl-ard .* add kernels.set_kernel=exact"):
+        load_config(None, ["methods=[gsgb,mkl-ard]"])
+    cfg = load_config(None, ["methods=[gsgb,mkl-ard]", "kernels.set_kernel=exact"])
+    assert cfg.kernels.set_kernel == "exact"
