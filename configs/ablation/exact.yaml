@@ -7,7 +7,8 @@
 # - the exact mean-map set kernel, its bandwidth selected on kernels.scale_grid (the default: the
 #   random-Fourier mean map at the fixed bandwidth).
 # Its renders are the cached sets of protocols v1-v8 (docs/protocol.md); about twice the default's
-# time for a fresh render.
+# time for a fresh render. An explicit supersample applies to every variant: for the hard variant's
+# version 1 add data.turntable.supersample=4 (its own), as panel v1-v8's hard runs had.
 data:
   turntable:
     supersample: 2
