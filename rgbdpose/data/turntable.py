@@ -60,7 +60,7 @@ from .occluders import occluder_candidates
 from .png import write_png
 from .scene import SceneRenderer
 from .turntable_settings import (HARD_OVERRIDES, RENDER_WINDOWS, RENDERER_VERSION, RGB_DEGRADATIONS, TURNTABLE_VARIANTS, TurntableSettings,
-                                 hard_variant, variant_settings)
+                                 hard_variant)
 
 # The settings and the contact sheets are re-exported, so this module is the set's one entry point.
 __all__ = ["TurntableSettings", "RENDERER_VERSION", "RGB_DEGRADATIONS", "TURNTABLE_VARIANTS", "hard_variant",
