@@ -273,8 +273,9 @@ def test_same_seed_same_metrics_and_resume(first_run, cache_dir, tmp_path):
     out = tmp_path / "b"
     lines = []
     run_training(_cfg(cache_dir, out), echo=lines.append)
-    # the first run's kernel stages (and their folds) came from the kernel cache, to the bit
-    assert any("and 2 groups' kernels" in x for x in lines), lines
+    # the default rff visual kernel is remade from the cached embeddings' mean maps (no kernel
+    # cache entry), and gives the first run's results to the bit
+    assert any("and 0 groups' kernels" in x for x in lines), lines
     a, wa = _methods(first_run / "metrics.json")
     b, wb = _methods(out / "metrics.json")
     assert a == b and wa == wb

@@ -36,8 +36,9 @@ def test_config_pipeline_table_and_figures_read_the_registry():
     from rgbdpose.report import canvas, table
 
     assert list(load_config(None).methods) == [m.name for m in REGISTRY if m.default]
-    for m in REGISTRY:
-        assert list(load_config(None, [f"methods=[{m.name}]"]).methods) == [m.name]
+    for m in REGISTRY:  # mkl-ard reads the exact set kernel (a config error with the default rff)
+        extra = ["kernels.set_kernel=exact"] if m.name == "mkl-ard" else []
+        assert list(load_config(None, [f"methods=[{m.name}]", *extra]).methods) == [m.name]
     with pytest.raises(ConfigError, match="unknown method 'mkl-x'.*mkl-ca"):
         load_config(None, ["methods=[mkl-x]"])
     assert table.ordered_methods(["NN-pose", "MKL-M", "dHOG", "CNN-RGBD"]) == ["dHOG", "MKL-M", "NN-pose", "CNN-RGBD"]
