@@ -8,9 +8,9 @@ The renderer writes three small PNGs a frame (colour, depth in millimetres, mask
 pixels). Pillow spends about 0.4 ms on each, most of it per-call overhead and adaptive row
 filtering rather than compression (measured 2026-12-24, docs/benchmarks.md); these images need
 neither, and one ``zlib.compress`` of the unfiltered rows does the same job in a fraction of the
-time. Pillow still reads every PNG (``rgbdpose.data.layout``): the files are standard PNGs
-whose decoded pixels are the arrays given (tested against Pillow's decoder), though their bytes
-differ from Pillow's.
+time. The files are standard PNGs whose decoded pixels are the arrays given (tested against
+Pillow's decoder), though their bytes differ from Pillow's; ``rgbdpose.data.layout`` reads them
+with :func:`read_plain_png` and every other PNG with Pillow.
 
 Format: the PNG specification (W3C Recommendation, "Portable Network Graphics (PNG)
 Specification", 2nd ed., 2003): the signature, an IHDR chunk (width, height, bit depth, colour
