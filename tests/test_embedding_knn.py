@@ -264,3 +264,70 @@ def test_search_distances_are_cdists_before_its_root(rows):
     ref = np.argsort(cdist(q.double().numpy(), db.double().numpy(), "sqeuclidean"), axis=1, kind="stable")[:, :7]
     _, ind = knn_search(q, db, 7)
     assert (ind.numpy() == ref).mean() > 0.999
+
+
+@pytest.mark.parametrize("n", [1024, 1500, 4099, 13_500])
+@pytest.mark.parametrize("k", [1, 10, 40])
+def test_smallest_k_equals_topk_on_distinct_values(n, k):
+    """The segmented selection returns torch.topk's values and, with no ties, its indices."""
+    from rgbdpose.embedding.knn import smallest_k
+
+    g = torch.Generator().manual_seed(n + k)
+    d = torch.rand(37, n, generator=g) ** 3  # skewed, as squared distances are
+    d[:5, : n // 3] = float("inf")  # an excluded group, as the search's own-image columns
+    v, i = smallest_k(d, k)
+    rv, ri = torch.topk(d, k, dim=1, largest=False)
+    assert torch.equal(v, rv)
+    assert torch.equal(i, ri)
+
+
+def test_smallest_k_picks_topks_entries_under_ties_and_on_column_views():
+    """Under heavy ties the values and the entries, in their order, are topk's (a row with a tie
+    is topk's own choice), and so where one row ties and the next does not; a column slice of a
+    wider block (the per-block search) gives what its copy gives."""
+    from rgbdpose.embedding.knn import smallest_k
+
+    g = torch.Generator().manual_seed(3)
+    d = torch.randint(0, 40, (64, 5003), generator=g).float()  # heavy ties at every value
+    d[::2] = torch.rand(32, 5003, generator=g)  # and rows without ties between them
+    d[::4, 9] = d[::4, 4000] = -1.0  # some tied inside the k smallest, not at their boundary
+    v, i = smallest_k(d, 12)
+    rv, ri = torch.topk(d, 12, dim=1, largest=False)
+    assert torch.equal(v, rv)
+    assert torch.equal(i, ri)
+    wide = torch.rand(50, 9000, generator=g)
+    view = wide[:, 2500:7600]
+    assert not view.is_contiguous()
+    for a, b in zip(smallest_k(view, 10), smallest_k(view.contiguous(), 10)):
+        assert torch.equal(a, b)
+
+
+@pytest.mark.parametrize("ties", [False, True])
+def test_knn_search_segmented_selection_gives_the_plain_topk_bits(ties):
+    """On a graph above the plain-topk width, the search, its block lists and the merge of the
+    blocks into the full list give the bits of torch.topk on the whole distance block followed by
+    the exact re-sort (the search before the segmented selection), also where many search
+    distances tie exactly (small integer features)."""
+    import rgbdpose.embedding.knn as knn_mod
+
+    x, groups = clustered(m=6000, seed=11, group_size=30)  # blocks of about 1 800 columns: segmented
+    if ties:
+        x = x.round()
+    blocks = (groups % 3).long()  # three interleaved blocks: index_select columns
+    blocks[groups < 40] = 3  # and a contiguous one
+    (d, i), bn = knn_search(x, x, 9, groups, groups, database_blocks=blocks, chunk_elements=1 << 26)  # one chunk
+    xs = x.float()
+    d2 = knn_mod._search_sq_dist(xs, knn_mod._augmented(xs, database_side=True))
+    d2[groups[:, None] == groups[None, :]] = float("inf")
+    ref = knn_mod._exact_sorted(x, x, torch.topk(d2, 9, dim=1, largest=False).indices)
+    assert torch.equal(d, ref[0]) and torch.equal(i, ref[1])
+    for label in bn.index:
+        cols = torch.nonzero(blocks == label).flatten()
+        dist, j = torch.topk(d2[:, cols], 9, dim=1, largest=False)
+        bv, bi, order = knn_mod._exact_sorted(x, x, cols[j], return_order=True)
+        assert torch.equal(bn.sq_dist[label], bv) and torch.equal(bn.index[label], bi)
+        assert torch.equal(bn.search_dist[label], dist.gather(1, order))
+    ref_d2, ref_idx = reference_knn(x, groups, 9)
+    np.testing.assert_allclose(d.numpy(), ref_d2, rtol=1e-10, atol=1e-12)
+    if not ties:
+        assert knn_recall(i, torch.from_numpy(ref_idx)) == 1.0

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
-__all__ = ["BlockNeighbours", "FAISS_MISSING", "approximate_knn", "knn_recall", "knn_search", "require_faiss"]
+__all__ = ["BlockNeighbours", "FAISS_MISSING", "approximate_knn", "knn_recall", "knn_search", "require_faiss", "smallest_k"]
 
 
 def knn_search(
@@ -73,24 +73,99 @@ def knn_search(
         d2 = _search_sq_dist(qsearch[s : s + chunk], daug)
         if query_groups is not None and database_groups is not None:
             d2 = _exclude_own_group(d2, query_groups[s : s + chunk], database_groups, spans)
-        _, ind = torch.topk(d2, n_neighbors, dim=1, largest=False)
-        val, ind = _exact_sorted(queries[s : s + chunk], database, ind)
-        out_d.append(val)
-        out_i.append(ind)
-        if database_blocks is not None:
+        if database_blocks is None:
+            _, ind = smallest_k(d2, n_neighbors)
+        else:
+            cand_d, cand_i = [], []
             for b, cols in blocks:
                 part = d2[:, cols] if isinstance(cols, slice) else d2.index_select(1, cols)
-                dist, j = torch.topk(part, min(n_neighbors, part.shape[1]), dim=1, largest=False)
+                kb = min(n_neighbors, part.shape[1])
+                # each block's k + 1 smallest: its own k, and the candidates of the full row's k + 1
+                dist, j = _smallest_values(part, kb + 1)
+                cand_d.append(dist)
+                cand_i.append(j + cols.start if isinstance(cols, slice) else cols[j])
+                dist, j = _settle(part, dist, j, kb) if dist.shape[1] > kb else (dist, j)
                 ids = j + cols.start if isinstance(cols, slice) else cols[j]
                 bv, bi, order = _exact_sorted(queries[s : s + chunk], database, ids, return_order=True)
                 per_block[b][0].append(bv)
                 per_block[b][1].append(bi)
                 per_block[b][2].append(dist.gather(1, order))
                 per_block[b][3].append(torch.isfinite(dist).all(1) & (dist.shape[1] == n_neighbors))
+            # the blocks cover every row, so the k + 1 nearest of all are among the blocks' k + 1
+            cand_d = torch.cat(cand_d, 1)
+            if cand_d.shape[1] > n_neighbors:
+                top, pick = torch.topk(cand_d, n_neighbors + 1, dim=1, largest=False)
+                _, ind = _settle(d2, top, torch.cat(cand_i, 1).gather(1, pick), n_neighbors)
+            else:
+                _, ind = torch.topk(d2, n_neighbors, dim=1, largest=False)
+        val, ind = _exact_sorted(queries[s : s + chunk], database, ind)
+        out_d.append(val)
+        out_i.append(ind)
     found = (torch.cat(out_d), torch.cat(out_i))
     if database_blocks is None:
         return found
     return found, BlockNeighbours(database_blocks, *({b: torch.cat(v[f]) for b, v in per_block.items()} for f in range(4)))
+
+
+#: :func:`smallest_k`'s segments: this many columns a segment, and plain ``torch.topk`` on rows
+#: narrower than :data:`_TOPK_PLAIN_BELOW` (measured on 310 x 13 500 float32 rows, one thread:
+#: about 4 ms against topk's 13; docs/benchmarks.md).
+_TOPK_SEGMENT = 8
+_TOPK_PLAIN_BELOW = 1024
+
+
+def smallest_k(d: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """``torch.topk(d, k, dim=1, largest=False)`` of ``d (R, N)``, selected in a fraction of its time.
+
+    The same values, and the same entries in the same order: a row with two equal values among its
+    ``k + 1`` smallest (torch.topk's choice and order among tied entries are its own, not a rule)
+    is handed to torch.topk itself; every other row has one set of ``k`` smallest entries with
+    distinct values, found by :func:`_smallest_values`, in one ascending order.
+    """
+    r, n = d.shape
+    if n <= k:
+        return torch.topk(d, k, dim=1, largest=False)
+    return _settle(d, *_smallest_values(d, k + 1), k)
+
+
+def _settle(d: Tensor, val: Tensor, ind: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """The ``k`` smallest of each row from its ``k + 1`` smallest ``(val, ind)``, ascending; rows
+    with a tie among them are selected by torch.topk on the row (see :func:`smallest_k`)."""
+    tie = (val[:, 1:] == val[:, :-1]).any(1)
+    val, ind = val[:, :k], ind[:, :k]
+    if bool(tie.any()):
+        rows = tie.nonzero().flatten()
+        tv, ti = torch.topk(d.index_select(0, rows), k, dim=1, largest=False)
+        val, ind = val.index_put((rows,), tv), ind.index_put((rows,), ti)
+    return val, ind
+
+
+def _smallest_values(d: Tensor, k: int) -> tuple[Tensor, Tensor]:
+    """The ``k`` smallest values of each row of ``d (R, N)``, ascending, and entries that hold them
+    (any of several tied ones).
+
+    torch.topk selects row by row at a few nanoseconds an entry. Here the columns are dealt into
+    ``N // s`` strided segments (column ``c`` into segment ``c mod (N // s)``, so the segments'
+    minima are ``s - 1`` elementwise minimums of contiguous rows); the ``k`` smallest minima are
+    found the same way, recursively; and the values are selected among the ``k`` segments they
+    name, plus the ``N mod s`` columns left over. The values are exact: were fewer than ``k``
+    candidates at or below the row's ``k``-th smallest value ``v``, some entry at or below ``v``
+    would lie in a segment not chosen, and each of the ``k`` chosen segments would have its
+    minimum at or below that entry: ``k`` candidates at or below ``v``.
+    """
+    r, n = d.shape
+    nseg = n // _TOPK_SEGMENT
+    if n < _TOPK_PLAIN_BELOW or 2 * k * _TOPK_SEGMENT >= n:
+        return torch.topk(d, min(k, n), dim=1, largest=False)
+    main = nseg * _TOPK_SEGMENT
+    minima = d[:, :main].reshape(r, _TOPK_SEGMENT, nseg).amin(1)
+    _, seg = _smallest_values(minima, k)
+    step = torch.arange(_TOPK_SEGMENT, device=d.device) * nseg
+    cols = (seg[:, :, None] + step).reshape(r, k * _TOPK_SEGMENT)
+    if main < n:
+        cols = torch.cat([cols, torch.arange(main, n, device=d.device).expand(r, n - main)], 1)
+    val, j = torch.topk(d.gather(1, cols), k, dim=1, largest=False)
+    return val, cols.gather(1, j)
 
 
 def _augmented(x: Tensor, database_side: bool) -> Tensor:
