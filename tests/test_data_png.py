@@ -63,12 +63,13 @@ def test_other_images_are_refused(bad):
         encode_png(bad)
 
 
+@pytest.mark.parametrize("level", [0, 1])
 @pytest.mark.parametrize("kind", ["rgb", "mask", "depth"])
-def test_the_fast_reader_gives_the_array_written(kind, tmp_path):
+def test_the_fast_reader_gives_the_array_written(kind, level, tmp_path):
     from rgbdpose.data.png import read_plain_png
 
     arr = _arrays(2)[kind]
-    write_png(arr, tmp_path / "a.png")
+    write_png(arr, tmp_path / "a.png", level)
     got = read_plain_png(tmp_path / "a.png")
     assert got is not None and got.dtype == arr.dtype and np.array_equal(got, arr)
 

@@ -81,10 +81,18 @@ def _worker_init(supersample: int, shadows: bool) -> None:
     _RENDERER = SceneRenderer(supersample=supersample, shadows=shadows)
 
 
-def _save_png(arr: np.ndarray, path: Path) -> None:
+#: zlib level of each file of a frame. The colour crop is stored (level 0): its sensor noise leaves
+#: deflate little to find (a coffee mug's video: 24.0 kB raw a crop, 17.4 kB at level 1), and storing it saves
+#: about 0.5 ms a frame writing and 0.15 ms reading it (docs/benchmarks.md), for 6.7 kB more a
+#: frame on disk. Depth (5.1 kB of 16.0 at level 1) and mask (0.4 of 8.0) keep level 1. The
+#: decoded pixels are the same at any level.
+_PNG_LEVEL = {"crop": 0, "depthcrop": 1, "maskcrop": 1}
+
+
+def _save_png(arr: np.ndarray, path: Path, level: int = 1) -> None:
     # rgbdpose.data.png: the same decoded pixels as Pillow's compress_level=1 files, in a fraction
     # of Pillow's time for these small crops (docs/benchmarks.md)
-    write_png(arr, path)
+    write_png(arr, path, level)
 
 
 def render_frames(settings: TurntableSettings, category: str, instance: int, video: int,
@@ -157,9 +165,8 @@ def _render_task(args) -> tuple[int, dict[str, float]]:
         stem = out / f"{name}_{video}_{frame}"
         if res["coverage"] > 0:
             hidden[stem.name] = round(res["coverage"], 4)
-        _save_png(res["rgb"], Path(f"{stem}_crop.png"))
-        _save_png(res["depth"], Path(f"{stem}_depthcrop.png"))
-        _save_png(res["mask"], Path(f"{stem}_maskcrop.png"))
+        for kind, key in (("crop", "rgb"), ("depthcrop", "depth"), ("maskcrop", "mask")):
+            _save_png(res[key], Path(f"{stem}_{kind}.png"), _PNG_LEVEL[kind])
         Path(f"{stem}_loc.txt").write_text(f"{res['loc'][0]},{res['loc'][1]}\n")
         Path(f"{stem}_pose.txt").write_text(f"{pose:.4f}\n")
     return len(st.poses(category, instance, video)), hidden
