@@ -136,3 +136,6 @@ def test_median_is_torch_quantile_to_the_bit_and_numpy_median(n):
         x = torch.rand(n, generator=g, dtype=dt)
         assert float(even_median(x)) == float(torch.quantile(x, 0.5))
         assert float(even_median(x)) == pytest.approx(float(np.median(x.numpy())), rel=1e-6)
+        for top in (2, 3, 7):  # ties at and around the middle: the two middle values equal or not
+            t = torch.randint(0, top, (n,), generator=g).to(dt) / 4
+            assert float(even_median(t)) == float(torch.quantile(t, 0.5)) == float(np.median(t.numpy()))

@@ -330,14 +330,21 @@ def median_heuristic(z: Tensor, valid: Tensor | None = None, max_samples: int = 
 def even_median(x: Tensor) -> Tensor:
     """The usual median (numpy.median's convention: the mean of the two middle values of an even
     count), not torch.median's lower middle value. ``torch.quantile(x, 0.5)``'s value, to the bit
-    (its linear interpolation is ``lerp(lower, upper, 0.5)``), by two selections instead of a sort:
-    2M pair distances, 0.07 s against 0.32 s (the median heuristic ran 66 times a default run)."""
+    (its linear interpolation is ``lerp(lower, upper, 0.5)``), by one selection instead of a sort:
+    the upper middle value by ``kthvalue``, the lower from it in one pass (below the ``(m+1)``-th
+    smallest lie at most ``m`` values; with exactly ``m`` the ``m``-th is their largest, with fewer
+    it equals the ``(m+1)``-th). 2M pair distances: 0.07 s with two selections against 0.32 s
+    sorted, and half of that again with one (the median heuristic runs 66 times a default run)."""
     n = x.numel()
     m = n // 2
+    x = x.reshape(-1)
     upper = torch.kthvalue(x, m + 1).values
     if n % 2:
         return upper
-    return torch.lerp(torch.kthvalue(x, m).values, upper, 0.5)
+    below = x < upper
+    lower = torch.where(below, x, torch.full((), -math.inf, dtype=x.dtype, device=x.device)).amax()
+    lower = torch.where(below.sum() == m, lower, upper)
+    return torch.lerp(lower, upper, 0.5)
 
 
 def normalize_kernel(k: Tensor, diag_a: Tensor, diag_b: Tensor, eps: float | None = None) -> Tensor:
