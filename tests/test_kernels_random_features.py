@@ -1,5 +1,7 @@
 """Random Fourier features against the exact RBF and mean-map set kernels."""
 
+import math
+
 import pytest
 import torch
 
@@ -65,3 +67,24 @@ def test_cuda_rff_mean_map_matches_cpu():
     v = torch.rand(10, 7, generator=g) > 0.3
     w = orthogonal_frequencies(4, 256, sigma=1.0, seed=0)
     torch.testing.assert_close(rff_mean_map(y.cuda(), v.cuda(), w.cuda()).cpu(), rff_mean_map(y, v, w))
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_rff_map_without_autograd_is_the_concatenation_to_the_bit(dtype):
+    """The in-place path (no autograd) gives the bits of [cos(Wx), sin(Wx)] / sqrt(D'), the form
+    autograd takes, and that form still has its gradient."""
+    g = torch.Generator().manual_seed(4)
+    x = torch.randn(3, 7, 12, generator=g, dtype=dtype)
+    w = orthogonal_frequencies(12, 40, 1.3, seed=2, dtype=dtype)
+    proj = x @ w.T
+    ref = torch.cat([torch.cos(proj), torch.sin(proj)], dim=-1) * (1.0 / math.sqrt(40))
+    with torch.no_grad():
+        assert torch.equal(rff_map(x, w), ref)
+    assert torch.equal(rff_map(x, w), ref)  # grad mode on, no input needs it
+    xg = x.clone().requires_grad_(True)
+    out = rff_map(xg, w)
+    assert out.requires_grad and torch.equal(out.detach(), ref)
+    (grad,) = torch.autograd.grad(out[..., 5].sum() + out[..., 45].sum(), xg)
+    # d/dx [cos(w5 x) + sin(w5 x)] / sqrt(D') for frequency row 5 (columns 5 and 45)
+    p5 = proj[..., 5:6]
+    torch.testing.assert_close(grad, (torch.cos(p5) - torch.sin(p5)) * w[5] / math.sqrt(40))
