@@ -2,6 +2,8 @@
 multi-axis mean and sum (the implementation they replaced, 2026-12-24), to the bit, on random blocks
 and on the raw buffers of rendered frames."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -42,12 +44,15 @@ def _reference(rgba, zbuf, seg, h, w, ss, object_ids, near, far):
     return rgb, np.where(cnt > 0, cnt / np.where(s_inv > 0, s_inv, 1.0), 0.0), mask
 
 
-@pytest.mark.parametrize("variant,categories", [("default", ("coffee_mug", "duck", "food_box")), ("hard", ("ball",))])
+@pytest.mark.parametrize("variant,categories", [("default", ("coffee_mug", "duck", "food_box")), ("hard", ("ball",)),
+                                              ("one-sample", ("coffee_mug", "stapler", "water_bottle"))])
 def test_rendered_frames_resolve_as_before(monkeypatch, variant, categories):
     pytest.importorskip("pybullet")
     st = TurntableSettings(seed=3, views_per_video=4)
     if variant == "hard":  # 160x120 frames, 4x4 sub-samples
         st = hard_variant(st)
+    if variant == "one-sample":  # the default set (dataset version 2): its own path
+        st = dataclasses.replace(st, supersample=1, render_window="crop")
     seen = []
     real = scene.resolve_samples
 
@@ -69,4 +74,15 @@ def test_rendered_frames_resolve_as_before(monkeypatch, variant, categories):
     for args, (rgb, z, mask) in seen:
         ref = _reference(*args)
         assert np.array_equal(rgb, ref[0]) and np.array_equal(z, ref[1]) and np.array_equal(mask, ref[2])
+        assert rgb.tobytes() == ref[0].tobytes() and z.tobytes() == ref[1].tobytes()  # signed zeros too
         assert mask.any()
+
+
+@pytest.mark.parametrize("ids", [[], [3], [5, 2, 9], [0, 1, 2, 3, 4, 5, 6]])
+def test_body_lookup_is_isin(ids):
+    """The mask's table lookup against np.isin, background (-1's low 24 bits) and ids above the
+    largest included."""
+    rng = np.random.default_rng(len(ids))
+    seg = rng.integers(-1, 14, (40, 33)).astype(np.int32)
+    body = seg & ((1 << 24) - 1)
+    assert np.array_equal(scene._on_bodies(body, ids), np.isin(body, ids))

@@ -77,6 +77,17 @@ def block_sum(b: np.ndarray) -> np.ndarray:
     return total
 
 
+def _on_bodies(body: np.ndarray, ids: Sequence[int]) -> np.ndarray:
+    """``np.isin(body, ids)`` for the segmentation's body ids (small non-negative ints, -1's low 24
+    bits for the background), by one table lookup instead of a comparison per id."""
+    ids = [int(i) for i in ids]
+    if not ids or min(ids) < 0:
+        return np.isin(body, ids)
+    table = np.zeros(max(ids) + 2, dtype=bool)  # the last entry: every id above the largest
+    table[ids] = True
+    return table[np.minimum(body, max(ids) + 1)]
+
+
 def resolve_samples(rgba, zbuf, seg, h: int, w: int, ss: int, object_ids: Sequence[int], near: float, far: float):
     """One output pixel from each ``ss × ss`` block of TinyRenderer's sub-samples.
 
@@ -91,13 +102,21 @@ def resolve_samples(rgba, zbuf, seg, h: int, w: int, ss: int, object_ids: Sequen
         the camera axis (0 where nothing was drawn), obj bool (h, w) object mask (at least half of
         the sub-samples on the object).
     """
-    rgb3 = np.asarray(rgba).reshape(h * ss, w * ss, 4)[..., :3].astype(np.float64) / 255.0
+    # the division casts the 8-bit samples to float64 as astype would, in one pass instead of two
+    rgb3 = np.divide(np.asarray(rgba).reshape(h * ss, w * ss, 4)[..., :3], 255.0, dtype=np.float64)
     zbuf = np.asarray(zbuf, dtype=np.float64).reshape(h * ss, w * ss)
     seg = np.asarray(seg).reshape(h * ss, w * ss)
     z = linearize_depth_buffer(zbuf, near, far)
     drawn = zbuf < 1.0 - 1e-7
-    obj = np.isin(seg & ((1 << 24) - 1), list(object_ids)) if len(object_ids) else np.zeros(seg.shape, bool)
+    obj = _on_bodies(seg & ((1 << 24) - 1), object_ids)
     obj &= drawn
+    if ss == 1:
+        # One sample a pixel (the default set): what the block reduction below computes, without
+        # its copies. The mean of one sample is the sample (x / 1), the mask is the object's, and
+        # every drawn pixel's samples are its own one: z = 1 / (1 / z), as the count over the sum
+        # of inverses gives it (tests/test_data_scene_blocks.py checks the bits on rendered frames).
+        inv = np.where(drawn, 1.0 / z, 0.0)
+        return rgb3, np.where(drawn, 1.0 / np.where(inv > 0, inv, 1.0), 0.0), obj
 
     def blocks(a):
         return a.reshape(h, ss, w, ss, *a.shape[2:])
