@@ -14,8 +14,8 @@ times, in one process on random data of those shapes:
   lists into the full one, so the reference is not the search as it was before the change (which
   also ran torch.topk over the whole row); the panel benchmark times that end to end.
 
-Each line is the median of ``--repeats`` calls; the ratio is the reference's time over the new
-one's. Equality of the results is checked and printed.
+Each line is the median of ``--repeats`` calls of each, taken in turn; the ratio is the
+reference's time over the new one's. Equality of the results is checked and printed.
 
 Usage::
 
@@ -40,14 +40,19 @@ import rgbdpose.embedding.knn as knn  # noqa: E402
 from rgbdpose.atomic import write_json  # noqa: E402
 
 
-def _median_time(fn, repeats: int):
-    out = fn()
-    times = []
+def _paired(reference, new, repeats: int):
+    """Median seconds of ``reference()`` and of ``new()``, called in turn (ABAB: a drift of the
+    machine's speed falls on both), and their last results."""
+    a, b = reference(), new()  # warm-up
+    ta, tb = [], []
     for _ in range(repeats):
         t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return statistics.median(times), out
+        a = reference()
+        ta.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        b = new()
+        tb.append(time.perf_counter() - t)
+    return statistics.median(ta), statistics.median(tb), a, b
 
 
 def _search(x, q, groups, blocks, k):
@@ -82,19 +87,22 @@ def main(argv: list[str] | None = None) -> int:
     d2 = knn._search_sq_dist(x[:rows], knn._augmented(x, database_side=True))
     results = []
     for name, block in (("full row", d2), ("one block", d2[:, : m // 2])):
-        t_ref, ref = _median_time(lambda b=block: torch.topk(b, k, dim=1, largest=False), a.repeats)
-        t_new, new = _median_time(lambda b=block: knn.smallest_k(b, k), a.repeats)
+        t_ref, t_new, ref, got = _paired(lambda b=block: torch.topk(b, k, dim=1, largest=False),
+                                         lambda b=block: knn.smallest_k(b, k), a.repeats)
         results.append({"what": f"select {k} of {block.shape[1]} ({name}), {rows} rows", "reference_s": t_ref,
-                        "new_s": t_new, "ratio": t_ref / t_new, "same": _same(ref, new)})
+                        "new_s": t_new, "ratio": t_ref / t_new, "same": _same(ref, got)})
     plain = knn._TOPK_PLAIN_BELOW
-    try:
+
+    def with_topk():
         knn._TOPK_PLAIN_BELOW = 1 << 62
-        t_ref, ref = _median_time(lambda: _search(x, q, groups, blocks, k), max(1, a.repeats // 2))
-    finally:
-        knn._TOPK_PLAIN_BELOW = plain
-    t_new, new = _median_time(lambda: _search(x, q, groups, blocks, k), max(1, a.repeats // 2))
+        try:
+            return _search(x, q, groups, blocks, k)
+        finally:
+            knn._TOPK_PLAIN_BELOW = plain
+
+    t_ref, t_new, ref, got = _paired(with_topk, lambda: _search(x, q, groups, blocks, k), a.repeats)
     results.append({"what": f"one category's searches ({m} features x2 blocks, {m // 2} test queries)",
-                    "reference_s": t_ref, "new_s": t_new, "ratio": t_ref / t_new, "same": _same(ref, new)})
+                    "reference_s": t_ref, "new_s": t_new, "ratio": t_ref / t_new, "same": _same(ref, got)})
     print(f"{'what':<62} {'topk s':>9} {'new s':>9} {'ratio':>6}  same")
     for r in results:
         print(f"{r['what']:<62} {r['reference_s']:>9.4f} {r['new_s']:>9.4f} {r['ratio']:>6.2f}  {r['same']}")
