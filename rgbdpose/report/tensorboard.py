@@ -26,21 +26,22 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Mapping, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 from PIL import Image
 from tensorboard.compat.proto.summary_pb2 import Summary
 from torch.utils.tensorboard import SummaryWriter
 
-from .charts import history_arrays, weight_names
+from .histories import history_arrays, weight_names
 from .learning_curves import is_curve
 from .hparams import flatten_metrics, hparams_summaries
 from .run_tables import choices_table, per_category_table
 from .table import format_collapse, format_markdown_table, load_metrics
+
+if TYPE_CHECKING:  # matplotlib is imported when a figure is logged (about 0.5 s a process otherwise)
+    from matplotlib.figure import Figure
 
 __all__ = ["TensorBoardLogger", "flatten_metrics"]
 
@@ -229,22 +230,25 @@ class TensorBoardLogger:
             path_or_figure: a file path or a :class:`matplotlib.figure.Figure` (not closed).
             step: global step.
         """
-        if isinstance(path_or_figure, Figure):
-            canvas = path_or_figure.canvas
-            if not isinstance(canvas, FigureCanvasAgg):
-                canvas = FigureCanvasAgg(path_or_figure)
-            canvas.draw()
-            arr = np.asarray(canvas.buffer_rgba())[..., :3].copy()
-        elif isinstance(path_or_figure, (str, os.PathLike)):
+        if isinstance(path_or_figure, (str, os.PathLike)):
             if not os.path.isfile(path_or_figure):
                 raise ValueError(f"expected an existing image file, got {os.fspath(path_or_figure)!r}")
             with Image.open(path_or_figure) as im:
                 arr = np.asarray(im.convert("RGB"))
         else:
-            raise TypeError(
-                "expected path_or_figure as a path or a matplotlib Figure, "
-                f"got {type(path_or_figure).__name__}"
-            )
+            from matplotlib.backends.backend_agg import FigureCanvasAgg
+            from matplotlib.figure import Figure
+
+            if not isinstance(path_or_figure, Figure):
+                raise TypeError(
+                    "expected path_or_figure as a path or a matplotlib Figure, "
+                    f"got {type(path_or_figure).__name__}"
+                )
+            canvas = path_or_figure.canvas
+            if not isinstance(canvas, FigureCanvasAgg):
+                canvas = FigureCanvasAgg(path_or_figure)
+            canvas.draw()
+            arr = np.asarray(canvas.buffer_rgba())[..., :3].copy()
         self.writer.add_image(tag, arr, step, dataformats="HWC")
 
     # -- hparams -------------------------------------------------------------------------------
