@@ -26,7 +26,7 @@ from rgbdpose.data.colour_camera import (
 )
 from rgbdpose.data.occluders import Occluders
 from rgbdpose.data.scene import render_plane_depth
-from rgbdpose.data.sensor import SensorNoise, blob_hole_mask, linearize_depth_buffer
+from rgbdpose.data.sensor import SensorNoise, blob_hole_mask, discontinuity_mask, linearize_depth_buffer
 
 TINY = TurntableSettings(categories=("coffee_mug", "toy_truck"), instances_per_category=1, views_per_video=6, seed=3)
 
@@ -79,6 +79,23 @@ def test_same_seed_same_bytes_and_cache(tiny, tmp_path, monkeypatch):
     monkeypatch.setattr(tt, "render_turntable", lambda *a, **k: pytest.fail("re-rendered a cached set"))
     assert ensure_turntable(cache, TINY, workers=1, progress=False) == root
     assert TINY.key() != dataclasses.replace(TINY, hole_rate=0.1).key()
+
+
+@pytest.mark.parametrize("shape", [(1, 1), (2, 5), (37, 29), (96, 80)])
+def test_discontinuity_mask_equals_scipys_3x3_filters(shape):
+    """The sliced 3x3 extrema against ndimage's maximum/minimum filters (mode nearest), the
+    implementation they replaced, with missing pixels (0) and edges on the border."""
+    from scipy import ndimage
+
+    rng = np.random.default_rng(shape[0])
+    z = rng.uniform(0.5, 1.5, shape) * (rng.random(shape) > 0.2)
+    z[: shape[0] // 2] += 0.05  # a step
+    valid = z > 0
+    hi = ndimage.maximum_filter(np.where(valid, z, -np.inf), size=3, mode="nearest")
+    lo = ndimage.minimum_filter(np.where(valid, z, np.inf), size=3, mode="nearest")
+    ref = valid & np.isfinite(hi) & np.isfinite(lo) & (hi - lo > 0.02)
+    assert np.array_equal(discontinuity_mask(z, 0.02), ref)
+    assert np.array_equal(discontinuity_mask(np.zeros(shape), 0.02), np.zeros(shape, bool))
 
 
 def test_depth_buffer_formula_known_values():

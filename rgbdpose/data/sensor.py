@@ -131,9 +131,19 @@ def discontinuity_mask(z: np.ndarray, threshold: float) -> np.ndarray:
         bool array (H, W).
     """
     valid = z > 0
-    hi = ndimage.maximum_filter(np.where(valid, z, -np.inf), size=3, mode="nearest")
-    lo = ndimage.minimum_filter(np.where(valid, z, np.inf), size=3, mode="nearest")
+    hi = _window3(np.where(valid, z, -np.inf), np.maximum)
+    lo = _window3(np.where(valid, z, np.inf), np.minimum)
     return valid & np.isfinite(hi) & np.isfinite(lo) & (hi - lo > threshold)
+
+
+def _window3(a: np.ndarray, op) -> np.ndarray:
+    """``ndimage.maximum_filter`` (``op=np.maximum``) or ``minimum_filter`` (``np.minimum``) of
+    ``a`` with ``size=3, mode="nearest"``, as two passes of three shifted slices of the
+    edge-padded array: the same values (an extremum is exact in any order), without scipy's
+    per-call cost on these small crops (0.1 ms of a frame's 1 ms sensor model)."""
+    p = np.pad(a, 1, mode="edge")
+    rows = op(op(p[:, :-2], p[:, 1:-1]), p[:, 2:])
+    return op(op(rows[:-2], rows[1:-1]), rows[2:])
 
 
 def apply_sensor_model(z: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
