@@ -48,12 +48,13 @@ def _quick_args(name: str, cache: Path, root: Path, tmp: Path) -> list[str]:
         "real_size.py": ["--cache-dir", str(cache), "--work", str(tmp / "w")],
         "panel.py": ["--cache-dir", str(cache), "--work", str(tmp / "w")],
         "render_window.py": [],
+        "knn_selection.py": [],
     }[name]
 
 
 def test_every_benchmark_has_a_smoke_run():
     assert set(BENCHMARKS) == {"approximations.py", "ard_step.py", "distributed_speedup.py", "embedding.py", "features.py",
-                               "panel.py", "protocol_scale.py", "real_size.py", "render_window.py", "selection.py", "set_kernel_chunks.py", "set_kernel_grad.py"}
+                               "knn_selection.py", "panel.py", "protocol_scale.py", "real_size.py", "render_window.py", "selection.py", "set_kernel_chunks.py", "set_kernel_grad.py"}
 
 
 @pytest.mark.slow

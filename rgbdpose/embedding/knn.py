@@ -108,8 +108,8 @@ def knn_search(
 
 
 #: :func:`smallest_k`'s segments: this many columns a segment, and plain ``torch.topk`` on rows
-#: narrower than :data:`_TOPK_PLAIN_BELOW` (measured on 310 x 13 500 float32 rows, one thread:
-#: about 4 ms against topk's 13; docs/benchmarks.md).
+#: narrower than :data:`_TOPK_PLAIN_BELOW` (``benchmarks/knn_selection.py``: 310 x 13 500 float32
+#: rows, one thread, 3.8 ms against torch.topk's 8.7).
 _TOPK_SEGMENT = 8
 _TOPK_PLAIN_BELOW = 1024
 
