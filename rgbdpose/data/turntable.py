@@ -81,11 +81,11 @@ def _worker_init(supersample: int, shadows: bool) -> None:
     _RENDERER = SceneRenderer(supersample=supersample, shadows=shadows)
 
 
-#: zlib level of each file of a frame. The colour crop is stored (level 0): its sensor noise leaves
-#: deflate little to find (a coffee mug's video: 24.0 kB raw a crop, 17.4 kB at level 1), and storing it saves
-#: about 0.5 ms a frame writing and 0.15 ms reading it (docs/benchmarks.md), for 6.7 kB more a
-#: frame on disk. Depth (5.1 kB of 16.0 at level 1) and mask (0.4 of 8.0) keep level 1. The
-#: decoded pixels are the same at any level.
+#: zlib level of each file of a frame. The colour crop is stored (level 0): its sensor noise
+#: leaves deflate little to find (a coffee mug's video: 24.0 kB raw a crop, 17.4 kB at level 1),
+#: and storing it saves about 0.5 ms a frame writing and 0.15 ms reading it (docs/benchmarks.md),
+#: for 6.7 kB more a frame on disk. Depth (5.1 kB of 16.0 at level 1) and mask (0.4 of 8.0) keep
+#: level 1. The decoded pixels are the same at any level.
 _PNG_LEVEL = {"crop": 0, "depthcrop": 1, "maskcrop": 1}
 
 

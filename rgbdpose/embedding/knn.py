@@ -120,7 +120,8 @@ def smallest_k(d: Tensor, k: int) -> tuple[Tensor, Tensor]:
     The same values, and the same entries in the same order: a row with two equal values among its
     ``k + 1`` smallest (torch.topk's choice and order among tied entries are its own, not a rule)
     is handed to torch.topk itself; every other row has one set of ``k`` smallest entries with
-    distinct values, found by :func:`_smallest_values`, in one ascending order.
+    distinct values, found by :func:`_smallest_values`, in one ascending order. ``d`` holds no NaN
+    (squared distances; +inf, an excluded pair, is fine).
     """
     r, n = d.shape
     if n <= k:
