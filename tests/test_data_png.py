@@ -82,6 +82,28 @@ def test_the_fast_reader_leaves_filtered_and_broken_files_to_pillow(tmp_path):
     ramp = np.add.outer(np.arange(40), np.arange(50)).astype(np.uint8)
     Image.fromarray(ramp).save(tmp_path / "pillow.png", format="PNG", compress_level=1)
     assert read_plain_png(tmp_path / "pillow.png") is None
+    # a zlib stream cut inside its Adler-32 trailer (CRCs intact), and a file whose first row is plain but a later one
+    # filtered: both refused
+    import struct
+    import zlib
+
+    from rgbdpose.data import png as png_mod
+
+    rows = np.zeros((6, 1 + 3 * 5), np.uint8)
+    rows[:, 1:] = 7
+    header = png_mod._chunk(b"IHDR", struct.pack(">IIBBBBB", 5, 6, 8, 2, 0, 0, 0))
+    end = png_mod._chunk(b"IEND", b"")
+    cut = png_mod._SIGNATURE + header + png_mod._chunk(b"IDAT", zlib.compress(rows.tobytes())[:-2]) + end
+    (tmp_path / "cut.png").write_bytes(cut)
+    assert read_plain_png(tmp_path / "cut.png") is None
+    rows[4, 0] = 1  # row 4: filter Sub
+    late = png_mod._SIGNATURE + header + png_mod._chunk(b"IDAT", zlib.compress(rows.tobytes())) + end
+    (tmp_path / "late.png").write_bytes(late)
+    assert read_plain_png(tmp_path / "late.png") is None
+    rows[4, 0] = 0
+    plain = png_mod._SIGNATURE + header + png_mod._chunk(b"IDAT", zlib.compress(rows.tobytes())) + end
+    (tmp_path / "plain.png").write_bytes(plain)
+    assert np.array_equal(read_plain_png(tmp_path / "plain.png"), np.full((6, 5, 3), 7, np.uint8))
     # one flipped byte in the zlib stream: the CRC check refuses it, and Pillow reports the file
     good = encode_png(_arrays(3)["rgb"])
     bad = bytearray(good)

@@ -124,11 +124,17 @@ def read_plain_png(path: str | os.PathLike) -> np.ndarray | None:
         return None
     dtype, channels = fmt
     stride = w * channels * np.dtype(dtype).itemsize
+    # The first row's filter byte first: another writer's file (a real dataset's, Pillow's)
+    # filters its rows, and is then refused after one row's inflate instead of the whole image's.
+    inflate = zlib.decompressobj()
     try:
-        raw = zlib.decompress(b"".join(idat))
+        raw = inflate.decompress(b"".join(idat), stride + 1)
+        if not raw or raw[0]:
+            return None
+        raw += inflate.decompress(inflate.unconsumed_tail) + inflate.flush()
     except zlib.error:
         return None
-    if len(raw) != h * (stride + 1):
+    if not inflate.eof or len(raw) != h * (stride + 1):
         return None
     rows = np.frombuffer(raw, dtype=np.uint8).reshape(h, stride + 1)
     if rows[:, 0].any():  # a filtered row: Pillow's (or any other writer's) file
